@@ -1,0 +1,2 @@
+"""IntentionVLA: reasoning-guided vision-language-action policies."""
+__version__ = "0.1.0"
