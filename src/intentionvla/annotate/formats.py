@@ -1,0 +1,112 @@
+"""The three reasoning formats rendered as stage-1 training samples, plus the ECoT chain
+and the compact reasoning for stage 2.
+
+Every sample is (image, prompt) -> target, the image being the frame's front camera
+(``dataset.frame(e, i)``). Texts are short and regular (the tiny model has a small vocab):
+
+- intention: ``1. <said>\\n2. <meant>\\n3. <object>\\n4. <goal>``
+- spatial:   ``<summary> gripper (u, v). <target> [x1, y1, x2, y2]. actions t t t t t t``
+- compact:   ``move <direction> to <object>`` / ``stay at <object>``
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
+
+import pyarrow.parquet as pq
+
+KINDS = ("intention", "spatial", "compact")
+PROMPTS = {
+    "intention": "{instruction}\nintention:",
+    "spatial": "{instruction}\nspatial:",
+    "compact": "{instruction}\nnext move:",
+    "ecot": "{instruction}\nreasoning:",
+}
+
+
+@dataclass(frozen=True)
+class Stage1Sample:
+    episode_index: int
+    frame_index: int
+    kind: str  # one of KINDS
+    prompt: str
+    target: str
+
+    def chat_messages(self) -> list[dict]:
+        """Qwen2.5-VL chat: the user turn holds the image and the prompt."""
+        return [
+            {"role": "user", "content": [{"type": "image"}, {"type": "text", "text": self.prompt}]},
+            {"role": "assistant", "content": [{"type": "text", "text": self.target}]},
+        ]
+
+
+def prompt_for(kind: str, instruction: str) -> str:
+    """The prompt of a format (also what the inference engine must ask)."""
+    if kind not in PROMPTS:
+        raise ValueError(f"unknown reasoning format {kind!r} (one of {sorted(PROMPTS)})")
+    return PROMPTS[kind].format(instruction=" ".join(instruction.split()))
+
+
+def intention_text(row: dict) -> str:
+    steps = json.loads(row["intention_chain"])
+    return "\n".join(f"{i}. {s}" for i, s in enumerate(steps, 1))
+
+
+def _finite(values: Iterable[float]) -> bool:
+    return all(v is not None and math.isfinite(v) for v in values)
+
+
+def spatial_text(row: dict) -> str:
+    uv, box = row["ee_uv"], row["target_box"]
+    gripper = (f"gripper ({round(uv[0])}, {round(uv[1])})."
+               if row["ee_in_view"] and _finite(uv) else "gripper out of view.")
+    target = (f"{row['target_name']} [{', '.join(str(round(v)) for v in box)}]."
+              if _finite(box) else f"{row['target_name']} not found.")
+    actions = "actions " + " ".join(str(int(t)) for t in row["delta_tokens"])
+    return f"{row['intention_summary']} {gripper} {target} {actions}"
+
+
+def ecot_text(row: dict) -> str:
+    """The ECoT baseline's full chain (intention + spatial), generated before actions."""
+    return f"{intention_text(row)}\n{spatial_text(row)}"
+
+
+_RENDER = {"intention": intention_text, "spatial": spatial_text,
+           "compact": lambda row: row["compact_reasoning"]}
+
+
+def load_reasoning(dataset_root: str | Path) -> list[dict]:
+    """Rows of ``<dataset>/annotations/reasoning.parquet``, sorted by (episode, frame)."""
+    path = Path(dataset_root) / "annotations" / "reasoning.parquet"
+    if not path.is_file():
+        raise FileNotFoundError(f"no reasoning sidecar at {path}: run `intentionvla annotate {dataset_root}`")
+    rows = pq.read_table(path).to_pylist()
+    return sorted(rows, key=lambda r: (r["episode_index"], r["frame_index"]))
+
+
+def render_stage1_samples(dataset_root: str | Path, drop: Iterable[str] = ()) -> list[Stage1Sample]:
+    """All stage-1 samples: one per frame and kept format. ``drop`` removes formats (the
+    paper's ablations: ``("intention",)``, ``("spatial",)``, ``("compact",)``)."""
+    drop = set(drop)
+    unknown = drop - set(KINDS)
+    if unknown:
+        raise ValueError(f"cannot drop unknown formats {sorted(unknown)} (formats: {KINDS})")
+    kinds = [k for k in KINDS if k not in drop]
+    return [
+        Stage1Sample(row["episode_index"], row["frame_index"], kind,
+                     prompt_for(kind, row["instruction"]), _RENDER[kind](row))
+        for row in load_reasoning(dataset_root) for kind in kinds
+    ]
+
+
+def compact_reasoning_for(dataset_root: str | Path) -> dict[tuple[int, int], str]:
+    """{(episode_index, frame_index): compact reasoning} for stage 2."""
+    return {(r["episode_index"], r["frame_index"]): r["compact_reasoning"] for r in load_reasoning(dataset_root)}
+
+
+def ecot_reasoning_for(dataset_root: str | Path) -> dict[tuple[int, int], str]:
+    """{(episode_index, frame_index): ECoT chain} for the ecot baseline."""
+    return {(r["episode_index"], r["frame_index"]): ecot_text(r) for r in load_reasoning(dataset_root)}

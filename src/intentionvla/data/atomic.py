@@ -1,0 +1,60 @@
+"""Crash-safe file writes: write a temporary sibling, fsync it, then `os.replace` it over
+the target, so a reader (or a re-run after a crash) sees either the old file or the new
+one, never a torn one."""
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+TMP_MARK = ".tmp-"
+
+
+def tmp_path_for(path: Path) -> Path:
+    """A temporary sibling of `path` that keeps its suffix (PyAV picks the muxer by it)."""
+    return path.with_name(f"{path.stem}{TMP_MARK}{os.getpid()}{path.suffix}")
+
+
+def _fsync(path: Path) -> None:
+    with open(path, "rb") as f:
+        os.fsync(f.fileno())
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path to write; on success it replaces `path` atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = tmp_path_for(path)
+    try:
+        yield tmp
+        _fsync(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Atomically write `obj` as indented JSON (NaN allowed, as Python's json reads it)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=4, ensure_ascii=False))
+
+
+def write_parquet(path: str | os.PathLike, table: pa.Table) -> None:
+    """Atomically write a pyarrow table as a snappy-compressed parquet file."""
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression="snappy")
+
+
+def remove_stale_tmp_files(root: Path) -> int:
+    """Delete temporary files a crashed writer left under `root`; return how many."""
+    stale = [p for p in root.rglob(f"*{TMP_MARK}*") if p.is_file()]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return len(stale)

@@ -1,0 +1,131 @@
+"""The results file: per-trial records aggregated into suite/task success rates.
+
+Schema (JSON)::
+
+    {"suites": {suite: {"success_rate": float, "trials": int, "mean_inference_s": float,
+                        "tasks": {task_id: {"success_rate": float, "trials": int}}}},
+     "config": {"label", "policy", "policy_type", "ablation", "suites", "trials", "seed",
+                "steps_per_chunk", "temporal_ensemble", "max_steps", "versions",
+                "hardware", "date", ...},
+     "trials": [{"suite", "task", "instruction", "instruction_kind", "trial", "seed",
+                 "success", "steps", "inference_calls", "mean_inference_s",
+                 "reasoning" (the first chunk's), "final_state" (7,)}, ...]}
+
+Success rates are fractions in [0, 1]; the report shows them as percentages.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Iterable
+
+# Ablation tags a results file may carry in config["ablation"] (see report.py).
+PRETRAIN_ABLATIONS = {
+    "full": "Full data",
+    "no-intention": "w/o intention reason",
+    "no-spatial": "w/o spatial reason",
+    "no-compact": "w/o compact reasoning",
+}
+FINETUNE_ABLATIONS = {
+    "vlm-and-expert": "VLM & action expert",
+    "expert-only": "Only action expert",
+}
+ABLATION_TAGS = {**PRETRAIN_ABLATIONS, **FINETUNE_ABLATIONS}
+
+
+def parse_ablation_tags(value: str | Iterable[str] | None) -> list[str]:
+    """`"full,expert-only"` or a list -> validated tag list (unknown tags raise)."""
+    if value is None:
+        return []
+    tags = [t.strip() for t in (value.split(",") if isinstance(value, str) else value)]
+    tags = [t for t in tags if t]
+    unknown = [t for t in tags if t not in ABLATION_TAGS]
+    if unknown:
+        raise ValueError(
+            f"unknown ablation tag(s) {unknown}; choose from {sorted(ABLATION_TAGS)}"
+        )
+    return tags
+
+
+def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per-trial records -> {suite: {success_rate, trials, mean_inference_s, tasks}}.
+
+    Suites and tasks keep the order in which they first appear. The suite's
+    mean_inference_s averages over every policy call of the suite (not over trials).
+    """
+    suites: dict[str, dict[str, Any]] = {}
+    for rec in trials:
+        s = suites.setdefault(
+            rec["suite"], {"successes": 0, "trials": 0, "infer_s": 0.0, "calls": 0, "tasks": {}}
+        )
+        t = s["tasks"].setdefault(rec["task"], {"successes": 0, "trials": 0})
+        for acc in (s, t):
+            acc["successes"] += int(bool(rec["success"]))
+            acc["trials"] += 1
+        s["infer_s"] += rec["mean_inference_s"] * rec["inference_calls"]
+        s["calls"] += rec["inference_calls"]
+    return {
+        name: {
+            "success_rate": s["successes"] / s["trials"],
+            "trials": s["trials"],
+            "mean_inference_s": s["infer_s"] / s["calls"] if s["calls"] else 0.0,
+            "inference_calls": s["calls"],
+            "tasks": {
+                task: {"success_rate": t["successes"] / t["trials"], "trials": t["trials"]}
+                for task, t in s["tasks"].items()
+            },
+        }
+        for name, s in suites.items()
+    }
+
+
+def validate_results(results: Any, source: str = "results") -> dict[str, Any]:
+    """Check the parts of the schema the report relies on; return the dict."""
+    if not isinstance(results, dict) or not isinstance(results.get("suites"), dict):
+        raise ValueError(f"{source}: not an eval results file (no 'suites' mapping)")
+    for suite, entry in results["suites"].items():
+        for key in ("success_rate", "trials", "tasks"):
+            if not isinstance(entry, dict) or key not in entry:
+                raise ValueError(f"{source}: suite {suite!r} lacks {key!r}")
+        for task, t in entry["tasks"].items():
+            if not isinstance(t, dict) or "success_rate" not in t or "trials" not in t:
+                raise ValueError(f"{source}: suite {suite!r} task {task!r} lacks success_rate/trials")
+    if not isinstance(results.get("config", {}), dict):
+        raise ValueError(f"{source}: 'config' must be a mapping")
+    return results
+
+
+def load_results(path: str | os.PathLike) -> dict[str, Any]:
+    """Read and validate one results JSON file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"results file not found: {path}")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+    return validate_results(data, str(path))
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write a text file via a temporary file in the same folder and os.replace."""
+    write_bytes_atomic(path, text.encode())
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_results(path: str | os.PathLike, results: dict[str, Any]) -> None:
+    write_text_atomic(path, json.dumps(results, indent=2) + "\n")

@@ -1,0 +1,386 @@
+"""Closed-loop evaluation: suites -> trials -> rollouts in IntentionSimEnv -> results dict.
+
+Reproducibility: every trial's seed derives from (seed, suite, task, trial index) only,
+the env is reset with it and the policy re-seeded with it, and every rollout runs on one
+torch thread, so a fixed seed gives the same results for any number of workers.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import platform
+import time
+from dataclasses import asdict, dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Mapping, Sequence
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from intentionvla.eval.execution import ActionScheduler
+from intentionvla.eval.policy import (
+    EXPERT_NAMES,
+    ExpertPolicy,
+    Policy,
+    PolicySpec,
+    checkpoint_policy_type,
+    describe_policy,
+    load_policy,
+)
+from intentionvla.eval.results import parse_ablation_tags, summarize_trials
+from intentionvla.eval.video import video_name, write_video
+
+CONTROL_FPS = 10
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    index: int  # position in the plan; results are reported in this order
+    suite: str
+    task: str
+    instruction: str
+    instruction_kind: str
+    trial: int  # index within (suite, task)
+    seed: int
+
+
+@dataclass(frozen=True)
+class RolloutSettings:
+    steps_per_chunk: int | None = None
+    temporal_ensemble: bool = False
+    ensemble_decay: float = 0.01
+    max_steps: int | None = None
+    video_dir: str | None = None
+
+
+# ----------------------------------------------------------------------------- planning
+def trial_seed(seed: int, suite: str, task: str, trial: int) -> int:
+    """A 31-bit seed that depends only on its arguments (stable across runs and machines)."""
+    digest = hashlib.sha256(f"{seed}/{suite}/{task}/{trial}".encode()).digest()
+    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+
+
+def parse_suites(suites: str | Sequence[str]) -> list[str]:
+    """'id-direct,id-intention' or a list -> validated suite names (unknown names raise)."""
+    from intentionvla.sim.tasks import list_suites
+
+    names = [s.strip() for s in (suites.split(",") if isinstance(suites, str) else suites)]
+    names = [s for s in names if s]
+    if not names:
+        raise ValueError("no suite given")
+    known = list_suites()
+    unknown = [s for s in names if s not in known]
+    if unknown:
+        raise ValueError(f"unknown suite(s) {unknown}; choose from {', '.join(known)}")
+    return list(dict.fromkeys(names))
+
+
+def load_instructions(source: str | os.PathLike | Mapping[str, Sequence[str]]) -> dict[str, list[str]]:
+    """An instruction file (YAML/JSON {task_id: [instruction, ...]}, validated by
+    `sim.tasks.load_instruction_file`) or such a mapping -> {task_id: [instruction, ...]}."""
+    from intentionvla.sim.tasks import load_instruction_file
+
+    if isinstance(source, (str, os.PathLike)):
+        return load_instruction_file(source)
+    return {str(task): [str(i) for i in items] for task, items in source.items()}
+
+
+def plan_trials(suites: Sequence[str], trials: int, seed: int,
+                instructions: Mapping[str, Sequence[str]] | None = None) -> list[TrialSpec]:
+    """`trials` rollouts per (suite, task), cycling through the task's instructions
+    (e.g. 5 instructions x 2 rollouts for trials=10). `instructions` replaces the
+    instructions of the tasks it names, in every selected suite holding them."""
+    from intentionvla.sim.tasks import get_suite, suite_tasks
+
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    instructions = dict(instructions or {})
+    plan: list[TrialSpec] = []
+    used: set[str] = set()
+    for suite in suites:
+        members = set(suite_tasks(suite))
+        mine = {t: list(v) for t, v in instructions.items() if t in members}
+        used |= set(mine)
+        per_task: dict[str, list[tuple[str, str]]] = {}
+        for entry in get_suite(suite, mine or None):
+            per_task.setdefault(entry.task_id, []).append((entry.instruction, entry.instruction_kind))
+        for task, options in per_task.items():
+            for k in range(trials):
+                instruction, kind = options[k % len(options)]
+                plan.append(TrialSpec(len(plan), suite, task, instruction, kind, k, trial_seed(seed, suite, task, k)))
+    unused = sorted(set(instructions) - used)
+    if unused:
+        raise ValueError(f"instruction file names task(s) {unused} that are in none of the suites {list(suites)}")
+    return plan
+
+
+# ----------------------------------------------------------------------------- rollout
+def make_env(env_kwargs: Mapping[str, Any] | None = None) -> Any:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from intentionvla.sim.env import IntentionSimEnv
+
+    return IntentionSimEnv(**dict(env_kwargs or {}))
+
+
+def _step_limit(task: str, settings: RolloutSettings) -> int:
+    """The caller's max_steps, else the task's time limit (the env also truncates there)."""
+    from intentionvla.sim.tasks import get_task
+
+    return settings.max_steps or get_task(task).time_limit
+
+
+def run_trial(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSettings) -> dict[str, Any]:
+    """One closed-loop rollout -> its trial record (and a video when video_dir is set)."""
+    obs, info = env.reset(seed=spec.seed, options={"task": spec.task, "instruction": spec.instruction,
+                                                    "instruction_kind": spec.instruction_kind})
+    policy.reset(env, spec.seed)
+    scheduler = ActionScheduler(settings.steps_per_chunk, settings.temporal_ensemble, settings.ensemble_decay)
+    frames = [obs["images"]["front"]] if settings.video_dir else []
+    infer_s: list[float] = []
+    reasoning = ""
+    success, steps = bool(info.get("success", False)), 0
+    limit = _step_limit(spec.task, settings)
+    while not success and steps < limit:
+        if scheduler.needs_query(steps):
+            start = time.perf_counter()
+            chunk = policy.infer(obs, info, spec.instruction)
+            infer_s.append(time.perf_counter() - start)
+            reasoning = reasoning or chunk.reasoning
+            scheduler.add_chunk(steps, chunk.actions)
+        obs, _, terminated, truncated, info = env.step(scheduler.action(steps))
+        steps += 1
+        success = bool(info.get("success", False))
+        if settings.video_dir:
+            frames.append(obs["images"]["front"])
+        if terminated or truncated:
+            break
+    if settings.video_dir:
+        write_video(Path(settings.video_dir) / video_name(spec.suite, spec.task, spec.seed, success),
+                    frames, fps=CONTROL_FPS)
+    return {
+        **{k: v for k, v in asdict(spec).items() if k != "index"},
+        "success": success,
+        "steps": steps,
+        "inference_calls": len(infer_s),
+        "mean_inference_s": float(np.mean(infer_s)) if infer_s else 0.0,
+        "reasoning": reasoning,
+        "final_state": [round(float(x), 6) for x in obs["state"]],  # (7,) end-effector pose, for audits
+    }
+
+
+# ----------------------------------------------------------------------------- workers
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(policy_spec: PolicySpec, settings: RolloutSettings, env_kwargs: Mapping[str, Any] | None) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    try:
+        _WORKER.update(policy=load_policy(policy_spec), env=make_env(env_kwargs), settings=settings)
+    except Exception as exc:  # raised from _worker_run: a failing initializer would respawn forever
+        _WORKER["error"] = exc
+
+
+def _worker_run(spec: TrialSpec) -> tuple[int, dict[str, Any]]:
+    if "error" in _WORKER:
+        raise _WORKER["error"]
+    return spec.index, run_trial(_WORKER["policy"], _WORKER["env"], spec, _WORKER["settings"])
+
+
+def _run_in_process(policy_spec: PolicySpec, plan: list[TrialSpec], settings: RolloutSettings,
+                    env_kwargs: Mapping[str, Any] | None) -> Iterator[tuple[int, dict[str, Any]]]:
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # same numerics as a worker process
+    try:
+        policy, env = load_policy(policy_spec), make_env(env_kwargs)
+        try:
+            for spec in plan:
+                yield spec.index, run_trial(policy, env, spec, settings)
+        finally:
+            env.close()
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run_in_pool(policy_spec: PolicySpec, plan: list[TrialSpec], settings: RolloutSettings,
+                 env_kwargs: Mapping[str, Any] | None, workers: int) -> Iterator[tuple[int, dict[str, Any]]]:
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers, initializer=_worker_init, initargs=(policy_spec, settings, env_kwargs)) as pool:
+        yield from pool.imap_unordered(_worker_run, plan)
+
+
+# ----------------------------------------------------------------------------- resume
+class TrialLog:
+    """Finished trial records appended as JSON lines, so a crashed run resumes.
+
+    A record is reused only when its run fingerprint (policy, settings, seed) and its
+    trial identity (suite, task, trial, seed, instruction) match.
+    """
+
+    def __init__(self, path: str | os.PathLike | None, fingerprint: str) -> None:
+        self.path = Path(path) if path else None
+        self.fingerprint = fingerprint
+        self.done: dict[tuple, dict[str, Any]] = {}
+        if self.path and self.path.is_file():
+            for line in self.path.read_text().splitlines():
+                try:
+                    rec = json.loads(line)
+                except json.JSONDecodeError:
+                    continue  # a line cut short by a crash
+                if rec.pop("_fingerprint", None) == fingerprint:
+                    self.done[self._key(rec)] = rec
+
+    @staticmethod
+    def _key(rec: Mapping[str, Any]) -> tuple:
+        return rec["suite"], rec["task"], rec["trial"], rec["seed"], rec["instruction"]
+
+    def lookup(self, spec: TrialSpec) -> dict[str, Any] | None:
+        return self.done.get(self._key(asdict(spec)))
+
+    def append(self, rec: dict[str, Any]) -> None:
+        if self.path is None:
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a") as f:
+            f.write(json.dumps({**rec, "_fingerprint": self.fingerprint}) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+
+# ----------------------------------------------------------------------------- config
+def _version(package: str) -> str | None:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def environment_info() -> dict[str, Any]:
+    return {
+        "versions": {
+            "intentionvla": _version("intentionvla"),
+            "torch": _version("torch"),
+            "transformers": _version("transformers"),
+            "mujoco": _version("mujoco"),
+            "numpy": _version("numpy"),
+            "python": platform.python_version(),
+        },
+        "hardware": {"cpu": _cpu_model(), "cores": os.cpu_count(), "platform": platform.platform(),
+                     "torch_threads_per_worker": 1},
+    }
+
+
+# ----------------------------------------------------------------------------- evaluate
+def evaluate(
+    policy: PolicySpec,
+    suites: str | Sequence[str],
+    trials: int,
+    seed: int = 0,
+    workers: int = 1,
+    instructions: str | os.PathLike | Any | None = None,
+    video_dir: str | os.PathLike | None = None,
+    steps_per_chunk: int | None = None,
+    temporal_ensemble: bool = False,
+    max_steps: int | None = None,
+    *,
+    ensemble_decay: float = 0.01,
+    label: str | None = None,
+    ablation: str | Iterable[str] | None = None,
+    env_kwargs: Mapping[str, Any] | None = None,
+    resume_log: str | os.PathLike | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run `trials` rollouts per task of each suite; return the results dict (results.py).
+
+    policy: a checkpoint folder, "expert" (the scripted expert) or a picklable factory.
+    steps_per_chunk: actions executed per policy call (None: the whole chunk; with
+    temporal_ensemble: 1). max_steps: step limit per rollout (None: the task's/env's).
+    resume_log: a JSON-lines file of finished trials; an interrupted run restarts there.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if max_steps is not None and max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    if isinstance(policy, (str, os.PathLike)) and str(policy) not in EXPERT_NAMES and not Path(policy).is_dir():
+        raise FileNotFoundError(f"policy checkpoint folder not found: {policy} (or use 'expert')")
+    suite_names = parse_suites(suites)
+    ablation_tags = parse_ablation_tags(ablation)
+    overrides = load_instructions(instructions) if instructions is not None else None
+    plan = plan_trials(suite_names, trials, seed, overrides)
+    settings = RolloutSettings(steps_per_chunk, temporal_ensemble, ensemble_decay, max_steps,
+                               str(video_dir) if video_dir else None)
+    ActionScheduler(steps_per_chunk, temporal_ensemble, ensemble_decay)  # validate early
+
+    fingerprint_src = {"policy": describe_policy(policy), **asdict(settings), "env": dict(env_kwargs or {})}
+    fingerprint_src.pop("video_dir")
+    log = TrialLog(resume_log, hashlib.sha256(json.dumps(fingerprint_src, sort_keys=True, default=str).encode()).hexdigest())
+    records: dict[int, dict[str, Any]] = {}
+    todo = []
+    for spec in plan:
+        rec = log.lookup(spec)
+        if rec is None:
+            todo.append(spec)
+        else:
+            records[spec.index] = rec
+    if todo:
+        workers = min(workers, len(todo))
+        runs = (_run_in_process(policy, todo, settings, env_kwargs) if workers == 1
+                else _run_in_pool(policy, todo, settings, env_kwargs, workers))
+        bar = tqdm(total=len(plan), initial=len(plan) - len(todo), desc="eval", unit="trial", disable=not progress)
+        with bar:
+            for index, rec in runs:
+                records[index] = rec
+                log.append(rec)
+                bar.update(1)
+                bar.set_postfix(success=f"{np.mean([r['success'] for r in records.values()]):.2f}")
+
+    trial_records = [records[spec.index] for spec in plan]
+    policy_name, policy_type = _policy_identity(policy)
+    config = {
+        "label": label or (policy_type if policy_type not in ("unknown", None) else policy_name),
+        "policy": describe_policy(policy),
+        "policy_name": policy_name,
+        "policy_type": policy_type,
+        "ablation": ablation_tags,
+        "suites": suite_names,
+        "trials": trials,
+        "seed": seed,
+        "workers": workers,
+        "instructions": str(instructions) if isinstance(instructions, (str, os.PathLike)) else
+        (None if instructions is None else "inline"),
+        "steps_per_chunk": steps_per_chunk,
+        "temporal_ensemble": temporal_ensemble,
+        "ensemble_decay": ensemble_decay if temporal_ensemble else None,
+        "max_steps": max_steps,
+        "env_kwargs": dict(env_kwargs or {}),
+        "video_dir": settings.video_dir,
+        **environment_info(),
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+    return {"suites": summarize_trials(trial_records), "config": config, "trials": trial_records}
+
+
+def _policy_identity(spec: PolicySpec) -> tuple[str, str]:
+    """(name, policy_type) without loading weights."""
+    if isinstance(spec, (str, os.PathLike)):
+        if str(spec) in EXPERT_NAMES:
+            return ExpertPolicy.name, ExpertPolicy.policy_type
+        return Path(spec).name, checkpoint_policy_type(spec)
+    return getattr(spec, "__name__", "policy"), getattr(spec, "policy_type", "unknown")

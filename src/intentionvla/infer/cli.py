@@ -1,0 +1,86 @@
+"""`intentionvla infer`: run a checkpoint on one dataset frame and print what it does.
+
+    intentionvla infer --policy CKPT --dataset DIR --episode E --frame F [--json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+import numpy as np
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("infer", help="run a policy checkpoint on one dataset frame",
+                              description="Prints the reasoning, the action chunk and the timing breakdown.")
+    p.add_argument("--policy", required=True, help="checkpoint directory (config.json, model.safetensors, ...)")
+    p.add_argument("--dataset", required=True, help="LeRobot v3.0 dataset directory")
+    p.add_argument("--episode", type=int, default=0)
+    p.add_argument("--frame", type=int, default=0)
+    p.add_argument("--camera", default="front", help="camera name (default: front)")
+    p.add_argument("--instruction", default=None, help="override the episode's instruction")
+    p.add_argument("--reasoning", default=None, help="reuse this reasoning instead of decoding one")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--dtype", default=None, choices=["float32", "bfloat16", "float16"],
+                   help="backbone dtype (default: the checkpoint's)")
+    p.add_argument("--seed", type=int, default=0, help="diffusion noise seed")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
+
+    from .engine import InferenceEngine
+
+    dataset = LeRobotV3Dataset(args.dataset)
+    item = dataset.frame(args.episode, args.frame)  # IndexError on a bad episode / frame
+    image_key = f"observation.images.{args.camera}"
+    if image_key not in item:
+        raise ValueError(f"no camera {args.camera!r} in {args.dataset}; cameras: {dataset.camera_keys}")
+    instruction = args.instruction or dataset.episode_meta(args.episode).get("instruction") or item["task"]
+    state = item.get("observation.state")
+
+    engine = InferenceEngine.from_checkpoint(args.policy, device=args.device, dtype=args.dtype)
+    result = engine.infer(item[image_key], instruction, state, reasoning=args.reasoning, seed=args.seed)
+    recorded = _recorded_chunk(dataset, args.episode, args.frame, len(result.actions))
+    report = {
+        "policy": str(args.policy),
+        "policy_type": engine.config.policy_type,
+        "episode": args.episode,
+        "frame": args.frame,
+        "instruction": instruction,
+        "reasoning": result.reasoning,
+        "stop_reason": result.stop_reason,
+        "actions": result.actions.tolist(),
+        "recorded_actions": recorded.tolist(),
+        "timing": result.timing,
+    }
+    print(json.dumps(report) if args.json else _as_text(report))
+    return 0
+
+
+def _recorded_chunk(dataset: Any, episode: int, frame: int, horizon: int) -> np.ndarray:
+    """The dataset's own actions for frames F..F+H-1 (shorter at the episode's end)."""
+    actions = dataset.episode_frames(episode)["action"]
+    return np.asarray(actions[frame : frame + horizon], dtype=np.float32)
+
+
+def _as_text(report: dict[str, Any]) -> str:
+    np.set_printoptions(precision=4, suppress=True, linewidth=120)
+    actions, recorded = np.array(report["actions"]), np.array(report["recorded_actions"])
+    lines = [
+        f"policy      {report['policy']} ({report['policy_type']})",
+        f"frame       episode {report['episode']} frame {report['frame']}",
+        f"instruction {report['instruction']}",
+        f"reasoning   {report['reasoning']!r} ({report['stop_reason']})",
+        "actions     [dx dy dz droll dpitch dyaw gripper], one row per step:",
+        str(actions),
+    ]
+    if len(recorded):
+        error = np.abs(actions[: len(recorded)] - recorded).mean(axis=0)
+        lines += ["recorded-action mean |error| per dimension:", str(error)]
+    timing = report["timing"]
+    lines.append("timing (ms)  " + "  ".join(f"{k.removesuffix('_s')} {v * 1e3:.1f}" for k, v in timing.items()))
+    return "\n".join(lines)

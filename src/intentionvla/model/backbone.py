@@ -1,0 +1,162 @@
+"""One adapter over transformers' `Qwen2_5_VLForConditionalGeneration`, for every size.
+
+The adapter exposes exactly what the policy and the inference engine need, with the
+positions made explicit (nanoVLM style) so that a KV-cached continuation gets the same
+M-RoPE positions as a full forward:
+
+    rope_positions(ids, grid, mask) -> (3, B, L) positions, (B, 1) text offset ("delta")
+    forward(ids, embeds, positions, ...) -> final hidden states (B, L, D) [+ cache]
+    logits(hidden) -> (..., V)
+
+After the image, a text token at sequence index i has M-RoPE position i + delta on all
+three axes, which is how cached continuations are positioned.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+from transformers import DynamicCache, PreTrainedTokenizerBase, Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration
+
+from .configuration_intentionvla import BackboneConfig
+from .processor import MERGE_SIZE, PATCH_SIZE
+from .tokenizer import IM_END, IM_START, IMAGE_PAD, PAD_TOKEN, VIDEO_PAD, VISION_END, VISION_START
+
+TORCH_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
+
+
+class QwenVLBackbone(nn.Module):
+    """Qwen2.5-VL with explicit positions and cache; `hf` is the transformers model."""
+
+    def __init__(self, hf: Qwen2_5_VLForConditionalGeneration):
+        super().__init__()
+        self.hf = hf
+
+    @property
+    def hidden_size(self) -> int:
+        return self.hf.config.text_config.hidden_size
+
+    @property
+    def image_token_id(self) -> int:
+        return self.hf.config.image_token_id
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.hf.model.language_model.embed_tokens.weight.dtype
+
+    def embed(self, input_ids: torch.Tensor) -> torch.Tensor:
+        """(B, L) token ids -> (B, L, D) input embeddings."""
+        return self.hf.model.get_input_embeddings()(input_ids)
+
+    def rope_positions(
+        self,
+        input_ids: torch.Tensor,  # (B, L)
+        image_grid_thw: torch.Tensor,  # (num_images, 3)
+        attention_mask: torch.Tensor | None = None,  # (B, L), 1 = real token
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """M-RoPE positions (3, B, L) and per-sample text offset delta (B, 1)."""
+        mm_token_type_ids = (input_ids == self.image_token_id).int()
+        return self.hf.model.get_rope_index(
+            input_ids, mm_token_type_ids, image_grid_thw=image_grid_thw, attention_mask=attention_mask
+        )
+
+    def forward(
+        self,
+        inputs_embeds: torch.Tensor,  # (B, L, D); image placeholders are overwritten
+        position_ids: torch.Tensor,  # (3, B, L)
+        input_ids: torch.Tensor | None = None,  # (B, L), needed only with pixel_values
+        pixel_values: torch.Tensor | None = None,  # (num_patches, 3*2*14*14)
+        image_grid_thw: torch.Tensor | None = None,  # (num_images, 3)
+        attention_mask: torch.Tensor | None = None,  # (B, past + L)
+        cache: DynamicCache | None = None,
+    ) -> torch.Tensor:
+        """Final (normed) hidden states (B, L, D); `cache`, if given, is extended in place."""
+        out = self.hf.model(
+            input_ids=input_ids,
+            inputs_embeds=inputs_embeds,
+            pixel_values=pixel_values,
+            image_grid_thw=image_grid_thw,
+            position_ids=position_ids,
+            attention_mask=attention_mask,
+            cache=cache,
+            use_cache=cache is not None,
+        )
+        return out.last_hidden_state
+
+    def logits(self, hidden: torch.Tensor) -> torch.Tensor:
+        """(..., D) hidden states -> (..., V) next-token logits."""
+        return self.hf.lm_head(hidden)
+
+    def new_cache(self) -> DynamicCache:
+        return DynamicCache(config=self.hf.config.text_config)
+
+
+def tiny_hf_config(config: BackboneConfig, tokenizer: PreTrainedTokenizerBase) -> Qwen2_5_VLConfig:
+    """The `tiny` Qwen2.5-VL architecture, with special-token ids taken from `tokenizer`."""
+    spec = config.tiny
+    ids = {t: tokenizer.convert_tokens_to_ids(t) for t in
+           (PAD_TOKEN, IM_START, IM_END, VISION_START, VISION_END, IMAGE_PAD, VIDEO_PAD)}
+    text_config = dict(
+        vocab_size=len(tokenizer),
+        hidden_size=spec.hidden_size,
+        intermediate_size=spec.intermediate_size,
+        num_hidden_layers=spec.num_layers,
+        num_attention_heads=spec.num_heads,
+        num_key_value_heads=spec.num_kv_heads,
+        max_position_embeddings=4096,
+        rope_parameters={"rope_type": "default", "rope_theta": spec.rope_theta,
+                         "mrope_section": list(spec.mrope_section)},
+        bos_token_id=ids[PAD_TOKEN],
+        eos_token_id=ids[IM_END],
+        pad_token_id=ids[PAD_TOKEN],
+    )
+    vision_config = dict(
+        depth=spec.vision_depth,
+        hidden_size=spec.vision_hidden_size,
+        intermediate_size=spec.vision_intermediate_size,
+        num_heads=spec.vision_heads,
+        out_hidden_size=spec.hidden_size,
+        patch_size=PATCH_SIZE,
+        spatial_merge_size=MERGE_SIZE,
+        temporal_patch_size=2,
+        window_size=112,
+        fullatt_block_indexes=list(spec.fullatt_block_indexes),
+    )
+    return Qwen2_5_VLConfig(
+        text_config=text_config,
+        vision_config=vision_config,
+        image_token_id=ids[IMAGE_PAD],
+        video_token_id=ids[VIDEO_PAD],
+        vision_start_token_id=ids[VISION_START],
+        vision_end_token_id=ids[VISION_END],
+        tie_word_embeddings=False,
+    )
+
+
+def build_tiny_backbone(config: BackboneConfig, tokenizer: PreTrainedTokenizerBase) -> QwenVLBackbone:
+    """Random-init tiny Qwen2.5-VL (seed it with torch.manual_seed beforehand)."""
+    hf_config = tiny_hf_config(config, tokenizer)
+    hf_config._attn_implementation = config.attn_implementation
+    hf = Qwen2_5_VLForConditionalGeneration(hf_config)
+    return QwenVLBackbone(hf.to(TORCH_DTYPES[config.dtype]).eval())
+
+
+def load_hf_backbone(path: str, dtype: str = "float32", attn_implementation: str = "sdpa",
+                     device: str | torch.device = "cpu") -> QwenVLBackbone:
+    """Load a local Hugging Face Qwen2.5-VL directory (safetensors only, never pickle)."""
+    hf, info = Qwen2_5_VLForConditionalGeneration.from_pretrained(
+        path,
+        dtype=TORCH_DTYPES[dtype],
+        attn_implementation=attn_implementation,
+        use_safetensors=True,
+        local_files_only=True,
+        device_map={"": str(device)},
+        output_loading_info=True,
+    )
+    problems = {k: v for k, v in info.items() if k in ("missing_keys", "mismatched_keys") and v}
+    if problems:
+        raise ValueError(f"backbone weights in {path} do not match its config: {_summarize(problems)}")
+    return QwenVLBackbone(hf.eval())
+
+
+def _summarize(problems: dict) -> str:
+    return "; ".join(f"{k}: {sorted(map(str, v))[:5]}{' ...' if len(v) > 5 else ''}" for k, v in problems.items())

@@ -1,0 +1,215 @@
+"""Policy checkpoints: one directory, written atomically, loaded without unpickling.
+
+    CKPT/
+      config.json          {"format_version", "policy_type", "policy": PolicyConfig, "extra": {...}, "versions"}
+      model.safetensors    learnable queries + action expert (connector, DiT, state token), fp32
+      backbone/            Qwen2.5-VL via save_pretrained: config.json + model.safetensors
+                           (sharded with model.safetensors.index.json when large)
+      tokenizer.json, tokenizer_config.json, processor_config.json
+      normalization.json   action / state statistics (see normalization.Normalizer)
+      train_state/         optional, written by the trainer through `write_extra`
+
+    save_policy(policy, out_dir, normalizer, extra_config=None, write_extra=None)
+    load_policy(path, device="cpu", dtype=None, expected_policy_type=None) -> LoadedPolicy
+    save_tiny_checkpoint(out_dir, policy_type, texts=(), normalizer=None, seed=0, **overrides)
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import transformers
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from .backbone import TORCH_DTYPES, load_hf_backbone
+from .configuration_intentionvla import POLICY_TYPES, PolicyConfig
+from .modeling_intentionvla import IntentionVLAPolicy
+from .normalization import FeatureStats, Normalizer
+from .presets import build_processor, build_tiny_policy, load_tokenizer
+
+FORMAT_VERSION = 1
+CONFIG_FILE = "config.json"
+WEIGHTS_FILE = "model.safetensors"
+BACKBONE_DIR = "backbone"
+NORMALIZATION_FILE = "normalization.json"
+TRAIN_STATE_DIR = "train_state"
+
+
+@dataclass
+class LoadedPolicy:
+    policy: IntentionVLAPolicy  # in eval mode; policy.processor / policy.tokenizer attached
+    normalizer: Normalizer
+    extra: dict[str, Any] = field(default_factory=dict)  # the trainer's extra_config
+    path: Path | None = None
+
+
+def action_expert_state(policy: IntentionVLAPolicy) -> dict[str, torch.Tensor]:
+    """Everything outside the backbone: queries + action expert, as fp32 contiguous tensors."""
+    return {k: v.detach().float().contiguous().cpu()
+            for k, v in policy.state_dict().items() if not k.startswith("backbone.")}
+
+
+def save_policy(
+    policy: IntentionVLAPolicy,
+    out_dir: str | Path,
+    normalizer: Normalizer,
+    extra_config: dict[str, Any] | None = None,
+    write_extra: Callable[[Path], None] | None = None,
+    max_shard_size: str = "2GB",
+) -> Path:
+    """Write the checkpoint to a temporary sibling directory, then swap it into place.
+
+    `write_extra(tmp_dir)` may add files (e.g. train_state/) before the swap, so they land
+    atomically with the weights. A LoRA-wrapped backbone must be merged first."""
+    if any("lora_" in name for name, _ in policy.backbone.named_parameters()):
+        raise ValueError("the backbone has unmerged LoRA adapters: merge them (peft merge_and_unload) before save_policy")
+    extra_config = dict(extra_config or {})
+    json.dumps(extra_config)  # fail early on non-JSON extra config
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        config = {
+            "format_version": FORMAT_VERSION,
+            "policy_type": policy.config.policy_type,
+            "policy": policy.config.to_dict(),
+            "extra": extra_config,
+            "versions": {"torch": torch.__version__, "transformers": transformers.__version__},
+        }
+        (tmp / CONFIG_FILE).write_text(json.dumps(config, indent=2))
+        save_file(action_expert_state(policy), str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})
+        policy.backbone.hf.save_pretrained(str(tmp / BACKBONE_DIR), max_shard_size=max_shard_size)
+        policy.processor.save_pretrained(str(tmp))
+        normalizer.save(tmp / NORMALIZATION_FILE)
+        if write_extra is not None:
+            write_extra(tmp)
+        _swap_into_place(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def _swap_into_place(tmp: Path, out: Path) -> None:
+    """Atomic rename of tmp onto out; a previous checkpoint is moved aside, then deleted."""
+    old = out.parent / f".{out.name}.old-{os.getpid()}"
+    if out.exists():
+        os.replace(out, old)
+    os.replace(tmp, out)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def read_config(path: str | Path) -> tuple[PolicyConfig, dict[str, Any]]:
+    """Parse and validate CKPT/config.json -> (PolicyConfig, extra)."""
+    file = Path(path) / CONFIG_FILE
+    if not file.is_file():
+        raise FileNotFoundError(f"not a policy checkpoint: {file} is missing")
+    try:
+        data = json.loads(file.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{file} is not valid JSON: {exc}") from exc
+    version = data.get("format_version")
+    if version != FORMAT_VERSION:
+        raise ValueError(f"{file}: unsupported checkpoint format_version {version!r} (expected {FORMAT_VERSION})")
+    if "policy" not in data:
+        raise ValueError(f"{file} has no 'policy' section")
+    if data["policy"].get("policy_type") not in POLICY_TYPES:
+        raise ValueError(f"{file}: policy_type must be one of {list(POLICY_TYPES)}, "
+                         f"got {data['policy'].get('policy_type')!r}")
+    return PolicyConfig.from_dict(data["policy"]), data.get("extra", {})
+
+
+def load_policy(
+    path: str | Path,
+    device: str | torch.device = "cpu",
+    dtype: str | torch.dtype | None = None,
+    expected_policy_type: str | None = None,
+) -> LoadedPolicy:
+    """Load a checkpoint written by save_policy (safetensors + JSON only; no pickle).
+
+    dtype overrides the backbone dtype stored in the config ("bfloat16", torch.bfloat16...);
+    the queries and action expert always run in fp32."""
+    path = Path(path)
+    if not path.is_dir():
+        raise FileNotFoundError(f"checkpoint directory not found: {path}")
+    missing = [name for name in (CONFIG_FILE, WEIGHTS_FILE, NORMALIZATION_FILE, f"{BACKBONE_DIR}/config.json")
+               if not (path / name).is_file()]
+    if missing:
+        raise FileNotFoundError(f"checkpoint {path} is incomplete, missing: {missing}")
+    config, extra = read_config(path)
+    if expected_policy_type is not None and config.policy_type != expected_policy_type:
+        raise ValueError(f"checkpoint {path} holds a {config.policy_type!r} policy, "
+                         f"expected {expected_policy_type!r}")
+    if dtype is not None:
+        config.backbone.dtype = _dtype_name(dtype)
+
+    try:
+        backbone = load_hf_backbone(str(path / BACKBONE_DIR), config.backbone.dtype,
+                                    config.backbone.attn_implementation, device)
+    except (RuntimeError, OSError) as exc:  # size mismatch, missing/corrupt weight files
+        raise ValueError(f"cannot load backbone weights from {path / BACKBONE_DIR}: {exc}") from exc
+    processor = build_processor(config.backbone, load_tokenizer(path))
+    policy = IntentionVLAPolicy(config, backbone, processor)
+    _load_action_expert(policy, path / WEIGHTS_FILE)
+    policy = policy.to(device).eval()
+    return LoadedPolicy(policy, Normalizer.load(path / NORMALIZATION_FILE), extra, path)
+
+
+def _load_action_expert(policy: IntentionVLAPolicy, file: Path) -> None:
+    try:
+        state = load_file(str(file))
+    except (SafetensorError, OSError) as exc:
+        raise ValueError(f"{file} is not a readable safetensors file: {exc}") from exc
+    expected = {k: v for k, v in policy.state_dict().items() if not k.startswith("backbone.")}
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    mismatched = [f"{k}: checkpoint {tuple(state[k].shape)} vs config {tuple(v.shape)}"
+                  for k, v in expected.items() if k in state and state[k].shape != v.shape]
+    if missing or unexpected or mismatched:
+        raise ValueError(f"{file} does not match the policy config: missing={missing[:5]} "
+                         f"unexpected={unexpected[:5]} shape_mismatch={mismatched[:5]}")
+    policy.load_state_dict(state, strict=False)
+
+
+def _dtype_name(dtype: str | torch.dtype) -> str:
+    if isinstance(dtype, torch.dtype):
+        names = {v: k for k, v in TORCH_DTYPES.items()}
+        if dtype not in names:
+            raise ValueError(f"unsupported dtype {dtype}; use one of {list(TORCH_DTYPES)}")
+        return names[dtype]
+    if dtype not in TORCH_DTYPES:
+        raise ValueError(f"unsupported dtype {dtype!r}; use one of {list(TORCH_DTYPES)}")
+    return dtype
+
+
+def default_action_stats(action_dim: int = 7, state_dim: int = 7) -> Normalizer:
+    """Plausible stats for a random-weight policy (deltas of +-2 cm / 0.1 rad, gripper 0..1)."""
+    def feature(low: list[float], high: list[float]) -> FeatureStats:
+        lo, hi = np.array(low), np.array(high)
+        return FeatureStats(lo, hi, (lo + hi) / 2, (hi - lo) / 4)
+
+    action = feature([-0.02] * 3 + [-0.1] * 3 + [0.0], [0.02] * 3 + [0.1] * 3 + [1.0])
+    state = feature([-0.5, -0.5, 0.0, -np.pi, -np.pi, -np.pi, 0.0], [0.5, 0.5, 0.5, np.pi, np.pi, np.pi, 1.0])
+    if action_dim != 7 or state_dim != 7:
+        action = feature([-1.0] * action_dim, [1.0] * action_dim)
+        state = feature([-1.0] * state_dim, [1.0] * state_dim)
+    return Normalizer({"action": action, "state": state})
+
+
+def save_tiny_checkpoint(out_dir: str | Path, policy_type: str = "intentionvla", texts: Iterable[str] = (),
+                         normalizer: Normalizer | None = None, seed: int = 0, **overrides: Any) -> Path:
+    """A random-weight tiny checkpoint in about a second (for serving / eval tests and demos)."""
+    policy = build_tiny_policy(policy_type, texts, seed=seed, **overrides)
+    cfg = policy.config
+    normalizer = normalizer or default_action_stats(cfg.action_dim, cfg.state_dim)
+    return save_policy(policy, out_dir, normalizer, {"note": "random weights (untrained)", "seed": seed})

@@ -1,0 +1,160 @@
+"""Typed configuration of the IntentionVLA policy and its backbone (JSON round trip).
+
+`PolicyConfig.to_dict()` is what `config.json` stores under "policy"; `from_dict` rejects
+unknown keys and bad values with a message naming the field.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+POLICY_TYPES = ("intentionvla", "ecot", "action-only")
+PRESETS = ("tiny", "qwen2.5-vl")
+DTYPES = ("float32", "bfloat16", "float16")
+NORMALIZATION_MODES = ("min_max", "mean_std")
+
+# Greedy reasoning budget per policy type (tokens): compact "move <dir> to <obj>" text,
+# the long embodied chain of thought, or no reasoning at all.
+DEFAULT_MAX_REASONING_TOKENS = {"intentionvla": 32, "ecot": 256, "action-only": 0}
+
+
+@dataclass
+class TinyBackboneSpec:
+    """Architecture of the random-init `tiny` Qwen2.5-VL (~6 M parameters at vocab 4096)."""
+
+    hidden_size: int = 256
+    intermediate_size: int = 512
+    num_layers: int = 4
+    num_heads: int = 4
+    num_kv_heads: int = 2
+    mrope_section: list[int] = field(default_factory=lambda: [8, 12, 12])  # sums to head_dim/2
+    vision_depth: int = 2
+    vision_hidden_size: int = 128
+    vision_intermediate_size: int = 256
+    vision_heads: int = 2
+    fullatt_block_indexes: list[int] = field(default_factory=lambda: [1])
+    rope_theta: float = 10000.0
+
+
+@dataclass
+class BackboneConfig:
+    """Which Qwen2.5-VL to use and how to feed it images.
+
+    preset "tiny": built from `tiny` with random weights and the project's own tokenizer.
+    preset "qwen2.5-vl": `path` is a local Hugging Face checkpoint directory (3B/7B).
+    """
+
+    preset: str = "tiny"
+    path: str | None = None
+    dtype: str = "float32"
+    attn_implementation: str = "sdpa"
+    image_min_pixels: int = 56 * 56
+    image_max_pixels: int = 168 * 168  # 224x224 -> 168x168 -> 6x6 = 36 vision tokens
+    tiny: TinyBackboneSpec = field(default_factory=TinyBackboneSpec)
+
+    def validate(self) -> None:
+        _check_choice("backbone.preset", self.preset, PRESETS)
+        _check_choice("backbone.dtype", self.dtype, DTYPES)
+        if self.preset == "qwen2.5-vl" and not self.path:
+            raise ValueError("backbone.path is required for preset 'qwen2.5-vl' (a local HF checkpoint dir)")
+        if not 0 < self.image_min_pixels <= self.image_max_pixels:
+            raise ValueError(
+                f"need 0 < backbone.image_min_pixels <= image_max_pixels, got "
+                f"{self.image_min_pixels}, {self.image_max_pixels}"
+            )
+        spec = self.tiny
+        head_dim = spec.hidden_size // spec.num_heads
+        if sum(spec.mrope_section) * 2 != head_dim:
+            raise ValueError(
+                f"backbone.tiny.mrope_section {spec.mrope_section} must sum to head_dim/2 = {head_dim // 2}"
+            )
+
+
+@dataclass
+class PolicyConfig:
+    """The action path on top of the backbone (paper: queries -> connector -> DiT -> MLP)."""
+
+    policy_type: str = "intentionvla"
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    # Learnable queries appended after [image; instruction; reasoning].
+    num_queries: int = 8
+    # Action chunk.
+    chunk_size: int = 16
+    action_dim: int = 7
+    state_dim: int = 7
+    use_state: bool = False  # add a proprioceptive state token to the DiT condition
+    # Connector (D -> D_diff, 4 transformer layers) and DiT denoiser.
+    diffusion_hidden: int = 256
+    connector_layers: int = 4
+    dit_layers: int = 4
+    num_heads: int = 4
+    mlp_ratio: float = 4.0
+    dropout: float = 0.0
+    # Diffusion (diffusers DDPM for training noise, DDIM for sampling).
+    num_train_timesteps: int = 100
+    num_inference_steps: int = 10
+    beta_schedule: str = "squaredcos_cap_v2"
+    # Prompting and reasoning.
+    prompt_template: str = "{instruction}"
+    max_reasoning_tokens: int | None = None  # None: DEFAULT_MAX_REASONING_TOKENS[policy_type]
+    normalization_mode: str = "min_max"
+    image_shape: list[int] = field(default_factory=lambda: [224, 224, 3])  # nominal input
+
+    @property
+    def reasoning_budget(self) -> int:
+        if self.max_reasoning_tokens is not None:
+            return self.max_reasoning_tokens
+        return DEFAULT_MAX_REASONING_TOKENS[self.policy_type]
+
+    @property
+    def uses_reasoning(self) -> bool:
+        return self.policy_type != "action-only"
+
+    def validate(self) -> None:
+        _check_choice("policy_type", self.policy_type, POLICY_TYPES)
+        _check_choice("normalization_mode", self.normalization_mode, NORMALIZATION_MODES)
+        for name in ("num_queries", "chunk_size", "action_dim", "state_dim", "diffusion_hidden",
+                     "connector_layers", "dit_layers", "num_heads", "num_train_timesteps",
+                     "num_inference_steps"):
+            if int(getattr(self, name)) <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        if self.diffusion_hidden % self.num_heads:
+            raise ValueError(
+                f"diffusion_hidden ({self.diffusion_hidden}) must be divisible by num_heads ({self.num_heads})"
+            )
+        if self.num_inference_steps > self.num_train_timesteps:
+            raise ValueError("num_inference_steps must be <= num_train_timesteps")
+        if "{instruction}" not in self.prompt_template:
+            raise ValueError(f"prompt_template must contain '{{instruction}}', got {self.prompt_template!r}")
+        if self.max_reasoning_tokens is not None and self.max_reasoning_tokens < 0:
+            raise ValueError("max_reasoning_tokens must be >= 0")
+        self.backbone.validate()
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PolicyConfig:
+        data = dict(data)
+        backbone = dict(data.pop("backbone", {}))
+        tiny = TinyBackboneSpec(**_known(TinyBackboneSpec, backbone.pop("tiny", {}), "backbone.tiny"))
+        config = cls(
+            backbone=BackboneConfig(tiny=tiny, **_known(BackboneConfig, backbone, "backbone")),
+            **_known(cls, data, "policy"),
+        )
+        config.validate()
+        return config
+
+
+def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
+
+
+def _known(cls: type, data: dict[str, Any], where: str) -> dict[str, Any]:
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"unknown {where} config keys: {unknown}")
+    return data

@@ -1,0 +1,178 @@
+"""IntentionVLA policy: Qwen2.5-VL backbone + learnable queries + connector + DiT.
+
+    [image; user text; reasoning; Q_1..Q_N] --VLM--> query states z (B, N, D)
+    z --connector--> c (B, N, D_diff) --DiT (DDIM, K steps)--> action chunk (B, H, 7)
+
+policy_type "intentionvla" uses compact reasoning, "ecot" the long chain of thought,
+"action-only" no reasoning (queries follow the instruction). Actions are normalized
+outside the policy (see `normalization.Normalizer`); the action expert runs in fp32.
+
+Trainer-facing API:
+    build_lm_batch(images, prompts, targets) -> batch;   lm_loss(batch) -> scalar
+    build_action_batch(images, instructions, reasonings) -> batch
+    query_features(batch, grad=False) -> (B, N, D) fp32
+    action_loss(query_feats, actions (B, H, A), n_noise_samples, state) -> scalar
+    sample_actions(query_feats, steps, state, generator) -> (B, H, A) normalized
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from diffusers import DDIMScheduler, DDPMScheduler
+from torch import nn
+
+from . import inputs
+from .action_head import ActionExpert
+from .backbone import QwenVLBackbone
+from .configuration_intentionvla import PolicyConfig
+from .processor import ImageOnlyQwenProcessor
+
+
+class IntentionVLAPolicy(nn.Module):
+    def __init__(self, config: PolicyConfig, backbone: QwenVLBackbone, processor: ImageOnlyQwenProcessor):
+        super().__init__()
+        config.validate()
+        self.config = config
+        self.backbone = backbone
+        self.processor = processor  # not a module: tokenizer + image processor
+        d = backbone.hidden_size
+        self.queries = nn.Parameter(torch.randn(config.num_queries, d) * 0.02)  # (N, D)
+        self.action_expert = ActionExpert(
+            vlm_dim=d,
+            num_queries=config.num_queries,
+            action_dim=config.action_dim,
+            chunk_size=config.chunk_size,
+            width=config.diffusion_hidden,
+            connector_layers=config.connector_layers,
+            dit_layers=config.dit_layers,
+            heads=config.num_heads,
+            mlp_ratio=config.mlp_ratio,
+            dropout=config.dropout,
+            state_dim=config.state_dim if config.use_state else None,
+        )
+        scheduler_kwargs = dict(
+            num_train_timesteps=config.num_train_timesteps,
+            beta_schedule=config.beta_schedule,
+            clip_sample=True,
+            prediction_type="epsilon",
+        )
+        self.train_scheduler = DDPMScheduler(**scheduler_kwargs)
+        self.sample_scheduler = DDIMScheduler(**scheduler_kwargs)
+
+    @property
+    def tokenizer(self):
+        return self.processor.tokenizer
+
+    @property
+    def device(self) -> torch.device:
+        return self.queries.device
+
+    def user_text(self, instruction: str) -> str:
+        """The user turn of the action path: `config.prompt_template` filled in."""
+        return self.config.prompt_template.format(instruction=instruction)
+
+    # ------------------------------------------------------------------ inputs
+    def build_lm_batch(self, images: list, prompts: list[str], targets: list[str]) -> dict[str, torch.Tensor]:
+        """Stage-1 chat inputs (labels masked on the prompt), on the policy's device."""
+        return self._to_device(inputs.build_lm_batch(self.processor, images, prompts, targets))
+
+    def build_action_batch(self, images: list, instructions: list[str],
+                           reasonings: list[str] | None = None) -> dict[str, torch.Tensor]:
+        """Stage-2 inputs: [image; prompt_template(instruction); reasoning; N query slots].
+
+        `reasonings` is ignored for action-only policies."""
+        if not self.config.uses_reasoning:
+            reasonings = None
+        user = [self.user_text(i) for i in instructions]
+        batch = inputs.build_action_batch(self.processor, images, user, reasonings, self.config.num_queries)
+        return self._to_device(batch)
+
+    def _to_device(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        out = {k: v.to(self.device) for k, v in batch.items()}
+        out["pixel_values"] = out["pixel_values"].to(self.backbone.dtype)
+        return out
+
+    # --------------------------------------------------------------- backbone
+    def _backbone_hidden(self, batch: dict[str, torch.Tensor], with_queries: bool) -> torch.Tensor:
+        """Full forward over a padded batch -> final hidden states (B, L, D)."""
+        ids = batch["input_ids"]
+        embeds = self.backbone.embed(ids)  # (B, L, D)
+        if with_queries:
+            qmask = batch["query_mask"]  # (B, L)
+            queries = self.queries.to(embeds.dtype).expand(ids.shape[0], -1, -1)  # (B, N, D)
+            embeds = embeds.masked_scatter(qmask[..., None], queries)
+        positions, _ = self.backbone.rope_positions(ids, batch["image_grid_thw"], batch["attention_mask"])
+        return self.backbone(
+            embeds, positions, input_ids=ids, pixel_values=batch["pixel_values"],
+            image_grid_thw=batch["image_grid_thw"], attention_mask=batch["attention_mask"],
+        )
+
+    def lm_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Next-token cross-entropy on the labelled (target) tokens of a stage-1 batch."""
+        hidden = self._backbone_hidden(batch, with_queries=False)  # (B, L, D)
+        labels = batch["labels"][:, 1:]  # token t+1 is predicted at t
+        keep = labels != inputs.IGNORE_INDEX
+        logits = self.backbone.logits(hidden[:, :-1][keep])  # (T, V), labelled positions only
+        return F.cross_entropy(logits.float(), labels[keep])
+
+    def query_features(self, batch: dict[str, torch.Tensor], grad: bool = False) -> torch.Tensor:
+        """Final hidden states at the N query slots: (B, N, D) fp32.
+
+        grad=False: no graph at all (frozen VLM, detached queries: features can be cached).
+        grad=True: gradients reach the queries (and any backbone weights that require grad).
+        """
+        with torch.set_grad_enabled(grad and torch.is_grad_enabled()):
+            hidden = self._backbone_hidden(batch, with_queries=True)
+            b = hidden.shape[0]
+            return hidden[batch["query_mask"]].view(b, self.config.num_queries, -1).float()
+
+    # ---------------------------------------------------------- action expert
+    def action_loss(
+        self,
+        query_feats: torch.Tensor,  # (B, N, D)
+        actions: torch.Tensor,  # (B, H, A), normalized
+        n_noise_samples: int = 1,
+        state: torch.Tensor | None = None,  # (B, S), normalized; only with use_state
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """Diffusion MSE; `n_noise_samples` noise draws per VLM feature (CogACT style)."""
+        self._check_actions(actions, query_feats.shape[0])
+        cond = self.action_expert.condition(query_feats.float(), state)  # (B, C, D_diff)
+        k = n_noise_samples
+        cond = cond.repeat_interleave(k, dim=0)  # (B*k, C, D_diff)
+        clean = actions.float().repeat_interleave(k, dim=0)  # (B*k, H, A)
+        noise = torch.randn(clean.shape, generator=generator, device=clean.device)
+        t = torch.randint(0, self.config.num_train_timesteps, (clean.shape[0],), generator=generator,
+                          device=clean.device)
+        noisy = self.train_scheduler.add_noise(clean, noise, t)
+        return F.mse_loss(self.action_expert(noisy, t, cond), noise)
+
+    @torch.no_grad()
+    def sample_actions(
+        self,
+        query_feats: torch.Tensor,  # (B, N, D)
+        steps: int | None = None,
+        state: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """DDIM from Gaussian noise: (B, H, A) normalized actions (clipped to [-1, 1])."""
+        steps = steps or self.config.num_inference_steps
+        cond = self.action_expert.condition(query_feats.float(), state)
+        b, h, a = query_feats.shape[0], self.config.chunk_size, self.config.action_dim
+        x = torch.randn((b, h, a), generator=generator, device=cond.device)
+        scheduler = self.sample_scheduler
+        scheduler.set_timesteps(steps, device=cond.device)
+        for t in scheduler.timesteps:
+            eps = self.action_expert(x, t.expand(b).to(cond.device), cond)
+            x = scheduler.step(eps, t, x).prev_sample
+        return x
+
+    def _check_actions(self, actions: torch.Tensor, batch: int) -> None:
+        want = (batch, self.config.chunk_size, self.config.action_dim)
+        if tuple(actions.shape) != want:
+            raise ValueError(f"actions must have shape (B, H, A) = {want}, got {tuple(actions.shape)}")
+
+    def freeze_backbone(self) -> None:
+        """Stage-2 default: VLM weights frozen (queries and action expert stay trainable)."""
+        self.backbone.requires_grad_(False)
+        self.backbone.eval()

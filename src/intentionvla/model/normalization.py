@@ -1,0 +1,131 @@
+"""Action / state normalization with dataset statistics stored in the checkpoint.
+
+`min_max` maps [min, max] to [-1, 1] (matches DDIM's clip_sample=True); `mean_std`
+standardizes. Constant dimensions (max == min or std == 0) map to a fixed value and
+come back exactly. Works on numpy arrays and torch tensors alike.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .configuration_intentionvla import NORMALIZATION_MODES
+
+EPS = 1e-8
+Array = np.ndarray | torch.Tensor
+# Our names for features -> LeRobot v3.0 feature keys in meta/stats.json.
+LEROBOT_KEYS = {"action": "action", "state": "observation.state"}
+
+
+@dataclass
+class FeatureStats:
+    """Per-dimension statistics of one feature, each a (dim,) float array."""
+
+    min: np.ndarray
+    max: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], name: str = "feature") -> FeatureStats:
+        missing = [k for k in ("min", "max", "mean", "std") if k not in data]
+        if missing:
+            raise ValueError(f"normalization stats for {name!r} lack {missing}")
+        arrays = {k: np.asarray(data[k], dtype=np.float64).reshape(-1) for k in ("min", "max", "mean", "std")}
+        if len({a.shape for a in arrays.values()}) != 1:
+            raise ValueError(f"normalization stats for {name!r} have inconsistent shapes")
+        if not all(np.isfinite(a).all() for a in arrays.values()):
+            raise ValueError(f"normalization stats for {name!r} contain NaN or inf")
+        return cls(**arrays)
+
+    @classmethod
+    def from_data(cls, x: np.ndarray) -> FeatureStats:
+        """Statistics of samples x (N, dim)."""
+        x = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
+        return cls(x.min(0), x.max(0), x.mean(0), x.std(0))
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {k: getattr(self, k).tolist() for k in ("min", "max", "mean", "std")}
+
+
+class Normalizer:
+    """normalize / unnormalize named features ("action", "state") with stored stats."""
+
+    def __init__(self, stats: dict[str, FeatureStats], mode: str = "min_max"):
+        if mode not in NORMALIZATION_MODES:
+            raise ValueError(f"normalization mode must be one of {list(NORMALIZATION_MODES)}, got {mode!r}")
+        self.stats = stats
+        self.mode = mode
+
+    def _scale_shift(self, name: str, like: Array) -> tuple[Array, Array]:
+        """x_norm = (x - shift) / scale, per dimension."""
+        if name not in self.stats:
+            raise KeyError(f"no normalization stats for {name!r} (have {sorted(self.stats)})")
+        s = self.stats[name]
+        if self.mode == "min_max":
+            half_range = (s.max - s.min) / 2
+            scale = np.where(half_range < EPS, 1.0, half_range)
+            shift = (s.max + s.min) / 2
+        else:
+            scale = np.where(s.std < EPS, 1.0, s.std)
+            shift = s.mean
+        if isinstance(like, torch.Tensor):
+            return (torch.as_tensor(scale, dtype=like.dtype, device=like.device),
+                    torch.as_tensor(shift, dtype=like.dtype, device=like.device))
+        return scale.astype(like.dtype), shift.astype(like.dtype)
+
+    def normalize(self, name: str, x: Array) -> Array:
+        """(..., dim) raw -> (..., dim) normalized."""
+        self._check_dim(name, x)
+        scale, shift = self._scale_shift(name, x)
+        return (x - shift) / scale
+
+    def unnormalize(self, name: str, x: Array) -> Array:
+        """(..., dim) normalized -> (..., dim) raw."""
+        self._check_dim(name, x)
+        scale, shift = self._scale_shift(name, x)
+        return x * scale + shift
+
+    def _check_dim(self, name: str, x: Array) -> None:
+        dim = len(self.stats[name].min) if name in self.stats else None
+        if dim is not None and x.shape[-1] != dim:
+            raise ValueError(f"{name} has last dimension {x.shape[-1]}, normalization stats expect {dim}")
+
+    # ---- persistence (normalization.json) ----
+    def to_dict(self) -> dict[str, Any]:
+        return {"mode": self.mode, "features": {k: v.to_dict() for k, v in self.stats.items()}}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Normalizer:
+        if "features" not in data:
+            raise ValueError("normalization data lacks 'features'")
+        stats = {k: FeatureStats.from_dict(v, k) for k, v in data["features"].items()}
+        return cls(stats, data.get("mode", "min_max"))
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+
+    @classmethod
+    def load(cls, path: str | Path) -> Normalizer:
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"normalization stats not found: {path}")
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path} is not valid JSON: {exc}") from exc
+        return cls.from_dict(data)
+
+    @classmethod
+    def from_lerobot_stats(cls, stats: dict[str, Any], mode: str = "min_max") -> Normalizer:
+        """From a LeRobot v3.0 `meta/stats.json` dict (keys "action", "observation.state")."""
+        picked = {ours: FeatureStats.from_dict(stats[theirs], theirs)
+                  for ours, theirs in LEROBOT_KEYS.items() if theirs in stats}
+        if "action" not in picked:
+            raise ValueError("dataset stats have no 'action' entry")
+        return cls(picked, mode)

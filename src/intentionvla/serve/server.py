@@ -1,0 +1,270 @@
+"""Websocket policy server speaking openpi's protocol (so `openpi-client` works unchanged).
+
+Per connection: the server sends one binary msgpack frame of metadata, then answers each
+binary msgpack observation frame with one binary reply frame
+`{"actions": (H, 7) f32, "reasoning": str, "reasoning_reused": bool, "timing": {..},
+"safety": {..}, "server_timing": {"infer_ms", ...}}`, or with one TEXT frame
+`"error: <what was wrong>"` (openpi's convention for a failed request); the connection
+stays open after an error. `GET /healthz` answers 200. See docs/serving.md.
+
+Inference runs on one worker thread (requests from all clients queue in FIFO order), so
+the event loop keeps accepting, decoding and validating while the policy computes, and
+no two requests share the policy at once.
+"""
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import hmac
+import http
+import logging
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import websockets
+from websockets.asyncio.server import ServerConnection, serve
+from websockets.http11 import Request, Response
+
+from intentionvla import __version__
+from intentionvla.serve import protocol, safety, schema
+
+log = logging.getLogger(__name__)
+
+
+class Policy(Protocol):
+    """What the server needs: `intentionvla.infer.engine.InferenceEngine` satisfies it."""
+
+    observation_schema: Any
+
+    def infer(self, image: np.ndarray, instruction: str, state: np.ndarray | None,
+              reasoning: str | None = None) -> Any:  # -> result with .actions .reasoning .timing
+        ...
+
+
+@dataclass(frozen=True)
+class ServerConfig:
+    host: str = "127.0.0.1"
+    port: int = 8000  # 0 picks a free port (see `PolicyServer.port`)
+    api_key: str | None = None
+    debug: bool = False  # send tracebacks to clients
+    max_message_bytes: int = 16 * 2**20
+    max_connections: int = 32
+    require_state: bool = True  # the workspace box needs the robot's current position
+    safety: safety.SafetyLimits = field(default_factory=safety.SafetyLimits)
+
+    def decode_limits(self) -> protocol.DecodeLimits:
+        return protocol.DecodeLimits(max_message_bytes=self.max_message_bytes)
+
+
+@dataclass
+class ConnectionState:
+    """What the server remembers about one client between its requests."""
+
+    last_reasoning: str | None = None
+    requests: int = 0
+    errors: int = 0
+    prev_total_ms: float | None = None
+    prev_pack_ms: float | None = None
+
+
+class RequestError(ValueError):
+    """A request the server answers with an error frame (message goes to the client)."""
+
+
+class PolicyRejected(ValueError):
+    """The policy raised ValueError on an observation that passed the schema."""
+
+
+class PolicyServer:
+    def __init__(self, policy: Policy, config: ServerConfig = ServerConfig(),
+                 metadata: dict | None = None) -> None:
+        self.policy = policy
+        self.config = config
+        declared, policy_info = schema.split_policy_schema(policy.observation_schema)
+        self._schema = schema.with_state_field(declared, config.require_state).extended(schema.CONTROL_FIELDS)
+        # Observation fields handed to policy.infer as keyword arguments.
+        self._policy_inputs = [k for k in self._schema.fields if k not in schema.CONTROL_FIELDS]
+        self._limits = config.decode_limits()
+        self._worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="policy")
+        self._connections = 0
+        self._server: Any = None
+        self.metadata = {
+            "server": "intentionvla", "version": __version__,
+            "protocol": "openpi msgpack-numpy over websocket",
+            "policy": {**policy_info, **(metadata or getattr(policy, "metadata", None) or {})},
+            "observation_schema": self._schema.to_json(),
+            "control_fields": sorted(schema.CONTROL_FIELDS),
+            "safety": config.safety.to_json(),
+            "max_message_bytes": config.max_message_bytes,
+            "auth_required": config.api_key is not None,
+        }
+
+    @property
+    def port(self) -> int:
+        return self._server.sockets[0].getsockname()[1]
+
+    # -- handshake ---------------------------------------------------------------------
+    def _process_request(self, connection: ServerConnection, request: Request) -> Response | None:
+        if request.path == "/healthz":
+            return connection.respond(http.HTTPStatus.OK, "OK\n")
+        if self.config.api_key is not None:
+            got = request.headers.get("Authorization", "")
+            want = f"Api-Key {self.config.api_key}"
+            if not hmac.compare_digest(got.encode(), want.encode()):
+                return connection.respond(
+                    http.HTTPStatus.UNAUTHORIZED,
+                    "missing or wrong API key: send the header 'Authorization: Api-Key <key>'\n")
+        if self._connections >= self.config.max_connections:
+            return connection.respond(http.HTTPStatus.SERVICE_UNAVAILABLE,
+                                      f"server is full ({self.config.max_connections} connections)\n")
+        return None
+
+    # -- one connection ----------------------------------------------------------------
+    async def _handler(self, websocket: ServerConnection) -> None:
+        self._connections += 1
+        state = ConnectionState()
+        try:
+            await websocket.send(protocol.pack(self.metadata))
+            async for message in websocket:
+                start = time.perf_counter()
+                reply = await self._answer(message, state)
+                if isinstance(reply, str):
+                    state.errors += 1
+                await websocket.send(reply)
+                state.prev_total_ms = (time.perf_counter() - start) * 1e3
+        except websockets.ConnectionClosed:
+            pass
+        finally:
+            self._connections -= 1
+
+    async def _answer(self, message: bytes | str, state: ConnectionState) -> bytes | str:
+        """The reply frame for one request: packed bytes, or an error text."""
+        try:
+            return await self._infer_reply(message, state)
+        except (RequestError, protocol.ProtocolError, schema.SchemaError,
+                safety.UnsafeActionError) as exc:
+            return self._error_text(str(exc), exc)
+        except PolicyRejected as exc:
+            return self._error_text(f"policy rejected the observation: {exc}", exc)
+        except Exception as exc:  # the policy crashed: log here, tell the client briefly
+            log.exception("policy failed")
+            return self._error_text(f"policy failed: {type(exc).__name__}: {exc}", exc)
+
+    def _error_text(self, message: str, exc: BaseException) -> str:
+        text = f"error: {message}"
+        if self.config.debug:
+            text += "\n" + "".join(traceback.format_exception(exc))
+        return text
+
+    async def _infer_reply(self, message: bytes | str, state: ConnectionState) -> bytes:
+        t0 = time.perf_counter()
+        if isinstance(message, str):
+            raise RequestError("expected a binary msgpack frame, got a text frame")
+        obs = protocol.unpack(message, self._limits)
+        t1 = time.perf_counter()
+        obs = self._schema.validate(obs)
+        t2 = time.perf_counter()
+        reasoning = obs.pop("reasoning", None)
+        if reasoning is None and obs.pop("reuse_reasoning", False):
+            reasoning = state.last_reasoning
+        obs.pop("reuse_reasoning", None)
+        inputs = {name: obs.get(name) for name in self._policy_inputs}
+        loop = asyncio.get_running_loop()
+        result, queue_s, infer_s = await loop.run_in_executor(
+            self._worker, _timed_infer, self.policy, inputs, reasoning, time.perf_counter())
+        t3 = time.perf_counter()
+        actions, report = safety.make_safe(result.actions, obs.get("state"), self.config.safety)
+        state.last_reasoning = str(result.reasoning)
+        state.requests += 1
+        reply = {
+            "actions": actions,
+            "reasoning": state.last_reasoning,
+            "reasoning_reused": reasoning is not None,
+            "timing": {k: float(v) for k, v in dict(result.timing).items()},
+            "safety": report.to_json(),
+            "server_timing": {
+                "unpack_ms": (t1 - t0) * 1e3, "validate_ms": (t2 - t1) * 1e3,
+                "queue_ms": queue_s * 1e3, "infer_ms": infer_s * 1e3,
+                "safety_ms": (time.perf_counter() - t3) * 1e3,
+            },
+        }
+        if state.prev_total_ms is not None:
+            reply["server_timing"]["prev_total_ms"] = state.prev_total_ms
+            reply["server_timing"]["prev_pack_ms"] = state.prev_pack_ms
+        t4 = time.perf_counter()
+        packed = protocol.pack(reply)
+        state.prev_pack_ms = (time.perf_counter() - t4) * 1e3
+        return packed
+
+    # -- lifecycle ---------------------------------------------------------------------
+    async def run(self, ready: threading.Event | None = None,
+                  stop: asyncio.Event | None = None) -> None:
+        """Serve until `stop` is set (forever when None)."""
+        async with serve(self._handler, self.config.host, self.config.port,
+                         process_request=self._process_request, compression=None,
+                         max_size=self.config.max_message_bytes) as server:
+            self._server = server
+            log.info("serving on ws://%s:%d", self.config.host, self.port)
+            if ready is not None:
+                ready.set()
+            await (stop.wait() if stop is not None else asyncio.Future())
+        self._worker.shutdown(wait=False, cancel_futures=True)
+
+
+def _timed_infer(policy: Policy, inputs: dict, reasoning: str | None,
+                 submitted: float) -> tuple[Any, float, float]:
+    """Runs on the worker thread: (result, seconds queued, seconds inferring)."""
+    start = time.perf_counter()
+    try:
+        result = policy.infer(**inputs, reasoning=reasoning)
+    except ValueError as exc:  # the policy's own input check (e.g. an empty instruction)
+        raise PolicyRejected(str(exc)) from exc
+    return result, start - submitted, time.perf_counter() - start
+
+
+class ServerThread:
+    """A `PolicyServer` on a background thread with its own event loop (tests, benchmarks,
+    in-process demos). Use as a context manager; `url` is ws://host:port."""
+
+    def __init__(self, policy: Policy, config: ServerConfig = ServerConfig(port=0)) -> None:
+        self.server = PolicyServer(policy, config)
+        self._ready = threading.Event()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="policy-server", daemon=True)
+
+    def _run(self) -> None:
+        async def main() -> None:
+            self._loop, self._stop = asyncio.get_running_loop(), asyncio.Event()
+            await self.server.run(self._ready, self._stop)
+        try:
+            asyncio.run(main())
+        except BaseException as exc:  # surfaced by start()
+            self._error = exc
+            self._ready.set()
+
+    def start(self, timeout: float = 10.0) -> "ServerThread":
+        self._thread.start()
+        if not self._ready.wait(timeout) or self._error is not None:
+            raise RuntimeError(f"policy server did not start: {self._error!r}")
+        return self
+
+    @property
+    def url(self) -> str:
+        return f"ws://{self.server.config.host}:{self.server.port}"
+
+    def stop(self) -> None:
+        if self._loop is not None and self._stop is not None:
+            self._loop.call_soon_threadsafe(self._stop.set)
+        self._thread.join(timeout=10)
+
+    def __enter__(self) -> "ServerThread":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -1,0 +1,284 @@
+"""IntentionSimEnv: the WidowX-250s tabletop protocol of the IntentionVLA paper as a
+gymnasium environment (10 Hz end-effector delta control, 5 objects per episode)."""
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from intentionvla.sim import robot, scene
+from intentionvla.sim.calibration import camera_calibration
+from intentionvla.sim.objects import LayoutBounds, ObjectSpec, footprint_corners, get_object, sample_layout, sample_pose
+from intentionvla.sim.rotations import euler_to_mat, quat_yaw, yaw_quat
+from intentionvla.sim.success import SuccessChecker, SuccessConfig
+from intentionvla.sim.tasks import get_task
+
+NUM_OBJECTS = 5  # the task's two + three distractors
+NUM_DISTRACTORS = NUM_OBJECTS - 2
+START_EE = np.array([0.22, 0.0, 0.17])  # mean start position of the gripper (m)
+MOVE_STEPS = (10, 35)  # the moving hand starts its one move in this step range
+MOVE_DURATION = 8  # control steps the move takes
+SETTLE_STEPS = 100  # physics steps after reset (objects come to rest)
+ACTION_LOW = np.array([-robot.MAX_DPOS] * 3 + [-robot.MAX_DROT] * 3 + [0.0], dtype=np.float32)
+ACTION_HIGH = np.array([robot.MAX_DPOS] * 3 + [robot.MAX_DROT] * 3 + [1.0], dtype=np.float32)
+
+
+@dataclass
+class HandMove:
+    """One kinematic glide of a mocap body from `start` to `end` (x, y, yaw)."""
+
+    step: int  # control step at which the move starts
+    start: np.ndarray | None = None
+    end: np.ndarray | None = None
+    done: bool = False
+
+    def pose_at(self, alpha: float) -> tuple[np.ndarray, float]:
+        a = 0.5 - 0.5 * np.cos(np.pi * np.clip(alpha, 0.0, 1.0))  # smooth in and out
+        xy = (1 - a) * self.start[:2] + a * self.end[:2]
+        dyaw = (self.end[2] - self.start[2] + np.pi) % (2 * np.pi) - np.pi
+        return xy, float(self.start[2] + a * dyaw)
+
+
+class _RendererCache:
+    """A few mujoco.Renderer objects, keyed by model (contexts are costly to create)."""
+
+    def __init__(self, size: int = 4):
+        self.size, self.items = size, OrderedDict()
+
+    def get(self, model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+        key = (id(model), height, width)
+        if key in self.items:
+            self.items.move_to_end(key)
+            return self.items[key][1]
+        renderer = mujoco.Renderer(model, height, width)
+        self.items[key] = (model, renderer)  # keep the model alive while cached
+        while len(self.items) > self.size:
+            self.items.popitem(last=False)[1][1].close()
+        return renderer
+
+    def close(self) -> None:
+        for _, renderer in self.items.values():
+            renderer.close()
+        self.items.clear()
+
+
+class IntentionSimEnv(gym.Env):
+    """Observation {"images": {cam: (H, W, 3) uint8}, "state": (7,) f32, "joints": (8,) f32}
+    (+ "depth": {cam: (H, W) f32 metres} when depth=True); action (7,) as in
+    docs/architecture.md. `gt_boxes=True` adds segmentation boxes of the front camera to
+    info (one extra render per step)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": robot.CONTROL_HZ}
+
+    def __init__(self, cameras: tuple[str, ...] = ("front",), image_size: int | tuple[int, int] = 224,
+                 gt_boxes: bool = False, depth: bool = False, shadows: bool = False,
+                 task: str | None = None, render_mode: str | None = "rgb_array",
+                 success_config: SuccessConfig = SuccessConfig()):
+        unknown = [c for c in cameras if c not in scene.CAMERAS]
+        if unknown or not cameras:
+            raise ValueError(f"unknown cameras {unknown or list(cameras)}; valid: {', '.join(scene.CAMERAS)}")
+        self.height, self.width = (image_size, image_size) if isinstance(image_size, int) else tuple(image_size)
+        if self.height < 16 or self.width < 16:
+            raise ValueError(f"image_size must be at least 16x16, got {self.height}x{self.width}")
+        self.cameras, self.want_boxes, self.want_depth, self.shadows = tuple(cameras), gt_boxes, depth, shadows
+        self.default_task, self.render_mode, self.success_config = task, render_mode, success_config
+        if task is not None:
+            get_task(task)
+        image = gym.spaces.Box(0, 255, (self.height, self.width, 3), np.uint8)
+        self.observation_space = gym.spaces.Dict({
+            "images": gym.spaces.Dict({c: image for c in self.cameras}),
+            "state": gym.spaces.Box(-np.inf, np.inf, (7,), np.float32),
+            "joints": gym.spaces.Box(-np.inf, np.inf, (8,), np.float32),
+        })
+        self.action_space = gym.spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
+        self._renderers = _RendererCache()
+        self.model: mujoco.MjModel | None = None
+        self.data: mujoco.MjData | None = None
+
+    # -- episode set-up ----------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        task_id = options.get("task", self.default_task)
+        if task_id is None:
+            raise ValueError("reset needs options={'task': TASK_ID}; see `intentionvla sim tasks`")
+        self.task = get_task(task_id)
+        self.instruction = options.get("instruction") or self.task.direct
+        if not isinstance(self.instruction, str):
+            raise ValueError(f"instruction must be a string, got {type(self.instruction).__name__}")
+        self.instruction_kind = options.get("instruction_kind") or self.task.kind_of(self.instruction) or "unseen"
+        rng = self.np_random
+
+        pool = list(self.task.distractors)
+        picks = rng.choice(len(pool), NUM_DISTRACTORS, replace=False)
+        self.object_names = [self.task.target, self.task.placement, *(pool[i] for i in picks)]
+        self.specs: list[ObjectSpec] = [get_object(n) for n in self.object_names]
+        self.model = scene.build_model(tuple(self.object_names), self.width, self.height, self.shadows)
+        self.data = mujoco.MjData(self.model)
+        self.controller = robot.WidowXController(self.model, self.data)
+        self.renderer = self._renderers.get(self.model, self.height, self.width)
+        self._index_objects()
+
+        self.bounds = LayoutBounds()
+        for spec, (x, y, yaw) in zip(self.specs, sample_layout(self.specs, rng, self.bounds)):
+            self._set_object_pose(spec, np.array([x, y, 0.0005 if spec.movable else 0.0]), yaw)
+        start = START_EE + rng.uniform([-0.03, -0.05, -0.02], [0.03, 0.05, 0.03])
+        start_rot = euler_to_mat(np.array([0.0, 0.0, rng.uniform(-0.3, 0.3)]))
+        self.controller.reset(robot.HOME)
+        mujoco.mj_forward(self.model, self.data)
+        self.controller.reset(self.controller.solve_ik(start, start_rot, robot.HOME, iterations=50))
+        mujoco.mj_step(self.model, self.data, nstep=SETTLE_STEPS)
+        self.data.time = 0.0
+
+        placement = get_object(self.task.placement)
+        self.hand_move = HandMove(step=int(rng.integers(*MOVE_STEPS))) if placement.moving else None
+        self.success = SuccessChecker(self.model, get_object(self.task.target), placement,
+                                      self.task.relation, self.success_config)
+        self.steps, self.last_action = 0, np.zeros(7, dtype=np.float32)
+        self.last_action[6] = self.controller.gripper_opening()
+        mujoco.mj_forward(self.model, self.data)
+        self._static_calib = {c: camera_calibration(self.model, self.data, c, self.width, self.height)
+                              for c in self.cameras if c == "front"}
+        state = self.success.update(self.data)
+        return self._observation(), self._info(state)
+
+    def _index_objects(self) -> None:
+        m = self.model
+        self._body_ids = {s.name: m.body(s.body).id for s in self.specs}
+        self._geom_object = np.full(m.ngeom, -1, dtype=np.int64)  # geom id -> object index
+        for k, spec in enumerate(self.specs):
+            self._geom_object[m.geom_bodyid == self._body_ids[spec.name]] = k
+
+    def _set_object_pose(self, spec: ObjectSpec, pos: np.ndarray, yaw: float) -> None:
+        body = self.model.body(spec.body)
+        if spec.movable:
+            adr = self.model.jnt_qposadr[body.jntadr[0]]
+            self.data.qpos[adr:adr + 3] = pos
+            self.data.qpos[adr + 3:adr + 7] = yaw_quat(yaw)
+        else:
+            mocap = self.model.body_mocapid[body.id]
+            self.data.mocap_pos[mocap] = pos
+            self.data.mocap_quat[mocap] = yaw_quat(yaw)
+
+    # -- stepping ----------------------------------------------------------------------
+    def step(self, action):
+        if self.data is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (7,):
+            raise ValueError(f"action must have shape (7,) [dx, dy, dz, droll, dpitch, dyaw, gripper], "
+                             f"got shape {action.shape}")
+        bad = np.flatnonzero(~np.isfinite(action))
+        if bad.size:
+            raise ValueError(f"action has non-finite values at indices {bad.tolist()}: {action.tolist()}")
+        self.last_action = self.controller.apply_action(action)
+        self._simulate()
+        self.steps += 1
+        state = self.success.update(self.data)
+        terminated = state.success
+        truncated = self.steps >= self.task.time_limit and not terminated
+        return self._observation(), float(state.success), terminated, truncated, self._info(state)
+
+    def _simulate(self) -> None:
+        move = self.hand_move
+        if move is None or move.done or self.steps < move.step:
+            mujoco.mj_step(self.model, self.data, nstep=robot.SUBSTEPS)
+            return
+        spec = get_object(self.task.placement)
+        mocap = self.model.body_mocapid[self._body_ids[spec.name]]
+        if move.start is None:
+            move.start = np.array([*self.data.mocap_pos[mocap][:2], quat_yaw(self.data.mocap_quat[mocap])])
+            move.end = self._new_hand_pose(spec, move.start)
+        for i in range(robot.SUBSTEPS):
+            alpha = ((self.steps - move.step) * robot.SUBSTEPS + i + 1) / (MOVE_DURATION * robot.SUBSTEPS)
+            xy, yaw = move.pose_at(alpha)
+            self.data.mocap_pos[mocap][:2] = xy
+            self.data.mocap_quat[mocap] = yaw_quat(yaw)
+            mujoco.mj_step(self.model, self.data)
+        move.done = self.steps + 1 - move.step >= MOVE_DURATION
+
+    def _new_hand_pose(self, spec: ObjectSpec, start: np.ndarray) -> np.ndarray:
+        """A pose 8-20 cm from the current one, clear of every other object (not the target,
+        which may be in the air)."""
+        others = [footprint_corners(s, *self._pose2d(s), self.bounds.margin)
+                  for s in self.specs if s.name not in (spec.name, self.task.target)]
+        target = get_object(self.task.target)
+        tx, ty, _ = self._pose2d(target)
+        if self.data.xpos[self._body_ids[target.name]][2] < 0.03:  # still on the table
+            others.append(footprint_corners(target, *self._pose2d(target), self.bounds.margin))
+        rng = self.np_random
+        for _ in range(200):
+            pose = sample_pose(spec, rng, self.bounds, others, tries=1)
+            if pose is not None and 0.08 <= np.hypot(pose[0] - start[0], pose[1] - start[1]) <= 0.2:
+                return np.array(pose)
+        return start.copy()  # nowhere to go: stay
+
+    def _pose2d(self, spec: ObjectSpec) -> tuple[float, float, float]:
+        body = self._body_ids[spec.name]
+        pos = self.data.xpos[body]
+        return float(pos[0]), float(pos[1]), quat_yaw(self.data.xquat[body])
+
+    # -- observation and info ----------------------------------------------------------
+    def _observation(self) -> dict:
+        images = {}
+        for cam in self.cameras:
+            self.renderer.update_scene(self.data, cam)
+            images[cam] = self.renderer.render().copy()
+        obs = {"images": images, "state": self.controller.state(), "joints": self.controller.joints()}
+        if self.want_depth:
+            self.renderer.enable_depth_rendering()
+            obs["depth"] = {}
+            for cam in self.cameras:
+                self.renderer.update_scene(self.data, cam)
+                obs["depth"][cam] = self.renderer.render().astype(np.float32)
+            self.renderer.disable_depth_rendering()
+        return obs
+
+    def gt_boxes(self, camera: str = "front") -> dict[str, np.ndarray]:
+        """Pixel xyxy float32 box per object from a segmentation render (NaN if unseen)."""
+        self.renderer.enable_segmentation_rendering()
+        self.renderer.update_scene(self.data, camera)
+        seg = self.renderer.render()  # (H, W, 2) int32: (object id, object type)
+        self.renderer.disable_segmentation_rendering()
+        is_geom = seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)  # int: enum compares are slow
+        labels = np.where(is_geom, self._geom_object[np.clip(seg[..., 0], 0, None)], -1)
+        boxes = {}
+        for k, name in enumerate(self.object_names):
+            ys, xs = np.nonzero(labels == k)
+            boxes[name] = (np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], dtype=np.float32)
+                           if xs.size else np.full(4, np.nan, dtype=np.float32))
+        return boxes
+
+    def calibration(self) -> dict[str, dict]:
+        calib = dict(self._static_calib)
+        for cam in self.cameras:
+            if cam not in calib:  # the wrist camera moves
+                calib[cam] = camera_calibration(self.model, self.data, cam, self.width, self.height)
+        return calib
+
+    def object_poses(self) -> dict[str, np.ndarray]:
+        """name -> (7,) float64 [x, y, z, qw, qx, qy, qz] of each object's body frame."""
+        return {n: np.concatenate([self.data.xpos[b], self.data.xquat[b]]) for n, b in self._body_ids.items()}
+
+    def _info(self, state) -> dict:
+        return {
+            "task": self.task.task_id, "instruction": self.instruction,
+            "instruction_kind": self.instruction_kind, "step": self.steps,
+            "calibration": self.calibration(), "object_names": list(self.object_names),
+            "object_poses": self.object_poses(),
+            "gt_boxes": self.gt_boxes() if self.want_boxes else {},
+            "target_object": self.task.target, "placement_object": self.task.placement,
+            "relation": self.task.relation, "success": bool(state.success), "grasped": bool(state.grasped),
+            "placed": bool(state.placed), "applied_action": self.last_action.copy(),
+            "time_limit": self.task.time_limit,
+        }
+
+    def render(self):
+        self.renderer.update_scene(self.data, self.cameras[0])
+        return self.renderer.render().copy()
+
+    def close(self) -> None:
+        self._renderers.close()

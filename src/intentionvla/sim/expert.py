@@ -1,0 +1,260 @@
+"""Scripted expert: plans a top-down grasp and a placement from object poses and drives
+the env with end-effector deltas. Each episode draws its own heights, offsets, speed and
+timing so demonstrations differ; it re-plans when the placement object moves.
+
+`run_expert_episode(env, task, instruction, seed)` runs one episode and returns the
+frames, states and actions (what the recorder stores)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from intentionvla.sim import robot
+from intentionvla.sim.objects import ObjectSpec, get_object
+from intentionvla.sim.rotations import quat_to_mat, quat_yaw, wrap_angle
+
+MIN_SITE_Z = 0.017  # the finger pads reach 1.55 cm below the gripper site
+POS_TOL = 0.006  # m: a waypoint counts as reached
+YAW_TOL = 0.06  # rad
+PHASE_TIMEOUT = 45  # control steps before a phase gives up waiting
+
+
+@dataclass(frozen=True)
+class ExpertParams:
+    """Per-episode randomization of the demonstration."""
+
+    approach_height: float  # above the grasp point (m)
+    carry_height: float  # absolute site height while carrying (m)
+    grasp_offset: float  # along the object's long axis, fraction of its half length
+    grasp_depth: float  # extra depth below the nominal grasp height (m)
+    place_offset: tuple[float, float]  # in the placement footprint, fraction of its half size
+    place_yaw_noise: float  # rad, for "on" placements
+    release_gap: float  # height of the object's bottom above the surface at release (m)
+    speed: float  # fraction of the per-step delta limits
+    close_steps: int
+    open_steps: int
+
+    @staticmethod
+    def sample(rng: np.random.Generator) -> "ExpertParams":
+        return ExpertParams(
+            approach_height=float(rng.uniform(0.06, 0.10)), carry_height=float(rng.uniform(0.13, 0.16)),
+            grasp_offset=float(rng.uniform(-0.3, 0.3)), grasp_depth=float(rng.uniform(0.0, 0.003)),
+            place_offset=tuple(rng.uniform(-0.3, 0.3, size=2)), place_yaw_noise=float(rng.uniform(-0.15, 0.15)),
+            release_gap=float(rng.uniform(0.008, 0.02)), speed=float(rng.uniform(0.65, 1.0)),
+            close_steps=int(rng.integers(4, 7)), open_steps=int(rng.integers(3, 6)),
+        )
+
+
+def _box_points(spec: ObjectSpec, pose: np.ndarray) -> np.ndarray:
+    """(8, 3) world corners of an object's bounding box at pose (7,) xyz + quat."""
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    return (signs * spec.box_half + spec.box_center) @ quat_to_mat(pose[3:]).T + pose[:3]
+
+
+def _nearest_equivalent(angle: float, reference: float, period: float = np.pi) -> float:
+    """`angle + k * period` closest to `reference`."""
+    return float(reference + (angle - reference + period / 2) % period - period / 2)
+
+
+@dataclass
+class _Plan:
+    phase: str = "approach"
+    phase_steps: int = 0
+    grasp_xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    grasp_z: float = 0.0
+    grasp_yaw: float = 0.0
+    held_offset: np.ndarray = field(default_factory=lambda: np.zeros(2))  # object centre in site frame (xy)
+    held_height: float = 0.0  # site height above the held object's bottom
+    held_yaw_offset: float = 0.0  # held object's yaw minus the site's yaw
+    attempts: int = 0
+
+
+class ScriptedExpert:
+    """approach -> descend -> close -> lift -> carry -> lower -> release -> retreat."""
+
+    def __init__(self, rng: np.random.Generator | None = None):
+        self.rng = rng or np.random.default_rng(0)
+
+    def reset(self, env, rng: np.random.Generator | None = None) -> None:
+        if rng is not None:
+            self.rng = rng
+        self.task = env.task
+        self.target, self.placement = get_object(env.task.target), get_object(env.task.placement)
+        self.params = ExpertParams.sample(self.rng)
+        self.plan = _Plan()
+
+    # -- geometry from observations ------------------------------------------------------
+    def _plan_grasp(self, pose: np.ndarray, ee_yaw: float) -> None:
+        spec, p = self.target, self.params
+        rot = quat_to_mat(pose[3:])
+        along = p.grasp_offset * max(spec.box_half[0] - spec.grasp_width / 2, 0.0)
+        point = pose[:3] + rot @ (spec.box_center + np.array([along, 0.0, 0.0]))
+        bottom = _box_points(spec, pose)[:, 2].min()
+        self.plan.grasp_xy = point[:2]
+        self.plan.grasp_z = max(bottom + spec.grasp_height - p.grasp_depth, MIN_SITE_Z)
+        # fingers (site y) across the object's local y: site yaw = object yaw (mod pi),
+        # chosen near the arm's heading so the wrist stays mid-range
+        heading = float(np.arctan2(point[1], point[0]))
+        self.plan.grasp_yaw = _nearest_equivalent(quat_yaw(pose[3:]), heading)
+
+    def _place_target(self, poses: dict) -> tuple[np.ndarray, float]:
+        """Site (x, y, z) and yaw that put the held object on / in the placement object."""
+        spec, p, plan = self.placement, self.params, self.plan
+        pose = poses[spec.name]
+        rot, yaw = quat_to_mat(pose[3:]), quat_yaw(pose[3:])
+        if self.task.relation == "on":
+            center = np.asarray(spec.surface["center"], float)
+            half = np.asarray(spec.surface["half"], float) - 0.25 * self.target.box_half[:2].min()
+            top = spec.surface["top"]
+        else:
+            center = np.zeros(2)
+            half = np.maximum(np.asarray(spec.container["half"]) - self.target.box_half[:2] - 0.015, 0.0)
+            top = spec.container["floor"]
+        local = np.array([*(center + np.asarray(p.place_offset) * np.maximum(half, 0.0)), top])
+        goal = pose[:3] + rot @ local
+        # turn the held object to the placement's axis (mod pi), the smaller way
+        object_yaw = plan.grasp_yaw + plan.held_yaw_offset
+        aligned = _nearest_equivalent(yaw + (p.place_yaw_noise if self.task.relation == "on" else 0.0), object_yaw)
+        site_yaw = plan.grasp_yaw + (aligned - object_yaw)
+        c, s = np.cos(site_yaw), np.sin(site_yaw)
+        xy = goal[:2] - np.array([[c, -s], [s, c]]) @ plan.held_offset
+        return np.array([xy[0], xy[1], goal[2] + plan.held_height + p.release_gap]), site_yaw
+
+    # -- control ---------------------------------------------------------------------------
+    def _drive(self, state: np.ndarray, pos: np.ndarray, yaw: float, gripper: float) -> tuple[np.ndarray, bool]:
+        speed = self.params.speed
+        dpos = np.clip(pos - state[:3], -robot.MAX_DPOS * speed, robot.MAX_DPOS * speed)
+        dyaw = float(np.clip(wrap_angle(yaw - state[5]), -robot.MAX_DROT * speed, robot.MAX_DROT * speed))
+        drp = np.clip(-wrap_angle(state[3:5]), -robot.MAX_DROT, robot.MAX_DROT)  # keep pointing down
+        reached = np.linalg.norm(pos - state[:3]) < POS_TOL and abs(wrap_angle(yaw - state[5])) < YAW_TOL
+        return np.array([*dpos, *drp, dyaw, gripper], dtype=np.float32), reached
+
+    def _next(self, phase: str) -> None:
+        self.plan.phase, self.plan.phase_steps = phase, 0
+
+    def act(self, obs: dict, info: dict) -> np.ndarray:
+        """(7,) action for the current observation."""
+        state, poses, plan, p = obs["state"].astype(np.float64), info["object_poses"], self.plan, self.params
+        plan.phase_steps += 1
+        timeout = plan.phase_steps > PHASE_TIMEOUT
+        target_pose = poses[self.target.name]
+        if plan.phase in ("approach", "descend"):
+            self._plan_grasp(target_pose, state[5])
+        if plan.phase == "approach":
+            goal = np.array([*plan.grasp_xy, plan.grasp_z + p.approach_height])
+            action, reached = self._drive(state, goal, plan.grasp_yaw, 1.0)
+            if reached or timeout:
+                self._next("descend")
+            return action
+        if plan.phase == "descend":
+            action, reached = self._drive(state, np.array([*plan.grasp_xy, plan.grasp_z]), plan.grasp_yaw, 1.0)
+            if reached or timeout:
+                self._next("close")
+            return action
+        if plan.phase == "close":
+            action, _ = self._drive(state, np.array([*plan.grasp_xy, plan.grasp_z]), plan.grasp_yaw, 0.0)
+            if plan.phase_steps >= p.close_steps:
+                self._next("lift")
+            return action
+        if plan.phase == "lift":
+            action, reached = self._drive(state, np.array([*plan.grasp_xy, p.carry_height]), plan.grasp_yaw, 0.0)
+            if reached or timeout:
+                if not info["grasped"] and plan.attempts < 2:  # missed: try again
+                    plan.attempts += 1
+                    self._next("approach")
+                else:
+                    self._remember_hold(state, target_pose)
+                    self._next("carry")
+            return action
+        if plan.phase in ("carry", "lower"):
+            goal, yaw = self._place_target(poses)
+            if plan.phase == "carry":
+                action, reached = self._drive(state, np.array([*goal[:2], p.carry_height]), yaw, 0.0)
+                if reached or timeout:
+                    self._next("lower")
+                return action
+            if np.linalg.norm(goal[:2] - state[:2]) > 0.025:  # the placement moved: re-target
+                self._next("carry")
+            action, reached = self._drive(state, goal, yaw, 0.0)
+            if reached or timeout:
+                self._next("release")
+            return action
+        if plan.phase == "release":
+            action, _ = self._drive(state, state[:3], state[5], 1.0)
+            action[:6] = 0.0
+            if plan.phase_steps >= p.open_steps:
+                self._next("retreat")
+            return action
+        action, _ = self._drive(state, np.array([*state[:2], p.carry_height]), state[5], 1.0)  # retreat
+        return action
+
+    def _remember_hold(self, state: np.ndarray, pose: np.ndarray) -> None:
+        """Where the object sits in the gripper (after the lift, so slip is included)."""
+        plan = self.plan
+        points = _box_points(self.target, pose)
+        center = points.mean(0)
+        c, s = np.cos(state[5]), np.sin(state[5])
+        plan.held_offset = np.array([[c, s], [-s, c]]) @ (center[:2] - state[:2])
+        plan.held_height = float(state[2] - points[:, 2].min())
+        plan.held_yaw_offset = float(wrap_angle(quat_yaw(pose[3:]) - state[5]))
+
+
+@dataclass
+class EpisodeRollout:
+    """One expert episode: frame t holds the observation before action t."""
+
+    task_id: str
+    instruction: str
+    instruction_kind: str
+    seed: int
+    success: bool
+    num_steps: int
+    object_names: list[str]
+    target_object: str
+    placement_object: str
+    calibration: dict  # {camera: calib} at reset
+    images: dict[str, np.ndarray]  # camera -> (T, H, W, 3) uint8 (empty if record=False)
+    states: np.ndarray  # (T, 7) float32
+    joints: np.ndarray  # (T, 8) float32
+    actions: np.ndarray  # (T, 7) float32, as applied (clipped)
+    gt_boxes: np.ndarray | None  # (T, num_objects, 4) float32 xyxy (NaN if unseen), if env.want_boxes
+    object_poses: np.ndarray  # (T, num_objects, 7) float32
+    grasped: np.ndarray  # (T,) bool
+
+
+def run_expert_episode(env, task: str, instruction: str | None = None, seed: int = 0,
+                       record: bool = True, instruction_kind: str | None = None) -> EpisodeRollout:
+    """Reset `env` to (task, instruction, seed), run the scripted expert until success or
+    the task's time limit, and collect the frames (images only when `record`)."""
+    options = {"task": task, "instruction": instruction, "instruction_kind": instruction_kind}
+    obs, info = env.reset(seed=seed, options={k: v for k, v in options.items() if v is not None})
+    expert = ScriptedExpert()
+    expert.reset(env, np.random.default_rng([seed, 7]))
+    names = info["object_names"]
+    images = {cam: [] for cam in obs["images"]}
+    states, joints, actions, boxes, poses, grasped = [], [], [], [], [], []
+    calibration = info["calibration"]
+    done = False
+    while not done:
+        action = expert.act(obs, info)
+        if record:
+            for cam, img in obs["images"].items():
+                images[cam].append(img)
+        states.append(obs["state"])
+        joints.append(obs["joints"])
+        if info["gt_boxes"]:
+            boxes.append(np.stack([info["gt_boxes"][n] for n in names]))
+        poses.append(np.stack([info["object_poses"][n] for n in names]).astype(np.float32))
+        grasped.append(info["grasped"])
+        obs, _, terminated, truncated, info = env.step(action)
+        actions.append(info["applied_action"])
+        done = terminated or truncated
+    return EpisodeRollout(
+        task_id=task, instruction=info["instruction"], instruction_kind=info["instruction_kind"], seed=seed,
+        success=bool(info["success"]), num_steps=len(actions), object_names=list(names),
+        target_object=info["target_object"], placement_object=info["placement_object"], calibration=calibration,
+        images={cam: np.stack(v) for cam, v in images.items()} if record else {},
+        states=np.stack(states), joints=np.stack(joints), actions=np.stack(actions).astype(np.float32),
+        gt_boxes=np.stack(boxes) if boxes else None, object_poses=np.stack(poses), grasped=np.array(grasped),
+    )

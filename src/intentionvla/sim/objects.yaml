@@ -1,0 +1,144 @@
+# Object catalog of IntentionSim. Sizes in metres; every body's origin is the centre of
+# its footprint on the table (z = 0 at the bottom); bounding boxes are computed from the
+# geoms. Keys:
+#   movable    true: free body the arm can grasp; false: kinematic (mocap) placement body
+#   mass       kg (movable objects)
+#   grasp      height: grasp height above the bottom; width: extent across the fingers
+#              (always the object's local y axis)
+#   surface    "on" placement: footprint centre + half sizes (local frame) and top height
+#   container  "in" placement: inner half sizes, floor height and rim height
+#   yaw        sampling range of the heading (rad) around the table's x axis
+#   moving     moves once during the episode (a mocap glide to a new pose)
+#   like       copy every key of another entry, then override
+#   geoms      primitives: type box|cylinder|capsule|sphere|ellipsoid, size (MuJoCo
+#              half sizes), pos, optional euler (rad, xyz), rgba
+phone:
+  description: smartphone
+  movable: true
+  mass: 0.17
+  grasp: {height: 0.0045, width: 0.064}
+  yaw: [-1.57, 1.57]
+  geoms:
+    - {type: box, size: [0.0675, 0.032, 0.004], pos: [0, 0, 0.004], rgba: [0.16, 0.16, 0.18, 1]}
+    - {type: box, size: [0.062, 0.028, 0.0005], pos: [0, 0, 0.0085], rgba: [0.10, 0.25, 0.55, 1]}
+    - {type: cylinder, size: [0.006, 0.0008], pos: [-0.048, 0.014, 0.0003], rgba: [0.05, 0.05, 0.05, 1]}
+
+charger:
+  description: wireless charging pad
+  movable: false
+  surface: {center: [0, 0], half: [0.035, 0.035], top: 0.012}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.045, 0.006], pos: [0, 0, 0.006], rgba: [0.94, 0.94, 0.92, 1]}
+    - {type: cylinder, size: [0.03, 0.0005], pos: [0, 0, 0.012], rgba: [0.75, 0.77, 0.80, 1]}
+    - {type: box, size: [0.002, 0.002, 0.0005], pos: [0.038, 0, 0.012], rgba: [0.1, 0.9, 0.2, 1]}
+    - {type: box, size: [0.03, 0.0025, 0.0025], pos: [-0.07, 0, 0.0025], rgba: [0.94, 0.94, 0.92, 1]}
+
+glue_stick:
+  description: glue stick
+  movable: true
+  mass: 0.04
+  grasp: {height: 0.011, width: 0.022}
+  yaw: [-1.57, 1.57]
+  geoms:
+    - {type: cylinder, size: [0.011, 0.031], pos: [0.016, 0, 0.011], euler: [0, 1.5708, 0], rgba: [0.55, 0.25, 0.78, 1]}
+    - {type: cylinder, size: [0.0115, 0.016], pos: [-0.031, 0, 0.011], euler: [0, 1.5708, 0], rgba: [0.96, 0.96, 0.96, 1]}
+    - {type: box, size: [0.02, 0.004, 0.0015], pos: [0.016, 0, 0.0015], rgba: [0.55, 0.25, 0.78, 1]}
+
+marker:
+  description: marker pen
+  movable: true
+  mass: 0.02
+  grasp: {height: 0.009, width: 0.018}
+  yaw: [-1.57, 1.57]
+  geoms:
+    - {type: cylinder, size: [0.009, 0.048], pos: [0.017, 0, 0.009], euler: [0, 1.5708, 0], rgba: [0.86, 0.12, 0.10, 1]}
+    - {type: cylinder, size: [0.0095, 0.018], pos: [-0.048, 0, 0.009], euler: [0, 1.5708, 0], rgba: [0.12, 0.12, 0.12, 1]}
+    - {type: box, size: [0.016, 0.003, 0.0015], pos: [-0.045, 0, 0.0015], rgba: [0.12, 0.12, 0.12, 1]}
+
+rag:
+  description: folded cleaning rag
+  movable: true
+  mass: 0.05
+  grasp: {height: 0.009, width: 0.054}
+  yaw: [-1.57, 1.57]
+  geoms:
+    - {type: box, size: [0.06, 0.027, 0.0085], pos: [0, 0, 0.0085], rgba: [0.96, 0.78, 0.12, 1]}
+    - {type: box, size: [0.058, 0.0015, 0.0005], pos: [0, 0.009, 0.0171], rgba: [0.85, 0.65, 0.08, 1]}
+
+pencil_box:
+  description: pencil case
+  movable: true
+  mass: 0.12
+  grasp: {height: 0.02, width: 0.058}
+  yaw: [-1.57, 1.57]
+  geoms:
+    - {type: box, size: [0.095, 0.029, 0.016], pos: [0, 0, 0.016], rgba: [0.18, 0.58, 0.32, 1]}
+    - {type: box, size: [0.08, 0.0295, 0.001], pos: [0, 0, 0.026], rgba: [0.85, 0.85, 0.85, 1]}
+
+hand:
+  description: human hand model (open palm)
+  movable: false
+  surface: {center: [0.005, 0], half: [0.05, 0.04], top: 0.022}
+  yaw: [2.74, 3.54]
+  geoms:
+    - {type: box, size: [0.046, 0.042, 0.011], pos: [0, 0, 0.011], rgba: [0.93, 0.76, 0.64, 1]}
+    - {type: capsule, size: [0.0085, 0.024], pos: [0.07, 0.03, 0.0095], euler: [0, 1.5708, 0], rgba: [0.93, 0.76, 0.64, 1]}
+    - {type: capsule, size: [0.009, 0.028], pos: [0.075, 0.01, 0.0095], euler: [0, 1.5708, 0], rgba: [0.93, 0.76, 0.64, 1]}
+    - {type: capsule, size: [0.009, 0.026], pos: [0.073, -0.01, 0.0095], euler: [0, 1.5708, 0], rgba: [0.93, 0.76, 0.64, 1]}
+    - {type: capsule, size: [0.008, 0.02], pos: [0.066, -0.03, 0.009], euler: [0, 1.5708, 0], rgba: [0.93, 0.76, 0.64, 1]}
+    - {type: capsule, size: [0.0095, 0.022], pos: [0.02, 0.058, 0.0095], euler: [1.5708, 0.6, 0], rgba: [0.93, 0.76, 0.64, 1]}
+    - {type: box, size: [0.014, 0.034, 0.0095], pos: [-0.058, 0, 0.0095], rgba: [0.80, 0.62, 0.50, 1]}
+
+pencil_box_big:
+  description: big open pencil box
+  movable: false
+  container: {half: [0.122, 0.042], floor: 0.004, rim: 0.05}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.13, 0.05, 0.002], pos: [0, 0, 0.002], rgba: [0.20, 0.35, 0.82, 1]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, 0.046, 0.025], rgba: [0.20, 0.35, 0.82, 1]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, -0.046, 0.025], rgba: [0.20, 0.35, 0.82, 1]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [0.126, 0, 0.025], rgba: [0.20, 0.35, 0.82, 1]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [-0.126, 0, 0.025], rgba: [0.20, 0.35, 0.82, 1]}
+
+plate:
+  description: grey plate
+  movable: false
+  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.58, 0.58, 0.60, 1]}
+    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.52, 0.52, 0.54, 1]}
+
+storage_box:
+  description: transparent storage box
+  movable: false
+  container: {half: [0.085, 0.06], floor: 0.004, rim: 0.08}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.80, 0.90, 1.0, 0.3]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.80, 0.90, 1.0, 0.3]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.80, 0.90, 1.0, 0.3]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.80, 0.90, 1.0, 0.3]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.80, 0.90, 1.0, 0.3]}
+
+real_hand:
+  description: a person's hand resting on the table
+  movable: false
+  surface: {center: [0.0, 0], half: [0.05, 0.042], top: 0.024}
+  yaw: [2.6, 3.7]
+  geoms:
+    - {type: ellipsoid, size: [0.05, 0.044, 0.012], pos: [0, 0, 0.012], rgba: [0.55, 0.37, 0.26, 1]}
+    - {type: capsule, size: [0.0085, 0.022], pos: [0.07, 0.034, 0.009], euler: [0, 1.5708, 0.25], rgba: [0.55, 0.37, 0.26, 1]}
+    - {type: capsule, size: [0.009, 0.027], pos: [0.078, 0.012, 0.009], euler: [0, 1.5708, 0.08], rgba: [0.55, 0.37, 0.26, 1]}
+    - {type: capsule, size: [0.009, 0.025], pos: [0.076, -0.01, 0.009], euler: [0, 1.5708, -0.08], rgba: [0.55, 0.37, 0.26, 1]}
+    - {type: capsule, size: [0.008, 0.019], pos: [0.066, -0.032, 0.009], euler: [0, 1.5708, -0.25], rgba: [0.55, 0.37, 0.26, 1]}
+    - {type: capsule, size: [0.0095, 0.024], pos: [0.012, -0.062, 0.0095], euler: [1.5708, -0.7, 0], rgba: [0.55, 0.37, 0.26, 1]}
+    - {type: capsule, size: [0.027, 0.03], pos: [-0.08, 0, 0.027], euler: [0, 1.5708, 0], rgba: [0.50, 0.33, 0.23, 1]}
+    - {type: capsule, size: [0.029, 0.008], pos: [-0.125, 0, 0.029], euler: [0, 1.5708, 0], rgba: [0.25, 0.30, 0.45, 1]}
+
+moving_hand:
+  description: a person's hand that moves once
+  like: real_hand
+  moving: true

@@ -1,0 +1,217 @@
+"""Record scripted-expert demonstrations into a LeRobot v3.0 dataset.
+
+Each task of the suite gets `episodes_per_task` slots; slot k uses the task's suite
+instructions round-robin (instruction = entries[k % len(entries)]). A slot's episode is
+identified by the key JSON [task_id, instruction, k, base_seed]: a re-run into the same
+folder skips recorded slots (resume after a crash) and records only what is missing.
+Only successful episodes are kept: a failed attempt is retried with the next derived seed,
+at most MAX_ATTEMPTS times per slot. Seeds derive from (base seed, task, instruction,
+slot, attempt) alone, so the dataset does not depend on `workers` or on resuming.
+
+Workers are spawned processes that each build their own environment and expert; the
+parent process alone writes the dataset (in slot order).
+"""
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import time
+import zlib
+from collections import defaultdict
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from intentionvla.data.lerobot_v3 import ROBOT_FEATURES, LeRobotV3Writer
+from intentionvla.sim.tasks import SuiteEntry, get_suite, load_instruction_file
+
+MAX_ATTEMPTS = 5
+MAX_OBJECTS = ROBOT_FEATURES["observation.gt_boxes"].shape[0]  # gt_boxes rows (6)
+FPS = 10  # robot.CONTROL_HZ; checked against the env at start-up
+
+
+@dataclass(frozen=True)
+class Job:
+    """One dataset slot: task, instruction and slot number k under a base seed."""
+
+    task_id: str
+    instruction: str
+    instruction_kind: str
+    slot: int
+    base_seed: int
+
+    @property
+    def key(self) -> str:
+        return json.dumps([self.task_id, self.instruction, self.slot, self.base_seed])
+
+    def seed(self, attempt: int) -> int:
+        """Deterministic episode seed for (base seed, task, instruction, slot, attempt)."""
+        words = [self.base_seed, zlib.crc32(self.task_id.encode()), zlib.crc32(self.instruction.encode()),
+                 self.slot, attempt]
+        return int(np.random.SeedSequence(words).generate_state(1)[0])
+
+
+def plan_jobs(entries: Sequence[SuiteEntry], episodes_per_task: int, base_seed: int) -> list[Job]:
+    """Slots for every task of `entries`, instructions taken round-robin."""
+    by_task: dict[str, list[SuiteEntry]] = defaultdict(list)
+    for entry in entries:
+        by_task[entry.task_id].append(entry)
+    return [
+        Job(task, items[k % len(items)].instruction, items[k % len(items)].instruction_kind, k, base_seed)
+        for task, items in by_task.items() for k in range(episodes_per_task)
+    ]
+
+
+# -- one episode (runs in a worker, or in the parent when workers=1) ----------------------
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(cameras: tuple[str, ...], image_size: int) -> None:
+    from intentionvla.sim.env import IntentionSimEnv
+    from intentionvla.sim.expert import ScriptedExpert
+
+    _WORKER["env"] = IntentionSimEnv(cameras=cameras, image_size=image_size, gt_boxes=True)
+    _WORKER["expert"] = ScriptedExpert()
+
+
+def _boxes_array(boxes: Mapping[str, np.ndarray], names: Sequence[str]) -> np.ndarray:
+    """(MAX_OBJECTS, 4) float32 xyxy rows in `names` order, NaN padded."""
+    out = np.full((MAX_OBJECTS, 4), np.nan, dtype=np.float32)
+    for row, name in enumerate(names):
+        out[row] = boxes.get(name, np.full(4, np.nan))
+    return out
+
+
+def _rollout(job: Job, seed: int) -> dict | None:
+    """Run the expert on one seed; the episode as writer input if it succeeded, else None."""
+    env, expert = _WORKER["env"], _WORKER["expert"]
+    obs, info = env.reset(seed=seed, options={"task": job.task_id, "instruction": job.instruction,
+                                              "instruction_kind": job.instruction_kind})
+    expert.reset(env, np.random.default_rng(seed))
+    names = list(info["object_names"])
+    if len(names) > MAX_OBJECTS:
+        raise ValueError(f"task {job.task_id} has {len(names)} objects; the dataset stores at most {MAX_OBJECTS}")
+    meta = {
+        "task_id": job.task_id, "instruction": job.instruction, "instruction_kind": info["instruction_kind"],
+        "target_object": info["target_object"], "placement_object": info["placement_object"],
+        "object_names": names, "calibration": info["calibration"], "seed": seed,
+    }
+    images: dict[str, list[np.ndarray]] = {cam: [] for cam in obs["images"]}
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in ROBOT_FEATURES}
+    while True:
+        action = expert.act(obs, info)
+        next_obs, _, terminated, truncated, next_info = env.step(action)
+        for cam, image in obs["images"].items():
+            images[cam].append(image)
+        cols["observation.state"].append(obs["state"])
+        cols["observation.joints"].append(obs["joints"])
+        cols["action"].append(next_info["applied_action"])  # what the arm executed (limits applied)
+        cols["observation.gt_boxes"].append(_boxes_array(info["gt_boxes"], names))
+        obs, info = next_obs, next_info
+        if terminated or truncated:
+            break
+    if not info["success"]:
+        return None
+    return {
+        "frames": {k: np.stack(v) for k, v in cols.items()},
+        "videos": {cam: np.stack(v) for cam, v in images.items()},
+        "meta": meta,
+    }
+
+
+def _record_job(job: Job) -> tuple[Job, dict | None, int]:
+    """(job, episode or None when every attempt failed, attempts used)."""
+    for attempt in range(MAX_ATTEMPTS):
+        episode = _rollout(job, job.seed(attempt))
+        if episode is not None:
+            return job, episode, attempt + 1
+    return job, None, MAX_ATTEMPTS
+
+
+def _results(jobs: list[Job], workers: int, cameras: tuple[str, ...], image_size: int
+             ) -> Iterator[tuple[Job, dict | None, int]]:
+    if workers <= 1:
+        _init_worker(cameras, image_size)
+        try:
+            yield from map(_record_job, jobs)
+        finally:
+            _WORKER.pop("env").close()
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(cameras, image_size)) as pool:
+        yield from pool.imap(_record_job, jobs)  # ordered: the dataset does not depend on workers
+
+
+def record_dataset(
+    suite: str,
+    episodes_per_task: int,
+    out: str | os.PathLike,
+    seed: int = 0,
+    workers: int = 1,
+    tasks: Sequence[str] | None = None,
+    image_size: int = 224,
+    instructions: Mapping[str, list[str]] | str | os.PathLike | None = None,
+    cameras: Sequence[str] = ("front",),
+) -> dict:
+    """Record successful expert episodes of `suite` into a LeRobot v3.0 dataset at `out`.
+
+    tasks: restrict to these task ids of the suite; instructions: {task_id: [instruction]}
+    or an instruction file (YAML/JSON) replacing the suite's instructions. Resumes an
+    existing dataset at `out`. Returns a summary dict (counts, per-task attempts, time).
+    """
+    if episodes_per_task < 1:
+        raise ValueError(f"episodes_per_task must be at least 1, got {episodes_per_task}")
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+    if isinstance(instructions, str | os.PathLike):
+        instructions = load_instruction_file(instructions)
+    entries = get_suite(suite, instructions)
+    if tasks is not None:
+        suite_ids = {e.task_id for e in entries}
+        unknown = sorted(set(tasks) - suite_ids)
+        if unknown:
+            raise ValueError(f"tasks {unknown} are not in suite '{suite}' (its tasks: {', '.join(sorted(suite_ids))})")
+        entries = [e for e in entries if e.task_id in set(tasks)]
+    from intentionvla.sim.robot import CONTROL_HZ
+
+    if CONTROL_HZ != FPS:
+        raise ValueError(f"env control rate {CONTROL_HZ} Hz differs from the dataset fps {FPS}")
+
+    start = time.perf_counter()
+    jobs = plan_jobs(entries, episodes_per_task, seed)
+    cameras = tuple(cameras)
+    per_task: dict[str, dict[str, int]] = defaultdict(lambda: {"recorded": 0, "attempts": 0, "failed": 0})
+    failed: list[str] = []
+    with LeRobotV3Writer(Path(out), fps=FPS, cameras=cameras, image_shape=(image_size, image_size)) as writer:
+        pending = [j for j in jobs if not writer.has_episode(j.key)]
+        skipped = len(jobs) - len(pending)
+        bar = tqdm(total=len(pending), desc=f"record {suite}", unit="ep", disable=not pending)
+        for job, episode, attempts in _results(pending, workers, cameras, image_size):
+            stats = per_task[job.task_id]
+            stats["attempts"] += attempts
+            if episode is None:
+                stats["failed"] += 1
+                failed.append(job.key)
+            else:
+                writer.add_episode(episode["frames"], episode["videos"], episode["meta"], key=job.key)
+                stats["recorded"] += 1
+            bar.update(1)
+        bar.close()
+        info = writer.finalize() if writer.num_episodes else {}
+    return {
+        "out": str(out),
+        "suite": suite,
+        "episodes": info.get("total_episodes", 0),
+        "frames": info.get("total_frames", 0),
+        "recorded": sum(s["recorded"] for s in per_task.values()),
+        "skipped": skipped,
+        "failed": failed,
+        "per_task": {t: {**s, "expert_success_rate": s["recorded"] / s["attempts"] if s["attempts"] else None}
+                     for t, s in per_task.items()},
+        "seconds": round(time.perf_counter() - start, 2),
+    }

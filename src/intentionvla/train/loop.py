@@ -1,0 +1,313 @@
+"""The training loop shared by both stages.
+
+A stage supplies an *objective* (an `nn.Module` whose `forward(batch)` returns the mean
+loss of the batch), the trainable parameters, a `SampleOrder` and a `make_batch(indices)`.
+The loop does the rest: accelerate (device, DDP/FSDP, bf16), AdamW with warmup + cosine
+(`transformers.get_scheduler`), gradient accumulation, gradient clipping, tqdm, a JSONL
+loss log (TensorBoard / wandb when asked and installed), atomic periodic checkpoints and
+exact resume from `<out>/train_state/`.
+
+Batches: the global batch (`batch_size`, identical for any number of processes) is cut
+into `world_size` rank slices and each slice into `grad_accum` micro-batches, so every
+micro-batch holds batch_size / (world_size * grad_accum) samples; with a per-sample mean
+loss the update equals the single-process one.
+"""
+from __future__ import annotations
+
+import json
+import math
+from contextlib import nullcontext
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm.auto import tqdm
+
+from .checkpointing import (
+    TRAIN_STATE_DIR,
+    TrainState,
+    capture_rng,
+    carry_over,
+    has_train_state,
+    load_train_state,
+    recover_interrupted_swap,
+    restore_rng,
+    save_train_state,
+)
+from .data import SampleOrder, rank_slice
+
+LOG_FILE = "train_log.jsonl"
+
+
+@dataclass
+class LoopConfig:
+    """Optimisation settings common to both stages (CLI flags of the same names)."""
+
+    out: str
+    steps: int = 1000
+    batch_size: int = 8  # global, across processes and accumulation
+    grad_accum: int = 1
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    warmup_steps: int = 0
+    lr_schedule: str = "cosine"  # any transformers.get_scheduler name
+    max_grad_norm: float | None = 1.0
+    seed: int = 0
+    mixed_precision: str = "no"  # "no" | "bf16"
+    log_every: int = 10
+    save_every: int = 0  # 0: only at the end
+    resume: bool = False
+    tensorboard: bool = False
+    wandb: bool = False
+    progress: bool = True
+
+    def validate(self, world_size: int = 1) -> None:
+        for name in ("steps", "batch_size", "grad_accum", "log_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.lr <= 0 or not math.isfinite(self.lr):
+            raise ValueError(f"--lr must be a positive number, got {self.lr}")
+        if self.warmup_steps < 0 or self.save_every < 0:
+            raise ValueError("--warmup-steps and --save-every must be >= 0")
+        if self.mixed_precision not in ("no", "bf16"):
+            raise ValueError(f"--mixed-precision must be 'no' or 'bf16', got {self.mixed_precision!r}")
+        if self.batch_size % (world_size * self.grad_accum):
+            raise ValueError(
+                f"--batch-size {self.batch_size} must be divisible by processes x --grad-accum "
+                f"= {world_size} x {self.grad_accum}"
+            )
+
+
+@dataclass
+class LoopResult:
+    step: int
+    losses: list[float] = field(default_factory=list)  # per optimizer step (this run)
+    seconds: float = 0.0
+    samples_per_s: float = 0.0
+
+
+def make_accelerator(mixed_precision: str = "no", cpu: bool | None = None):
+    """An `accelerate.Accelerator` for this process (torchrun / accelerate launch env
+    is picked up automatically); CPU unless CUDA is present."""
+    from accelerate import Accelerator
+
+    if cpu is None:
+        cpu = not torch.cuda.is_available()
+    return Accelerator(mixed_precision=mixed_precision, cpu=cpu)
+
+
+def seed_everything(seed: int) -> None:
+    import random
+
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def run_training(
+    *,
+    config: LoopConfig,
+    objective: nn.Module,
+    named_params: list[tuple[str, nn.Parameter]],
+    order: SampleOrder,
+    make_batch: Callable[[np.ndarray], Any],
+    save_checkpoint: Callable[[Path, Callable[[Path], None]], None],
+    run_config: dict[str, Any],
+    accelerator,
+    carry: tuple[str, ...] = (),
+    flops_per_sample: float | None = None,
+) -> LoopResult:
+    """Train `named_params` of `objective` for `config.steps` optimizer steps.
+
+    `save_checkpoint(out, write_extra)` writes the policy checkpoint atomically (through
+    `model.save_policy`), calling `write_extra(tmp_dir)` before the swap; the loop adds
+    `train_state/` there and carries `carry` (e.g. a feature cache) over from the old
+    checkpoint. With `config.resume` and a train state in `config.out`, the model must
+    already hold the checkpoint's weights; optimizer, scheduler, RNG and data position
+    are restored here.
+
+    RNG: rank 0's streams are saved and restored; other ranks are reseeded from
+    (seed, rank, step) at the start and at every checkpoint, so a resumed run repeats an
+    uninterrupted one for any number of processes.
+    """
+    from transformers import get_scheduler
+
+    world, rank = accelerator.num_processes, accelerator.process_index
+    config.validate(world)
+    if not named_params:
+        raise ValueError("nothing to train: no parameter requires grad")
+    params = [p for _, p in named_params]
+    decay = [p for n, p in named_params if p.ndim >= 2]
+    no_decay = [p for n, p in named_params if p.ndim < 2]
+    groups = [{"params": decay, "weight_decay": config.weight_decay},
+              {"params": no_decay, "weight_decay": 0.0}]
+    param_order = [n for n, p in named_params if p.ndim >= 2] + [n for n, p in named_params if p.ndim < 2]
+    optimizer = torch.optim.AdamW([g for g in groups if g["params"]], lr=config.lr)
+    scheduler = get_scheduler(config.lr_schedule, optimizer, num_warmup_steps=config.warmup_steps,
+                              num_training_steps=config.steps)
+
+    out = Path(config.out)
+    step, position = 0, 0
+    if not config.resume and has_train_state(out):
+        raise ValueError(f"{out} already holds a training checkpoint: pass --resume to continue "
+                         f"it, or choose another --out")
+    if config.resume:
+        recover_interrupted_swap(out)
+        if has_train_state(out):
+            state = load_train_state(out, param_order)
+            _check_same_run(state.run_config, run_config)
+            optimizer.load_state_dict(state.optimizer)
+            scheduler.load_state_dict(state.scheduler)
+            restore_rng(state.rng)
+            step, position = state.step, state.data_position
+    if step == 0:
+        seed_everything(config.seed)
+    _reseed_other_ranks(config.seed, rank, step)
+    carry = (LOG_FILE, "tensorboard", *carry)
+
+    objective, optimizer = accelerator.prepare(objective, optimizer)
+    log = _Logger(out, config, accelerator, resumed_at=step)
+    micro = config.batch_size // (world * config.grad_accum)
+    result = LoopResult(step=step)
+    bar = tqdm(total=config.steps, initial=step, desc=f"train {run_config.get('stage', '')}".strip(),
+               disable=not (config.progress and accelerator.is_main_process), dynamic_ncols=True)
+    objective.train()
+    t_start, samples_done = time.perf_counter(), 0
+    while step < config.steps:
+        t0 = time.perf_counter()
+        mine = rank_slice(order.global_batch(position, config.batch_size), rank, world)
+        step_loss = torch.zeros((), device=accelerator.device)
+        for k in range(config.grad_accum):
+            batch = make_batch(mine[k * micro : (k + 1) * micro])
+            sync = k == config.grad_accum - 1
+            with (accelerator.no_sync(objective) if not sync and world > 1 else nullcontext()):
+                with accelerator.autocast():
+                    loss = objective(batch) / config.grad_accum
+                if not torch.isfinite(loss):
+                    raise FloatingPointError(f"loss is {loss.item()} at step {step}: lower --lr?")
+                accelerator.backward(loss)
+            step_loss += loss.detach()
+        if config.max_grad_norm:
+            accelerator.clip_grad_norm_(params, config.max_grad_norm)
+        optimizer.step()
+        scheduler.step()
+        optimizer.zero_grad(set_to_none=True)
+        step, position = step + 1, position + config.batch_size
+        global_loss = accelerator.reduce(step_loss, reduction="mean").item()
+        result.losses.append(global_loss)
+        samples_done += config.batch_size
+        dt = time.perf_counter() - t0
+        bar.update(1)
+        bar.set_postfix(loss=f"{global_loss:.4f}")
+        if step % config.log_every == 0 or step == config.steps:
+            record = {"step": step, "loss": global_loss, "lr": scheduler.get_last_lr()[0],
+                      "samples_per_s": config.batch_size / dt, "step_s": dt}
+            if flops_per_sample:
+                record["tflops"] = flops_per_sample * config.batch_size / dt / 1e12
+            log.write(record)
+        if (config.save_every and step % config.save_every == 0) or step == config.steps:
+            state = TrainState(step=step, data_position=position, run_config=run_config,
+                               optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(),
+                               rng=capture_rng())
+            _save(out, save_checkpoint, state, param_order, accelerator, carry)
+            _reseed_other_ranks(config.seed, rank, step)
+    bar.close()
+    log.close()
+    result.step = step
+    result.seconds = time.perf_counter() - t_start
+    result.samples_per_s = samples_done / result.seconds if result.seconds else 0.0
+    return result
+
+
+def _save(out: Path, save_checkpoint: Callable[[Path, Callable[[Path], None]], None],
+          state: TrainState, param_order: list[str], accelerator, carry: tuple[str, ...]) -> None:
+    accelerator.wait_for_everyone()
+    if accelerator.is_main_process:
+        def write_extra(tmp: Path) -> None:
+            save_train_state(tmp / TRAIN_STATE_DIR, state, param_order)
+            carry_over(out, tmp, list(carry))
+
+        save_checkpoint(out, write_extra)
+    accelerator.wait_for_everyone()
+
+
+def _reseed_other_ranks(seed: int, rank: int, step: int) -> None:
+    if rank > 0:
+        seed_everything(int(np.random.default_rng([seed, rank, step]).integers(2**62)))
+
+
+# Settings that must not change when resuming (others, like --steps, may).
+_RESUME_KEYS = ("stage", "batch_size", "grad_accum", "seed", "policy_type", "preset", "lora",
+                "train_vlm", "train_queries", "drop", "format_weights", "dataset_fingerprint")
+
+
+def _check_same_run(saved: dict, now: dict) -> None:
+    changed = [k for k in _RESUME_KEYS if k in saved and k in now and saved[k] != now[k]]
+    if changed:
+        detail = ", ".join(f"{k}: {saved[k]!r} -> {now[k]!r}" for k in changed)
+        raise ValueError(f"--resume with different settings than the checkpoint ({detail}); "
+                         f"use the original settings or a new --out")
+
+
+class _Logger:
+    """JSONL loss log (truncated to the resumed step), plus optional TensorBoard / wandb."""
+
+    def __init__(self, out: Path, config: LoopConfig, accelerator, resumed_at: int):
+        self.enabled = accelerator.is_main_process
+        self.path = out / LOG_FILE
+        self.tb = self.wandb = None
+        if not self.enabled:
+            return
+        out.mkdir(parents=True, exist_ok=True)
+        kept = []
+        if resumed_at and self.path.is_file():
+            kept = [l for l in self.path.read_text().splitlines()
+                    if l.strip() and json.loads(l).get("step", 0) <= resumed_at]
+        self.path.write_text("".join(l + "\n" for l in kept))
+        self.file = self.path.open("a")
+        if config.tensorboard:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError as exc:
+                raise ValueError("--tensorboard needs the `tensorboard` package "
+                                 "(pip install tensorboard)") from exc
+            self.tb = SummaryWriter(str(out / "tensorboard"))
+        if config.wandb:
+            try:
+                import wandb
+            except ImportError as exc:
+                raise ValueError("--wandb needs the `wandb` package (pip install wandb)") from exc
+            self.wandb = wandb.init(project="intentionvla", config=asdict(config), resume="allow")
+
+    def write(self, record: dict) -> None:
+        if not self.enabled:
+            return
+        record = {**record, "time": time.time()}
+        self.file.write(json.dumps(record) + "\n")
+        self.file.flush()
+        if self.tb is not None:
+            for k, v in record.items():
+                if k not in ("step", "time"):
+                    self.tb.add_scalar(f"train/{k}", v, record["step"])
+        if self.wandb is not None:
+            self.wandb.log(record, step=record["step"])
+
+    def close(self) -> None:
+        if self.enabled:
+            self.file.close()
+            if self.tb is not None:
+                self.tb.close()
+            if self.wandb is not None:
+                self.wandb.finish()
+
+
+def read_log(out: str | os.PathLike) -> list[dict]:
+    """Records of `<out>/train_log.jsonl`."""
+    path = Path(out) / LOG_FILE
+    return [json.loads(l) for l in path.read_text().splitlines() if l.strip()] if path.is_file() else []

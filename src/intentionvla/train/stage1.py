@@ -1,0 +1,240 @@
+"""Stage 1: embodied intention reasoning. Cross-entropy on the stage-1 chat turns
+(intention / spatial / compact formats, or the ECoT chain), training the VLM in full or
+through LoRA adapters (peft). The queries and the action expert are not touched.
+
+    run_stage1(Stage1Config) -> LoopResult      (writes a policy checkpoint to config.out)
+
+The policy's `prompt_template` is set to the prompt of the reasoning the policy decodes
+at inference ("{instruction}\\nnext move:" for intentionvla, "...reasoning:" for ecot),
+so the inference engine asks exactly what stage 1 taught.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from intentionvla.model import BackboneConfig, PolicyConfig, build_policy, load_policy, save_policy
+from intentionvla.model.presets import load_tokenizer
+from intentionvla.model.tokenizer import train_tokenizer
+
+from .checkpointing import TRAIN_STATE_DIR, has_train_state
+from .data import FrameSource, SampleOrder, Stage1Dataset, parse_format_weights
+from .loop import LoopConfig, LoopResult, make_accelerator, run_training, seed_everything
+from .normalization import dataset_normalizer
+
+LORA_FILE = "lora.safetensors"
+LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
+# The prompt whose answer the policy decodes before acting (annotate.formats.PROMPTS).
+REASONING_PROMPT_KIND = {"intentionvla": "compact", "ecot": "ecot", "action-only": None}
+
+
+@dataclass
+class Stage1Config(LoopConfig):
+    dataset: str = ""
+    preset: str = "tiny"  # tiny | qwen2.5-vl
+    model_path: str | None = None  # local HF Qwen2.5-VL dir (preset qwen2.5-vl)
+    policy_type: str = "intentionvla"
+    drop: list[str] = field(default_factory=list)  # ablations: intention, spatial, compact
+    format_weights: dict[str, float] = field(default_factory=dict)
+    lora: bool = False
+    lora_rank: int = 16
+    lora_alpha: int = 32
+    vocab_size: int = 4096  # tiny preset tokenizer
+    camera: str = "front"
+    dtype: str = "float32"  # backbone weights
+    model_overrides: dict[str, Any] = field(default_factory=dict)  # PolicyConfig fields
+
+    def run_config(self) -> dict[str, Any]:
+        keep = ("preset", "policy_type", "drop", "format_weights", "lora", "lora_rank", "seed",
+                "batch_size", "grad_accum", "vocab_size", "model_overrides")
+        return {"stage": 1, **{k: getattr(self, k) for k in keep}}
+
+
+def reasoning_prompt_template(policy_type: str) -> str:
+    """The `prompt_template` a policy of this type is trained and queried with."""
+    from intentionvla.annotate.formats import PROMPTS
+
+    kind = REASONING_PROMPT_KIND[policy_type]
+    return PROMPTS[kind] if kind else "{instruction}"
+
+
+def policy_config(cfg: Stage1Config) -> PolicyConfig:
+    """A fresh PolicyConfig for the run (overrides may set any field, backbone included)."""
+    overrides = dict(cfg.model_overrides)
+    backbone = overrides.pop("backbone", {})
+    backbone = BackboneConfig(**{"preset": cfg.preset, "path": cfg.model_path, "dtype": cfg.dtype,
+                                 **backbone})
+    if isinstance(backbone.tiny, dict):
+        from intentionvla.model import TinyBackboneSpec
+
+        backbone.tiny = TinyBackboneSpec(**backbone.tiny)
+    overrides.setdefault("prompt_template", reasoning_prompt_template(cfg.policy_type))
+    try:
+        config = PolicyConfig(policy_type=cfg.policy_type, backbone=backbone, **overrides)
+    except TypeError as exc:
+        raise ValueError(f"bad model override: {exc}") from exc
+    config.validate()
+    return config
+
+
+def build_initial_policy(cfg: Stage1Config, texts: list[str], tokenizer=None):
+    """The stage-0 policy: tiny (seeded random init, tokenizer trained on `texts`) or the
+    pretrained Qwen2.5-VL at `cfg.model_path`."""
+    config = policy_config(cfg)
+    if cfg.preset == "tiny" and tokenizer is None:
+        tokenizer = train_tokenizer(texts, cfg.vocab_size)
+    torch.manual_seed(cfg.seed)
+    return build_policy(config, tokenizer)
+
+
+# ---------------------------------------------------------------------------- LoRA
+
+
+def add_lora(policy, rank: int, alpha: int) -> None:
+    """Inject LoRA adapters into the language model's linear layers (in place)."""
+    from peft import LoraConfig, inject_adapter_in_model
+
+    lm = policy.backbone.hf.model.language_model
+    inject_adapter_in_model(LoraConfig(r=rank, lora_alpha=alpha, target_modules=list(LORA_TARGETS)), lm)
+
+
+def lora_state(policy) -> dict[str, torch.Tensor]:
+    return {n: p.detach().cpu().contiguous() for n, p in policy.named_parameters() if "lora_" in n}
+
+
+def merged_copy(policy):
+    """A copy of `policy` with every LoRA layer merged into its base layer (for saving)."""
+    merged = copy.deepcopy(policy)
+    for name, module in list(merged.named_modules()):
+        if hasattr(module, "base_layer") and hasattr(module, "merge"):
+            module.merge()
+            parent_name, _, child = name.rpartition(".")
+            setattr(merged.get_submodule(parent_name), child, module.get_base_layer())
+    return merged
+
+
+# ----------------------------------------------------------------------- objective
+
+
+class LMObjective(nn.Module):
+    """forward(batch) -> mean next-token cross-entropy on the target tokens."""
+
+    def __init__(self, policy):
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.policy.lm_loss(batch)
+
+
+def trainable_params(policy, lora: bool) -> list[tuple[str, nn.Parameter]]:
+    """Freeze everything, then unfreeze the backbone (or only its LoRA adapters)."""
+    policy.requires_grad_(False)
+    for name, p in policy.backbone.named_parameters():
+        p.requires_grad_(("lora_" in name) if lora else True)
+    return [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
+
+
+# ----------------------------------------------------------------------------- run
+
+
+def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelerator=None) -> LoopResult:
+    """Train stage 1 and write the checkpoint to `cfg.out`. `dataset` overrides reading
+    `cfg.dataset` (tests, in-memory data)."""
+    if cfg.policy_type not in REASONING_PROMPT_KIND:
+        raise ValueError(f"--policy-type must be one of {list(REASONING_PROMPT_KIND)}, got {cfg.policy_type!r}")
+    if cfg.preset not in ("tiny", "qwen2.5-vl"):
+        raise ValueError(f"--preset must be tiny or qwen2.5-vl, got {cfg.preset!r}")
+    if cfg.preset == "qwen2.5-vl" and not cfg.model_path:
+        raise ValueError("--preset qwen2.5-vl needs --model-path (a local Hugging Face checkpoint dir)")
+    weights = parse_format_weights(cfg.format_weights)
+    if dataset is None:
+        if not cfg.dataset:
+            raise ValueError("--dataset is required")
+        dataset = Stage1Dataset.from_dataset(cfg.dataset, cfg.policy_type, cfg.drop, weights, cfg.camera)
+    accelerator = accelerator or make_accelerator(cfg.mixed_precision)
+    out = Path(cfg.out)
+
+    resuming = cfg.resume and has_train_state(out)
+    if resuming and not cfg.lora:
+        policy = load_policy(out, device=accelerator.device).policy
+        normalizer = load_policy_normalizer(out)
+    else:
+        tokenizer = load_tokenizer(out) if resuming and cfg.preset == "tiny" else None
+        policy = build_initial_policy(cfg, dataset.texts(), tokenizer).to(accelerator.device)
+        normalizer = dataset_normalizer(cfg.dataset, policy.config) if cfg.dataset else None
+        if normalizer is None:
+            normalizer = _frames_normalizer(dataset.frames, policy.config)
+        if cfg.lora:
+            seed_everything(cfg.seed)
+            add_lora(policy, cfg.lora_rank, cfg.lora_alpha)
+            if resuming:
+                _load_lora(policy, out / TRAIN_STATE_DIR / LORA_FILE)
+    named = trainable_params(policy, cfg.lora)
+
+    def make_batch(indices: np.ndarray) -> dict[str, torch.Tensor]:
+        examples = [dataset[int(i)] for i in indices]
+        return policy.build_lm_batch([x.image for x in examples], [x.prompt for x in examples],
+                                     [x.target for x in examples])
+
+    def save_checkpoint(path: Path, write_extra) -> None:
+        to_save = merged_copy(policy) if cfg.lora else policy
+
+        def extra(tmp: Path) -> None:
+            write_extra(tmp)
+            if cfg.lora:
+                save_file(lora_state(policy), str(tmp / TRAIN_STATE_DIR / LORA_FILE))
+
+        save_policy(to_save, path, normalizer, {"stage": 1, "train": _jsonable(asdict(cfg))}, extra)
+
+    policy.train()
+    return run_training(
+        config=cfg, objective=LMObjective(policy), named_params=named,
+        order=SampleOrder(len(dataset), cfg.seed, dataset.sample_weights()),
+        make_batch=make_batch, save_checkpoint=save_checkpoint,
+        run_config=cfg.run_config(), accelerator=accelerator,
+    )
+
+
+def load_policy_normalizer(path: Path):
+    from intentionvla.model.normalization import Normalizer
+
+    return Normalizer.load(path / "normalization.json")
+
+
+def _frames_normalizer(frames: FrameSource, config: PolicyConfig):
+    from .normalization import normalizer_from_arrays
+
+    actions = np.concatenate([frames.actions(e) for e in frames.episodes()])
+    states = None
+    if hasattr(frames, "states"):
+        try:
+            states = np.concatenate([frames.states(e) for e in frames.episodes()])
+        except ValueError:
+            states = None
+    return normalizer_from_arrays(actions, states, config.normalization_mode)
+
+
+def _load_lora(policy, file: Path) -> None:
+    if not file.is_file():
+        raise FileNotFoundError(f"cannot resume a LoRA run: {file} is missing")
+    state = load_file(str(file))
+    params = dict(policy.named_parameters())
+    missing = sorted(set(n for n in params if "lora_" in n) - set(state))
+    if missing or set(state) - set(params):
+        raise ValueError(f"{file} does not match the LoRA layout of this run (missing {missing[:3]}); "
+                         f"was --lora-rank changed?")
+    with torch.no_grad():
+        for name, value in state.items():
+            params[name].copy_(value)
+
+
+def _jsonable(d: dict) -> dict:
+    return {k: v for k, v in d.items() if isinstance(v, (str, int, float, bool, list, dict, type(None)))}

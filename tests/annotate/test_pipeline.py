@@ -1,0 +1,163 @@
+"""The pipeline over LeRobot v3.0 datasets: sidecar, provenance, caches, resume after a
+kill, the OpenAI reasoner through the pipeline, the CLI and the stage-1 renderer."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from intentionvla.annotate.formats import (
+    KINDS, compact_reasoning_for, ecot_reasoning_for, prompt_for, render_stage1_samples)
+from intentionvla.annotate.intention import OpenAIReasoner, ResponseCache
+from intentionvla.annotate.motion import COMPACT_GRAMMAR
+from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
+
+from fake_openai import GOOD_REPLY, FakeOpenAI
+from synthetic import write_synthetic_dataset
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def synthetic(tmp_path) -> Path:
+    return write_synthetic_dataset(tmp_path / "ds", episodes=3)
+
+
+def keys_of(root: Path) -> list[tuple[int, int]]:
+    t = pq.read_table(root / "annotations" / "reasoning.parquet", columns=["episode_index", "frame_index"])
+    return list(zip(t["episode_index"].to_pylist(), t["frame_index"].to_pylist()))
+
+
+def expected_keys(root: Path) -> list[tuple[int, int]]:
+    ds = open_dataset(root)
+    return [(e, i) for e in range(ds.num_episodes) for i in range(len(ds.episode_frames(e)["observation.state"]))]
+
+
+def test_sidecar_rows_provenance_and_resume(synthetic):
+    first = AnnotationPipeline(synthetic, open_dataset(synthetic), workers=3, progress=False).run()
+    s = first.summary
+    assert keys_of(synthetic) == expected_keys(synthetic) and s["frames"] == 165
+    assert s["computed"] == 12 and s["resumed"] == 0 and s["reasoner_calls"] == 0
+    assert s["out_of_view"] == 3 * 7  # the carry leaves the camera's view (see synthetic.py)
+    rows = pq.read_table(first.sidecar).to_pylist()
+    assert all(len(json.loads(r["intention_chain"])) == 4 for r in rows)
+    assert all(r["reasoner"] == "template" and r["prompt_version"] == "template_v1" for r in rows)
+    assert all(COMPACT_GRAMMAR.match(r["compact_reasoning"]) for r in rows)
+    assert all(0 <= t < 16 for r in rows for t in r["delta_tokens"])
+    out = [r for r in rows if not r["ee_in_view"]]
+    assert out and all(np.isnan(r["ee_uv"]).all() for r in out)
+    prov = json.loads(first.provenance.read_text())
+    assert prov["reasoner"] == "template" and prov["detector"] == "sim" and "calibration" in prov["calibration"]
+    # A second run reuses everything and writes the same sidecar.
+    before = first.sidecar.read_bytes()
+    second = AnnotationPipeline(synthetic, open_dataset(synthetic), progress=False).run()
+    assert second.summary["resumed"] == 12 and second.summary["computed"] == 0
+    assert second.sidecar.read_bytes() == before
+    # Changing one module's setting recomputes only that module.
+    third = AnnotationPipeline(synthetic, open_dataset(synthetic), horizon=3, progress=False).run()
+    assert third.summary["computed"] == 3 and third.summary["resumed"] == 9
+
+
+def test_interpolated_boxes_are_counted(synthetic):
+    # Missed detections on 4 frames of every episode (a detector that drops frames).
+    from intentionvla.annotate.grounding import SimDetector
+
+    class GappySim(SimDetector):
+        name = "sim-gappy"
+
+        def detect(self, episode, phrase, object_name):
+            boxes = super().detect(episode, phrase, object_name)
+            boxes[5:9] = np.nan
+            return boxes
+
+    result = AnnotationPipeline(synthetic, open_dataset(synthetic), detector=GappySim(), progress=False).run()
+    assert result.summary["interpolated"] == 3 * 4
+    rows = pq.read_table(result.sidecar).to_pylist()
+    assert all(np.isfinite(r["target_box"]).all() for r in rows)
+
+
+def test_openai_reasoner_through_pipeline_uses_cache(synthetic):
+    with FakeOpenAI() as server:
+        def reasoner():
+            return OpenAIReasoner(server.base_url, "fake-4o", "k", backoff=0.01, timeout=5,
+                                  cache=ResponseCache(synthetic / "annotations" / "reasoner_cache.jsonl"))
+        s = AnnotationPipeline(synthetic, open_dataset(synthetic), reasoner=reasoner(), progress=False).run().summary
+        assert s["reasoner_calls"] == 3 and s["cache_hits"] == 0  # one chain per episode
+        # Drop the module cache: the replies come from the response cache.
+        for f in (synthetic / "annotations" / "cache" / "intention").iterdir():
+            f.unlink()
+        s = AnnotationPipeline(synthetic, open_dataset(synthetic), reasoner=reasoner(), progress=False).run().summary
+        assert s["reasoner_calls"] == 0 and s["cache_hits"] == 3
+    assert len(server.requests) == 3
+    rows = pq.read_table(synthetic / "annotations" / "reasoning.parquet").to_pylist()
+    assert {r["intention_summary"] for r in rows} == {GOOD_REPLY["summary"]}
+    assert {r["reasoner"] for r in rows} == {"openai:fake-4o"}
+
+
+def cli(args, **kw):
+    env = {**os.environ, "FAKE_KEY": "sk-test"}
+    return subprocess.Popen([sys.executable, "-m", "intentionvla.cli", "annotate", *map(str, args)],
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+
+
+def test_resume_after_kill_never_duplicates_or_drops(tmp_path):
+    root = write_synthetic_dataset(tmp_path / "ds", episodes=6)
+    cache_dir = root / "annotations" / "cache" / "intention"
+    with FakeOpenAI(latency=0.4) as server:
+        args = [root, "--reasoner", "openai", "--base-url", server.base_url, "--model", "fake-4o",
+                "--api-key-env", "FAKE_KEY", "--workers", "1", "--max-in-flight", "1", "--no-progress"]
+        proc = cli(args)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(list(cache_dir.glob("*.json"))) < 2:
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        done_before = len(list(cache_dir.glob("*.json")))
+        assert 2 <= done_before < 6, "the run should be killed part-way"
+        assert not (root / "annotations" / "reasoning.parquet").exists()
+        proc = cli([*args, "--json", tmp_path / "summary.json"])
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err.decode()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["resumed"] >= done_before
+    assert summary["reasoner_calls"] + summary["cache_hits"] == 6 - done_before
+    assert len(server.requests) <= 6 + 1  # at most the request in flight at the kill repeats
+    keys = keys_of(root)
+    assert keys == expected_keys(root) and len(set(keys)) == len(keys) == summary["frames"]
+    for k in ("frames", "annotated", "interpolated", "out_of_view", "reasoner_calls", "cache_hits"):
+        assert isinstance(summary[k], int)
+
+
+def test_cli_errors_are_clear(tmp_path):
+    proc = cli([tmp_path / "missing"])
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and b"not a LeRobot v3.0 dataset" in err
+
+
+def test_stage1_samples_and_ablation_switches(synthetic):
+    AnnotationPipeline(synthetic, open_dataset(synthetic), progress=False).run()
+    full = render_stage1_samples(synthetic)
+    assert len(full) == 165 * 3 and {s.kind for s in full} == set(KINDS)
+    for kind in KINDS:
+        kept = render_stage1_samples(synthetic, drop=[kind])
+        assert len(kept) == 165 * 2 and kind not in {s.kind for s in kept}
+    with pytest.raises(ValueError, match="unknown formats"):
+        render_stage1_samples(synthetic, drop=["actions"])
+    spatial = [s for s in full if s.kind == "spatial"]
+    assert all(s.target.startswith("Put the phone in the hand.") and " actions " in s.target for s in spatial)
+    assert any("gripper out of view." in s.target for s in spatial)
+    assert any(s.target.count("(") == 1 and "phone [" in s.target for s in spatial)
+    compact = compact_reasoning_for(synthetic)
+    assert len(compact) == 165 and compact[(0, 0)] == "move forward left down to phone"
+    ecot = ecot_reasoning_for(synthetic)
+    assert ecot[(1, 3)].startswith("1. The user says") and "actions" in ecot[(1, 3)]
+    sample = full[0]
+    assert sample.prompt == prompt_for(sample.kind, "I want to call my friend (0)")
+    msgs = sample.chat_messages()
+    assert msgs[0]["content"][0] == {"type": "image"} and msgs[1]["content"][0]["text"] == sample.target

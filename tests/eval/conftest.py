@@ -1,0 +1,20 @@
+"""A random-init tiny checkpoint for harness tests (built once per session, seconds)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from intentionvla.model.checkpoint import save_policy
+    from intentionvla.model.normalization import FeatureStats, Normalizer
+    from intentionvla.model.presets import build_tiny_policy
+
+    policy = build_tiny_policy("intentionvla", chunk_size=4, num_inference_steps=2, max_reasoning_tokens=4)
+    rng = np.random.default_rng(0)
+    actions = np.concatenate([rng.uniform(-0.01, 0.01, (64, 6)), rng.uniform(0, 1, (64, 1))], axis=1)  # (64, 7)
+    normalizer = Normalizer({"action": FeatureStats.from_data(actions)})
+    return save_policy(policy, tmp_path_factory.mktemp("tiny") / "policy", normalizer)

@@ -1,0 +1,51 @@
+"""Action execution: steps per chunk and ACT-style temporal ensembling."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from intentionvla.eval.execution import ActionScheduler
+
+
+def _chunk(start: int, horizon: int) -> np.ndarray:
+    """Chunk whose action for absolute step t is t (all 7 dims): easy to read back. (H, 7)"""
+    return np.repeat(np.arange(start, start + horizon, dtype=np.float32)[:, None], 7, axis=1)
+
+
+def _run(scheduler: ActionScheduler, steps: int, horizon: int, offset=lambda q: 0.0) -> tuple[list[int], list[float]]:
+    queries, executed = [], []
+    for t in range(steps):
+        if scheduler.needs_query(t):
+            scheduler.add_chunk(t, _chunk(t, horizon) + offset(len(queries)))
+            queries.append(t)
+        executed.append(float(scheduler.action(t)[0]))
+    return queries, executed
+
+
+def test_whole_chunk_is_executed_before_requery() -> None:
+    queries, executed = _run(ActionScheduler(None), steps=10, horizon=4)
+    assert queries == [0, 4, 8]
+    assert executed == list(range(10))
+
+
+def test_steps_per_chunk_requeries_early_and_short_chunks_requery() -> None:
+    assert _run(ActionScheduler(3), steps=9, horizon=8)[0] == [0, 3, 6]
+    assert _run(ActionScheduler(5), steps=6, horizon=2)[0] == [0, 2, 4]  # chunk of 2 < 5 steps
+
+
+def test_temporal_ensemble_weights_oldest_highest() -> None:
+    decay = 0.5
+    # The q-th chunk predicts t + 10*q for step t, so the ensemble's mix is visible.
+    queries, executed = _run(ActionScheduler(None, True, decay), steps=3, horizon=4, offset=lambda q: 10.0 * q)
+    assert queries == [0, 1, 2]  # ensembling queries every step by default
+    w = np.exp(-decay * np.arange(3))
+    assert executed[0] == 0.0
+    assert executed[1] == pytest.approx(1 + (w[:2] * [0, 10]).sum() / w[:2].sum())
+    assert executed[2] == pytest.approx(2 + (w * [0, 10, 20]).sum() / w.sum())
+
+
+def test_bad_settings_and_shapes_raise() -> None:
+    with pytest.raises(ValueError, match="steps_per_chunk"):
+        ActionScheduler(0)
+    with pytest.raises(ValueError, match=r"expected \(H, 7\)"):
+        ActionScheduler().add_chunk(0, np.zeros((4, 6)))

@@ -1,0 +1,125 @@
+"""The KV-cached engine: equivalence with a full forward, decoding stops, I/O checks."""
+import numpy as np
+import pytest
+import torch
+
+from intentionvla.infer import TIMING_KEYS, InferenceEngine
+from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
+from intentionvla.model.inputs import collate, encode_prompt
+
+from .conftest import TEXTS
+
+INSTRUCTION = "give me the phone"
+
+
+def _full_forward_features(policy, image, reasoning_ids):
+    """One forward over [image; prompt; reasoning; queries], no cache."""
+    prompt = encode_prompt(policy.processor, image, policy.user_text(INSTRUCTION))
+    batch = policy._to_device(collate([prompt], [reasoning_ids], policy.tokenizer.pad_token_id,
+                                      num_queries=policy.config.num_queries))
+    return policy.query_features(batch)
+
+
+@pytest.mark.parametrize("given", [None, "move left to phone"])
+def test_cached_query_pass_matches_full_forward(engine, image, given):
+    feats, text, ids = engine.query_states(image, INSTRUCTION, reasoning=given)
+    if engine.config.policy_type == "action-only":
+        assert ids == [] and text == ""
+    elif given is None:
+        assert len(ids) == 12  # random weights: the token budget is what stops decoding
+    else:
+        assert text == given
+    full = _full_forward_features(engine.policy, image, ids)
+    assert feats.shape == full.shape == (1, engine.config.num_queries, engine.policy.backbone.hidden_size)
+    torch.testing.assert_close(feats, full, atol=1e-4, rtol=0)
+
+
+def test_result_shapes_timing_and_bounds(engine, image):
+    result = engine.infer(image, INSTRUCTION)
+    assert result.actions.shape == (16, 7) and result.actions.dtype == np.float32
+    stats = engine.normalizer.stats["action"]  # min-max + DDIM clipping keeps actions in range
+    assert (result.actions >= stats.min - 1e-6).all() and (result.actions <= stats.max + 1e-6).all()
+    assert set(result.timing) == set(TIMING_KEYS) and all(v >= 0 for v in result.timing.values())
+    parts = sum(result.timing[k] for k in TIMING_KEYS if k != "total_s")
+    assert parts <= result.timing["total_s"] + 1e-6
+    expected_stop = "none" if engine.config.policy_type == "action-only" else "max_tokens"
+    assert result.stop_reason == expected_stop
+
+
+def test_seeded_sampling_is_reproducible(engine, image):
+    a = engine.infer(image, INSTRUCTION, reasoning="move left to phone", seed=1)
+    b = engine.infer(image, INSTRUCTION, reasoning="move left to phone", seed=1)
+    c = engine.infer(image, INSTRUCTION, reasoning="move left to phone", seed=2)
+    assert np.array_equal(a.actions, b.actions) and not np.array_equal(a.actions, c.actions)
+    if engine.config.uses_reasoning:
+        assert a.stop_reason == "given" and a.reasoning == "move left to phone"
+
+
+def test_decoding_stops_at_the_end_token_after_learning_a_reasoning(image):
+    """Overfit the tiny VLM on one compact reasoning: greedy decoding reproduces it and stops."""
+    torch.manual_seed(0)
+    policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512, seed=0)
+    batch = policy.build_lm_batch([image], [policy.user_text(INSTRUCTION)], ["move left to phone"])
+    opt = torch.optim.AdamW(policy.backbone.parameters(), lr=3e-3)
+    policy.train()
+    for _ in range(40):
+        loss = policy.lm_loss(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert loss.item() < 0.05
+    result = InferenceEngine(policy, default_action_stats()).infer(image, INSTRUCTION)
+    assert result.reasoning == "move left to phone" and result.stop_reason == "end_token"
+    assert result.reasoning_ids == policy.tokenizer("move left to phone", add_special_tokens=False)["input_ids"]
+    short = InferenceEngine(policy, default_action_stats(), max_reasoning_tokens=2).infer(image, INSTRUCTION)
+    assert len(short.reasoning_ids) == 2 and short.stop_reason == "max_tokens"
+    assert "move left to phone".startswith(short.reasoning)
+
+
+def test_from_checkpoint_matches_in_memory_engine(tmp_path, image):
+    policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512, seed=4, use_state=True)
+    save_policy(policy, tmp_path / "ck", default_action_stats())
+    state = np.array([0.1, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0], np.float32)
+    a = InferenceEngine(policy, default_action_stats(), max_reasoning_tokens=4).infer(image, INSTRUCTION, state, seed=5)
+    b = InferenceEngine.from_checkpoint(tmp_path / "ck", max_reasoning_tokens=4).infer(image, INSTRUCTION, state, seed=5)
+    assert a.reasoning_ids == b.reasoning_ids and np.array_equal(a.actions, b.actions)
+
+
+def test_observation_schema(engine):
+    schema = engine.observation_schema
+    assert schema["image"]["shape"] == [224, 224, 3] and schema["image"]["dtype"] == "uint8"
+    assert schema["state"]["shape"] == [7] and schema["state"]["required"] is False
+    assert schema["actions"]["shape"] == [16, 7] and schema["policy_type"] == engine.config.policy_type
+    assert "{instruction}" in schema["prompt_template"]
+
+
+def test_bad_inputs_raise(engine, image):
+    with pytest.raises(ValueError, match="uint8"):
+        engine.infer(image.astype(np.float32), INSTRUCTION)
+    with pytest.raises(ValueError, match=r"\(H, W, 3\)"):
+        engine.infer(image[..., 0], INSTRUCTION)
+    with pytest.raises(ValueError, match="instruction"):
+        engine.infer(image, "  ")
+
+
+def test_state_is_validated_when_used(image):
+    policy = build_tiny_policy("action-only", TEXTS, vocab_size=512, use_state=True)
+    eng = InferenceEngine(policy, default_action_stats())
+    with pytest.raises(ValueError, match="state"):
+        eng.infer(image, INSTRUCTION)
+    with pytest.raises(ValueError, match="shape"):
+        eng.infer(image, INSTRUCTION, np.zeros(6, np.float32))
+    with pytest.raises(ValueError, match="NaN"):
+        eng.infer(image, INSTRUCTION, np.full(7, np.nan, np.float32))
+    assert eng.infer(image, INSTRUCTION, np.zeros(7, np.float32)).actions.shape == (16, 7)
+
+
+def test_global_seed_replays_unless_the_engine_has_its_own(engine, image):
+    torch.manual_seed(3)
+    a = engine.infer(image, INSTRUCTION, reasoning="move left to phone").actions
+    torch.manual_seed(3)
+    b = engine.infer(image, INSTRUCTION, reasoning="move left to phone").actions
+    assert np.array_equal(a, b)
+    own = InferenceEngine(engine.policy, engine.normalizer, seed=0)
+    first = own.infer(image, INSTRUCTION, reasoning="x").actions
+    assert not np.array_equal(first, own.infer(image, INSTRUCTION, reasoning="x").actions)  # generator advances

@@ -1,0 +1,65 @@
+import numpy as np
+import pytest
+import torch
+
+from intentionvla.model import FeatureStats, Normalizer
+
+
+@pytest.fixture()
+def stats():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(500, 7)) * [0.01, 0.02, 0.03, 0.1, 0.1, 0.1, 0.5]
+    x[:, 6] = rng.integers(0, 2, 500)  # binary gripper
+    s = FeatureStats.from_data(x)
+    s.min[3] = s.max[3] = 0.25  # a constant dimension
+    s.std[4] = 0.0
+    return x, s
+
+
+@pytest.mark.parametrize("mode", ["min_max", "mean_std"])
+def test_round_trip_numpy_and_torch(stats, mode):
+    x, s = stats
+    norm = Normalizer({"action": s}, mode)
+    x32 = x.astype(np.float32)
+    assert np.allclose(norm.unnormalize("action", norm.normalize("action", x32)), x32, atol=1e-6)
+    t = torch.from_numpy(x32)
+    assert torch.allclose(norm.unnormalize("action", norm.normalize("action", t)), t, atol=1e-6)
+    assert norm.normalize("action", t).dtype == torch.float32
+
+
+def test_min_max_maps_range_to_unit_interval(stats):
+    x, s = stats
+    n = Normalizer({"action": s}).normalize("action", x)
+    keep = [0, 1, 2, 4, 5, 6]
+    assert np.allclose(n[:, keep].min(0), -1) and np.allclose(n[:, keep].max(0), 1)
+    assert np.allclose(Normalizer({"action": s}).unnormalize("action", np.zeros(7))[3], 0.25)
+
+
+def test_json_round_trip_and_lerobot_stats(stats, tmp_path):
+    _, s = stats
+    norm = Normalizer({"action": s, "state": s}, "mean_std")
+    norm.save(tmp_path / "n.json")
+    back = Normalizer.load(tmp_path / "n.json")
+    assert back.mode == "mean_std"
+    assert np.array_equal(back.stats["state"].std, s.std)
+    lerobot = {"action": s.to_dict(), "observation.state": s.to_dict(), "observation.images.front": {}}
+    assert set(Normalizer.from_lerobot_stats(lerobot).stats) == {"action", "state"}
+
+
+def test_bad_stats_and_inputs_raise(stats, tmp_path):
+    _, s = stats
+    with pytest.raises(ValueError, match="lack"):
+        FeatureStats.from_dict({"min": [0.0], "max": [1.0]}, "action")
+    with pytest.raises(ValueError, match="NaN"):
+        FeatureStats.from_dict({"min": [np.nan], "max": [1.0], "mean": [0.0], "std": [1.0]})
+    with pytest.raises(ValueError, match="no 'action'"):
+        Normalizer.from_lerobot_stats({"observation.state": s.to_dict()})
+    with pytest.raises(ValueError, match="last dimension"):
+        Normalizer({"action": s}).normalize("action", np.zeros(6))
+    with pytest.raises(KeyError, match="state"):
+        Normalizer({"action": s}).normalize("state", np.zeros(7))
+    with pytest.raises(FileNotFoundError):
+        Normalizer.load(tmp_path / "missing.json")
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        Normalizer.load(tmp_path / "bad.json")

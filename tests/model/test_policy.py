@@ -1,0 +1,106 @@
+"""End-to-end shapes and losses of the tiny policy, for all three policy types."""
+import numpy as np
+import pytest
+import torch
+
+from intentionvla.model import IGNORE_INDEX, build_tiny_policy
+
+from .conftest import TEXTS
+
+B = 2
+
+
+def _batch(policy, image):
+    return policy.build_action_batch([image, image[::-1].copy()], ["give me the phone", "hand me the marker"],
+                                     ["move left to phone", "move forward right to marker"])
+
+
+def test_shapes_end_to_end(policy, image):
+    cfg = policy.config
+    batch = _batch(policy, image)
+    assert batch["query_mask"].sum(1).tolist() == [cfg.num_queries] * B
+    feats = policy.query_features(batch)
+    assert feats.shape == (B, cfg.num_queries, policy.backbone.hidden_size) and feats.dtype == torch.float32
+    assert not feats.requires_grad and torch.isfinite(feats).all()
+    actions = torch.rand(B, cfg.chunk_size, cfg.action_dim) * 2 - 1
+    loss = policy.action_loss(feats, actions, n_noise_samples=3)
+    assert loss.ndim == 0 and torch.isfinite(loss)
+    sampled = policy.sample_actions(feats, steps=4, generator=torch.Generator().manual_seed(0))
+    assert sampled.shape == (B, cfg.chunk_size, cfg.action_dim)
+    assert sampled.abs().max() <= 1.0 + 1e-6  # DDIM clip_sample on normalized actions
+
+
+def test_query_slots_follow_reasoning_or_instruction(policy, image):
+    with_text = policy.build_action_batch([image], ["give me the phone"], ["move left to phone"])
+    without = policy.build_action_batch([image], ["give me the phone"], None)
+    if policy.config.policy_type == "action-only":  # queries right after the instruction
+        assert torch.equal(with_text["input_ids"], without["input_ids"])
+    else:
+        assert with_text["input_ids"].shape[1] > without["input_ids"].shape[1]
+    last_real = int(with_text["attention_mask"].sum()) - 1
+    assert with_text["query_mask"][0, last_real - policy.config.num_queries + 1: last_real + 1].all()
+
+
+def test_padding_does_not_change_query_features(policy, image):
+    """A sample's features are the same alone and in a right-padded batch."""
+    batch = _batch(policy, image)
+    alone = policy.build_action_batch([image], ["give me the phone"], ["move left to phone"])
+    assert torch.allclose(policy.query_features(batch)[0], policy.query_features(alone)[0], atol=1e-5)
+
+
+def test_lm_batch_masks_the_prompt(policy, image):
+    batch = policy.build_lm_batch([image], ["what should the robot do?"], ["move left to phone"])
+    labels = batch["labels"][0]
+    target = policy.tokenizer("move left to phone", add_special_tokens=False)["input_ids"]
+    kept = labels[labels != IGNORE_INDEX].tolist()
+    assert kept == target + [policy.tokenizer.eos_token_id]
+    loss = policy.lm_loss(batch)
+    assert torch.isfinite(loss) and loss > 0
+
+
+def test_query_features_with_grad_reaches_queries(image):
+    policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512)
+    policy.freeze_backbone()
+    batch = policy.build_action_batch([image], ["give me the phone"], ["move left to phone"])
+    feats = policy.query_features(batch, grad=True)
+    actions = torch.zeros(1, policy.config.chunk_size, policy.config.action_dim)
+    policy.action_loss(feats, actions).backward()
+    assert policy.queries.grad is not None and policy.queries.grad.abs().sum() > 0
+    assert all(p.grad is None for p in policy.backbone.parameters())
+
+
+def test_action_loss_decreases_on_one_batch(image):
+    torch.manual_seed(0)
+    policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512, seed=1)
+    feats = policy.query_features(_batch(policy, image))  # cached, detached features
+    actions = torch.rand(B, policy.config.chunk_size, policy.config.action_dim) * 2 - 1
+    opt = torch.optim.AdamW(policy.action_expert.parameters(), lr=1e-3)
+    gen = torch.Generator().manual_seed(0)
+    losses = []
+    for _ in range(30):
+        loss = policy.action_loss(feats, actions, n_noise_samples=8, generator=gen)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert np.mean(losses[-5:]) < 0.6 * np.mean(losses[:5])
+
+
+def test_state_token_is_required_when_configured(image):
+    policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512, use_state=True)
+    feats = policy.query_features(policy.build_action_batch([image], ["go"], ["move left to phone"]))
+    actions = torch.zeros(1, policy.config.chunk_size, 7)
+    with pytest.raises(ValueError, match="use_state"):
+        policy.action_loss(feats, actions)
+    assert torch.isfinite(policy.action_loss(feats, actions, state=torch.zeros(1, 7)))
+    assert policy.sample_actions(feats, steps=2, state=torch.zeros(1, 7)).shape == (1, 16, 7)
+
+
+def test_bad_inputs_raise(policy, image):
+    feats = torch.zeros(1, policy.config.num_queries, policy.backbone.hidden_size)
+    with pytest.raises(ValueError, match="actions must have shape"):
+        policy.action_loss(feats, torch.zeros(1, 8, 7))
+    with pytest.raises(ValueError, match="uint8"):
+        policy.build_action_batch([image.astype(np.float32)], ["go"], ["x"])
+    with pytest.raises(ValueError, match="same length"):
+        policy.build_lm_batch([image], ["a", "b"], ["c"])
