@@ -9,12 +9,15 @@ Uses simulator recordings when the recorder is available, else scripted syntheti
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "annotate"))  # synthetic data + the local chat server
 
@@ -23,17 +26,15 @@ from intentionvla.annotate.pipeline import AnnotationPipeline, EpisodeData, open
 
 
 def make_dataset(root: Path, episodes: int) -> tuple[Path, str]:
+    """Expert recordings of phone_on_hand at 96 px, or synthetic episodes without the sim."""
     try:
         from intentionvla.sim.record import record_dataset
     except ImportError:
-        record_dataset = None
-    if record_dataset is not None:
-        record_dataset("train", 1, root, seed=0, workers=1, tasks=["phone_on_hand"] * 1, image_size=96)
-        if open_dataset(root).num_episodes >= 1:
-            return root, "simulator recording"
-    from synthetic import write_synthetic_dataset
+        from synthetic import write_synthetic_dataset
 
-    return write_synthetic_dataset(root, episodes), "synthetic scripted episodes"
+        return write_synthetic_dataset(root, episodes), "synthetic scripted episodes"
+    record_dataset("train", episodes, root, seed=0, workers=1, tasks=["phone_on_hand"], image_size=96)
+    return root, "simulator recording (phone_on_hand, 96 px)"
 
 
 def module_speeds(root: Path) -> None:

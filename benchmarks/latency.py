@@ -15,7 +15,7 @@ JSON: {policy_name: {"p50_s", "p95_s", "breakdown": {...}, "websocket": {...},
 from __future__ import annotations
 
 import argparse
-import json
+import contextlib
 import os
 import platform
 import sys
@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from intentionvla.serve import protocol
 from intentionvla.serve.client import PolicyClient
@@ -63,79 +64,101 @@ def percentiles(samples: list[float]) -> dict[str, float]:
     return {"p50_s": float(p50), "p95_s": float(p95)}
 
 
-def measure_in_process(engine, obs_list: list[dict], warmup: int) -> tuple[list[float], dict, list[float]]:
-    """(per-request seconds, median stage breakdown, reuse-reasoning seconds)."""
-    for obs in obs_list[:warmup]:
-        engine.infer(obs["image"], obs["instruction"], obs["state"])
-    totals, stages, reuse = [], {k: [] for k in STAGES}, []
-    for obs in obs_list:
-        start = time.perf_counter()
-        result = engine.infer(obs["image"], obs["instruction"], obs["state"])
-        totals.append(time.perf_counter() - start)
-        for k in STAGES:
-            stages[k].append(float(result.timing.get(k, 0.0)))
-        start = time.perf_counter()
-        engine.infer(obs["image"], obs["instruction"], obs["state"], reasoning=result.reasoning)
-        reuse.append(time.perf_counter() - start)
-    # Serialization of one request and one reply (both directions, in-process).
+def serialization_s(obs: dict, result) -> float:
+    """Pack + unpack of one request and one reply (what the wire adds on top of inference)."""
     reply = {"actions": np.asarray(result.actions, np.float32), "reasoning": result.reasoning,
              "timing": dict(result.timing)}
     start = time.perf_counter()
     for _ in range(10):
-        protocol.unpack(protocol.pack(obs_list[0]))
+        protocol.unpack(protocol.pack(obs))
         protocol.unpack(protocol.pack(reply))
-    breakdown = {k: float(np.median(v)) for k, v in stages.items()}
-    breakdown["serialization_s"] = (time.perf_counter() - start) / 10
-    breakdown["reasoning_tokens"] = len(getattr(result, "reasoning_ids", []))
-    return totals, breakdown, reuse
+    return (time.perf_counter() - start) / 10
 
 
-def measure_websocket(engine, obs_list: list[dict], warmup: int) -> dict:
-    with ServerThread(engine, ServerConfig(port=0)) as server, PolicyClient(server.url) as client:
-        for obs in obs_list[:warmup]:
-            client.infer(obs)
-        roundtrip, overhead = [], []
-        for obs in obs_list:
-            reply = client.infer(obs)
-            roundtrip.append(client.last_roundtrip_s)
-            overhead.append(client.last_roundtrip_s - reply["server_timing"]["infer_ms"] / 1e3)
-    return {**percentiles(roundtrip), "overhead_p50_s": float(np.median(overhead))}
+class Samples:
+    """Timings of one (policy, decode mode): in-process, reuse-reasoning and websocket."""
 
+    def __init__(self) -> None:
+        self.total, self.reuse, self.ws, self.ws_overhead = [], [], [], []
+        self.stages = {k: [] for k in STAGES}
+        self.tokens: list[int] = []
+        self.serialization, self.last = 0.0, None
 
-def print_row(name: str, entry: dict) -> None:
-    b, ws = entry["breakdown"], entry.get("websocket")
-    print(f"{name:>24}: in-process p50 {entry['p50_s'] * 1e3:7.1f} ms p95 {entry['p95_s'] * 1e3:7.1f} ms"
-          + (f" | websocket p50 {ws['p50_s'] * 1e3:7.1f} ms p95 {ws['p95_s'] * 1e3:7.1f} ms" if ws else "")
-          + f" | {b['reasoning_tokens']:3d} tok | "
-          + " ".join(f"{k[:-2]} {b[k] * 1e3:.1f}" for k in (*STAGES, "serialization_s")), flush=True)
+    def summary(self) -> dict:
+        breakdown = {k: float(np.median(v)) for k, v in self.stages.items()}
+        breakdown.update(serialization_s=self.serialization, reasoning_tokens=float(np.median(self.tokens)))
+        out = {**percentiles(self.total), "breakdown": breakdown,
+               "websocket": {**percentiles(self.ws), "overhead_p50_s": float(np.median(self.ws_overhead))}}
+        if self.reuse:
+            out["reuse_reasoning"] = percentiles(self.reuse)
+        return out
 
 
 def benchmark(paths: dict[str, Path], requests: int, warmup: int, seed: int) -> dict:
     """Per policy: the checkpoint as it decodes, plus `full_budget` (stop tokens ignored,
     so decoding runs to the policy's reasoning-token budget: the fixed worst case, and
-    the only meaningful decode length for a random-init checkpoint)."""
+    the only meaningful decode length for a random-init checkpoint).
+
+    Requests are interleaved across policies and modes (request i of every policy runs
+    before request i+1 of any), so load from other processes hits all of them alike."""
     from intentionvla.infer.engine import InferenceEngine
 
     rng = np.random.default_rng(seed)
-    obs_list = [observation(rng) for _ in range(max(requests, warmup))]
+    obs_list = [observation(rng) for _ in range(requests)]
+    engines = {name: InferenceEngine.from_checkpoint(path, device="cpu") for name, path in paths.items()}
+    stop_ids = {name: engine.stop_ids for name, engine in engines.items()}
+    modes = {name: ("as_decoded", "full_budget") if e.max_reasoning_tokens else ("as_decoded",)
+             for name, e in engines.items()}
+    samples = {(name, mode): Samples() for name in engines for mode in modes[name]}
+    with contextlib.ExitStack() as stack:
+        clients = {}
+        for name, engine in engines.items():
+            server = stack.enter_context(ServerThread(engine, ServerConfig(port=0)))
+            clients[name] = stack.enter_context(PolicyClient(server.url))
+        for name, engine in engines.items():  # warm-up (allocator, caches)
+            for obs in obs_list[:warmup]:
+                engine.infer(obs["image"], obs["instruction"], obs["state"])
+                clients[name].infer(obs)
+        for obs in tqdm(obs_list, desc="requests", unit="req"):
+            for (name, mode), rec in samples.items():
+                engine, client = engines[name], clients[name]
+                engine.stop_ids = stop_ids[name] if mode == "as_decoded" else frozenset()
+                start = time.perf_counter()
+                result = engine.infer(obs["image"], obs["instruction"], obs["state"])
+                rec.total.append(time.perf_counter() - start)
+                for k in STAGES:
+                    rec.stages[k].append(float(result.timing.get(k, 0.0)))
+                rec.tokens.append(len(result.reasoning_ids))
+                if mode == "as_decoded" and engine.max_reasoning_tokens:
+                    start = time.perf_counter()
+                    engine.infer(obs["image"], obs["instruction"], obs["state"], reasoning=result.reasoning)
+                    rec.reuse.append(time.perf_counter() - start)
+                reply = client.infer(obs)
+                rec.ws.append(client.last_roundtrip_s)
+                rec.ws_overhead.append(client.last_roundtrip_s - reply["server_timing"]["infer_ms"] / 1e3)
+                rec.last = result
+            for name, engine in engines.items():
+                engine.stop_ids = stop_ids[name]
+    for rec in samples.values():
+        rec.serialization = serialization_s(obs_list[0], rec.last)
     results = {}
     for name, path in paths.items():
-        engine = InferenceEngine.from_checkpoint(path, device="cpu")
-        totals, breakdown, reuse = measure_in_process(engine, obs_list[:requests], warmup)
-        results[name] = {**percentiles(totals), "breakdown": breakdown,
-                         "websocket": measure_websocket(engine, obs_list[:requests], warmup),
-                         "reuse_reasoning": percentiles(reuse), "requests": requests,
-                         "checkpoint": str(path), "max_reasoning_tokens": engine.max_reasoning_tokens}
-        print_row(name, results[name])
-        if not engine.max_reasoning_tokens:  # nothing to decode: the same numbers
-            results[name]["full_budget"] = {k: results[name][k] for k in ("p50_s", "p95_s", "breakdown", "websocket")}
-            continue
-        engine.stop_ids = frozenset()  # decode the whole budget
-        totals, breakdown, _ = measure_in_process(engine, obs_list[:requests], warmup)
-        results[name]["full_budget"] = {**percentiles(totals), "breakdown": breakdown,
-                                        "websocket": measure_websocket(engine, obs_list[:requests], warmup)}
-        print_row(f"{name} (full budget)", results[name]["full_budget"])
+        entry = samples[(name, "as_decoded")].summary()
+        entry["full_budget"] = samples[(name, modes[name][-1])].summary()
+        results[name] = {**entry, "requests": requests, "checkpoint": str(path),
+                         "max_reasoning_tokens": engines[name].max_reasoning_tokens}
+        print_row(name, entry)
+        if len(modes[name]) > 1:
+            print_row(f"{name} (full budget)", entry["full_budget"])
     return results
+
+
+def print_row(name: str, entry: dict) -> None:
+    b, ws = entry["breakdown"], entry["websocket"]
+    print(f"{name:>24}: in-process p50 {entry['p50_s'] * 1e3:7.1f} ms p95 {entry['p95_s'] * 1e3:7.1f} ms"
+          f" | websocket p50 {ws['p50_s'] * 1e3:7.1f} ms p95 {ws['p95_s'] * 1e3:7.1f} ms"
+          f" | {b['reasoning_tokens']:5.1f} tok | "
+          + " ".join(f"{k[:-2]} {b[k] * 1e3:.1f}" for k in (*STAGES, "serialization_s")), flush=True)
 
 
 def report_ratios(results: dict) -> dict:

@@ -1,31 +1,22 @@
 """End-effector projection, box repair and the detectors."""
+import json
+import shutil
+
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 from intentionvla.annotate.grounding import (
     Florence2Detector, ground_end_effector, make_detector, parse_calibration, pinhole_project,
     project_points, repair_boxes, valid_boxes)
+from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
 
+from synthetic import look_at_calibration
 from tiny_florence import build_tiny_florence, expected_box
 
 
-def look_at_calibration(eye, target, width=64, height=48, fovy_deg=60.0) -> dict:
-    """An OpenCV camera at ``eye`` looking at ``target`` (world z up)."""
-    eye, target = np.asarray(eye, float), np.asarray(target, float)
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0, 0, 1.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    R = np.stack([x, y, z])  # rows: camera axes in world coordinates
-    f = 0.5 * height / np.tan(np.radians(fovy_deg) / 2)
-    K = [[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]]
-    return {"camera": "front", "width": width, "height": height, "K": K, "R": R.tolist(),
-            "t": (-R @ eye).tolist()}
-
-
 def test_projection_matches_constructed_pixels():
-    calib = look_at_calibration([1.0, 0.0, 0.5], [0.0, 0.0, 0.0])
+    calib = look_at_calibration([1.0, 0.0, 0.5], [0.0, 0.0, 0.0], width=64, height=48)
     K, R, t = (np.asarray(calib[k]) for k in ("K", "R", "t"))
     rng = np.random.default_rng(0)
     uv_true = rng.uniform([0, 0], [64, 48], (50, 2))
@@ -95,12 +86,22 @@ def test_make_detector_errors():
         Florence2Detector("/nonexistent")
 
 
-def test_florence2_detector_on_tiny_local_model(tmp_path):
-    rng = np.random.default_rng(0)
-    frames = [rng.integers(0, 255, (48, 64, 3), dtype=np.uint8) for _ in range(3)]
-    path = build_tiny_florence(tmp_path / "florence", frames, "phone")
-    detector = Florence2Detector(path, batch_size=2)
-    boxes = detector.detect_images(frames, "phone")
-    assert boxes.shape == (3, 4)
-    np.testing.assert_array_equal(boxes, np.tile(expected_box(64, 48), (3, 1)))
-    assert valid_boxes(boxes, 64, 48).all()
+def test_florence2_detector_on_tiny_local_model(tmp_path, recorded):
+    """A tiny Florence-2 trained to ground "phone" at one box, run by the pipeline on a
+    recording every 4th frame: the frames in between are interpolated and counted."""
+    dataset = open_dataset(recorded)
+    video = dataset.episode_video(0, "front")
+    h, w = video.shape[1:3]
+    path = build_tiny_florence(tmp_path / "florence", list(video[::20]), "phone")
+    detector = Florence2Detector(path, batch_size=4, stride=4)
+    boxes = detector.detect_images(list(video[:3]), "phone")
+    np.testing.assert_array_equal(boxes, np.tile(expected_box(w, h), (3, 1)))
+
+    root = tmp_path / "ds"
+    shutil.copytree(recorded, root, ignore=shutil.ignore_patterns("annotations"))
+    result = AnnotationPipeline(root, open_dataset(root), detector=detector, progress=False).run()
+    lengths = [len(dataset.episode_frames(e)["observation.state"]) for e in range(dataset.num_episodes)]
+    assert result.summary["interpolated"] == sum(n - len(range(0, n, 4)) for n in lengths)
+    rows = pq.read_table(result.sidecar).to_pylist()
+    np.testing.assert_allclose([r["target_box"] for r in rows], np.tile(expected_box(w, h), (len(rows), 1)))
+    assert json.loads(result.provenance.read_text())["detector"] == "florence2"

@@ -2,6 +2,7 @@
 kill, the OpenAI reasoner through the pipeline, the CLI and the stage-1 renderer."""
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -102,42 +103,49 @@ def test_openai_reasoner_through_pipeline_uses_cache(synthetic):
 
 def cli(args, **kw):
     env = {**os.environ, "FAKE_KEY": "sk-test"}
-    return subprocess.Popen([sys.executable, "-m", "intentionvla.cli", "annotate", *map(str, args)],
+    return subprocess.Popen([sys.executable, "-m", "intentionvla.annotate.cli", *map(str, args)],
                             cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
 
 
-def test_resume_after_kill_never_duplicates_or_drops(tmp_path):
-    root = write_synthetic_dataset(tmp_path / "ds", episodes=6)
+def test_resume_after_kill_never_duplicates_or_drops(tmp_path, recorded):
+    root = tmp_path / "ds"
+    shutil.copytree(recorded, root, ignore=shutil.ignore_patterns("annotations"))
+    episodes = open_dataset(root).num_episodes
     cache_dir = root / "annotations" / "cache" / "intention"
-    with FakeOpenAI(latency=0.4) as server:
+    with FakeOpenAI(latency=1.0) as server:
         args = [root, "--reasoner", "openai", "--base-url", server.base_url, "--model", "fake-4o",
                 "--api-key-env", "FAKE_KEY", "--workers", "1", "--max-in-flight", "1", "--no-progress"]
         proc = cli(args)
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and len(list(cache_dir.glob("*.json"))) < 2:
+        while time.monotonic() < deadline and not list(cache_dir.glob("*.json")):
             time.sleep(0.05)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         done_before = len(list(cache_dir.glob("*.json")))
-        assert 2 <= done_before < 6, "the run should be killed part-way"
+        assert 1 <= done_before < episodes, "the run should be killed part-way"
         assert not (root / "annotations" / "reasoning.parquet").exists()
         proc = cli([*args, "--json", tmp_path / "summary.json"])
         _, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, err.decode()
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["resumed"] >= done_before
-    assert summary["reasoner_calls"] + summary["cache_hits"] == 6 - done_before
-    assert len(server.requests) <= 6 + 1  # at most the request in flight at the kill repeats
+    assert summary["reasoner_calls"] + summary["cache_hits"] == episodes - done_before
+    assert len(server.requests) <= episodes + 1  # at most the request in flight at the kill repeats
     keys = keys_of(root)
     assert keys == expected_keys(root) and len(set(keys)) == len(keys) == summary["frames"]
     for k in ("frames", "annotated", "interpolated", "out_of_view", "reasoner_calls", "cache_hits"):
         assert isinstance(summary[k], int)
 
 
-def test_cli_errors_are_clear(tmp_path):
-    proc = cli([tmp_path / "missing"])
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2 and b"not a LeRobot v3.0 dataset" in err
+def test_cli_errors_are_clear(tmp_path, synthetic):
+    from intentionvla.annotate.cli import main
+
+    with pytest.raises(FileNotFoundError, match="not a LeRobot v3.0 dataset"):
+        main([str(tmp_path / "missing")])
+    with pytest.raises(ValueError, match="needs --model"):
+        main([str(synthetic), "--reasoner", "openai", "--base-url", "http://127.0.0.1:9/v1"])
+    with pytest.raises(ValueError, match="--detector-path"):
+        main([str(synthetic), "--detector", "florence2"])
 
 
 def test_stage1_samples_and_ablation_switches(synthetic):
@@ -156,7 +164,7 @@ def test_stage1_samples_and_ablation_switches(synthetic):
     compact = compact_reasoning_for(synthetic)
     assert len(compact) == 165 and compact[(0, 0)] == "move forward left down to phone"
     ecot = ecot_reasoning_for(synthetic)
-    assert ecot[(1, 3)].startswith("1. The user says") and "actions" in ecot[(1, 3)]
+    assert ecot[(1, 3)].startswith('1. The user says: "I want to call my friend (1)"') and "actions" in ecot[(1, 3)]
     sample = full[0]
     assert sample.prompt == prompt_for(sample.kind, "I want to call my friend (0)")
     msgs = sample.chat_messages()

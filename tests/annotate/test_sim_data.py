@@ -43,8 +43,8 @@ def test_pipeline_on_a_recording(recorded):
     for e in range(ds.num_episodes):
         meta = ds.episode_meta(e)
         ep = [r for r in rows if r["episode_index"] == e]
-        assert json.loads(ep[0]["intention_chain"])[0].endswith(f'"{meta["instruction"]}".')
-        assert ep[0]["compact_reasoning"].endswith("to phone")
+        assert json.loads(ep[0]["intention_chain"])[0].endswith(f'"{meta["instruction"]}"')
+        assert ep[0]["compact_reasoning"].endswith(" phone")
         # While the phone is held, the projected gripper lies on the phone's gt box.
         held = [r for r in ep if r["grasped"] and r["ee_in_view"] and not r["box_interpolated"]][:10]
         for r in held:
@@ -52,7 +52,7 @@ def test_pipeline_on_a_recording(recorded):
             u, v = r["ee_uv"]
             assert x1 - 6 <= u <= x2 + 6 and y1 - 6 <= v <= y2 + 6, (r["frame_index"], r["ee_uv"], r["target_box"])
         if held:
-            assert ep[-1]["compact_reasoning"].endswith("to hand")
+            assert ep[-1]["compact_reasoning"].endswith(" hand")
     samples = render_stage1_samples(recorded, drop=["intention"])
     assert len(samples) == 2 * s["frames"]
     assert len(compact_reasoning_for(recorded)) == s["frames"]

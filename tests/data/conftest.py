@@ -2,7 +2,11 @@
 frames stay close to the originals) and random low-dimensional features."""
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -71,3 +75,21 @@ def synthetic_dataset(tmp_path):
 @pytest.fixture
 def write_dataset() -> Callable[..., list[dict]]:
     return write_synthetic
+
+
+def run_lerobot_loader(root, out: Path, indices: list[int]) -> dict:
+    """Load `root` with lerobot's LeRobotDataset in a subprocess (lerobot_load.py); its
+    result dict, arrays saved as out/<n>.<key>.npy. Skips the test if lerobot is missing."""
+    script = Path(__file__).with_name("lerobot_load.py")
+    proc = subprocess.run([sys.executable, str(script), str(root), str(out), *map(str, indices)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads((out / "result.json").read_text())
+    if "skip" in result:
+        pytest.skip(f"lerobot LeRobotDataset unavailable ({result['skip']}); install it as scripts/setup.sh does")
+    return result
+
+
+@pytest.fixture
+def lerobot_loader() -> Callable[..., dict]:
+    return run_lerobot_loader

@@ -6,28 +6,17 @@ lerobot_load.py for the test-only torchvision stand-in it may need).
 """
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
 
-def test_lerobot_dataset_loads_and_decodes_our_files(synthetic_dataset, tmp_path):
+def test_lerobot_dataset_loads_and_decodes_our_files(synthetic_dataset, tmp_path, lerobot_loader):
     root, episodes = synthetic_dataset  # lengths 9, 12, 7
     indices = [0, 9 + 5, 9 + 12 + 6]  # (episode, frame) = (0, 0), (1, 5), (2, 6)
     out = tmp_path / "lerobot_out"
-    script = Path(__file__).with_name("lerobot_load.py")
-    proc = subprocess.run([sys.executable, str(script), str(root), str(out), *map(str, indices)],
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    result = json.loads((out / "result.json").read_text())
-    if "skip" in result:
-        pytest.skip(f"lerobot LeRobotDataset unavailable ({result['skip']}); install it as scripts/setup.sh does")
+    result = lerobot_loader(root, out, indices)
 
     assert (result["len"], result["num_episodes"], result["fps"], result["total_tasks"]) == (28, 3, 10, 2)
     assert result["video_keys"] == ["observation.images.front", "observation.images.wrist"]

@@ -15,7 +15,7 @@ INSTRUCTION = "give me the phone"
 def _full_forward_features(policy, image, reasoning_ids):
     """One forward over [image; prompt; reasoning; queries], no cache."""
     prompt = encode_prompt(policy.processor, image, policy.user_text(INSTRUCTION))
-    batch = policy._to_device(collate([prompt], [reasoning_ids], policy.tokenizer.pad_token_id,
+    batch = policy.to_device(collate([prompt], [reasoning_ids], policy.tokenizer.pad_token_id,
                                       num_queries=policy.config.num_queries))
     return policy.query_features(batch)
 
@@ -123,3 +123,18 @@ def test_global_seed_replays_unless_the_engine_has_its_own(engine, image):
     own = InferenceEngine(engine.policy, engine.normalizer, seed=0)
     first = own.infer(image, INSTRUCTION, reasoning="x").actions
     assert not np.array_equal(first, own.infer(image, INSTRUCTION, reasoning="x").actions)  # generator advances
+
+
+def test_constrained_decoding_yields_a_listed_phrase(image):
+    from intentionvla.annotate.motion import COMPACT_GRAMMAR
+    from intentionvla.infer.constrained import compact_phrases
+
+    phrases = compact_phrases(["phone", "marker"])
+    assert len(phrases) == 2 * 27 and all(COMPACT_GRAMMAR.match(p) for p in phrases)
+    policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512, seed=0, reasoning_choices=phrases)
+    engine = InferenceEngine(policy, default_action_stats())  # choices come from the config
+    for seed in range(3):
+        result = engine.infer(np.roll(image, 40 * seed, axis=1), f"hand me the thing {seed}", seed=seed)
+        assert result.reasoning in phrases and result.stop_reason == "end_token"
+    full = _full_forward_features(policy, image, engine.query_states(image, INSTRUCTION)[2])
+    torch.testing.assert_close(engine.query_states(image, INSTRUCTION)[0], full, atol=1e-4, rtol=0)

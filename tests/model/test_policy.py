@@ -71,14 +71,14 @@ def test_query_features_with_grad_reaches_queries(image):
 
 def test_action_loss_decreases_on_one_batch(image):
     torch.manual_seed(0)
-    policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512, seed=1)
+    policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512, seed=1, diffusion_hidden=128)
     feats = policy.query_features(_batch(policy, image))  # cached, detached features
     actions = torch.rand(B, policy.config.chunk_size, policy.config.action_dim) * 2 - 1
     opt = torch.optim.AdamW(policy.action_expert.parameters(), lr=1e-3)
     gen = torch.Generator().manual_seed(0)
     losses = []
     for _ in range(30):
-        loss = policy.action_loss(feats, actions, n_noise_samples=8, generator=gen)
+        loss = policy.action_loss(feats, actions, n_noise_samples=4, generator=gen)
         opt.zero_grad()
         loss.backward()
         opt.step()

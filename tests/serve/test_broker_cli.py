@@ -1,7 +1,6 @@
 """The action-chunk broker's refresh policy against a live server, and the CLI wiring."""
 import argparse
 
-import numpy as np
 import pytest
 
 from serve_helpers import observation

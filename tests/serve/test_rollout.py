@@ -49,3 +49,16 @@ def test_rollout_reports_a_refused_connection(capsys):
     with ServerThread(ScriptedPolicy(), ServerConfig(port=0, api_key="k")) as server:
         assert rollout.main(parse(server.url, "--max-steps", "2")) == 1
     assert "refused the connection (401)" in capsys.readouterr().err
+
+
+def test_rollout_without_max_steps_runs_to_the_task_time_limit():
+    from intentionvla.sim.tasks import get_task
+
+    policy = ScriptedPolicy(chunk=np.zeros((8, 7), np.float32))  # stands still: never succeeds
+    with ServerThread(policy, ServerConfig(port=0)) as server:
+        from intentionvla.serve.client import PolicyClient
+
+        with PolicyClient(server.url) as client:
+            summary, _ = rollout.run_episode(client, "phone_on_charger", seed=0)
+    assert not summary["success"] and summary["steps"] == get_task("phone_on_charger").time_limit
+    assert summary["requests"] == -(-summary["steps"] // 8)

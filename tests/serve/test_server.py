@@ -112,6 +112,21 @@ def test_api_key_is_required_when_set():
         assert healthz(server.url) == 200
 
 
+def test_connections_over_the_limit_are_refused():
+    with ServerThread(ScriptedPolicy(), ServerConfig(port=0, max_connections=1)) as server:
+        with PolicyClient(server.url):
+            with pytest.raises(ConnectionError, match="503.*server is full"):
+                PolicyClient(server.url)
+        for _ in range(50):  # the slot frees once the server has finished the closed connection
+            try:
+                assert PolicyClient(server.url).metadata["server"] == "intentionvla"
+                break
+            except ConnectionError:
+                time.sleep(0.05)
+        else:
+            pytest.fail("the connection slot was never freed")
+
+
 class NaNPolicy(ScriptedPolicy):
     def infer(self, image, instruction, state, reasoning=None):
         return Result(np.full((4, 7), np.nan, np.float32), "move up to the cup")

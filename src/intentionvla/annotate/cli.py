@@ -64,3 +64,16 @@ def run(args: argparse.Namespace) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(s, indent=2))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m intentionvla.annotate.cli DATASET ...``: the same command without
+    loading the other packages' CLIs."""
+    parser = argparse.ArgumentParser(prog="intentionvla")
+    register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["annotate", *(sys.argv[1:] if argv is None else argv)])
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

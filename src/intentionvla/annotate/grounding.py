@@ -11,6 +11,7 @@ interpolation from the nearest valid frames and reports which were replaced.
 from __future__ import annotations
 
 import json
+import threading
 from pathlib import Path
 from typing import Protocol, Sequence
 
@@ -135,6 +136,7 @@ class Florence2Detector:
         self.model = Florence2ForConditionalGeneration.from_pretrained(
             path, local_files_only=True).to(device).eval()
         self._torch = torch
+        self._lock = threading.Lock()  # one generate at a time: the pipeline is threaded
 
     def detect_images(self, images: Sequence[np.ndarray], phrase: str) -> np.ndarray:
         """images: list of (H, W, 3) uint8 -> (N, 4) boxes (the first grounded box)."""
@@ -143,7 +145,7 @@ class Florence2Detector:
             batch = list(images[start:start + self.batch_size])
             inputs = self.processor(text=[self.task + phrase] * len(batch), images=batch,
                                     return_tensors="pt").to(self.device)
-            with self._torch.inference_mode():
+            with self._lock, self._torch.inference_mode():
                 ids = self.model.generate(**inputs, max_new_tokens=self.max_new_tokens,
                                           do_sample=False, num_beams=1)
             texts = self.processor.batch_decode(ids, skip_special_tokens=False)

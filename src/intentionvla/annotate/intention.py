@@ -116,7 +116,7 @@ class TemplateReasoner:
         meant = (f"The user asks to put the {obj} {rel} the {place}." if ctx.instruction_kind == "direct"
                  else f"The user needs the {obj} {rel} the {place}.")
         steps = (
-            f'The user says "{ctx.instruction}".',
+            f'The user says: "{ctx.instruction}"',
             meant,
             f"The {obj} serves this intention.",
             f"The {obj} should go {rel} the {place}.",
@@ -159,7 +159,8 @@ def schema_errors(value: Any, schema: dict, where: str = "$") -> list[str]:
     """The JSON-schema subset our prompts use (type, required, properties, items,
     minLength, additionalProperties=false). Returns human-readable errors."""
     kind = schema.get("type")
-    if kind and not isinstance(value, _JSON_TYPES[kind]) or (kind in ("number", "integer") and isinstance(value, bool)):
+    wrong_type = kind and not isinstance(value, _JSON_TYPES[kind])
+    if wrong_type or (kind in ("number", "integer") and isinstance(value, bool)):
         return [f"{where}: expected {kind}, got {type(value).__name__}"]
     errors = []
     if isinstance(value, str) and len(value.strip()) < schema.get("minLength", 0):

@@ -8,11 +8,12 @@ Compact reasoning: ``move <direction> to <object>`` (or ``stay at <object>`` whe
 end effector does not move). Direction axes are those of the robot base frame
 (REP-103: +x forward, away from the base; +y left; +z up). The world frame of our
 simulator is the base frame; for another robot pass ``base_rotation`` (world -> base).
-The object follows task progress: before the first grasp the target object, while
-grasped and after release the placement goal.
+The object follows task progress (:func:`gripper_signal`): before the first grasp the
+target object, while grasped and after release the placement goal.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from dataclasses import dataclass
@@ -94,8 +95,6 @@ class DeltaBins:
         return cls(edges=edges)
 
     def fingerprint(self) -> str:
-        import hashlib
-
         return hashlib.sha256(json.dumps(self.to_json()).encode()).hexdigest()[:16]
 
 
@@ -131,6 +130,16 @@ def direction_phrase(displacement: np.ndarray, dead_zone: float = 0.01, ratio: f
         if abs(d[axis]) >= dead_zone and abs(d[axis]) >= ratio * biggest:
             words.append(pos if d[axis] > 0 else neg)
     return " ".join(words)
+
+
+def gripper_signal(state: np.ndarray, action: np.ndarray | None = None) -> np.ndarray:
+    """(T,) gripper opening used for task progress: the commanded opening
+    (``action[:, 6]``, 1 = open) when the action carries one, else the measured opening
+    ``state[:, 6]``. The command is the cleaner signal: fingers closed on an object stay
+    partly open."""
+    if action is not None and action.ndim == 2 and action.shape[1] >= DELTA_DIMS + 1:
+        return np.asarray(action[:, DELTA_DIMS], dtype=np.float64)
+    return np.asarray(state[:, DELTA_DIMS], dtype=np.float64)
 
 
 def grasp_phases(gripper: np.ndarray, closed_below: float = 0.5) -> np.ndarray:

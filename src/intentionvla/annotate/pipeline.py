@@ -29,7 +29,7 @@ import pyarrow.parquet as pq
 
 from .grounding import Detector, SimDetector, ground_end_effector, parse_calibration, repair_boxes
 from .intention import Reasoner, TaskContext, TemplateReasoner, humanize
-from .motion import DeltaBins, compact_reasoning, episode_deltas
+from .motion import DeltaBins, compact_reasoning, episode_deltas, gripper_signal
 
 SIDECAR = "reasoning.parquet"
 PROVENANCE = "provenance.json"
@@ -210,10 +210,10 @@ class MotionModule:
         return f"bins={self.bins.fingerprint()}|h={self.horizon}|dz={self.dead_zone}"
 
     def run(self, ep: EpisodeData) -> dict:
-        state, meta = ep.state(), ep.meta()
-        tokens = self.bins.encode(episode_deltas(state, ep.frames().get("action")))
+        state, meta, action = ep.state(), ep.meta(), ep.frames().get("action")
+        tokens = self.bins.encode(episode_deltas(state, action))
         texts, grasped = compact_reasoning(
-            state[:, :3], state[:, 6], humanize(meta["target_object"]),
+            state[:, :3], gripper_signal(state, action), humanize(meta["target_object"]),
             humanize(meta["placement_object"]), self.horizon, self.dead_zone)
         return {"delta_tokens": tokens.tolist(), "compact": texts, "grasped": grasped.tolist()}
 
@@ -398,7 +398,8 @@ class AnnotationPipeline:
             "calibration": f"episode metadata 'calibration' (camera {self.camera!r})",
             "delta_bins": BINS,
             "motion": {"horizon": self.horizon, "dead_zone_m": self.dead_zone,
-                       "axes": "robot base frame: +x forward, +y left, +z up"},
+                       "axes": "robot base frame: +x forward, +y left, +z up",
+                       "grasp": "commanded gripper action[6] < 0.5 (else state[6])"},
             "fingerprints": {m.name: m.fingerprint() for m in modules},
             "code_version": code_version(),
         }

@@ -219,6 +219,11 @@ def _stats_of_row(row: Mapping[str, Any], feature: str) -> st.Stats:
     return {k[len(prefix):]: np.asarray(v, dtype=np.float64) for k, v in row.items() if k.startswith(prefix)}
 
 
+def _feature_layout(features: Mapping[str, dict]) -> dict:
+    """Features without the video `info` block (that is derived from the files)."""
+    return {k: {f: v for f, v in ft.items() if f != "info"} for k, ft in features.items()}
+
+
 def _to_json(obj: Any) -> Any:
     if isinstance(obj, np.ndarray | np.generic):
         return obj.tolist()
@@ -312,12 +317,11 @@ class LeRobotV3Writer:
 
     def _resume(self) -> None:
         info = _read_info(self.root)
-        strip = lambda feats: {k: {f: v for f, v in ft.items() if f != "info"} for k, ft in feats.items()}  # noqa: E731
-        if info["fps"] != self.fps or strip(info["features"]) != strip(self._info["features"]):
+        theirs, ours = _feature_layout(info["features"]), _feature_layout(self._info["features"])
+        if info["fps"] != self.fps or theirs != ours:
             raise ValueError(
                 f"existing dataset at {self.root} was recorded with fps={info['fps']} and features "
-                f"{strip(info['features'])}; this writer asks fps={self.fps} and features "
-                f"{strip(self._info['features'])}. Use another output folder."
+                f"{theirs}; this writer asks fps={self.fps} and features {ours}. Use another output folder."
             )
         self._info = info
         self.tasks = _read_tasks(self.root / TASKS_PATH) if (self.root / TASKS_PATH).exists() else []

@@ -25,6 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dtype", default=None, choices=["float32", "bfloat16", "float16"],
                    help="backbone dtype (default: the checkpoint's)")
     p.add_argument("--seed", type=int, default=0, help="diffusion noise seed")
+    p.add_argument("--warmup", type=int, default=0, help="throw-away runs first, for steady timings")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.set_defaults(func=run)
 
@@ -35,7 +36,10 @@ def run(args: argparse.Namespace) -> int:
     from .engine import InferenceEngine
 
     dataset = LeRobotV3Dataset(args.dataset)
-    item = dataset.frame(args.episode, args.frame)  # IndexError on a bad episode / frame
+    try:
+        item = dataset.frame(args.episode, args.frame)
+    except IndexError as exc:  # the top-level CLI reports ValueError as one clear line
+        raise ValueError(str(exc)) from exc
     image_key = f"observation.images.{args.camera}"
     if image_key not in item:
         raise ValueError(f"no camera {args.camera!r} in {args.dataset}; cameras: {dataset.camera_keys}")
@@ -43,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     state = item.get("observation.state")
 
     engine = InferenceEngine.from_checkpoint(args.policy, device=args.device, dtype=args.dtype)
+    engine.warmup(args.warmup)
     result = engine.infer(item[image_key], instruction, state, reasoning=args.reasoning, seed=args.seed)
     recorded = _recorded_chunk(dataset, args.episode, args.frame, len(result.actions))
     report = {

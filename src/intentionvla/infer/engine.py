@@ -27,6 +27,7 @@ from ..model.inputs import encode_prompt, encode_text
 from ..model.modeling_intentionvla import IntentionVLAPolicy
 from ..model.normalization import Normalizer
 from ..model.tokenizer import IM_END, PAD_TOKEN
+from .constrained import PhraseConstraint
 
 TIMING_KEYS = ("vision_prefill_s", "decode_s", "query_s", "denoise_s", "total_s")
 
@@ -53,10 +54,12 @@ class InferenceEngine:
     """Stateless per request (thread-safe through a lock); holds the policy and stats.
 
     `infer(..., seed=n)` fixes the diffusion noise of one call; otherwise it comes from the
-    engine's generator (`seed` at construction) or, with seed=None, torch's global RNG."""
+    engine's generator (`seed` at construction) or, with seed=None, torch's global RNG.
+    `reasoning_choices` (default: the config's) constrains decoding to those phrases."""
 
     def __init__(self, policy: IntentionVLAPolicy, normalizer: Normalizer, seed: int | None = None,
-                 max_reasoning_tokens: int | None = None, num_inference_steps: int | None = None):
+                 max_reasoning_tokens: int | None = None, num_inference_steps: int | None = None,
+                 reasoning_choices: list[str] | None = None):
         if "action" not in normalizer.stats:
             raise ValueError("the normalizer has no 'action' statistics")
         if policy.config.use_state and "state" not in normalizer.stats:
@@ -71,7 +74,13 @@ class InferenceEngine:
         # an int: a private generator, so other torch code cannot shift the samples.
         self._generator = None if seed is None else self._new_generator(seed)
         tok = policy.tokenizer
-        self.stop_ids = {tok.convert_tokens_to_ids(IM_END), tok.convert_tokens_to_ids(PAD_TOKEN)}
+        end_id = tok.convert_tokens_to_ids(IM_END)
+        self.stop_ids = {end_id, tok.convert_tokens_to_ids(PAD_TOKEN)}
+        choices = reasoning_choices if reasoning_choices is not None else policy.config.reasoning_choices
+        self.constraint = PhraseConstraint(choices, tok, end_id) if choices else None
+        if self.constraint and self.max_reasoning_tokens < self.constraint.max_phrase_tokens:
+            raise ValueError(f"max_reasoning_tokens ({self.max_reasoning_tokens}) is shorter than the longest "
+                             f"reasoning choice ({self.constraint.max_phrase_tokens} tokens)")
         self._lock = threading.Lock()
 
     @classmethod
@@ -119,6 +128,13 @@ class InferenceEngine:
             timing["total_s"] = self._elapsed(start)
         return InferenceResult(actions.astype(np.float32), text, timing, ids, stop)
 
+    def warmup(self, runs: int = 1) -> None:
+        """Run `runs` throw-away inferences on a blank image (first calls are slow)."""
+        h, w, _ = self.config.image_shape
+        state = np.zeros(self.config.state_dim, np.float32)
+        for _ in range(runs):
+            self.infer(np.zeros((h, w, 3), np.uint8), "warm up", state, seed=0)
+
     def query_states(self, image: np.ndarray, instruction: str,
                      reasoning: str | None = None) -> tuple[torch.Tensor, str, list[int]]:
         """Steps 1-3 only: (query states (1, N, D) fp32, reasoning text, reasoning ids)."""
@@ -128,29 +144,29 @@ class InferenceEngine:
 
     # ---------------------------------------------------------------- pipeline
     def _query_states(self, image, instruction, reasoning, timing):
+        """Steps 1-3 -> (query states (1, N, D) fp32, reasoning text, its ids, stop reason)."""
         policy = self.policy
         t0 = time.perf_counter()
         prompt = encode_prompt(policy.processor, image, policy.user_text(instruction))
         if not self.config.uses_reasoning:
-            given, stop = [], "none"
+            known, text, stop = [], "", "none"
         elif reasoning is not None:
-            given, stop = encode_text(policy.processor, reasoning), "given"
+            known, text, stop = encode_text(policy.processor, reasoning), reasoning, "given"
         else:
-            given, stop = None, None
-        ctx, logits = self._prefill(prompt, given or [])
+            known, text, stop = None, "", ""  # decoded below
+        ctx, logits = self._prefill(prompt, known or [])
         timing["vision_prefill_s"] = self._elapsed(t0)
 
         t0 = time.perf_counter()
-        if given is None:
+        ids = known
+        if known is None:
             ids, stop = self._decode(ctx, logits)
             text = policy.tokenizer.decode(ids, skip_special_tokens=True)
-        else:
-            ids, text = given, (reasoning or "") if self.config.uses_reasoning else ""
         timing["decode_s"] = self._elapsed(t0)
 
         t0 = time.perf_counter()
         queries = policy.queries[None].to(policy.backbone.dtype)  # (1, N, D)
-        feats = self._extend(ctx, queries).float()  # (1, N, D)
+        feats = self._extend(ctx, queries).float()  # (1, N, D): the query pass
         timing["query_s"] = self._elapsed(t0)
         return feats, text, ids, stop
 
@@ -179,7 +195,11 @@ class InferenceEngine:
         """Greedy reasoning; kept tokens enter the cache (the end token does not)."""
         backbone, ids = self.policy.backbone, []
         for _ in range(self.max_reasoning_tokens):
-            token = int(logits.argmax())
+            if self.constraint is None:
+                token = int(logits.argmax())
+            else:  # best token among those that keep the text inside the phrase set
+                allowed = self.constraint.allowed(ids)
+                token = allowed[int(logits[allowed].argmax())]
             if token in self.stop_ids:
                 return ids, "end_token"
             ids.append(token)

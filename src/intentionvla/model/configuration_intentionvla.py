@@ -98,6 +98,8 @@ class PolicyConfig:
     # Prompting and reasoning.
     prompt_template: str = "{instruction}"
     max_reasoning_tokens: int | None = None  # None: DEFAULT_MAX_REASONING_TOKENS[policy_type]
+    # Optional: decoding is constrained to these phrases (e.g. infer.constrained.compact_phrases).
+    reasoning_choices: list[str] | None = None
     normalization_mode: str = "min_max"
     image_shape: list[int] = field(default_factory=lambda: [224, 224, 3])  # nominal input
 

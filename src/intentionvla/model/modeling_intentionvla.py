@@ -74,7 +74,7 @@ class IntentionVLAPolicy(nn.Module):
     # ------------------------------------------------------------------ inputs
     def build_lm_batch(self, images: list, prompts: list[str], targets: list[str]) -> dict[str, torch.Tensor]:
         """Stage-1 chat inputs (labels masked on the prompt), on the policy's device."""
-        return self._to_device(inputs.build_lm_batch(self.processor, images, prompts, targets))
+        return self.to_device(inputs.build_lm_batch(self.processor, images, prompts, targets))
 
     def build_action_batch(self, images: list, instructions: list[str],
                            reasonings: list[str] | None = None) -> dict[str, torch.Tensor]:
@@ -85,9 +85,10 @@ class IntentionVLAPolicy(nn.Module):
             reasonings = None
         user = [self.user_text(i) for i in instructions]
         batch = inputs.build_action_batch(self.processor, images, user, reasonings, self.config.num_queries)
-        return self._to_device(batch)
+        return self.to_device(batch)
 
-    def _to_device(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def to_device(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Move a batch to the policy device (pixel values in the backbone dtype)."""
         out = {k: v.to(self.device) for k, v in batch.items()}
         out["pixel_values"] = out["pixel_values"].to(self.backbone.dtype)
         return out

@@ -9,14 +9,13 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 from intentionvla.serve.broker import ChunkBroker
 from intentionvla.serve.client import PolicyClient, ServerError
 
-DEFAULT_MAX_STEPS = 300
+MAX_STEPS_CAP = 10_000  # a guard; the environment truncates at the task's time limit
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,17 +27,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refresh-every", type=int, default=None,
                         help="decode fresh reasoning only every K control steps, reusing the last "
                         "one in between (default: every chunk)")
-    parser.add_argument("--max-steps", type=int, default=DEFAULT_MAX_STEPS)
+    parser.add_argument("--max-steps", type=int, default=None, help="default: the task's time limit")
     parser.add_argument("--api-key", default=None, help="or set INTENTIONVLA_API_KEY")
     parser.add_argument("--instruction", default=None, help="override the task's instruction")
-    parser.add_argument("--video", type=Path, default=None, help="write the front camera as MP4")
-    parser.add_argument("--json", type=Path, default=None, help="write the episode summary as JSON")
+    parser.add_argument("--video", default=None, help="write the front camera as MP4")
+    parser.add_argument("--json", default=None, help="write the episode summary as JSON")
 
 
 def run_episode(client: PolicyClient, task: str, seed: int = 0, steps_per_chunk: int | None = None,
-                refresh_every: int | None = None, max_steps: int = DEFAULT_MAX_STEPS,
+                refresh_every: int | None = None, max_steps: int | None = None,
                 instruction: str | None = None, record_video: bool = False) -> tuple[dict, np.ndarray | None]:
-    """Run one episode; return (summary, front frames (T, H, W, 3) or None)."""
+    """Run one episode (until success, the task's time limit or `max_steps`); return
+    (summary, front frames (T, H, W, 3) or None)."""
     from intentionvla.sim.env import IntentionSimEnv
 
     env = IntentionSimEnv()
@@ -48,7 +48,8 @@ def run_episode(client: PolicyClient, task: str, seed: int = 0, steps_per_chunk:
         broker = ChunkBroker(client, steps_per_chunk, refresh_every)
         frames = [obs["images"]["front"]] if record_video else None
         start, steps, success = time.perf_counter(), 0, bool(info.get("success", False))
-        while steps < max_steps and not success:
+        limit = max_steps if max_steps is not None else MAX_STEPS_CAP
+        while steps < limit and not success:
             action = broker.act({"image": obs["images"]["front"], "instruction": info["instruction"],
                                  "state": np.asarray(obs["state"], np.float32)})
             obs, _, terminated, truncated, info = env.step(action)

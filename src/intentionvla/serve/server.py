@@ -140,6 +140,8 @@ class PolicyServer:
             pass
         finally:
             self._connections -= 1
+            log.info("connection from %s closed after %d requests (%d errors)",
+                     websocket.remote_address, state.requests + state.errors, state.errors)
 
     async def _answer(self, message: bytes | str, state: ConnectionState) -> bytes | str:
         """The reply frame for one request: packed bytes, or an error text."""

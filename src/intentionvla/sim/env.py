@@ -78,8 +78,8 @@ class IntentionSimEnv(gym.Env):
                  task: str | None = None, render_mode: str | None = "rgb_array",
                  success_config: SuccessConfig = SuccessConfig()):
         unknown = [c for c in cameras if c not in scene.CAMERAS]
-        if unknown or not cameras:
-            raise ValueError(f"unknown cameras {unknown or list(cameras)}; valid: {', '.join(scene.CAMERAS)}")
+        if unknown:  # cameras=() renders nothing (fast expert evaluation)
+            raise ValueError(f"unknown cameras {unknown}; valid: {', '.join(scene.CAMERAS)}")
         self.height, self.width = (image_size, image_size) if isinstance(image_size, int) else tuple(image_size)
         if self.height < 16 or self.width < 16:
             raise ValueError(f"image_size must be at least 16x16, got {self.height}x{self.width}")
@@ -277,7 +277,7 @@ class IntentionSimEnv(gym.Env):
         }
 
     def render(self):
-        self.renderer.update_scene(self.data, self.cameras[0])
+        self.renderer.update_scene(self.data, self.cameras[0] if self.cameras else "front")
         return self.renderer.render().copy()
 
     def close(self) -> None:

@@ -14,8 +14,9 @@ from intentionvla.sim import robot
 from intentionvla.sim.objects import ObjectSpec, get_object
 from intentionvla.sim.rotations import quat_to_mat, quat_yaw, wrap_angle
 
-MIN_SITE_Z = 0.017  # the finger pads reach 1.55 cm below the gripper site
+MIN_SITE_Z = 0.0165  # the finger pads reach 1.55 cm below the gripper site
 POS_TOL = 0.006  # m: a waypoint counts as reached
+GRASP_TOL = 0.0025  # m: tighter for the grasp point
 YAW_TOL = 0.06  # rad
 PHASE_TIMEOUT = 45  # control steps before a phase gives up waiting
 
@@ -122,12 +123,13 @@ class ScriptedExpert:
         return np.array([xy[0], xy[1], goal[2] + plan.held_height + p.release_gap]), site_yaw
 
     # -- control ---------------------------------------------------------------------------
-    def _drive(self, state: np.ndarray, pos: np.ndarray, yaw: float, gripper: float) -> tuple[np.ndarray, bool]:
+    def _drive(self, state: np.ndarray, pos: np.ndarray, yaw: float, gripper: float,
+               tol: float = POS_TOL) -> tuple[np.ndarray, bool]:
         speed = self.params.speed
         dpos = np.clip(pos - state[:3], -robot.MAX_DPOS * speed, robot.MAX_DPOS * speed)
         dyaw = float(np.clip(wrap_angle(yaw - state[5]), -robot.MAX_DROT * speed, robot.MAX_DROT * speed))
         drp = np.clip(-wrap_angle(state[3:5]), -robot.MAX_DROT, robot.MAX_DROT)  # keep pointing down
-        reached = np.linalg.norm(pos - state[:3]) < POS_TOL and abs(wrap_angle(yaw - state[5])) < YAW_TOL
+        reached = np.linalg.norm(pos - state[:3]) < tol and abs(wrap_angle(yaw - state[5])) < YAW_TOL
         return np.array([*dpos, *drp, dyaw, gripper], dtype=np.float32), reached
 
     def _next(self, phase: str) -> None:
@@ -143,12 +145,15 @@ class ScriptedExpert:
             self._plan_grasp(target_pose, state[5])
         if plan.phase == "approach":
             goal = np.array([*plan.grasp_xy, plan.grasp_z + p.approach_height])
+            if np.linalg.norm(goal[:2] - state[:2]) > 0.03:  # travel above everything else
+                goal[2] = max(goal[2], self._clear_height(poses) + 0.02)
             action, reached = self._drive(state, goal, plan.grasp_yaw, 1.0)
             if reached or timeout:
                 self._next("descend")
             return action
         if plan.phase == "descend":
-            action, reached = self._drive(state, np.array([*plan.grasp_xy, plan.grasp_z]), plan.grasp_yaw, 1.0)
+            action, reached = self._drive(state, np.array([*plan.grasp_xy, plan.grasp_z]), plan.grasp_yaw, 1.0,
+                                          tol=GRASP_TOL)
             if reached or timeout:
                 self._next("close")
             return action
@@ -170,7 +175,8 @@ class ScriptedExpert:
         if plan.phase in ("carry", "lower"):
             goal, yaw = self._place_target(poses)
             if plan.phase == "carry":
-                action, reached = self._drive(state, np.array([*goal[:2], p.carry_height]), yaw, 0.0)
+                carry = max(p.carry_height, self._clear_height(poses) + plan.held_height + 0.02)
+                action, reached = self._drive(state, np.array([*goal[:2], carry]), yaw, 0.0)
                 if reached or timeout:
                     self._next("lower")
                 return action
@@ -188,6 +194,11 @@ class ScriptedExpert:
             return action
         action, _ = self._drive(state, np.array([*state[:2], p.carry_height]), state[5], 1.0)  # retreat
         return action
+
+    def _clear_height(self, poses: dict) -> float:
+        """Site height at which the fingers pass over every object but the target."""
+        tops = [_box_points(get_object(n), pose)[:, 2].max() for n, pose in poses.items() if n != self.target.name]
+        return max(tops) + 0.0155 + 0.02
 
     def _remember_hold(self, state: np.ndarray, pose: np.ndarray) -> None:
         """Where the object sits in the gripper (after the lift, so slip is included)."""

@@ -124,19 +124,21 @@ storage_box:
     - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.80, 0.90, 1.0, 0.3]}
 
 real_hand:
-  description: a person's hand resting on the table
+  description: a person's hand resting on the table, forearm behind it
   movable: false
-  surface: {center: [0.0, 0], half: [0.05, 0.042], top: 0.024}
+  surface: {center: [0.0, 0], half: [0.05, 0.042], top: 0.022}
   yaw: [2.6, 3.7]
   geoms:
-    - {type: ellipsoid, size: [0.05, 0.044, 0.012], pos: [0, 0, 0.012], rgba: [0.55, 0.37, 0.26, 1]}
+    - {type: box, size: [0.047, 0.042, 0.011], pos: [0, 0, 0.011], rgba: [0.55, 0.37, 0.26, 1]}
+    - {type: ellipsoid, size: [0.052, 0.047, 0.0105], pos: [0, 0, 0.0105], rgba: [0.55, 0.37, 0.26, 1]}
     - {type: capsule, size: [0.0085, 0.022], pos: [0.07, 0.034, 0.009], euler: [0, 1.5708, 0.25], rgba: [0.55, 0.37, 0.26, 1]}
     - {type: capsule, size: [0.009, 0.027], pos: [0.078, 0.012, 0.009], euler: [0, 1.5708, 0.08], rgba: [0.55, 0.37, 0.26, 1]}
     - {type: capsule, size: [0.009, 0.025], pos: [0.076, -0.01, 0.009], euler: [0, 1.5708, -0.08], rgba: [0.55, 0.37, 0.26, 1]}
     - {type: capsule, size: [0.008, 0.019], pos: [0.066, -0.032, 0.009], euler: [0, 1.5708, -0.25], rgba: [0.55, 0.37, 0.26, 1]}
     - {type: capsule, size: [0.0095, 0.024], pos: [0.012, -0.062, 0.0095], euler: [1.5708, -0.7, 0], rgba: [0.55, 0.37, 0.26, 1]}
-    - {type: capsule, size: [0.027, 0.03], pos: [-0.08, 0, 0.027], euler: [0, 1.5708, 0], rgba: [0.50, 0.33, 0.23, 1]}
-    - {type: capsule, size: [0.029, 0.008], pos: [-0.125, 0, 0.029], euler: [0, 1.5708, 0], rgba: [0.25, 0.30, 0.45, 1]}
+    - {type: box, size: [0.02, 0.032, 0.009], pos: [-0.065, 0, 0.009], rgba: [0.52, 0.35, 0.24, 1]}
+    - {type: capsule, size: [0.022, 0.03], pos: [-0.142, 0, 0.022], euler: [0, 1.5708, 0], rgba: [0.50, 0.33, 0.23, 1]}
+    - {type: capsule, size: [0.025, 0.01], pos: [-0.19, 0, 0.025], euler: [0, 1.5708, 0], rgba: [0.25, 0.30, 0.45, 1]}
 
 moving_hand:
   description: a person's hand that moves once

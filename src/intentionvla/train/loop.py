@@ -8,9 +8,11 @@ loss log (TensorBoard / wandb when asked and installed), atomic periodic checkpo
 exact resume from `<out>/train_state/`.
 
 Batches: the global batch (`batch_size`, identical for any number of processes) is cut
-into `world_size` rank slices and each slice into `grad_accum` micro-batches, so every
-micro-batch holds batch_size / (world_size * grad_accum) samples; with a per-sample mean
-loss the update equals the single-process one.
+into `world_size` rank slices and each slice into `grad_accum` micro-batches. Each
+micro-batch loss (a mean over its `objective.loss_weight(batch)` elements, e.g. target
+tokens) is re-weighted by its share of the global element count, so the update is the
+gradient of the mean over the whole global batch: the same for 1 or N processes and any
+accumulation.
 """
 from __future__ import annotations
 
@@ -63,6 +65,7 @@ class LoopConfig:
     log_every: int = 10
     save_every: int = 0  # 0: only at the end
     resume: bool = False
+    stop_after: int | None = None  # leave after this many steps (as if interrupted)
     tensorboard: bool = False
     wandb: bool = False
     progress: bool = True
@@ -171,6 +174,7 @@ def run_training(
     _reseed_other_ranks(config.seed, rank, step)
     carry = (LOG_FILE, "tensorboard", *carry)
 
+    raw_objective = objective
     objective, optimizer = accelerator.prepare(objective, optimizer)
     log = _Logger(out, config, accelerator, resumed_at=step)
     micro = config.batch_size // (world * config.grad_accum)
@@ -183,12 +187,14 @@ def run_training(
         t0 = time.perf_counter()
         mine = rank_slice(order.global_batch(position, config.batch_size), rank, world)
         step_loss = torch.zeros((), device=accelerator.device)
-        for k in range(config.grad_accum):
-            batch = make_batch(mine[k * micro : (k + 1) * micro])
+        batches = [make_batch(mine[k * micro : (k + 1) * micro]) for k in range(config.grad_accum)]
+        weights = torch.tensor([float(raw_objective.loss_weight(b)) for b in batches], device=accelerator.device)
+        total = accelerator.reduce(weights.sum(), reduction="sum")
+        for k, batch in enumerate(batches):
             sync = k == config.grad_accum - 1
             with (accelerator.no_sync(objective) if not sync and world > 1 else nullcontext()):
                 with accelerator.autocast():
-                    loss = objective(batch) / config.grad_accum
+                    loss = objective(batch) * (weights[k] * world / total)
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"loss is {loss.item()} at step {step}: lower --lr?")
                 accelerator.backward(loss)
@@ -199,7 +205,7 @@ def run_training(
         scheduler.step()
         optimizer.zero_grad(set_to_none=True)
         step, position = step + 1, position + config.batch_size
-        global_loss = accelerator.reduce(step_loss, reduction="mean").item()
+        global_loss = accelerator.reduce(step_loss, reduction="mean").item()  # global-batch mean
         result.losses.append(global_loss)
         samples_done += config.batch_size
         dt = time.perf_counter() - t0
@@ -207,7 +213,7 @@ def run_training(
         bar.set_postfix(loss=f"{global_loss:.4f}")
         if step % config.log_every == 0 or step == config.steps:
             record = {"step": step, "loss": global_loss, "lr": scheduler.get_last_lr()[0],
-                      "samples_per_s": config.batch_size / dt, "step_s": dt}
+                      "samples_per_s": config.batch_size / dt, "step_s": dt, "processes": world}
             if flops_per_sample:
                 record["tflops"] = flops_per_sample * config.batch_size / dt / 1e12
             log.write(record)
@@ -217,6 +223,8 @@ def run_training(
                                rng=capture_rng())
             _save(out, save_checkpoint, state, param_order, accelerator, carry)
             _reseed_other_ranks(config.seed, rank, step)
+        if config.stop_after is not None and step >= config.stop_after:
+            break
     bar.close()
     log.close()
     result.step = step

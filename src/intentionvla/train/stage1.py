@@ -20,7 +20,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from intentionvla.model import BackboneConfig, PolicyConfig, build_policy, load_policy, save_policy
+from intentionvla.model import IGNORE_INDEX, BackboneConfig, PolicyConfig, build_policy, load_policy, save_policy
 from intentionvla.model.presets import load_tokenizer
 from intentionvla.model.tokenizer import train_tokenizer
 
@@ -132,6 +132,11 @@ class LMObjective(nn.Module):
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.policy.lm_loss(batch)
+
+    @staticmethod
+    def loss_weight(batch: dict[str, torch.Tensor]) -> int:
+        """Elements the loss averages over: predicted target tokens."""
+        return int((batch["labels"][:, 1:] != IGNORE_INDEX).sum())
 
 
 def trainable_params(policy, lora: bool) -> list[tuple[str, nn.Parameter]]:

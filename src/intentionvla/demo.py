@@ -1,0 +1,89 @@
+"""`make demo`: the whole pipeline on the embedded default, as the CLI commands a user
+would type (each is printed before it runs, so the demo doubles as a recipe).
+
+record (sim, scripted expert) -> annotate (template reasoner, sim detector)
+-> train stage 1 (tiny Qwen2.5-VL) -> train stage 2 (queries + connector + DiT)
+-> eval on every suite -> report (the paper's tables).
+
+Every step resumes: re-running after an interruption continues where it stopped.
+Flags scale it up (more episodes, steps, trials, baselines).
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from intentionvla.cli import main as cli_main
+
+EVAL_SUITES = "id-direct,id-intention,unseen-instruction,novel-object,hri-static,hri-moving"
+
+
+def _parse(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m intentionvla.demo", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="outputs/demo", help="output root")
+    p.add_argument("--episodes-per-task", type=int, default=4)
+    p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--stage1-steps", type=int, default=300)
+    p.add_argument("--stage2-steps", type=int, default=400)
+    p.add_argument("--trials", type=int, default=2, help="rollouts per task per suite")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--baselines", default="",
+                   help="comma list of extra policy types to train and evaluate "
+                        "(ecot, action-only); they share the dataset and the recipe")
+    return p.parse_args(argv)
+
+
+def _run(cmd: list[str]) -> None:
+    print(f"\n$ intentionvla {shlex.join(cmd)}", flush=True)
+    start = time.perf_counter()
+    rc = cli_main(cmd)
+    if rc:
+        raise SystemExit(f"demo step failed (exit {rc}): intentionvla {shlex.join(cmd)}")
+    print(f"  ({time.perf_counter() - start:.0f} s)", flush=True)
+
+
+def _train_and_eval(args, dataset: Path, out: Path, policy_type: str, label: str) -> Path:
+    stage1 = out / f"{label}-stage1"
+    policy = out / ("policy" if label == "intentionvla" else f"policy-{label}")
+    results = out / ("results.json" if label == "intentionvla" else f"results-{label}.json")
+    _run(["train", "stage1", "--dataset", str(dataset), "--preset", "tiny",
+          "--policy-type", policy_type, "--out", str(stage1),
+          "--steps", str(args.stage1_steps), "--seed", str(args.seed), "--resume"])
+    _run(["train", "stage2", "--dataset", str(dataset), "--init", str(stage1),
+          "--out", str(policy), "--steps", str(args.stage2_steps), "--seed", str(args.seed),
+          "--resume"])
+    _run(["eval", "--policy", str(policy), "--suite", EVAL_SUITES,
+          "--trials", str(args.trials), "--seed", str(args.seed),
+          "--workers", str(args.workers), "--label", label, "--json", str(results)])
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parse(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    dataset = out / "dataset"
+    start = time.perf_counter()
+    _run(["sim", "record", "--suite", "train", "--episodes-per-task",
+          str(args.episodes_per_task), "--out", str(dataset), "--seed", str(args.seed),
+          "--workers", str(args.workers), "--image-size", str(args.image_size)])
+    _run(["annotate", str(dataset), "--reasoner", "template", "--detector", "sim",
+          "--workers", str(args.workers), "--json", str(out / "annotation_summary.json")])
+    results = [_train_and_eval(args, dataset, out, "intentionvla", "intentionvla")]
+    for name in filter(None, (b.strip() for b in args.baselines.split(","))):
+        results.append(_train_and_eval(args, dataset, out, name, name))
+    _run(["report", *map(str, results), "--out", str(out / "report")])
+    print((out / "report" / "report.md").read_text() if (out / "report" / "report.md").exists()
+          else "")
+    print(f"demo finished in {(time.perf_counter() - start) / 60:.1f} min; policy in "
+          f"{out / 'policy'}, results in {out / 'results.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

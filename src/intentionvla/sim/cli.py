@@ -1,0 +1,157 @@
+"""`intentionvla sim ...`: list tasks, evaluate the scripted expert, render a video,
+record a LeRobot dataset, and run a closed-loop rollout against a policy server."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+
+def _tasks(args) -> int:
+    from intentionvla.sim.tasks import get_suite, get_task, list_suites, list_tasks
+
+    rows = []
+    for tid in list_tasks():
+        t = get_task(tid)
+        rows.append({"task_id": tid, "group": t.group, "target": t.target, "placement": t.placement,
+                     "relation": t.relation, "distractors": list(t.distractors), "time_limit": t.time_limit,
+                     "direct": t.direct, "intention": list(t.intention), "unseen": list(t.unseen)})
+    if args.json:
+        suites = {s: [e.__dict__ for e in get_suite(s)] for s in list_suites()}
+        print(json.dumps({"tasks": rows, "suites": suites}, indent=2))
+        return 0
+    print(f"{'task':26} {'group':16} {'target -> placement':34} {'#int':>4} {'#unseen':>7}")
+    for r in rows:
+        move = f"{r['target']} {r['relation']} {r['placement']}"
+        print(f"{r['task_id']:26} {r['group']:16} {move:34} {len(r['intention']):4d} {len(r['unseen']):7d}")
+    print("suites:", ", ".join(f"{s} ({len(get_suite(s))})" for s in list_suites()))
+    return 0
+
+
+def _suite_entries(suite: str, instructions_file: str | None):
+    from intentionvla.sim.tasks import get_suite, load_instruction_file
+
+    custom = load_instruction_file(instructions_file) if instructions_file else None
+    by_task: dict[str, list] = {}
+    for entry in get_suite(suite, custom):
+        by_task.setdefault(entry.task_id, []).append(entry)
+    return by_task
+
+
+def _expert_eval(args) -> int:
+    from tqdm import tqdm
+
+    from intentionvla.sim.env import IntentionSimEnv
+    from intentionvla.sim.expert import run_expert_episode
+
+    if args.episodes_per_task < 1:
+        raise ValueError(f"--episodes-per-task must be >= 1, got {args.episodes_per_task}")
+    by_task = _suite_entries(args.suite, args.instructions)
+    env = IntentionSimEnv(cameras=())
+    results = {}
+    bar = tqdm(total=len(by_task) * args.episodes_per_task, desc=f"expert {args.suite}", unit="ep")
+    for task_id, entries in by_task.items():
+        wins = 0
+        for i in range(args.episodes_per_task):
+            entry = entries[i % len(entries)]
+            rollout = run_expert_episode(env, task_id, entry.instruction, seed=args.seed + i, record=False,
+                                         instruction_kind=entry.instruction_kind)
+            wins += rollout.success
+            bar.update(1)
+        results[task_id] = {"success_rate": wins / args.episodes_per_task, "episodes": args.episodes_per_task}
+    bar.close()
+    env.close()
+    print(f"{'task':26} {'success':>8} {'episodes':>9}")
+    for task_id, r in results.items():
+        print(f"{task_id:26} {r['success_rate']:8.1%} {r['episodes']:9d}")
+    if args.json:
+        out = Path(args.json)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(json.dumps({"suite": args.suite, "seed": args.seed, "tasks": results}, indent=2))
+        os.replace(tmp, out)
+    return 0
+
+
+def _video(args) -> int:
+    from intentionvla.sim.env import IntentionSimEnv
+    from intentionvla.sim.expert import run_expert_episode
+    from intentionvla.sim.video import write_mp4
+
+    env = IntentionSimEnv(cameras=(args.camera,), image_size=args.image_size, shadows=args.shadows)
+    rollout = run_expert_episode(env, args.task, args.instruction, seed=args.seed)
+    env.close()
+    write_mp4(args.out, rollout.images[args.camera], fps=10)
+    print(f"{args.out}: {rollout.num_steps} steps, success={rollout.success}, instruction={rollout.instruction!r}")
+    return 0
+
+
+def _record(args) -> int:
+    from intentionvla.sim.record import record_dataset
+    from intentionvla.sim.tasks import load_instruction_file
+
+    tasks = [t for t in args.tasks.split(",") if t] if args.tasks else None
+    instructions = load_instruction_file(args.instructions) if args.instructions else None
+    summary = record_dataset(args.suite, args.episodes_per_task, args.out, seed=args.seed, workers=args.workers,
+                             tasks=tasks, image_size=args.image_size, instructions=instructions)
+    print(json.dumps(summary, indent=2, default=str))
+    return 0
+
+
+def _rollout(args) -> int:
+    from intentionvla.serve.rollout import main
+
+    return main(args)
+
+
+def register(subparsers) -> None:
+    sim = subparsers.add_parser("sim", help="IntentionSim: tasks, scripted expert, videos, datasets, rollouts")
+    sub = sim.add_subparsers(dest="sim_command", metavar="SIM_COMMAND")
+    sim.set_defaults(func=lambda args: sim.print_help() or 2)
+
+    p = sub.add_parser("tasks", help="list tasks, instructions and suites")
+    p.add_argument("--json", action="store_true", help="print the full registry as JSON")
+    p.set_defaults(func=_tasks)
+
+    p = sub.add_parser("expert-eval", help="success rate of the scripted expert per task")
+    p.add_argument("--suite", default="all")
+    p.add_argument("--episodes-per-task", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
+    p.add_argument("--json", help="write {'tasks': {task_id: {'success_rate', 'episodes'}}} here")
+    p.set_defaults(func=_expert_eval)
+
+    p = sub.add_parser("video", help="render one scripted-expert episode to MP4")
+    p.add_argument("--task", required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.add_argument("--instruction")
+    p.add_argument("--camera", default="front", choices=("front", "wrist"))
+    p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--shadows", action="store_true")
+    p.set_defaults(func=_video)
+
+    p = sub.add_parser("record", help="record scripted-expert demonstrations as a LeRobot v3.0 dataset")
+    p.add_argument("--suite", default="train")
+    p.add_argument("--episodes-per-task", type=int, required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--tasks", help="comma-separated subset of the suite's tasks")
+    p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
+    p.set_defaults(func=_record)
+
+    p = sub.add_parser("rollout", help="closed-loop episode driven by a policy server")
+    p.add_argument("--server", required=True, help="ws://HOST:PORT")
+    p.add_argument("--task", required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--instruction")
+    p.add_argument("--steps-per-chunk", type=int, default=None, help="actions executed per server call")
+    p.add_argument("--refresh-every", type=int, default=None, help="refresh compact reasoning every K calls")
+    p.add_argument("--max-steps", type=int, default=None, help="default: the task's time limit")
+    p.add_argument("--api-key")
+    p.add_argument("--video", help="write the rollout's front camera to this MP4")
+    p.add_argument("--json", help="write the rollout summary here")
+    p.set_defaults(func=_rollout)

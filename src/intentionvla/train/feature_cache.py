@@ -1,0 +1,112 @@
+"""Stage-2 query-feature cache: with the VLM frozen and the query states detached (the
+paper's default), the VLM output for a sample never changes during stage 2, so it is
+computed once and the connector + DiT train on the cache.
+
+    <out>/feature_cache/cache.json              fingerprint, sizes, shard layout
+    <out>/feature_cache/shard-00000.safetensors "features" (n, N, D) fp32, "index" (n,) int64
+
+Shards are written atomically one by one (a crash loses at most the shard in progress;
+the next run computes only missing shards); with several processes rank r computes the
+shards k with k % world == r. A cache whose fingerprint (init checkpoint, dataset,
+reasoning, sample keys) differs from the run's is rebuilt.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+from tqdm.auto import tqdm
+
+from .data import Stage2Dataset
+
+CACHE_DIR = "feature_cache"
+META_FILE = "cache.json"
+
+
+def checkpoint_fingerprint(path: str | os.PathLike) -> dict[str, Any]:
+    """Identity of a policy checkpoint: hash of config.json + size/mtime of weight files."""
+    path = Path(path)
+    files = sorted(p for p in path.rglob("*.safetensors") if "train_state" not in p.parts
+                   and "feature_cache" not in p.parts)
+    h = hashlib.sha256((path / "config.json").read_bytes())
+    for p in files:
+        st = p.stat()
+        h.update(f"{p.relative_to(path)}:{st.st_size}:{st.st_mtime_ns}".encode())
+    return {"checkpoint": str(path.resolve()), "hash": h.hexdigest()}
+
+
+def samples_fingerprint(dataset: Stage2Dataset) -> str:
+    """Hash of the sample keys and their reasoning texts / instructions (cache rows)."""
+    h = hashlib.sha256()
+    for e, i in dataset.keys:
+        text = "" if dataset.reasoning is None else dataset.reasoning[(e, i)]
+        h.update(f"{e},{i},{dataset.frames.instruction(e)},{text}\n".encode())
+    return h.hexdigest()
+
+
+def build_or_load(directory: Path, fingerprint: dict[str, Any], policy, dataset: Stage2Dataset,
+                  batch_size: int, accelerator, shard_size: int = 256, progress: bool = True) -> torch.Tensor:
+    """Query features of every sample of `dataset`: (num_samples, N, D) fp32 on CPU."""
+    n = len(dataset)
+    meta = {"fingerprint": fingerprint, "num_samples": n, "shard_size": shard_size,
+            "num_queries": policy.config.num_queries, "hidden_size": policy.backbone.hidden_size}
+    meta_path = directory / META_FILE
+    if accelerator.is_main_process:
+        if meta_path.is_file() and json.loads(meta_path.read_text()) != meta:
+            shutil.rmtree(directory)  # stale: another init checkpoint / dataset / reasoning
+        directory.mkdir(parents=True, exist_ok=True)
+        if not meta_path.is_file():
+            tmp = meta_path.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(meta, indent=1))
+            os.replace(tmp, meta_path)
+    accelerator.wait_for_everyone()
+
+    shards = range((n + shard_size - 1) // shard_size)
+    mine = [k for k in shards if k % accelerator.num_processes == accelerator.process_index
+            and not _shard_path(directory, k).is_file()]
+    bar = tqdm(total=sum(min(shard_size, n - k * shard_size) for k in mine), desc="caching query features",
+               disable=not (progress and accelerator.is_main_process) or not mine, dynamic_ncols=True)
+    was_training = policy.training
+    policy.eval()
+    for k in mine:
+        rows = list(range(k * shard_size, min(n, (k + 1) * shard_size)))
+        feats = []
+        for start in range(0, len(rows), batch_size):
+            examples = [dataset[i] for i in rows[start : start + batch_size]]
+            batch = policy.build_action_batch([x.image for x in examples], [x.instruction for x in examples],
+                                              [x.reasoning for x in examples] if dataset.reasoning else None)
+            with torch.no_grad(), accelerator.autocast():
+                feats.append(policy.query_features(batch, grad=False).float().cpu())
+            bar.update(len(examples))
+        path = _shard_path(directory, k)
+        tmp = path.with_name(path.name + ".tmp")
+        save_file({"features": torch.cat(feats).contiguous(), "index": torch.tensor(rows)}, str(tmp))
+        os.replace(tmp, path)
+    bar.close()
+    policy.train(was_training)
+    accelerator.wait_for_everyone()
+    return load_features(directory, n)
+
+
+def load_features(directory: Path, num_samples: int) -> torch.Tensor:
+    """Concatenate the cache shards in sample order: (num_samples, N, D)."""
+    parts, seen = [], 0
+    for path in sorted(directory.glob("shard-*.safetensors")):
+        shard = load_file(str(path))
+        if int(shard["index"][0]) != seen:
+            raise ValueError(f"feature cache {directory} has a gap before {path.name}; delete the folder")
+        parts.append(shard["features"])
+        seen += len(shard["index"])
+    if seen != num_samples:
+        raise ValueError(f"feature cache {directory} holds {seen} samples, expected {num_samples}")
+    return torch.cat(parts)
+
+
+def _shard_path(directory: Path, k: int) -> Path:
+    return directory / f"shard-{k:05d}.safetensors"

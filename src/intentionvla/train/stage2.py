@@ -1,0 +1,154 @@
+"""Stage 2: reasoning-guided action learning. Diffusion MSE on action chunks given the
+image, instruction and reasoning (compact for intentionvla, the chain for ecot, none for
+action-only).
+
+Modes (what is trained; see docs/training.md):
+    default          connector + DiT on cached query features (VLM frozen, query states
+                     detached as in the paper; the VLM runs once per sample)
+    --train-queries  queries + connector + DiT; gradients reach the queries through the
+                     frozen VLM, so the VLM runs every step (no cache)
+    --train-vlm      VLM + queries + connector + DiT jointly (the paper's ablation)
+
+    run_stage2(Stage2Config) -> LoopResult
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from intentionvla.model import load_policy, save_policy
+
+from .checkpointing import has_train_state
+from .data import SampleOrder, Stage2Dataset, dataset_fingerprint
+from .feature_cache import CACHE_DIR, build_or_load, checkpoint_fingerprint, samples_fingerprint
+from .loop import LoopConfig, LoopResult, make_accelerator, run_training
+from .normalization import dataset_normalizer
+
+
+@dataclass
+class Stage2Config(LoopConfig):
+    dataset: str = ""
+    init: str = ""  # stage-1 checkpoint
+    train_vlm: bool = False
+    train_queries: bool = False
+    n_noise_samples: int = 1  # noise draws per VLM feature per step (CogACT style)
+    cache_batch_size: int = 16
+    camera: str = "front"
+
+    @property
+    def cached(self) -> bool:
+        return not (self.train_vlm or self.train_queries)
+
+    def run_config(self) -> dict[str, Any]:
+        keep = ("train_vlm", "train_queries", "n_noise_samples", "seed", "batch_size", "grad_accum")
+        return {"stage": 2, **{k: getattr(self, k) for k in keep}}
+
+
+class DiffusionObjective(nn.Module):
+    """forward(batch) -> diffusion MSE. `batch` holds "actions" (B, H, A), optional
+    "state" (B, S), and either cached "features" (B, N, D) or "vlm" (action inputs)."""
+
+    def __init__(self, policy, n_noise_samples: int = 1, backbone_frozen: bool = True):
+        super().__init__()
+        self.policy, self.n_noise_samples = policy, n_noise_samples
+        self.backbone_frozen = backbone_frozen
+
+    def train(self, mode: bool = True) -> "DiffusionObjective":
+        super().train(mode)
+        if self.backbone_frozen:
+            self.policy.backbone.eval()  # a frozen VLM always runs as at inference
+        return self
+
+    @staticmethod
+    def loss_weight(batch: dict[str, Any]) -> int:
+        return int(batch["actions"].shape[0])
+
+    def forward(self, batch: dict[str, Any]) -> torch.Tensor:
+        feats = batch.get("features")
+        if feats is None:
+            feats = self.policy.query_features(batch["vlm"], grad=True)  # (B, N, D)
+        return self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"))
+
+
+def select_trainable(policy, train_vlm: bool, train_queries: bool) -> list[tuple[str, nn.Parameter]]:
+    """Freeze the policy, then unfreeze the action expert (+ queries, + backbone)."""
+    policy.requires_grad_(False)
+    policy.action_expert.requires_grad_(True)
+    policy.queries.requires_grad_(train_vlm or train_queries)
+    if train_vlm:
+        policy.backbone.requires_grad_(True)
+    else:
+        policy.backbone.eval()
+    return [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
+
+
+def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normalizer=None,
+               accelerator=None) -> LoopResult:
+    """Train stage 2 from `cfg.init` and write the checkpoint to `cfg.out`. `dataset` and
+    `normalizer` override reading `cfg.dataset` (tests, in-memory data)."""
+    if not cfg.init:
+        raise ValueError("--init (a stage-1 checkpoint) is required")
+    if cfg.n_noise_samples < 1 or cfg.cache_batch_size < 1:
+        raise ValueError("--n-noise-samples and --cache-batch-size must be >= 1")
+    accelerator = accelerator or make_accelerator(cfg.mixed_precision)
+    out = Path(cfg.out)
+    resuming = cfg.resume and has_train_state(out)
+    policy = load_policy(out if resuming else cfg.init, device=accelerator.device).policy
+    pcfg = policy.config
+    if dataset is None:
+        if not cfg.dataset:
+            raise ValueError("--dataset is required")
+        normalizer = normalizer or dataset_normalizer(cfg.dataset, pcfg)
+        dataset = Stage2Dataset.from_dataset(cfg.dataset, pcfg.policy_type, pcfg.chunk_size, normalizer,
+                                             cfg.camera, pcfg.use_state)
+    elif normalizer is None:
+        normalizer = dataset.normalizer
+    if dataset.horizon != pcfg.chunk_size or dataset.policy_type != pcfg.policy_type:
+        raise ValueError(f"dataset (horizon {dataset.horizon}, {dataset.policy_type}) does not match the "
+                         f"policy (chunk_size {pcfg.chunk_size}, {pcfg.policy_type})")
+    named = select_trainable(policy, cfg.train_vlm, cfg.train_queries)
+
+    actions = torch.from_numpy(np.stack([dataset.chunk(i) for i in range(len(dataset))]))  # (S, H, A)
+    states = (torch.from_numpy(np.stack([dataset.state(i) for i in range(len(dataset))]))
+              if pcfg.use_state else None)  # (S, 7)
+    features = None
+    fingerprint = {"init": checkpoint_fingerprint(cfg.init), "samples": samples_fingerprint(dataset),
+                   "dataset": dataset_fingerprint(cfg.dataset) if cfg.dataset else None}
+    if cfg.cached:
+        features = build_or_load(out / CACHE_DIR, fingerprint, policy, dataset, cfg.cache_batch_size,
+                                 accelerator, progress=cfg.progress)
+
+    device = accelerator.device
+
+    def make_batch(indices: np.ndarray) -> dict[str, Any]:
+        idx = torch.from_numpy(indices)
+        batch: dict[str, Any] = {"actions": actions[idx].to(device)}
+        if states is not None:
+            batch["state"] = states[idx].to(device)
+        if features is not None:
+            batch["features"] = features[idx].to(device)
+        else:
+            examples = [dataset[int(i)] for i in indices]
+            batch["vlm"] = policy.build_action_batch(
+                [x.image for x in examples], [x.instruction for x in examples],
+                [x.reasoning for x in examples] if dataset.reasoning else None)
+        return batch
+
+    extra = {"stage": 2, "init": str(cfg.init), "train": {k: v for k, v in asdict(cfg).items()
+                                                          if not isinstance(v, (set, tuple))}}
+
+    def save_checkpoint(path: Path, write_extra) -> None:
+        save_policy(policy, path, normalizer, extra, write_extra)
+
+    policy.action_expert.train()
+    return run_training(
+        config=cfg, objective=DiffusionObjective(policy, cfg.n_noise_samples, not cfg.train_vlm), named_params=named,
+        order=SampleOrder(len(dataset), cfg.seed), make_batch=make_batch,
+        save_checkpoint=save_checkpoint, run_config={**cfg.run_config(), "cache": fingerprint["samples"]},
+        accelerator=accelerator, carry=(CACHE_DIR,),
+    )

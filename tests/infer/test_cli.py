@@ -1,0 +1,59 @@
+"""`intentionvla infer` on a real (small) LeRobot v3.0 dataset and a tiny checkpoint."""
+import json
+
+import numpy as np
+import pytest
+
+from intentionvla.cli import main
+from intentionvla.data.lerobot_v3 import LeRobotV3Writer
+from intentionvla.model import save_tiny_checkpoint
+
+LENGTH = 6
+
+
+@pytest.fixture(scope="module")
+def dataset_and_policy(tmp_path_factory):
+    root = tmp_path_factory.mktemp("infer_cli")
+    rng = np.random.default_rng(0)
+    frames = {
+        "observation.state": rng.normal(size=(LENGTH, 7)).astype(np.float32),
+        "observation.joints": rng.normal(size=(LENGTH, 8)).astype(np.float32),
+        "action": rng.normal(scale=0.01, size=(LENGTH, 7)).astype(np.float32),
+        "observation.gt_boxes": np.full((LENGTH, 6, 4), np.nan, np.float32),
+    }
+    video = rng.integers(0, 256, (LENGTH, 64, 64, 3), dtype=np.uint8)
+    meta = {"task_id": "phone_on_hand", "instruction": "I need to call my mom", "instruction_kind": "intention",
+            "target_object": "phone", "placement_object": "hand", "object_names": ["phone", "hand"],
+            "calibration": {}, "seed": 0}
+    with LeRobotV3Writer(root / "ds", fps=10, cameras=("front",), image_shape=(64, 64)) as writer:
+        writer.add_episode(frames, {"front": video}, meta)
+        writer.finalize()
+    policy = save_tiny_checkpoint(root / "ck", "intentionvla", chunk_size=4, num_inference_steps=2,
+                                  max_reasoning_tokens=3)
+    return root / "ds", policy, frames["action"]
+
+
+def test_infer_prints_json(dataset_and_policy, capsys):
+    ds, ck, actions = dataset_and_policy
+    assert main(["infer", "--policy", str(ck), "--dataset", str(ds), "--episode", "0", "--frame", "4", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert report["instruction"] == "I need to call my mom" and report["policy_type"] == "intentionvla"
+    assert np.array(report["actions"]).shape == (4, 7)
+    assert np.allclose(report["recorded_actions"], actions[4:8])  # 2 frames left in the episode
+    assert set(report["timing"]) == {"vision_prefill_s", "decode_s", "query_s", "denoise_s", "total_s"}
+
+
+def test_infer_prints_text_and_reuses_reasoning(dataset_and_policy, capsys):
+    ds, ck, _ = dataset_and_policy
+    assert main(["infer", "--policy", str(ck), "--dataset", str(ds), "--reasoning", "move left to phone",
+                 "--warmup", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "reasoning   'move left to phone' (given)" in out and "timing (ms)" in out
+
+
+def test_bad_frame_is_one_clear_error(dataset_and_policy, capsys):
+    ds, ck, _ = dataset_and_policy
+    assert main(["infer", "--policy", str(ck), "--dataset", str(ds), "--frame", "99"]) == 2
+    assert "frame 99 out of range" in capsys.readouterr().err
+    assert main(["infer", "--policy", str(ds), "--dataset", str(ds)]) == 2
+    assert "config.json" in capsys.readouterr().err
