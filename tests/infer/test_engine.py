@@ -81,7 +81,8 @@ def test_from_checkpoint_matches_in_memory_engine(tmp_path, image):
     save_policy(policy, tmp_path / "ck", default_action_stats())
     state = np.array([0.1, 0.0, 0.2, 0.0, 0.0, 0.0, 1.0], np.float32)
     a = InferenceEngine(policy, default_action_stats(), max_reasoning_tokens=4).infer(image, INSTRUCTION, state, seed=5)
-    b = InferenceEngine.from_checkpoint(tmp_path / "ck", max_reasoning_tokens=4).infer(image, INSTRUCTION, state, seed=5)
+    loaded = InferenceEngine.from_checkpoint(tmp_path / "ck", max_reasoning_tokens=4)
+    b = loaded.infer(image, INSTRUCTION, state, seed=5)
     assert a.reasoning_ids == b.reasoning_ids and np.array_equal(a.actions, b.actions)
 
 

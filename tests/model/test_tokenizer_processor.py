@@ -41,7 +41,8 @@ def test_image_only_processor_expands_image_tokens_and_reloads(tmp_path):
     proc.save_pretrained(tmp_path)
     again = AutoProcessor.from_pretrained(tmp_path)  # registered: no torchvision needed
     assert isinstance(again, ImageOnlyQwenProcessor)
-    assert again(images=[image], text=[format_user_turn("x")], return_tensors="pt")["image_grid_thw"].tolist() == [[1, 12, 12]]
+    out = again(images=[image], text=[format_user_turn("x")], return_tensors="pt")
+    assert out["image_grid_thw"].tolist() == [[1, 12, 12]]
 
 
 def test_image_processor_bounds_are_checked():

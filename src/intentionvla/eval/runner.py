@@ -13,6 +13,7 @@ import multiprocessing as mp
 import os
 import platform
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
@@ -211,9 +212,18 @@ def _run_in_process(policy_spec: PolicySpec, plan: list[TrialSpec], settings: Ro
 
 def _run_in_pool(policy_spec: PolicySpec, plan: list[TrialSpec], settings: RolloutSettings,
                  env_kwargs: Mapping[str, Any] | None, workers: int) -> Iterator[tuple[int, dict[str, Any]]]:
+    """Spawned worker processes, each with its own policy and env. A worker that dies
+    (e.g. a crash in native code) raises BrokenProcessPool instead of hanging."""
     ctx = mp.get_context("spawn")
-    with ctx.Pool(workers, initializer=_worker_init, initargs=(policy_spec, settings, env_kwargs)) as pool:
-        yield from pool.imap_unordered(_worker_run, plan)
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
+                             initargs=(policy_spec, settings, env_kwargs)) as pool:
+        futures = [pool.submit(_worker_run, spec) for spec in plan]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        finally:
+            for future in futures:
+                future.cancel()
 
 
 # ----------------------------------------------------------------------------- resume

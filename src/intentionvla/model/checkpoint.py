@@ -40,7 +40,6 @@ CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 BACKBONE_DIR = "backbone"
 NORMALIZATION_FILE = "normalization.json"
-TRAIN_STATE_DIR = "train_state"
 
 
 @dataclass
@@ -70,7 +69,8 @@ def save_policy(
     `write_extra(tmp_dir)` may add files (e.g. train_state/) before the swap, so they land
     atomically with the weights. A LoRA-wrapped backbone must be merged first."""
     if any("lora_" in name for name, _ in policy.backbone.named_parameters()):
-        raise ValueError("the backbone has unmerged LoRA adapters: merge them (peft merge_and_unload) before save_policy")
+        raise ValueError("the backbone has unmerged LoRA adapters: merge them "
+                         "(peft merge_and_unload) before save_policy")
     extra_config = dict(extra_config or {})
     json.dumps(extra_config)  # fail early on non-JSON extra config
     out = Path(out_dir)

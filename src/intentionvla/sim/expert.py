@@ -19,6 +19,7 @@ POS_TOL = 0.006  # m: a waypoint counts as reached
 GRASP_TOL = 0.0025  # m: tighter for the grasp point
 YAW_TOL = 0.06  # rad
 PHASE_TIMEOUT = 45  # control steps before a phase gives up waiting
+MAX_ACCEL = 0.012  # m per step^2: change of the position delta between steps (smooth starts/stops)
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,7 @@ class ScriptedExpert:
         self.target, self.placement = get_object(env.task.target), get_object(env.task.placement)
         self.params = ExpertParams.sample(self.rng)
         self.plan = _Plan()
+        self.last_dpos = np.zeros(3)
 
     # -- geometry from observations ------------------------------------------------------
     def _plan_grasp(self, pose: np.ndarray, ee_yaw: float) -> None:
@@ -127,6 +129,9 @@ class ScriptedExpert:
                tol: float = POS_TOL) -> tuple[np.ndarray, bool]:
         speed = self.params.speed
         dpos = np.clip(pos - state[:3], -robot.MAX_DPOS * speed, robot.MAX_DPOS * speed)
+        braking = (np.sign(dpos) == np.sign(self.last_dpos)) & (np.abs(dpos) <= np.abs(self.last_dpos))
+        dpos = np.where(braking, dpos, np.clip(dpos, self.last_dpos - MAX_ACCEL, self.last_dpos + MAX_ACCEL))
+        self.last_dpos = dpos  # accelerate gently, brake at once
         dyaw = float(np.clip(wrap_angle(yaw - state[5]), -robot.MAX_DROT * speed, robot.MAX_DROT * speed))
         drp = np.clip(-wrap_angle(state[3:5]), -robot.MAX_DROT, robot.MAX_DROT)  # keep pointing down
         reached = np.linalg.norm(pos - state[:3]) < tol and abs(wrap_angle(yaw - state[5])) < YAW_TOL

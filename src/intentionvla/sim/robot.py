@@ -26,7 +26,7 @@ MAX_DROT = 0.25  # rad per control step, per axis
 HOME = np.array([0.0, -0.305, 0.447, 0.0, 1.428, 0.0])  # gripper down at (0.22, 0, 0.17)
 
 # Position servos (kp, kv) per arm joint; the gripper is strong on purpose (kp 1000).
-_ARM_GAINS = ((300, 30), (400, 40), (300, 30), (60, 4), (80, 5), (40, 2))
+_ARM_GAINS = ((1000, 30), (1200, 40), (1000, 25), (150, 3), (200, 4), (100, 2))
 _FINGER_GAINS = (1000, 12)
 _FINGER_FORCE = 20.0
 # Finger travel: the URDF allows 0.015-0.037 m per finger (5.2 cm max gap); we widen the

@@ -1,0 +1,86 @@
+"""Sample order, action chunks, format mixing, and clear errors on bad input."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import stage1_config
+from synthetic import make_stage1_samples
+
+from intentionvla.cli import main
+from intentionvla.train.checkpointing import TRAIN_STATE_DIR, load_train_state
+from intentionvla.train.data import SampleOrder, Stage1Dataset, action_chunk, parse_format_weights, rank_slice
+from intentionvla.train.stage1 import run_stage1
+from intentionvla.train.stage2 import Stage2Config, run_stage2
+
+
+def test_sample_order_is_deterministic_and_world_size_independent():
+    order = SampleOrder(10, seed=3)
+    stream = order.global_batch(0, 35)
+    assert sorted(stream[:10]) == list(range(10)) and sorted(stream[10:20]) == list(range(10))
+    assert np.array_equal(SampleOrder(10, seed=3).global_batch(7, 12), stream[7:19])  # resumable
+    assert not np.array_equal(SampleOrder(10, seed=4).global_batch(0, 10), stream[:10])
+    batch = order.global_batch(4, 8)
+    assert np.array_equal(np.concatenate([rank_slice(batch, r, 2) for r in range(2)]), batch)
+    with pytest.raises(ValueError, match="divisible"):
+        rank_slice(batch, 0, 3)
+
+
+def test_format_weights_set_the_mix(frames):
+    samples = make_stage1_samples(frames)
+    ds = Stage1Dataset(samples, frames, parse_format_weights("intention=0,spatial=1,compact=3"))
+    drawn = SampleOrder(len(ds), 0, ds.sample_weights()).global_batch(0, 4000)
+    kinds = np.array([samples[i].kind for i in drawn])
+    assert (kinds == "intention").sum() == 0
+    assert 2.5 < (kinds == "compact").sum() / (kinds == "spatial").sum() < 3.5
+    with pytest.raises(ValueError, match="unknown stage-1 format"):
+        parse_format_weights("intent=1")
+    with pytest.raises(ValueError, match="number"):
+        parse_format_weights("compact=lots")
+
+
+def test_action_chunk_pads_with_zero_motion_and_final_gripper():
+    actions = np.arange(3 * 7, dtype=np.float32).reshape(3, 7)
+    chunk = action_chunk(actions, 1, 4)
+    assert chunk.shape == (4, 7)
+    assert np.array_equal(chunk[:2], actions[1:])
+    assert np.all(chunk[2:, :6] == 0) and np.all(chunk[2:, 6] == actions[-1, 6])
+
+
+def test_bad_configs_raise_clear_errors(compact_dataset, tmp_path):
+    with pytest.raises(ValueError, match="--steps"):
+        run_stage1(stage1_config(tmp_path / "a", steps=0), dataset=compact_dataset)
+    with pytest.raises(ValueError, match="divisible"):
+        run_stage1(stage1_config(tmp_path / "b", batch_size=6, grad_accum=4), dataset=compact_dataset)
+    with pytest.raises(ValueError, match="model-path"):
+        run_stage1(stage1_config(tmp_path / "c", preset="qwen2.5-vl"), dataset=compact_dataset)
+    with pytest.raises(ValueError, match="override"):
+        run_stage1(stage1_config(tmp_path / "d", model_overrides={"num_querys": 3}), dataset=compact_dataset)
+    with pytest.raises(ValueError, match="no stage-1 samples"):
+        Stage1Dataset([], compact_dataset.frames)
+
+
+def test_bad_checkpoints_raise_clear_errors(stage1_run, stage2_dataset, tmp_path):
+    with pytest.raises(FileNotFoundError, match="not found"):
+        run_stage2(Stage2Config(init=str(tmp_path / "missing"), out=str(tmp_path / "o")), dataset=stage2_dataset)
+    # A corrupt train state.
+    init, _ = stage1_run
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / TRAIN_STATE_DIR).mkdir()
+    (bad / TRAIN_STATE_DIR / "trainer.json").write_text("{not json")
+    (bad / TRAIN_STATE_DIR / "tensors.safetensors").write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        load_train_state(bad, [])
+    (bad / TRAIN_STATE_DIR / "trainer.json").write_text(json.dumps({"format_version": 1}))
+    with pytest.raises(ValueError, match="safetensors"):
+        load_train_state(bad, [])
+    with pytest.raises(FileNotFoundError, match="cannot resume"):
+        load_train_state(tmp_path, [])
+
+
+def test_cli_reports_bad_input_in_one_line(tmp_path, capsys):
+    rc = main(["train", "stage1", "--dataset", str(tmp_path / "nope"), "--out", str(tmp_path / "o"), "--steps", "1"])
+    assert rc == 2
+    assert "error:" in capsys.readouterr().err

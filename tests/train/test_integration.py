@@ -1,0 +1,44 @@
+"""The `intentionvla train` CLI on a real recorded + annotated simulator dataset."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from synthetic import TINY_OVERRIDES
+
+from intentionvla.cli import main
+from intentionvla.train.feature_cache import CACHE_DIR
+from intentionvla.train.loop import read_log
+
+
+@pytest.fixture(scope="module")
+def annotated(tmp_path_factory):
+    record = pytest.importorskip("intentionvla.sim.record", reason="simulator recorder not available")
+    pipeline = pytest.importorskip("intentionvla.annotate.pipeline", reason="annotator not available")
+    root = tmp_path_factory.mktemp("real") / "ds"
+    record.record_dataset("train", 1, root, seed=0, workers=1, tasks=["phone_on_hand"], image_size=96)
+    pipeline.AnnotationPipeline(root, pipeline.open_dataset(root), workers=1, progress=False).run()
+    return root
+
+
+def test_cli_trains_both_stages_on_a_recorded_dataset(annotated, tmp_path):
+    from intentionvla.infer.engine import InferenceEngine
+    from intentionvla.train.data import LeRobotFrames
+
+    s1, s2 = tmp_path / "s1", tmp_path / "s2"
+    common = ["--dataset", str(annotated), "--batch-size", "4", "--no-progress", "--log-every", "1"]
+    assert main(["train", "stage1", *common, "--out", str(s1), "--steps", "3", "--vocab-size", "400",
+                 "--model-config", json.dumps(TINY_OVERRIDES), "--drop", "spatial"]) == 0
+    assert main(["train", "stage2", *common, "--init", str(s1), "--out", str(s2), "--steps", "3"]) == 0
+    assert main(["train", "stage2", *common, "--init", str(s1), "--out", str(s2), "--steps", "5",
+                 "--resume"]) == 0
+    assert [r["step"] for r in read_log(s2)] == [1, 2, 3, 4, 5]
+    assert (s2 / CACHE_DIR / "cache.json").is_file()
+    norm = json.loads((s2 / "normalization.json").read_text())
+    assert "action" in json.dumps(norm)
+
+    frames = LeRobotFrames(annotated)
+    engine = InferenceEngine.from_checkpoint(s2)
+    result = engine.infer(frames.image(0, 0), frames.instruction(0))
+    assert result.actions.shape == (TINY_OVERRIDES["chunk_size"], 7) and np.isfinite(result.actions).all()
