@@ -135,6 +135,9 @@ def main() -> None:
         sps = args.batch_size / sec
         achieved = flops * sps / 1e12
         print(f"{name:40s} {sec:8.3f} {sps:10.1f} {achieved * 1e3:9.1f} {achieved / fp32:8.1%}")
+    fp32_end = matmul_tflops(torch.float32)
+    print(f"fp32 roofline re-measured at the end: {fp32_end * 1e3:.0f} GFLOP/s (load from other "
+          f"processes shows up as a difference)")
     cached, uncached = rows[1][1], rows[3][1]
     print(f"cache speed-up: {uncached / cached:.1f}x per step (one-off caching pass {cache_s:.1f} s "
           f"for {len(s2_data)} samples)")

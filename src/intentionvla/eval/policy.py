@@ -75,7 +75,7 @@ class ExpertPolicy(Policy):
     """The simulator's scripted expert behind the Policy interface (one action per call)."""
 
     name = "scripted-expert"
-    policy_type = "expert"
+    policy_type = "scripted-expert"
 
     def __init__(self) -> None:
         from intentionvla.sim.expert import ScriptedExpert
@@ -90,14 +90,19 @@ class ExpertPolicy(Policy):
         return ActionChunk(action.reshape(1, 7))
 
 
-def checkpoint_policy_type(path: str | os.PathLike) -> str:
-    """`policy_type` from a checkpoint's config.json (JSON only), or 'unknown'."""
-    config = Path(path) / "config.json"
+def checkpoint_config(path: str | os.PathLike) -> dict[str, Any]:
+    """A checkpoint's config.json (JSON only; {} when absent or unreadable)."""
     try:
-        data = json.loads(config.read_text())
+        data = json.loads((Path(path) / "config.json").read_text())
     except (OSError, json.JSONDecodeError):
-        return "unknown"
-    for source in (data, data.get("policy", {}), data.get("intentionvla", {})):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def checkpoint_policy_type(path: str | os.PathLike) -> str:
+    """`policy_type` from a checkpoint's config.json, or 'unknown'."""
+    data = checkpoint_config(path)
+    for source in (data, data.get("policy")):
         if isinstance(source, dict) and isinstance(source.get("policy_type"), str):
             return source["policy_type"]
     return "unknown"

@@ -28,12 +28,12 @@ from intentionvla.eval.policy import (
     ExpertPolicy,
     Policy,
     PolicySpec,
+    checkpoint_config,
     checkpoint_policy_type,
     describe_policy,
     load_policy,
 )
 from intentionvla.eval.results import parse_ablation_tags, summarize_trials
-from intentionvla.eval.video import video_name, write_video
 
 CONTROL_FPS = 10
 
@@ -120,6 +120,10 @@ def plan_trials(suites: Sequence[str], trials: int, seed: int,
 
 
 # ----------------------------------------------------------------------------- rollout
+def video_name(suite: str, task: str, seed: int, success: bool) -> str:
+    return f"{suite}__{task}__seed{seed}__{'success' if success else 'fail'}.mp4"
+
+
 def make_env(env_kwargs: Mapping[str, Any] | None = None) -> Any:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from intentionvla.sim.env import IntentionSimEnv
@@ -160,8 +164,10 @@ def run_trial(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSettin
         if terminated or truncated:
             break
     if settings.video_dir:
-        write_video(Path(settings.video_dir) / video_name(spec.suite, spec.task, spec.seed, success),
-                    frames, fps=CONTROL_FPS)
+        from intentionvla.sim.video import write_mp4
+
+        write_mp4(Path(settings.video_dir) / video_name(spec.suite, spec.task, spec.seed, success),
+                  np.stack(frames), fps=CONTROL_FPS)
     return {
         **{k: v for k, v in asdict(spec).items() if k != "index"},
         "success": success,
@@ -298,13 +304,33 @@ def environment_info() -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- evaluate
+def run_plan(policy: PolicySpec, plan: list[TrialSpec], settings: RolloutSettings, workers: int = 1,
+             env_kwargs: Mapping[str, Any] | None = None, log: TrialLog | None = None,
+             progress: bool = True) -> list[dict[str, Any]]:
+    """Trial records in plan order; trials already in `log` are not run again."""
+    records = {spec.index: rec for spec in plan if log and (rec := log.lookup(spec)) is not None}
+    todo = [spec for spec in plan if spec.index not in records]
+    if todo:
+        workers = min(workers, len(todo))
+        runs = (_run_in_process(policy, todo, settings, env_kwargs) if workers == 1
+                else _run_in_pool(policy, todo, settings, env_kwargs, workers))
+        with tqdm(total=len(plan), initial=len(records), desc="eval", unit="trial", disable=not progress) as bar:
+            for index, rec in runs:
+                records[index] = rec
+                if log:
+                    log.append(rec)
+                bar.update(1)
+                bar.set_postfix(success=f"{np.mean([r['success'] for r in records.values()]):.2f}")
+    return [records[spec.index] for spec in plan]
+
+
 def evaluate(
     policy: PolicySpec,
     suites: str | Sequence[str],
     trials: int,
     seed: int = 0,
     workers: int = 1,
-    instructions: str | os.PathLike | Any | None = None,
+    instructions: str | os.PathLike | Mapping[str, Sequence[str]] | None = None,
     video_dir: str | os.PathLike | None = None,
     steps_per_chunk: int | None = None,
     temporal_ensemble: bool = False,
@@ -320,61 +346,49 @@ def evaluate(
     """Run `trials` rollouts per task of each suite; return the results dict (results.py).
 
     policy: a checkpoint folder, "expert" (the scripted expert) or a picklable factory.
+    instructions: an instruction file (or {task_id: [instruction, ...]}) replacing the
+    suites' instructions for the tasks it names.
     steps_per_chunk: actions executed per policy call (None: the whole chunk; with
-    temporal_ensemble: 1). max_steps: step limit per rollout (None: the task's/env's).
+    temporal_ensemble: 1). max_steps: step limit per rollout (None: the task's).
+    ablation: report tags (results.ABLATION_TAGS); default: the checkpoint's
+    config.json `extra.ablation` if the trainer wrote one.
     resume_log: a JSON-lines file of finished trials; an interrupted run restarts there.
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if max_steps is not None and max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-    if isinstance(policy, (str, os.PathLike)) and str(policy) not in EXPERT_NAMES and not Path(policy).is_dir():
+    is_path = isinstance(policy, (str, os.PathLike))
+    if is_path and str(policy) not in EXPERT_NAMES and not Path(policy).is_dir():
         raise FileNotFoundError(f"policy checkpoint folder not found: {policy} (or use 'expert')")
+    ActionScheduler(steps_per_chunk, temporal_ensemble, ensemble_decay)  # validates the settings
     suite_names = parse_suites(suites)
-    ablation_tags = parse_ablation_tags(ablation)
-    overrides = load_instructions(instructions) if instructions is not None else None
-    plan = plan_trials(suite_names, trials, seed, overrides)
+    ckpt = checkpoint_config(policy) if is_path else {}
+    extra = ckpt.get("extra") if isinstance(ckpt.get("extra"), dict) else {}
+    ablation_tags = parse_ablation_tags(ablation if ablation is not None else extra.get("ablation"))
+    plan = plan_trials(suite_names, trials, seed, load_instructions(instructions) if instructions else None)
     settings = RolloutSettings(steps_per_chunk, temporal_ensemble, ensemble_decay, max_steps,
                                str(video_dir) if video_dir else None)
-    ActionScheduler(steps_per_chunk, temporal_ensemble, ensemble_decay)  # validate early
 
-    fingerprint_src = {"policy": describe_policy(policy), **asdict(settings), "env": dict(env_kwargs or {})}
-    fingerprint_src.pop("video_dir")
-    log = TrialLog(resume_log, hashlib.sha256(json.dumps(fingerprint_src, sort_keys=True, default=str).encode()).hexdigest())
-    records: dict[int, dict[str, Any]] = {}
-    todo = []
-    for spec in plan:
-        rec = log.lookup(spec)
-        if rec is None:
-            todo.append(spec)
-        else:
-            records[spec.index] = rec
-    if todo:
-        workers = min(workers, len(todo))
-        runs = (_run_in_process(policy, todo, settings, env_kwargs) if workers == 1
-                else _run_in_pool(policy, todo, settings, env_kwargs, workers))
-        bar = tqdm(total=len(plan), initial=len(plan) - len(todo), desc="eval", unit="trial", disable=not progress)
-        with bar:
-            for index, rec in runs:
-                records[index] = rec
-                log.append(rec)
-                bar.update(1)
-                bar.set_postfix(success=f"{np.mean([r['success'] for r in records.values()]):.2f}")
+    identity = {"policy": describe_policy(policy), **asdict(settings), "env": dict(env_kwargs or {})}
+    identity.pop("video_dir")
+    fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()
+    records = run_plan(policy, plan, settings, workers, env_kwargs, TrialLog(resume_log, fingerprint), progress)
 
-    trial_records = [records[spec.index] for spec in plan]
-    policy_name, policy_type = _policy_identity(policy)
+    name, policy_type = _policy_identity(policy)
     config = {
-        "label": label or (policy_type if policy_type not in ("unknown", None) else policy_name),
+        "label": label or (policy_type if policy_type != "unknown" else name),
         "policy": describe_policy(policy),
-        "policy_name": policy_name,
+        "policy_name": name,
         "policy_type": policy_type,
+        "policy_config": ckpt.get("policy"),
         "ablation": ablation_tags,
         "suites": suite_names,
         "trials": trials,
         "seed": seed,
         "workers": workers,
-        "instructions": str(instructions) if isinstance(instructions, (str, os.PathLike)) else
-        (None if instructions is None else "inline"),
+        "instructions": None if instructions is None else
+        str(instructions) if isinstance(instructions, (str, os.PathLike)) else "inline",
         "steps_per_chunk": steps_per_chunk,
         "temporal_ensemble": temporal_ensemble,
         "ensemble_decay": ensemble_decay if temporal_ensemble else None,
@@ -384,7 +398,7 @@ def evaluate(
         **environment_info(),
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
-    return {"suites": summarize_trials(trial_records), "config": config, "trials": trial_records}
+    return {"suites": summarize_trials(records), "config": config, "trials": records}
 
 
 def _policy_identity(spec: PolicySpec) -> tuple[str, str]:

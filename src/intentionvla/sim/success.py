@@ -16,8 +16,8 @@ class SuccessConfig:
     min_gap: float = -0.015  # target bottom minus placement top (m), "on"
     max_gap: float = 0.03
     xy_margin: float = 0.0  # extra slack on the footprint (m)
-    max_lin_vel: float = 0.03  # m/s
-    max_ang_vel: float = 0.5  # rad/s
+    max_lin_vel: float = 0.03  # m/s, mean over the last control step
+    max_ang_vel: float = 0.5  # rad/s, mean over the last control step
     stable_steps: int = 3  # consecutive control steps
 
 
@@ -54,10 +54,11 @@ class SuccessChecker:
         robot_bodies = [i for i in range(model.nbody) if model.body(i).name.startswith("wx250s/")]
         self.robot_geoms = np.flatnonzero(np.isin(model.geom_bodyid, robot_bodies))
         self._corners = _corners(target.box_half, target.box_center)
-        self.state = SuccessState()
+        self.reset()
 
     def reset(self) -> None:
         self.state = SuccessState()
+        self._last_pose: tuple[np.ndarray, np.ndarray, float] | None = None  # (pos, quat, time)
 
     def placed(self, data: mujoco.MjData) -> bool:
         """Is the target on / in the placement object (pure geometry)?"""
@@ -88,15 +89,25 @@ class SuccessChecker:
         other = np.where(mine[:, 0], pairs[:, 1], pairs[:, 0])[mine.any(1)]
         return bool(np.isin(other, self.robot_geoms).any()), bool((other == self.left_pad).any()), bool((other == self.right_pad).any())
 
+    def _moved_little(self, data: mujoco.MjData) -> bool:
+        """Mean speed since the previous update under the limits (robust to contact jitter)."""
+        pos, quat, now = data.xpos[self.target_body].copy(), data.xquat[self.target_body].copy(), data.time
+        last, self._last_pose = self._last_pose, (pos, quat, now)
+        if last is None or now <= last[2]:
+            return False
+        dt = now - last[2]
+        dq = np.zeros(3)
+        mujoco.mju_subQuat(dq, quat, last[1])
+        return bool(np.linalg.norm(pos - last[0]) / dt <= self.config.max_lin_vel
+                    and np.linalg.norm(dq) / dt <= self.config.max_ang_vel)
+
     def update(self, data: mujoco.MjData) -> SuccessState:
         touching, left, right = self.contacts(data)
-        vel = np.zeros(6)
-        mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_BODY, self.target_body, vel, 0)
         s = self.state
+        s.stable = self._moved_little(data)
         s.placed = self.placed(data)
         s.released = not touching
         s.grasped = left and right
-        s.stable = np.linalg.norm(vel[3:]) <= self.config.max_lin_vel and np.linalg.norm(vel[:3]) <= self.config.max_ang_vel
         s.streak = s.streak + 1 if (s.placed and s.released and s.stable) else 0
         s.success = s.streak >= self.config.stable_steps
         return s
