@@ -25,7 +25,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "train"))
 
-from synthetic import TINY_OVERRIDES, compact_reasoning, make_frames, make_stage1_samples  # noqa: E402
+from train_synthetic import TINY_OVERRIDES, compact_reasoning, make_frames, make_stage1_samples  # noqa: E402
 
 from intentionvla.train.data import Stage1Dataset, Stage2Dataset  # noqa: E402
 from intentionvla.train.loop import make_accelerator, read_log  # noqa: E402

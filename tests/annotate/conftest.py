@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))  # fake_openai, synthetic, tiny_florence
+sys.path.insert(0, str(Path(__file__).parent))  # fake_openai, annotate_synthetic, tiny_florence
 
 
 @pytest.fixture(scope="session")

@@ -11,7 +11,7 @@ from intentionvla.annotate.grounding import (
     project_points, repair_boxes, valid_boxes)
 from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
 
-from synthetic import look_at_calibration
+from annotate_synthetic import look_at_calibration
 from tiny_florence import build_tiny_florence, expected_box
 
 

@@ -20,7 +20,7 @@ from intentionvla.annotate.motion import COMPACT_GRAMMAR
 from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
 
 from fake_openai import GOOD_REPLY, FakeOpenAI
-from synthetic import write_synthetic_dataset
+from annotate_synthetic import write_synthetic_dataset
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -28,7 +28,7 @@ def test_wrong_version_and_corrupt_meta(synthetic_dataset):
     with pytest.raises(ValueError, match="codebase_version is 'v2.1'"):
         LeRobotV3Dataset(root)
     info_path.write_text("{ not json")
-    with pytest.raises(ValueError, match="corrupt .*info.json"):
+    with pytest.raises(ValueError, match="info.json is not valid JSON"):
         LeRobotV3Dataset(root)
     info_path.write_text(json.dumps(info))
     (root / "meta/episodes/chunk-000/file-000.parquet").write_bytes(b"PAR1 garbage")

@@ -1,14 +1,9 @@
-"""Feature statistics and normalization round trips."""
+"""Feature statistics (meta/stats.json). Normalization round trips live in tests/model."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
-from hypothesis import given, settings
-from hypothesis import strategies as hs
-from hypothesis.extra.numpy import arrays
 
-from intentionvla.data.normalize import MODES, Normalizer
 from intentionvla.data.stats import (
     QUANTILE_KEYS,
     aggregate_stats,
@@ -57,51 +52,3 @@ def test_stats_json_round_trip():
     back = stats_from_json(stats_to_json(s))
     for key, value in s["action"].items():
         np.testing.assert_array_equal(back["action"][key], value)
-
-
-@settings(max_examples=40, deadline=None)
-@given(
-    data=arrays(np.float64, (20, 7), elements=hs.floats(-100, 100)),
-    mode=hs.sampled_from(MODES),
-)
-def test_normalize_unnormalize_is_identity(data, mode):
-    norm = Normalizer({"action": feature_stats(data)}, {"action": mode})
-    np.testing.assert_allclose(norm.unnormalize("action", norm.normalize("action", data)), data, atol=1e-8)
-
-
-def test_normalizer_modes_torch_and_persistence(tmp_path):
-    rng = np.random.default_rng(3)
-    actions = rng.normal(size=(500, 7))
-    actions[:, 6] = 1.0  # a constant dimension must not divide by zero
-    stats = {"action": feature_stats(actions), "observation.state": feature_stats(rng.uniform(-2, 5, size=(500, 7)))}
-    norm = Normalizer.for_actions_and_state(stats, mode="quantile")
-    q = norm.normalize("action", np.stack([stats["action"]["q01"], stats["action"]["q99"]]))
-    np.testing.assert_allclose(q[:, :6], [[-1] * 6, [1] * 6], atol=1e-9)
-    assert np.all(np.isfinite(norm.normalize("action", actions)))
-    x = torch.tensor(actions[:4], dtype=torch.float32)
-    y = norm.normalize("action", x)
-    assert isinstance(y, torch.Tensor) and y.dtype == torch.float32
-    torch.testing.assert_close(norm.unnormalize("action", y), x, atol=1e-5, rtol=1e-5)
-    mean_std = Normalizer(stats, {"observation.state": "mean_std"})
-    z = mean_std.normalize("observation.state", rng.uniform(-2, 5, size=(5000, 7)))
-    assert abs(z.mean()) < 0.1 and abs(z.std() - 1) < 0.1
-
-    norm.save(tmp_path / "normalization.json")
-    loaded = Normalizer.load(tmp_path / "normalization.json")
-    np.testing.assert_allclose(loaded.normalize("action", actions), norm.normalize("action", actions))
-    assert loaded.modes == {"action": "quantile", "observation.state": "quantile"}
-
-
-def test_normalizer_bad_input(tmp_path):
-    stats = {"action": feature_stats(np.zeros((3, 7)))}
-    with pytest.raises(ValueError, match="unknown normalization mode 'zscore'"):
-        Normalizer(stats, {"action": "zscore"})
-    with pytest.raises(ValueError, match=r"no statistics for feature\(s\) \['observation.state'\]"):
-        Normalizer(stats, {"observation.state": "quantile"})
-    with pytest.raises(KeyError, match="'state' has no normalization"):
-        Normalizer(stats, {"action": "min_max"}).normalize("state", np.zeros(7))
-    with pytest.raises(FileNotFoundError, match="normalization file not found"):
-        Normalizer.load(tmp_path / "missing.json")
-    (tmp_path / "bad.json").write_text("[1, 2")
-    with pytest.raises(ValueError, match="corrupt normalization file"):
-        Normalizer.load(tmp_path / "bad.json")

@@ -6,12 +6,16 @@ import re
 from pathlib import Path
 
 import av
+import numpy as np
 import pytest
 
-from intentionvla.eval.runner import evaluate, plan_trials, trial_seed
+from intentionvla.eval.policy import ActionChunk, Policy
+from intentionvla.eval.results import EVAL_SUITES
+from intentionvla.eval.runner import evaluate, parse_suites, plan_trials, trial_seed
+from intentionvla.sim.tasks import list_suites
 
 SUITES = "hri-static,hri-moving"  # one task each: the cheapest real suites
-FAST = dict(trials=2, max_steps=3, steps_per_chunk=2, progress=False)
+FAST = {"trials": 2, "max_steps": 3, "steps_per_chunk": 2, "progress": False}
 
 
 def _outcomes(results: dict) -> list[dict]:
@@ -88,7 +92,8 @@ def test_resume_reuses_logged_trials(tmp_path: Path) -> None:
     log.write_text(json.dumps(edited) + "\n" + '{"cut short by a cra')
     again = evaluate("expert", "hri-static", trials=2, max_steps=2, resume_log=log, progress=False)
     assert again["trials"][0]["steps"] == 999
-    assert again["trials"][1] == first["trials"][1]  # re-run, same outcome
+    assert _outcomes(again)[1] == _outcomes(first)[1]  # re-run, same outcome
+    assert [json.loads(line)["steps"] for line in log.read_text().splitlines()] == [999, first["trials"][1]["steps"]]
 
 
 def test_plan_spreads_trials_over_instructions() -> None:
@@ -103,6 +108,34 @@ def test_plan_spreads_trials_over_instructions() -> None:
     assert all(s.instruction_kind == "unseen" for s in plan)
     assert plan[3].seed == trial_seed(0, "unseen-instruction", plan[3].task, plan[3].trial)
     assert len({s.seed for s in plan}) == len(plan)
+
+
+class _HoldStill(Policy):
+    """A custom policy through the plug-in path: zero motion, gripper open; `width` wrong on purpose."""
+
+    name = policy_type = "hold-still"
+
+    def __init__(self, width: int = 7) -> None:
+        self.width = width
+
+    def infer(self, obs: dict, info: dict, instruction: str) -> ActionChunk:
+        actions = np.zeros((5, self.width), np.float32)
+        actions[:, -1] = 1.0
+        return ActionChunk(actions, "stay")
+
+
+def test_custom_policy_factory_and_failures_name_the_trial() -> None:
+    res = evaluate(_HoldStill, "hri-static", trials=1, max_steps=6, progress=False)
+    rec = res["trials"][0]
+    assert (rec["success"], rec["steps"], rec["inference_calls"], rec["reasoning"]) == (False, 6, 2, "stay")
+    assert res["config"]["label"] == "hold-still"
+    with pytest.raises(RuntimeError, match=r"trial hri-static/phone_on_real_hand #0 .*expected \(H, 7\)"):
+        evaluate(lambda: _HoldStill(width=6), "hri-static", trials=1, max_steps=2, progress=False)
+
+
+def test_all_expands_to_the_report_suites() -> None:
+    assert set(EVAL_SUITES) <= set(list_suites())
+    assert parse_suites("hri-moving,all") == ["hri-moving", *(s for s in EVAL_SUITES if s != "hri-moving")]
 
 
 def test_bad_arguments_raise_clear_errors(tiny_checkpoint: Path, tmp_path: Path) -> None:

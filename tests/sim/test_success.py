@@ -33,7 +33,7 @@ def test_resting_on_the_placement_is_success(small_env):
 
 
 def test_object_on_the_table_elsewhere_is_not_success(small_env):
-    _hold = small_env.reset(seed=3, options={"task": "rag_on_hand"})
+    small_env.reset(seed=3, options={"task": "rag_on_hand"})
     info = _hold_still(small_env, 6)
     assert not info["placed"] and not info["success"]
 
@@ -64,13 +64,13 @@ def test_object_still_gripped_on_the_target_is_not_success(small_env):
             break
     for _ in range(6):
         obs, _, terminated, _, info = small_env.step(np.array([0, 0, 0, 0, 0, 0, 0.0]))
-        assert not info["success"]
-    assert not info["released"] if "released" in info else True
+        assert not info["success"] and not terminated
+    assert info["grasped"] and info["placed"]
 
 
 def test_moving_hand_moves_once():
     env = IntentionSimEnv(cameras=())
-    obs, info = env.reset(seed=1, options={"task": "phone_on_moving_hand"})
+    obs, info = env.reset(seed=2, options={"task": "phone_on_moving_hand"})
     start = info["object_poses"]["moving_hand"][:2].copy()
     positions = []
     for _ in range(env.hand_move.step + 15):

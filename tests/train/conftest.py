@@ -9,19 +9,10 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from synthetic import TINY_OVERRIDES, compact_reasoning, make_frames, make_stage1_samples  # noqa: E402
+from train_synthetic import TINY_OVERRIDES, compact_reasoning, stage1_config, make_frames, make_stage1_samples  # noqa: E402
 
 from intentionvla.train.data import Stage1Dataset, Stage2Dataset  # noqa: E402
 from intentionvla.train.normalization import normalizer_from_arrays  # noqa: E402
-
-
-def stage1_config(out, **kw):
-    from intentionvla.train.stage1 import Stage1Config
-
-    base = dict(out=str(out), steps=150, batch_size=8, lr=3e-3, warmup_steps=5, model_overrides=TINY_OVERRIDES,
-                vocab_size=300, progress=False, log_every=10)
-    base.update(kw)
-    return Stage1Config(**base)
 
 
 @pytest.fixture(scope="session")

@@ -11,7 +11,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from synthetic import TINY_OVERRIDES, make_frames, make_stage1_samples  # noqa: E402
+from train_synthetic import TINY_OVERRIDES, make_frames, make_stage1_samples  # noqa: E402
 
 from intentionvla.train.data import Stage1Dataset  # noqa: E402
 from intentionvla.train.stage1 import Stage1Config, run_stage1  # noqa: E402

@@ -5,8 +5,8 @@ import json
 
 import numpy as np
 import pytest
-from conftest import stage1_config
-from synthetic import make_stage1_samples
+from train_synthetic import stage1_config
+from train_synthetic import make_stage1_samples
 
 from intentionvla.cli import main
 from intentionvla.train.checkpointing import TRAIN_STATE_DIR, load_train_state

@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from synthetic import TINY_OVERRIDES
+from train_synthetic import TINY_OVERRIDES
 
 from intentionvla.cli import main
 from intentionvla.train.feature_cache import CACHE_DIR

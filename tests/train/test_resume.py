@@ -6,7 +6,7 @@ import json
 
 import pytest
 import torch
-from conftest import stage1_config
+from train_synthetic import stage1_config
 from safetensors.torch import load_file
 
 from intentionvla.train.checkpointing import TRAIN_STATE_DIR

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from synthetic import compact_text
+from train_synthetic import compact_text
 
 from intentionvla.infer.engine import InferenceEngine
 from intentionvla.train.loop import read_log

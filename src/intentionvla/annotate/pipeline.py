@@ -14,7 +14,6 @@ end, written to a temporary file and renamed: a frame is never duplicated or dro
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import threading
 import time
@@ -25,7 +24,8 @@ from typing import Any, Protocol
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
+
+from intentionvla.data.atomic import write_json, write_parquet
 
 from .grounding import Detector, SimDetector, ground_end_effector, parse_calibration, repair_boxes
 from .intention import Reasoner, TaskContext, TemplateReasoner, humanize
@@ -100,13 +100,6 @@ def open_dataset(root: str | Path) -> ThreadLocalReader:
     if not (root / "meta" / "info.json").is_file():
         raise FileNotFoundError(f"{root} is not a LeRobot v3.0 dataset (no meta/info.json)")
     return ThreadLocalReader(root)
-
-
-def write_json_atomic(path: Path, obj: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    tmp.write_text(json.dumps(obj, allow_nan=True))
-    os.replace(tmp, path)
 
 
 class EpisodeData:
@@ -265,7 +258,7 @@ class AnnotationPipeline:
             frames = self.dataset.episode_frames(e)
             deltas.append(episode_deltas(np.asarray(frames["observation.state"]), frames.get("action")))
         bins = DeltaBins.fit(np.concatenate(deltas))
-        write_json_atomic(path, bins.to_json())
+        write_json(path, bins.to_json())
         return bins
 
     def modules(self) -> list:
@@ -285,7 +278,7 @@ class AnnotationPipeline:
 
     def _run_one(self, module, ep: EpisodeData) -> None:
         result = module.run(ep)
-        write_json_atomic(self.cache_path(module.name, ep.index),
+        write_json(self.cache_path(module.name, ep.index),
                           {"fingerprint": module.fingerprint(), "episode_index": ep.index,
                            "result": result})
 
@@ -376,10 +369,8 @@ class AnnotationPipeline:
             columns["grasped"] += res["motion"]["grasped"]
         table = pa.table(columns, schema=SIDECAR_SCHEMA)
         out = self.out_dir / SIDECAR
-        tmp = out.with_name(f".{out.name}.tmp")
-        pq.write_table(table, tmp)
-        os.replace(tmp, out)
-        write_json_atomic(self.out_dir / PROVENANCE, self.provenance(modules))
+        write_parquet(out, table)
+        write_json(self.out_dir / PROVENANCE, self.provenance(modules))
         boxes = np.asarray(columns["target_box"], dtype=np.float64).reshape(-1, 4)
         return {
             "frames": table.num_rows,

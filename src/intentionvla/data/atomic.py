@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -17,8 +18,9 @@ TMP_MARK = ".tmp-"
 
 
 def tmp_path_for(path: Path) -> Path:
-    """A temporary sibling of `path` that keeps its suffix (PyAV picks the muxer by it)."""
-    return path.with_name(f"{path.stem}{TMP_MARK}{os.getpid()}{path.suffix}")
+    """A temporary sibling of `path` that keeps its suffix (PyAV picks the muxer by it),
+    unique per process and thread."""
+    return path.with_name(f"{path.stem}{TMP_MARK}{os.getpid()}-{threading.get_ident()}{path.suffix}")
 
 
 def _fsync(path: Path) -> None:
@@ -44,6 +46,17 @@ def write_json(path: str | os.PathLike, obj: Any) -> None:
     """Atomically write `obj` as indented JSON (NaN allowed, as Python's json reads it)."""
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=4, ensure_ascii=False))
+
+
+def read_json(path: str | os.PathLike, what: str = "JSON file") -> Any:
+    """Parse a JSON file; a missing or corrupt file raises an error naming `what` and the path."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} not found: {path}")
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{what} {path} is not valid JSON: {exc}") from None
 
 
 def write_parquet(path: str | os.PathLike, table: pa.Table) -> None:

@@ -31,7 +31,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from intentionvla.data import stats as st
-from intentionvla.data.atomic import remove_stale_tmp_files, write_json, write_parquet
+from intentionvla.data.atomic import read_json, remove_stale_tmp_files, write_json, write_parquet
 from intentionvla.data.video import decode_video, encode_video, video_info
 
 CODEBASE_VERSION = "v3.0"
@@ -190,10 +190,7 @@ def _read_info(root: Path) -> dict:
     path = root / INFO_PATH
     if not path.is_file():
         raise FileNotFoundError(f"not a LeRobot dataset (no {INFO_PATH}): {root}")
-    try:
-        info = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"corrupt {path}: {exc}") from exc
+    info = read_json(path, "dataset info")
     version = info.get("codebase_version")
     if version != CODEBASE_VERSION:
         raise ValueError(f"{path}: codebase_version is {version!r}; this reader supports {CODEBASE_VERSION!r} only")

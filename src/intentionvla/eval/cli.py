@@ -30,7 +30,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--temporal-ensemble", action="store_true",
                     help="average overlapping chunks with exponential weights (ACT)")
     ev.add_argument("--ensemble-decay", type=float, default=0.01, help="weight decay of temporal ensembling")
-    ev.add_argument("--max-steps", type=_positive_int, default=None, help="step limit per rollout")
+    ev.add_argument("--max-steps", type=_positive_int, default=None,
+                    help="step limit per rollout (default and upper bound: the task's time limit)")
     ev.add_argument("--label", help="the model's name in reports (default: its policy type)")
     ev.add_argument("--ablation", help="ablation tag(s) for the report, comma separated: full, no-intention, "
                     "no-spatial, no-compact, vlm-and-expert, expert-only")

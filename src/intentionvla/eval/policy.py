@@ -10,9 +10,10 @@ from __future__ import annotations
 import json
 import os
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Union
+from typing import Any
 
 import numpy as np
 
@@ -31,7 +32,7 @@ class Policy(ABC):
     name: str = "policy"
     policy_type: str = "unknown"
 
-    def reset(self, env: Any, seed: int) -> None:  # noqa: B027 - optional hook
+    def reset(self, env: Any, seed: int) -> None:
         """Prepare for a new rollout whose randomness derives from `seed`."""
 
     @abstractmethod
@@ -39,7 +40,7 @@ class Policy(ABC):
         """obs/info as returned by IntentionSimEnv -> the next action chunk."""
 
 
-PolicySpec = Union[str, os.PathLike, Callable[[], Policy]]
+PolicySpec = str | os.PathLike | Callable[[], Policy]
 
 
 class EnginePolicy(Policy):
@@ -50,7 +51,7 @@ class EnginePolicy(Policy):
         self.seed, self.calls = 0, 0
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike, device: str = "cpu") -> "EnginePolicy":
+    def from_checkpoint(cls, path: str | os.PathLike, device: str = "cpu") -> EnginePolicy:
         from intentionvla.infer.engine import InferenceEngine
 
         path = Path(path)

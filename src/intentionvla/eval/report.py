@@ -14,9 +14,10 @@ import csv
 import io
 import os
 import sys
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 from intentionvla.eval.results import (
     FINETUNE_ABLATIONS,
@@ -162,7 +163,8 @@ def _trials_note(models: Sequence[Model], suites: Sequence[str]) -> str:
         return f"No results for suite(s) {', '.join(suites)}."
     text = {k: str(v[0]) if len(v) == 1 else f"{v[0]}-{v[-1]}" for k, v in counts.items()}
     if len(set(text.values())) == 1:
-        return f"Success rate (%) over {next(iter(text.values()))} trials per task."
+        n = next(iter(text.values()))
+        return f"Success rate (%) over {n} trial{'' if n == '1' else 's'} per task."
     return "Success rate (%); trials per task: " + ", ".join(f"{k} {v}" for k, v in text.items()) + "."
 
 

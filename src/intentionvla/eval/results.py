@@ -18,8 +18,13 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
+
+# The evaluation suites of the paper's layout, in report order; `all` expands to them so
+# that results stay per suite.
+EVAL_SUITES = ("id-direct", "id-intention", "unseen-instruction", "novel-object", "hri-static", "hri-moving")
 
 # Ablation tags a results file may carry in config["ablation"] (see report.py).
 PRETRAIN_ABLATIONS = {

@@ -13,11 +13,12 @@ import multiprocessing as mp
 import os
 import platform
 import time
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -33,7 +34,12 @@ from intentionvla.eval.policy import (
     describe_policy,
     load_policy,
 )
-from intentionvla.eval.results import parse_ablation_tags, summarize_trials
+from intentionvla.eval.results import (
+    EVAL_SUITES,
+    parse_ablation_tags,
+    summarize_trials,
+    write_text_atomic,
+)
 
 CONTROL_FPS = 10
 
@@ -66,7 +72,8 @@ def trial_seed(seed: int, suite: str, task: str, trial: int) -> int:
 
 
 def parse_suites(suites: str | Sequence[str]) -> list[str]:
-    """'id-direct,id-intention' or a list -> validated suite names (unknown names raise)."""
+    """'id-direct,id-intention' or a list -> validated suite names (unknown names raise);
+    `all` stands for every evaluation suite (results.EVAL_SUITES), each reported apart."""
     from intentionvla.sim.tasks import list_suites
 
     names = [s.strip() for s in (suites.split(",") if isinstance(suites, str) else suites)]
@@ -77,7 +84,8 @@ def parse_suites(suites: str | Sequence[str]) -> list[str]:
     unknown = [s for s in names if s not in known]
     if unknown:
         raise ValueError(f"unknown suite(s) {unknown}; choose from {', '.join(known)}")
-    return list(dict.fromkeys(names))
+    expanded = [part for s in names for part in (EVAL_SUITES if s == "all" else (s,))]
+    return list(dict.fromkeys(expanded))
 
 
 def load_instructions(source: str | os.PathLike | Mapping[str, Sequence[str]]) -> dict[str, list[str]]:
@@ -132,14 +140,24 @@ def make_env(env_kwargs: Mapping[str, Any] | None = None) -> Any:
 
 
 def _step_limit(task: str, settings: RolloutSettings) -> int:
-    """The caller's max_steps, else the task's time limit (the env also truncates there)."""
+    """The caller's max_steps capped by the task's time limit (where the env truncates)."""
     from intentionvla.sim.tasks import get_task
 
-    return settings.max_steps or get_task(task).time_limit
+    limit = get_task(task).time_limit
+    return min(settings.max_steps, limit) if settings.max_steps else limit
 
 
 def run_trial(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSettings) -> dict[str, Any]:
-    """One closed-loop rollout -> its trial record (and a video when video_dir is set)."""
+    """One closed-loop rollout -> its trial record (and a video when video_dir is set).
+    A failure names the trial, so it can be replayed alone."""
+    try:
+        return _rollout(policy, env, spec, settings)
+    except Exception as exc:
+        raise RuntimeError(f"trial {spec.suite}/{spec.task} #{spec.trial} (env seed {spec.seed}, "
+                           f"instruction {spec.instruction!r}) failed: {type(exc).__name__}: {exc}") from exc
+
+
+def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSettings) -> dict[str, Any]:
     obs, info = env.reset(seed=spec.seed, options={"task": spec.task, "instruction": spec.instruction,
                                                     "instruction_kind": spec.instruction_kind})
     policy.reset(env, spec.seed)
@@ -189,7 +207,7 @@ def _worker_init(policy_spec: PolicySpec, settings: RolloutSettings, env_kwargs:
     torch.set_num_threads(1)
     try:
         _WORKER.update(policy=load_policy(policy_spec), env=make_env(env_kwargs), settings=settings)
-    except Exception as exc:  # raised from _worker_run: a failing initializer would respawn forever
+    except Exception as exc:  # noqa: BLE001 - raised from _worker_run: a failing initializer would respawn forever
         _WORKER["error"] = exc
 
 
@@ -245,13 +263,16 @@ class TrialLog:
         self.fingerprint = fingerprint
         self.done: dict[tuple, dict[str, Any]] = {}
         if self.path and self.path.is_file():
+            kept = []
             for line in self.path.read_text().splitlines():
                 try:
                     rec = json.loads(line)
                 except json.JSONDecodeError:
                     continue  # a line cut short by a crash
+                kept.append(line)
                 if rec.pop("_fingerprint", None) == fingerprint:
                     self.done[self._key(rec)] = rec
+            write_text_atomic(self.path, "".join(f"{line}\n" for line in kept))  # drop torn lines
 
     @staticmethod
     def _key(rec: Mapping[str, Any]) -> tuple:
@@ -349,7 +370,8 @@ def evaluate(
     instructions: an instruction file (or {task_id: [instruction, ...]}) replacing the
     suites' instructions for the tasks it names.
     steps_per_chunk: actions executed per policy call (None: the whole chunk; with
-    temporal_ensemble: 1). max_steps: step limit per rollout (None: the task's).
+    temporal_ensemble: 1). max_steps: step limit per rollout (None, and at most: the
+    task's time limit).
     ablation: report tags (results.ABLATION_TAGS); default: the checkpoint's
     config.json `extra.ablation` if the trainer wrote one.
     resume_log: a JSON-lines file of finished trials; an interrupted run restarts there.
@@ -393,6 +415,7 @@ def evaluate(
         "temporal_ensemble": temporal_ensemble,
         "ensemble_decay": ensemble_decay if temporal_ensemble else None,
         "max_steps": max_steps,
+        "step_limits": {spec.task: _step_limit(spec.task, settings) for spec in plan},
         "env_kwargs": dict(env_kwargs or {}),
         "video_dir": settings.video_dir,
         **environment_info(),

@@ -29,6 +29,8 @@ import transformers
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from intentionvla.data.atomic import read_json
+
 from .backbone import TORCH_DTYPES, load_hf_backbone
 from .configuration_intentionvla import POLICY_TYPES, PolicyConfig
 from .modeling_intentionvla import IntentionVLAPolicy
@@ -114,10 +116,7 @@ def read_config(path: str | Path) -> tuple[PolicyConfig, dict[str, Any]]:
     file = Path(path) / CONFIG_FILE
     if not file.is_file():
         raise FileNotFoundError(f"not a policy checkpoint: {file} is missing")
-    try:
-        data = json.loads(file.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{file} is not valid JSON: {exc}") from exc
+    data = read_json(file, "policy config")
     version = data.get("format_version")
     if version != FORMAT_VERSION:
         raise ValueError(f"{file}: unsupported checkpoint format_version {version!r} (expected {FORMAT_VERSION})")

@@ -6,13 +6,14 @@ come back exactly. Works on numpy arrays and torch tensors alike.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from intentionvla.data.atomic import read_json, write_json
 
 from .configuration_intentionvla import NORMALIZATION_MODES
 
@@ -108,18 +109,11 @@ class Normalizer:
         return cls(stats, data.get("mode", "min_max"))
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2))
+        write_json(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> Normalizer:
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"normalization stats not found: {path}")
-        try:
-            data = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path} is not valid JSON: {exc}") from exc
-        return cls.from_dict(data)
+        return cls.from_dict(read_json(path, "normalization stats"))
 
     @classmethod
     def from_lerobot_stats(cls, stats: dict[str, Any], mode: str = "min_max") -> Normalizer:

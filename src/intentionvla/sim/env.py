@@ -2,6 +2,7 @@
 gymnasium environment (10 Hz end-effector delta control, 5 objects per episode)."""
 from __future__ import annotations
 
+import dataclasses
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -11,7 +12,7 @@ import numpy as np
 
 from intentionvla.sim import robot, scene
 from intentionvla.sim.calibration import camera_calibration
-from intentionvla.sim.objects import LayoutBounds, ObjectSpec, footprint_corners, get_object, sample_layout, sample_pose
+from intentionvla.sim.objects import LayoutBounds, ObjectSpec, footprint_corners, get_object, pose_fits, sample_layout
 from intentionvla.sim.rotations import euler_to_mat, quat_yaw, yaw_quat
 from intentionvla.sim.success import SuccessChecker, SuccessConfig
 from intentionvla.sim.tasks import get_task
@@ -21,6 +22,8 @@ NUM_DISTRACTORS = NUM_OBJECTS - 2
 START_EE = np.array([0.22, 0.0, 0.17])  # mean start position of the gripper (m)
 MOVE_STEPS = (10, 35)  # the moving hand starts its one move in this step range
 MOVE_DURATION = 8  # control steps the move takes
+MOVE_DISTANCE = (0.06, 0.2)  # m
+MOVE_MARGIN = 0.012  # m of free space kept around objects by the moving hand
 SETTLE_STEPS = 100  # physics steps after reset (objects come to rest)
 ACTION_LOW = np.array([-robot.MAX_DPOS] * 3 + [-robot.MAX_DROT] * 3 + [0.0], dtype=np.float32)
 ACTION_HIGH = np.array([robot.MAX_DPOS] * 3 + [robot.MAX_DROT] * 3 + [1.0], dtype=np.float32)
@@ -201,20 +204,22 @@ class IntentionSimEnv(gym.Env):
         move.done = self.steps + 1 - move.step >= MOVE_DURATION
 
     def _new_hand_pose(self, spec: ObjectSpec, start: np.ndarray) -> np.ndarray:
-        """A pose 8-20 cm from the current one, clear of every other object (not the target,
-        which may be in the air)."""
-        others = [footprint_corners(s, *self._pose2d(s), self.bounds.margin)
+        """A pose MOVE_DISTANCE from the current one, clear of every other object (and of the
+        target while it still lies on the table)."""
+        bounds = dataclasses.replace(self.bounds, margin=MOVE_MARGIN)
+        others = [footprint_corners(s, *self._pose2d(s), bounds.margin)
                   for s in self.specs if s.name not in (spec.name, self.task.target)]
         target = get_object(self.task.target)
-        tx, ty, _ = self._pose2d(target)
         if self.data.xpos[self._body_ids[target.name]][2] < 0.03:  # still on the table
-            others.append(footprint_corners(target, *self._pose2d(target), self.bounds.margin))
+            others.append(footprint_corners(target, *self._pose2d(target), bounds.margin))
         rng = self.np_random
-        for _ in range(200):
-            pose = sample_pose(spec, rng, self.bounds, others, tries=1)
-            if pose is not None and 0.08 <= np.hypot(pose[0] - start[0], pose[1] - start[1]) <= 0.2:
+        for _ in range(500):
+            angle, dist = rng.uniform(-np.pi, np.pi), rng.uniform(*MOVE_DISTANCE)
+            pose = (start[0] + dist * np.cos(angle), start[1] + dist * np.sin(angle),
+                    start[2] + rng.uniform(-0.4, 0.4))
+            if pose_fits(spec, pose, bounds, others):
                 return np.array(pose)
-        return start.copy()  # nowhere to go: stay
+        return start.copy()  # boxed in: stay
 
     def _pose2d(self, spec: ObjectSpec) -> tuple[float, float, float]:
         body = self._body_ids[spec.name]

@@ -158,21 +158,28 @@ class LayoutBounds:
     margin: float = 0.025  # free space kept around each object (m)
 
 
+def pose_fits(spec: ObjectSpec, pose: tuple[float, float, float], bounds: LayoutBounds,
+              placed: list[np.ndarray]) -> bool:
+    """Is (x, y, yaw) reachable, on the table and clear of the `placed` footprints?"""
+    x, y, yaw = pose
+    if not (bounds.center_x[0] <= x <= bounds.center_x[1] and bounds.center_y[0] <= y <= bounds.center_y[1]
+            and bounds.min_radius <= np.hypot(x, y) <= bounds.max_radius):
+        return False
+    corners = footprint_corners(spec, x, y, yaw, bounds.margin)
+    if (corners[:, 0].min() < bounds.table_x[0] or corners[:, 0].max() > bounds.table_x[1]
+            or corners[:, 1].min() < bounds.table_y[0] or corners[:, 1].max() > bounds.table_y[1]):
+        return False
+    return not any(polygons_overlap(corners, other) for other in placed)
+
+
 def sample_pose(spec: ObjectSpec, rng: np.random.Generator, bounds: LayoutBounds,
                 placed: list[np.ndarray], tries: int = 200) -> tuple[float, float, float] | None:
     """One (x, y, yaw) that keeps `spec` clear of the `placed` footprints, or None."""
     for _ in range(tries):
-        x, y = rng.uniform(*bounds.center_x), rng.uniform(*bounds.center_y)
-        yaw = float(rng.uniform(*spec.yaw_range))
-        if not bounds.min_radius <= np.hypot(x, y) <= bounds.max_radius:
-            continue
-        corners = footprint_corners(spec, x, y, yaw, bounds.margin)
-        if (corners[:, 0].min() < bounds.table_x[0] or corners[:, 0].max() > bounds.table_x[1]
-                or corners[:, 1].min() < bounds.table_y[0] or corners[:, 1].max() > bounds.table_y[1]):
-            continue
-        if any(polygons_overlap(corners, other) for other in placed):
-            continue
-        return x, y, yaw
+        pose = (float(rng.uniform(*bounds.center_x)), float(rng.uniform(*bounds.center_y)),
+                float(rng.uniform(*spec.yaw_range)))
+        if pose_fits(spec, pose, bounds, placed):
+            return pose
     return None
 
 

@@ -23,6 +23,8 @@ import torch
 from safetensors.torch import load_file, save_file
 from tqdm.auto import tqdm
 
+from intentionvla.data.atomic import atomic_path, write_json
+
 from .data import Stage2Dataset
 
 CACHE_DIR = "feature_cache"
@@ -62,9 +64,7 @@ def build_or_load(directory: Path, fingerprint: dict[str, Any], policy, dataset:
             shutil.rmtree(directory)  # stale: another init checkpoint / dataset / reasoning
         directory.mkdir(parents=True, exist_ok=True)
         if not meta_path.is_file():
-            tmp = meta_path.with_suffix(".json.tmp")
-            tmp.write_text(json.dumps(meta, indent=1))
-            os.replace(tmp, meta_path)
+            write_json(meta_path, meta)
     accelerator.wait_for_everyone()
 
     shards = range((n + shard_size - 1) // shard_size)
@@ -85,9 +85,8 @@ def build_or_load(directory: Path, fingerprint: dict[str, Any], policy, dataset:
                 feats.append(policy.query_features(batch, grad=False).float().cpu())
             bar.update(len(examples))
         path = _shard_path(directory, k)
-        tmp = path.with_name(path.name + ".tmp")
-        save_file({"features": torch.cat(feats).contiguous(), "index": torch.tensor(rows)}, str(tmp))
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            save_file({"features": torch.cat(feats).contiguous(), "index": torch.tensor(rows)}, str(tmp))
     bar.close()
     policy.train(was_training)
     accelerator.wait_for_everyone()

@@ -6,10 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from intentionvla.model.normalization import FeatureStats, Normalizer
-
-# policy feature name -> LeRobot feature key
-DATASET_KEYS = {"action": "action", "state": "observation.state"}
+from intentionvla.model.normalization import LEROBOT_KEYS, FeatureStats, Normalizer
 
 
 def dataset_normalizer(root: str | Path, config) -> Normalizer:
@@ -17,12 +14,11 @@ def dataset_normalizer(root: str | Path, config) -> Normalizer:
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
     stats = LeRobotV3Dataset(root).stats
-    missing = [key for key in DATASET_KEYS.values() if key not in stats]
+    missing = [key for key in LEROBOT_KEYS.values() if key not in stats]
     if missing:
         raise ValueError(f"{root}/meta/stats.json lacks statistics for {missing} "
                          f"(was the dataset finalized?)")
-    return Normalizer({name: FeatureStats.from_dict(stats[key], key) for name, key in DATASET_KEYS.items()},
-                      config.normalization_mode)
+    return Normalizer.from_lerobot_stats(stats, config.normalization_mode)
 
 
 def normalizer_from_arrays(actions: np.ndarray, states: np.ndarray | None = None,

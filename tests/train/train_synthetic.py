@@ -84,3 +84,12 @@ def make_stage1_samples(frames: InMemoryFrames, kinds=("intention", "spatial", "
 
 def compact_reasoning(frames: InMemoryFrames) -> dict[tuple[int, int], str]:
     return {(e, i): compact_text(e, i) for e in frames.episodes() for i in range(frames.num_frames(e))}
+
+
+def stage1_config(out, **kw):
+    from intentionvla.train.stage1 import Stage1Config
+
+    base = dict(out=str(out), steps=150, batch_size=8, lr=3e-3, warmup_steps=5, model_overrides=TINY_OVERRIDES,
+                vocab_size=300, progress=False, log_every=10)
+    base.update(kw)
+    return Stage1Config(**base)

@@ -1,0 +1,67 @@
+"""IntentionSim speed: env steps/s (physics + IK + rendering) and scripted-expert
+demonstrations per minute (what `sim record` costs). Prints numbers; asserts nothing.
+
+    MUJOCO_GL=egl .venv/bin/python benchmarks/sim_speed.py [--steps 200] [--episodes 6]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+
+from intentionvla.sim.env import IntentionSimEnv  # noqa: E402
+from intentionvla.sim.expert import run_expert_episode  # noqa: E402
+from intentionvla.sim.tasks import suite_tasks  # noqa: E402
+
+
+def steps_per_second(env: IntentionSimEnv, steps: int) -> float:
+    obs, info = env.reset(seed=0, options={"task": "phone_on_hand"})
+    rng = np.random.default_rng(0)
+    start = time.perf_counter()
+    for _ in range(steps):
+        action = np.concatenate([rng.uniform(-0.01, 0.01, 6), [1.0]])
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            env.reset(seed=1, options={"task": "phone_on_hand"})
+    return steps / (time.perf_counter() - start)
+
+
+def demos_per_minute(env: IntentionSimEnv, episodes: int) -> tuple[float, float]:
+    tasks = suite_tasks("train")
+    start, frames = time.perf_counter(), 0
+    for i in range(episodes):
+        rollout = run_expert_episode(env, tasks[i % len(tasks)], seed=i, record=True)
+        frames += rollout.num_steps
+    elapsed = time.perf_counter() - start
+    return episodes / elapsed * 60, frames / episodes
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--episodes", type=int, default=6)
+    args = parser.parse_args()
+    configs = [
+        ("no camera", dict(cameras=())),
+        ("front 224", dict(cameras=("front",))),
+        ("front 224 + gt boxes", dict(cameras=("front",), gt_boxes=True)),
+        ("front + wrist 224 + gt boxes", dict(cameras=("front", "wrist"), gt_boxes=True)),
+        ("front 224, shadows on", dict(cameras=("front",), shadows=True)),
+    ]
+    print(f"{'configuration':32} {'steps/s':>8}")
+    for name, kwargs in configs:
+        env = IntentionSimEnv(**kwargs)
+        print(f"{name:32} {steps_per_second(env, args.steps):8.1f}")
+        env.close()
+    env = IntentionSimEnv(cameras=("front",), gt_boxes=True)  # what the recorder uses
+    rate, length = demos_per_minute(env, args.episodes)
+    env.close()
+    print(f"expert demos/min (front 224 + gt boxes, one process): {rate:.1f} (mean {length:.0f} steps/episode)")
+
+
+if __name__ == "__main__":
+    main()
