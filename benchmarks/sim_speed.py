@@ -11,20 +11,20 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from intentionvla.sim.env import IntentionSimEnv  # noqa: E402
-from intentionvla.sim.expert import run_expert_episode  # noqa: E402
-from intentionvla.sim.tasks import suite_tasks  # noqa: E402
+from intentionvla.sim.env import IntentionSimEnv
+from intentionvla.sim.expert import run_expert_episode
+from intentionvla.sim.tasks import suite_tasks
 
 
 def steps_per_second(env: IntentionSimEnv, steps: int) -> float:
-    obs, info = env.reset(seed=0, options={"task": "phone_on_hand"})
+    env.reset(seed=0, options={"task": "phone_on_hand"})
     rng = np.random.default_rng(0)
     start = time.perf_counter()
     for _ in range(steps):
         action = np.concatenate([rng.uniform(-0.01, 0.01, 6), [1.0]])
-        obs, _, terminated, truncated, info = env.step(action)
+        _, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             env.reset(seed=1, options={"task": "phone_on_hand"})
     return steps / (time.perf_counter() - start)
@@ -46,11 +46,11 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=6)
     args = parser.parse_args()
     configs = [
-        ("no camera", dict(cameras=())),
-        ("front 224", dict(cameras=("front",))),
-        ("front 224 + gt boxes", dict(cameras=("front",), gt_boxes=True)),
-        ("front + wrist 224 + gt boxes", dict(cameras=("front", "wrist"), gt_boxes=True)),
-        ("front 224, shadows on", dict(cameras=("front",), shadows=True)),
+        ("no camera", {"cameras": ()}),
+        ("front 224", {"cameras": ("front",)}),
+        ("front 224 + gt boxes", {"cameras": ("front",), "gt_boxes": True}),
+        ("front + wrist 224 + gt boxes", {"cameras": ("front", "wrist"), "gt_boxes": True}),
+        ("front 224, shadows on", {"cameras": ("front",), "shadows": True}),
     ]
     print(f"{'configuration':32} {'steps/s':>8}")
     for name, kwargs in configs:

@@ -61,7 +61,7 @@ def test_unseen_and_direct_kinds(small_env):
 
 
 def test_gt_boxes_contain_projected_object_centres(small_env):
-    obs, info = small_env.reset(seed=5, options={"task": "rag_on_hand"})
+    _, info = small_env.reset(seed=5, options={"task": "rag_on_hand"})
     calib = info["calibration"]["front"]
     for name, pose in info["object_poses"].items():
         spec = get_object(name)
@@ -73,7 +73,7 @@ def test_gt_boxes_contain_projected_object_centres(small_env):
 
 def test_ee_projection_matches_segmentation_centroid():
     env = IntentionSimEnv(image_size=128)
-    obs, info = env.reset(seed=2, options={"task": "phone_on_hand"})
+    env.reset(seed=2, options={"task": "phone_on_hand"})
     for _ in range(3):
         obs, *_ = env.step(np.array([0.02, 0.01, -0.01, 0, 0, 0, 1.0]))
     calib = env.calibration()["front"]

@@ -70,11 +70,11 @@ def test_object_still_gripped_on_the_target_is_not_success(small_env):
 
 def test_moving_hand_moves_once():
     env = IntentionSimEnv(cameras=())
-    obs, info = env.reset(seed=2, options={"task": "phone_on_moving_hand"})
+    _, info = env.reset(seed=2, options={"task": "phone_on_moving_hand"})
     start = info["object_poses"]["moving_hand"][:2].copy()
     positions = []
     for _ in range(env.hand_move.step + 15):
-        obs, _, _, _, info = env.step(np.array([0, 0, 0, 0, 0, 0, 1.0]))
+        _, _, _, _, info = env.step(np.array([0, 0, 0, 0, 0, 0, 1.0]))
         positions.append(info["object_poses"]["moving_hand"][:2].copy())
     positions = np.array(positions)
     assert np.linalg.norm(positions[-1] - start) > 0.05

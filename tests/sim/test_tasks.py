@@ -2,7 +2,14 @@ import json
 
 import pytest
 
-from intentionvla.sim.tasks import get_suite, get_task, list_suites, list_tasks, load_instruction_file, suite_tasks
+from intentionvla.sim.tasks import (
+    get_suite,
+    get_task,
+    list_suites,
+    list_tasks,
+    load_instruction_file,
+    suite_tasks,
+)
 
 ID_TASKS = ["phone_on_hand", "gluestick_on_hand", "marker_on_hand", "phone_on_charger", "rag_on_hand",
             "pencilbox_on_hand"]

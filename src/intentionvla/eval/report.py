@@ -19,13 +19,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from intentionvla.data.atomic import atomic_path
 from intentionvla.eval.results import (
     FINETUNE_ABLATIONS,
     PRETRAIN_ABLATIONS,
     load_results,
     parse_ablation_tags,
-    write_bytes_atomic,
-    write_text_atomic,
 )
 
 ID_DIRECT, ID_INTENTION = "id-direct", "id-intention"
@@ -316,6 +315,11 @@ def _sources_markdown(models: Sequence[Model]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _write(path: Path, content: str | bytes) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(content.encode() if isinstance(content, str) else content)
+
+
 def build_report(paths: Sequence[str | os.PathLike], out_dir: str | os.PathLike) -> str:
     """Write report.md, one CSV per table and unseen_instruction.png to out_dir; return the Markdown."""
     out = Path(out_dir)
@@ -323,16 +327,15 @@ def build_report(paths: Sequence[str | os.PathLike], out_dir: str | os.PathLike)
     tables = build_tables(models)
     parts = ["# IntentionVLA evaluation report", ""]
     for table in tables:
-        write_text_atomic(out / f"{table.name}.csv", table.csv())
+        _write(out / f"{table.name}.csv", table.csv())
         parts.append(table.markdown())
         if table.name == "unseen_instruction":
             if any(m.rate(UNSEEN) is not None for m in models):
-                write_bytes_atomic(out / "unseen_instruction.png",
-                                   plot_grouped_bars(table, "Performance on unseen instructions"))
+                _write(out / "unseen_instruction.png", plot_grouped_bars(table, "Performance on unseen instructions"))
                 parts.append("![Unseen instructions](unseen_instruction.png)\n")
             else:
                 (out / "unseen_instruction.png").unlink(missing_ok=True)  # stale chart
     parts.append(_sources_markdown(models))
     markdown = "\n".join(parts)
-    write_text_atomic(out / "report.md", markdown)
+    _write(out / "report.md", markdown)
     return markdown

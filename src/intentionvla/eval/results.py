@@ -15,12 +15,11 @@ Success rates are fractions in [0, 1]; the report shows them as percentages.
 """
 from __future__ import annotations
 
-import json
 import os
-import tempfile
 from collections.abc import Iterable
-from pathlib import Path
 from typing import Any
+
+from intentionvla.data.atomic import read_json, write_json
 
 # The evaluation suites of the paper's layout, in report order; `all` expands to them so
 # that results stay per suite.
@@ -104,33 +103,8 @@ def validate_results(results: Any, source: str = "results") -> dict[str, Any]:
 
 def load_results(path: str | os.PathLike) -> dict[str, Any]:
     """Read and validate one results JSON file."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"results file not found: {path}")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from None
-    return validate_results(data, str(path))
-
-
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write a text file via a temporary file in the same folder and os.replace."""
-    write_bytes_atomic(path, text.encode())
-
-
-def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    return validate_results(read_json(path, "results file"), str(path))
 
 
 def write_results(path: str | os.PathLike, results: dict[str, Any]) -> None:
-    write_text_atomic(path, json.dumps(results, indent=2) + "\n")
+    write_json(path, results)

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
+from intentionvla.data.atomic import atomic_path
 from intentionvla.eval.execution import ActionScheduler
 from intentionvla.eval.policy import (
     EXPERT_NAMES,
@@ -34,12 +35,7 @@ from intentionvla.eval.policy import (
     describe_policy,
     load_policy,
 )
-from intentionvla.eval.results import (
-    EVAL_SUITES,
-    parse_ablation_tags,
-    summarize_trials,
-    write_text_atomic,
-)
+from intentionvla.eval.results import EVAL_SUITES, parse_ablation_tags, summarize_trials
 
 CONTROL_FPS = 10
 
@@ -272,7 +268,8 @@ class TrialLog:
                 kept.append(line)
                 if rec.pop("_fingerprint", None) == fingerprint:
                     self.done[self._key(rec)] = rec
-            write_text_atomic(self.path, "".join(f"{line}\n" for line in kept))  # drop torn lines
+            with atomic_path(self.path) as tmp:  # drop lines torn by a crash
+                tmp.write_text("".join(f"{line}\n" for line in kept))
 
     @staticmethod
     def _key(rec: Mapping[str, Any]) -> tuple:
@@ -392,7 +389,8 @@ def evaluate(
     settings = RolloutSettings(steps_per_chunk, temporal_ensemble, ensemble_decay, max_steps,
                                str(video_dir) if video_dir else None)
 
-    identity = {"policy": describe_policy(policy), **asdict(settings), "env": dict(env_kwargs or {})}
+    identity = {"policy": describe_policy(policy), "checkpoint": _checkpoint_stamp(policy), **asdict(settings),
+                "env": dict(env_kwargs or {})}
     identity.pop("video_dir")
     fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()
     records = run_plan(policy, plan, settings, workers, env_kwargs, TrialLog(resume_log, fingerprint), progress)
@@ -422,6 +420,14 @@ def evaluate(
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
     return {"suites": summarize_trials(records), "config": config, "trials": records}
+
+
+def _checkpoint_stamp(spec: PolicySpec) -> list[tuple[str, int, int]]:
+    """(name, size, mtime) of a checkpoint's top-level files: a retrained policy at the same
+    path does not reuse the resume log of the old one."""
+    if not isinstance(spec, (str, os.PathLike)) or not Path(spec).is_dir():
+        return []
+    return sorted((f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in Path(spec).iterdir() if f.is_file())
 
 
 def _policy_identity(spec: PolicySpec) -> tuple[str, str]:

@@ -1,10 +1,14 @@
 """The fast inference path: one KV cache from the image to the action queries.
 
     1. vision + prefill   [image; prompt]                  -> cache, logits of 1st token
-    2. decode             greedy reasoning, one token per step, stops at <|im_end|>
-                          (or the token budget); every kept token enters the cache
-    3. query pass         only the N query embeddings, continuing the cache at the right
-                          M-RoPE positions -> query states (1, N, D)
+    2. decode             intentionvla with a grammar (default): constrained greedy over
+                          the compact phrases, forced tokens appended without a model
+                          step (see `constrained`): a few steps, whatever the length.
+                          Otherwise (ecot, `constrained=False`): free greedy, one step
+                          per token, stops at <|im_end|> or the token budget
+    3. query pass         the reasoning tokens not yet in the cache + the N query
+                          embeddings in one pass, continuing the cache at the right M-RoPE
+                          positions -> query states (1, N, D)
     4. denoise            K DDIM steps of the DiT -> normalized chunk -> unnormalized (H, 7)
 
 Step 3 equals a full forward over [image; prompt; reasoning; queries] (tested), without
@@ -26,8 +30,12 @@ from ..model.checkpoint import load_policy
 from ..model.inputs import encode_prompt, encode_text
 from ..model.modeling_intentionvla import IntentionVLAPolicy
 from ..model.normalization import Normalizer
+from ..model.processor import PATCH_SIZE
 from ..model.tokenizer import IM_END, PAD_TOKEN
-from .constrained import PhraseConstraint
+from .constrained import Decoded, PhraseConstraint, compact_phrases
+
+MIN_IMAGE_SIDE = PATCH_SIZE  # pixels: at least one vision patch (smaller sides are ambiguous)
+MAX_ASPECT_RATIO = 200  # the Qwen2-VL image processor's limit
 
 TIMING_KEYS = ("vision_prefill_s", "decode_s", "query_s", "denoise_s", "total_s")
 
@@ -39,6 +47,7 @@ class InferenceResult:
     timing: dict[str, float]  # TIMING_KEYS, seconds
     reasoning_ids: list[int] = field(default_factory=list)  # tokens fed before the queries
     stop_reason: str = "none"  # "end_token" | "max_tokens" | "given" | "none"
+    decode_steps: int = 0  # model forward passes while decoding (prefill and query pass excluded)
 
 
 @dataclass
@@ -55,11 +64,19 @@ class InferenceEngine:
 
     `infer(..., seed=n)` fixes the diffusion noise of one call; otherwise it comes from the
     engine's generator (`seed` at construction) or, with seed=None, torch's global RNG.
-    `reasoning_choices` (default: the config's) constrains decoding to those phrases."""
+
+    Reasoning grammar, first found: `reasoning_choices` (phrases), `reasoning_objects`
+    (object names -> `compact_phrases`), the config's `reasoning_choices`.
+    `constrained`: None (default) decodes under the grammar for intentionvla policies when
+    there is one; False: free greedy decoding (`stop_ids` end it); True: under the grammar
+    for any reasoning policy. Under the grammar the phrase's end stops decoding, and
+    `max_reasoning_tokens` only bounds free decoding (an explicit one shorter than the
+    longest phrase is an error)."""
 
     def __init__(self, policy: IntentionVLAPolicy, normalizer: Normalizer, seed: int | None = None,
                  max_reasoning_tokens: int | None = None, num_inference_steps: int | None = None,
-                 reasoning_choices: list[str] | None = None):
+                 reasoning_choices: list[str] | None = None, reasoning_objects: list[str] | None = None,
+                 constrained: bool | None = None):
         if "action" not in normalizer.stats:
             raise ValueError("the normalizer has no 'action' statistics")
         if policy.config.use_state and "state" not in normalizer.stats:
@@ -75,12 +92,15 @@ class InferenceEngine:
         self._generator = None if seed is None else self._new_generator(seed)
         tok = policy.tokenizer
         end_id = tok.convert_tokens_to_ids(IM_END)
-        self.stop_ids = {end_id, tok.convert_tokens_to_ids(PAD_TOKEN)}
+        self.stop_ids = {end_id, tok.convert_tokens_to_ids(PAD_TOKEN)}  # free decoding only
+        if reasoning_choices is not None and reasoning_objects is not None:
+            raise ValueError("pass reasoning_choices or reasoning_objects, not both")
+        if reasoning_objects is not None:
+            reasoning_choices = compact_phrases(reasoning_objects)
         choices = reasoning_choices if reasoning_choices is not None else policy.config.reasoning_choices
-        self.constraint = PhraseConstraint(choices, tok, end_id) if choices else None
-        if self.constraint and self.max_reasoning_tokens < self.constraint.max_phrase_tokens:
-            raise ValueError(f"max_reasoning_tokens ({self.max_reasoning_tokens}) is shorter than the longest "
-                             f"reasoning choice ({self.constraint.max_phrase_tokens} tokens)")
+        self.constraint = PhraseConstraint(choices, tok, end_id) if choices is not None else None
+        self._explicit_budget = max_reasoning_tokens is not None or policy.config.max_reasoning_tokens is not None
+        self.constrained = constrained
         self._lock = threading.Lock()
 
     @classmethod
@@ -88,7 +108,34 @@ class InferenceEngine:
                         dtype: str | torch.dtype | None = None, **kwargs: Any) -> InferenceEngine:
         """Load CKPT (see model.checkpoint) and wrap it; kwargs go to __init__."""
         loaded = load_policy(path, device=device, dtype=dtype)
+        objects = loaded.extra.get("reasoning_objects")  # the trainer's object vocabulary, if saved
+        if objects and not {"reasoning_choices", "reasoning_objects"} & set(kwargs):
+            kwargs["reasoning_objects"] = objects
         return cls(loaded.policy, loaded.normalizer, **kwargs)
+
+    @property
+    def constrained(self) -> bool:
+        """Whether reasoning is decoded under the phrase grammar (settable; None = default)."""
+        return self._constrained
+
+    @constrained.setter
+    def constrained(self, value: bool | None) -> None:
+        if value is None:
+            value = self.config.policy_type == "intentionvla" and self.constraint is not None
+        if value and self.constraint is None:
+            raise ValueError("constrained decoding needs a reasoning grammar: pass reasoning_choices= or "
+                             "reasoning_objects= (or save PolicyConfig.reasoning_choices in the checkpoint)")
+        if value and self._explicit_budget and self.max_reasoning_tokens < self.constraint.max_phrase_tokens:
+            raise ValueError(f"max_reasoning_tokens ({self.max_reasoning_tokens}) is shorter than the longest "
+                             f"reasoning choice ({self.constraint.max_phrase_tokens} tokens)")
+        self._constrained = bool(value)
+
+    @property
+    def reasoning_token_bound(self) -> int:
+        """Most reasoning tokens one inference can decode."""
+        if not self.config.uses_reasoning:
+            return 0
+        return self.constraint.max_phrase_tokens if self.constrained else self.max_reasoning_tokens
 
     @property
     def observation_schema(self) -> dict[str, Any]:
@@ -96,15 +143,20 @@ class InferenceEngine:
         cfg = self.config
         return {
             "policy_type": cfg.policy_type,
-            "image": {"shape": list(cfg.image_shape), "dtype": "uint8", "layout": "HWC RGB",
-                      "note": "any H, W is accepted and resized by the processor"},
-            "state": {"shape": [cfg.state_dim], "dtype": "float32", "required": cfg.use_state},
+            "image": {"shape": [None, None, 3], "dtype": "uint8", "layout": "HWC RGB",
+                      "min_side": MIN_IMAGE_SIDE, "max_aspect_ratio": MAX_ASPECT_RATIO,
+                      "nominal_shape": list(cfg.image_shape),
+                      "note": f"any H, W >= {MIN_IMAGE_SIDE} px with aspect ratio <= {MAX_ASPECT_RATIO}; "
+                              f"resized by the processor to at most {cfg.backbone.image_max_pixels} pixels"},
+            "state": {"shape": [cfg.state_dim], "dtype": ["float32", "float64"], "cast": "float32",
+                      "required": cfg.use_state},
             "instruction": {"type": "str"},
             "reasoning": {"type": "str", "required": False,
                           "note": "reuse a previous reasoning (skips decoding)"},
             "prompt_template": cfg.prompt_template,
             "actions": {"shape": [cfg.chunk_size, cfg.action_dim], "dtype": "float32"},
-            "max_reasoning_tokens": self.max_reasoning_tokens,
+            "max_reasoning_tokens": self.reasoning_token_bound,
+            "constrained_reasoning": self.constrained,
             "num_inference_steps": self.num_inference_steps,
         }
 
@@ -115,18 +167,19 @@ class InferenceEngine:
         """Image (H, W, 3) uint8 + instruction [+ state (7,)] -> action chunk, reasoning, timing."""
         if not isinstance(instruction, str) or not instruction.strip():
             raise ValueError("instruction must be a non-empty string")
+        _check_image_size(image)
         state_t = self._prepare_state(state)
         with self._lock:
             generator = self._generator if seed is None else self._new_generator(seed)
             timing = dict.fromkeys(TIMING_KEYS, 0.0)
             start = time.perf_counter()
-            feats, text, ids, stop = self._query_states(image, instruction, reasoning, timing)
+            feats, text, ids, stop, steps = self._query_states(image, instruction, reasoning, timing)
             t0 = time.perf_counter()
             normalized = self.policy.sample_actions(feats, self.num_inference_steps, state_t, generator)
             actions = self.normalizer.unnormalize("action", normalized[0].float().cpu().numpy())
             timing["denoise_s"] = self._elapsed(t0)
             timing["total_s"] = self._elapsed(start)
-        return InferenceResult(actions.astype(np.float32), text, timing, ids, stop)
+        return InferenceResult(actions.astype(np.float32), text, timing, ids, stop, steps)
 
     def warmup(self, runs: int = 1) -> None:
         """Run `runs` throw-away inferences on a blank image (first calls are slow)."""
@@ -138,13 +191,16 @@ class InferenceEngine:
     def query_states(self, image: np.ndarray, instruction: str,
                      reasoning: str | None = None) -> tuple[torch.Tensor, str, list[int]]:
         """Steps 1-3 only: (query states (1, N, D) fp32, reasoning text, reasoning ids)."""
+        _check_image_size(image)
         with torch.inference_mode(), self._lock:
-            feats, text, ids, _ = self._query_states(image, instruction, reasoning, dict.fromkeys(TIMING_KEYS, 0.0))
+            feats, text, ids, _, _ = self._query_states(image, instruction, reasoning,
+                                                        dict.fromkeys(TIMING_KEYS, 0.0))
         return feats, text, ids
 
     # ---------------------------------------------------------------- pipeline
     def _query_states(self, image, instruction, reasoning, timing):
-        """Steps 1-3 -> (query states (1, N, D) fp32, reasoning text, its ids, stop reason)."""
+        """Steps 1-3 -> (query states (1, N, D) fp32, reasoning text, its ids, stop reason,
+        decode steps)."""
         policy = self.policy
         t0 = time.perf_counter()
         prompt = encode_prompt(policy.processor, image, policy.user_text(instruction))
@@ -158,17 +214,17 @@ class InferenceEngine:
         timing["vision_prefill_s"] = self._elapsed(t0)
 
         t0 = time.perf_counter()
-        ids = known
+        decoded = Decoded(known, [], stop, 0) if known is not None else self._decode(ctx, logits)
         if known is None:
-            ids, stop = self._decode(ctx, logits)
-            text = policy.tokenizer.decode(ids, skip_special_tokens=True)
+            text = policy.tokenizer.decode(decoded.ids, skip_special_tokens=True)
         timing["decode_s"] = self._elapsed(t0)
 
         t0 = time.perf_counter()
         queries = policy.queries[None].to(policy.backbone.dtype)  # (1, N, D)
-        feats = self._extend(ctx, queries).float()  # (1, N, D): the query pass
+        tail = torch.cat([self._embed(decoded.pending), queries], dim=1)  # (1, P + N, D)
+        feats = self._extend(ctx, tail)[:, -queries.shape[1]:].float()  # (1, N, D): the query pass
         timing["query_s"] = self._elapsed(t0)
-        return feats, text, ids, stop
+        return feats, text, decoded.ids, decoded.stop_reason, decoded.steps
 
     def _prefill(self, prompt, tail_ids: list[int]) -> tuple[_Context, torch.Tensor]:
         """Vision encoder + [prompt; tail] into a fresh cache -> (context, last logits (V,))."""
@@ -184,28 +240,37 @@ class InferenceEngine:
         return ctx, backbone.logits(hidden[0, -1])
 
     def _extend(self, ctx: _Context, embeds: torch.Tensor) -> torch.Tensor:
-        """Feed embeds (1, T, D) after the cached tokens -> hidden (1, T, D); cache grows."""
+        """Feed embeds (1, T, D) after the cached tokens in one pass -> hidden (1, T, D);
+        the cache grows by T (text M-RoPE positions: sequence index + delta on all axes)."""
         t = embeds.shape[1]
         pos = torch.arange(ctx.next_index, ctx.next_index + t, device=embeds.device) + ctx.rope_delta
         hidden = self.policy.backbone(embeds, pos.view(1, 1, t).expand(3, 1, t), cache=ctx.cache)
         ctx.next_index += t
         return hidden
 
-    def _decode(self, ctx: _Context, logits: torch.Tensor) -> tuple[list[int], str]:
-        """Greedy reasoning; kept tokens enter the cache (the end token does not)."""
-        backbone, ids = self.policy.backbone, []
+    def _embed(self, ids: list[int]) -> torch.Tensor:
+        """Token ids -> input embeddings (1, T, D) (T may be 0)."""
+        return self.policy.backbone.embed(torch.tensor([ids], dtype=torch.long, device=self.policy.device))
+
+    def _feed(self, ctx: _Context, ids: list[int]) -> torch.Tensor:
+        """Extend the cache by `ids` in one pass -> next-token logits (V,) after the last."""
+        return self.policy.backbone.logits(self._extend(ctx, self._embed(ids))[0, -1])
+
+    def _decode(self, ctx: _Context, logits: torch.Tensor) -> Decoded:
+        """The reasoning after the prefill; `logits` (V,) predict its first token. Kept
+        tokens enter the cache (now, or as `pending` in the query pass); the end does not."""
+        if self.constrained:
+            return self.constraint.decode(logits, lambda ids: self._feed(ctx, ids))
+        ids: list[int] = []
         for _ in range(self.max_reasoning_tokens):
-            if self.constraint is None:
-                token = int(logits.argmax())
-            else:  # best token among those that keep the text inside the phrase set
-                allowed = self.constraint.allowed(ids)
-                token = allowed[int(logits[allowed].argmax())]
+            token = int(logits.argmax())
             if token in self.stop_ids:
-                return ids, "end_token"
+                return Decoded(ids, [], "end_token", len(ids))
             ids.append(token)
-            embed = backbone.embed(torch.tensor([[token]], device=self.policy.device))  # (1, 1, D)
-            logits = backbone.logits(self._extend(ctx, embed)[0, -1])
-        return ids, "max_tokens"
+            if len(ids) < self.max_reasoning_tokens:
+                logits = self._feed(ctx, [token])
+        # budget spent: the last token's logits are not needed, it joins the query pass
+        return Decoded(ids, ids[-1:], "max_tokens", max(len(ids) - 1, 0))
 
     # ----------------------------------------------------------------- helpers
     def _prepare_state(self, state: np.ndarray | None) -> torch.Tensor | None:
@@ -228,3 +293,18 @@ class InferenceEngine:
         if self.policy.device.type == "cuda":
             torch.cuda.synchronize(self.policy.device)
         return time.perf_counter() - t0
+
+
+def _check_image_size(image: Any) -> None:
+    """Reject images the processor would misread (sides of 1 or 3 px look like channels)
+    or refuse (aspect ratio); dtype and layout are checked by `encode_prompt`."""
+    if isinstance(image, np.ndarray) and image.ndim == 3:
+        h, w = image.shape[:2]
+    elif hasattr(image, "size") and isinstance(image.size, tuple):  # PIL: (W, H)
+        w, h = image.size
+    else:
+        return
+    if min(h, w) < MIN_IMAGE_SIDE:
+        raise ValueError(f"image is {h}x{w} px; both sides must be >= {MIN_IMAGE_SIDE} px")
+    if max(h, w) / min(h, w) > MAX_ASPECT_RATIO:
+        raise ValueError(f"image is {h}x{w} px; the aspect ratio must be <= {MAX_ASPECT_RATIO}")

@@ -2,7 +2,6 @@
 record a LeRobot dataset, and run a closed-loop rollout against a policy server."""
 from __future__ import annotations
 
-import argparse
 import json
 import os
 from pathlib import Path
@@ -93,8 +92,9 @@ def _record(args) -> int:
 
     tasks = [t for t in args.tasks.split(",") if t] if args.tasks else None
     instructions = load_instruction_file(args.instructions) if args.instructions else None
+    cameras = tuple(c for c in args.cameras.split(",") if c)
     summary = record_dataset(args.suite, args.episodes_per_task, args.out, seed=args.seed, workers=args.workers,
-                             tasks=tasks, image_size=args.image_size, instructions=instructions)
+                             tasks=tasks, image_size=args.image_size, instructions=instructions, cameras=cameras)
     print(json.dumps(summary, indent=2, default=str))
     return 0
 
@@ -140,6 +140,7 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--tasks", help="comma-separated subset of the suite's tasks")
     p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--cameras", default="front", help="comma-separated: front[,wrist]")
     p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
     p.set_defaults(func=_record)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import ClassVar
 
 import gymnasium as gym
 import mujoco
@@ -12,7 +13,14 @@ import numpy as np
 
 from intentionvla.sim import robot, scene
 from intentionvla.sim.calibration import camera_calibration
-from intentionvla.sim.objects import LayoutBounds, ObjectSpec, footprint_corners, get_object, pose_fits, sample_layout
+from intentionvla.sim.objects import (
+    LayoutBounds,
+    ObjectSpec,
+    footprint_corners,
+    get_object,
+    pose_fits,
+    sample_layout,
+)
 from intentionvla.sim.rotations import euler_to_mat, quat_yaw, yaw_quat
 from intentionvla.sim.success import SuccessChecker, SuccessConfig
 from intentionvla.sim.tasks import get_task
@@ -74,12 +82,12 @@ class IntentionSimEnv(gym.Env):
     docs/architecture.md. `gt_boxes=True` adds segmentation boxes of the front camera to
     info (one extra render per step)."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": robot.CONTROL_HZ}
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": robot.CONTROL_HZ}
 
     def __init__(self, cameras: tuple[str, ...] = ("front",), image_size: int | tuple[int, int] = 224,
                  gt_boxes: bool = False, depth: bool = False, shadows: bool = False,
                  task: str | None = None, render_mode: str | None = "rgb_array",
-                 success_config: SuccessConfig = SuccessConfig()):
+                 success_config: SuccessConfig | None = None):
         unknown = [c for c in cameras if c not in scene.CAMERAS]
         if unknown:  # cameras=() renders nothing (fast expert evaluation)
             raise ValueError(f"unknown cameras {unknown}; valid: {', '.join(scene.CAMERAS)}")
@@ -87,7 +95,8 @@ class IntentionSimEnv(gym.Env):
         if self.height < 16 or self.width < 16:
             raise ValueError(f"image_size must be at least 16x16, got {self.height}x{self.width}")
         self.cameras, self.want_boxes, self.want_depth, self.shadows = tuple(cameras), gt_boxes, depth, shadows
-        self.default_task, self.render_mode, self.success_config = task, render_mode, success_config
+        self.default_task, self.render_mode = task, render_mode
+        self.success_config = success_config or SuccessConfig()
         if task is not None:
             get_task(task)
         image = gym.spaces.Box(0, 255, (self.height, self.width, 3), np.uint8)
@@ -111,7 +120,7 @@ class IntentionSimEnv(gym.Env):
         self.task = get_task(task_id)
         self.instruction = options.get("instruction") or self.task.direct
         if not isinstance(self.instruction, str):
-            raise ValueError(f"instruction must be a string, got {type(self.instruction).__name__}")
+            raise TypeError(f"instruction must be a string, got {type(self.instruction).__name__}")
         self.instruction_kind = options.get("instruction_kind") or self.task.kind_of(self.instruction) or "unseen"
         rng = self.np_random
 

@@ -38,7 +38,7 @@ class ExpertParams:
     open_steps: int
 
     @staticmethod
-    def sample(rng: np.random.Generator) -> "ExpertParams":
+    def sample(rng: np.random.Generator) -> ExpertParams:
         return ExpertParams(
             approach_height=float(rng.uniform(0.06, 0.10)), carry_height=float(rng.uniform(0.13, 0.16)),
             grasp_offset=float(rng.uniform(-0.3, 0.3)), grasp_depth=float(rng.uniform(0.0, 0.003)),

@@ -12,7 +12,13 @@ import mujoco
 import numpy as np
 
 from intentionvla.sim import assets, urdf
-from intentionvla.sim.rotations import euler_to_mat, mat_to_euler, mat_to_quat, rotation_error, wrap_angle
+from intentionvla.sim.rotations import (
+    euler_to_mat,
+    mat_to_euler,
+    mat_to_quat,
+    rotation_error,
+    wrap_angle,
+)
 
 PREFIX = "wx250s/"
 ARM_JOINTS = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
@@ -20,7 +26,7 @@ FINGER_JOINTS = ("left_finger", "right_finger")
 SITE = "gripper"
 CONTROL_HZ = 10
 TIMESTEP = 0.002
-SUBSTEPS = int(round(1.0 / (CONTROL_HZ * TIMESTEP)))  # 50 physics steps per control step
+SUBSTEPS = round(1.0 / (CONTROL_HZ * TIMESTEP))  # 50 physics steps per control step
 MAX_DPOS = 0.03  # m per control step, per axis
 MAX_DROT = 0.25  # rad per control step, per axis
 HOME = np.array([0.0, -0.305, 0.447, 0.0, 1.428, 0.0])  # gripper down at (0.22, 0, 0.17)
@@ -114,7 +120,7 @@ def robot_xml() -> RobotXML:
         if not path.is_file():
             raise FileNotFoundError(f"WidowX mesh missing: {path}; run `make setup`")
         asset_lines.append(f'<mesh name="{file[:-4]}" file="{path}" scale="{_fmt(scale)}"/>')
-    defaults = f"""
+    defaults = """
     <default class="robot_visual"><geom type="mesh" contype="0" conaffinity="0" group="2" material="interbotix_black" density="0"/></default>
     <default class="robot_collision"><geom contype="2" conaffinity="1" group="3" rgba="0.5 0.5 0.5 0" density="0"/></default>
     <default class="finger_pad"><geom contype="2" conaffinity="1" group="3" friction="1.5 0.02 0.002" condim="4" solref="0.004 1" rgba="0.2 0.2 0.2 0" density="0"/></default>

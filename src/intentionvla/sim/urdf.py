@@ -173,10 +173,10 @@ def load_xacro(path: Path, **args: str) -> Robot:
             inertial = elem.find("inertial")
             if inertial is not None:
                 origin, inertia = inertial.find("origin"), inertial.find("inertia")
-                get = lambda k: float(inertia.get(k, "0"))  # noqa: E731
-                full = np.array([[get("ixx"), get("ixy"), get("ixz")],
-                                 [get("ixy"), get("iyy"), get("iyz")],
-                                 [get("ixz"), get("iyz"), get("izz")]])
+                i = {k: float(inertia.get(k, "0")) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
+                full = np.array([[i["ixx"], i["ixy"], i["ixz"]],
+                                 [i["ixy"], i["iyy"], i["iyz"]],
+                                 [i["ixz"], i["iyz"], i["izz"]]])
                 link.inertial = Inertial(_vec(origin, "xyz"), _vec(origin, "rpy"),
                                          float(inertial.find("mass").get("value")), full)
             links[link.name] = link
