@@ -48,7 +48,32 @@ def test_infer_prints_text_and_reuses_reasoning(dataset_and_policy, capsys):
     assert main(["infer", "--policy", str(ck), "--dataset", str(ds), "--reasoning", "move left to phone",
                  "--warmup", "1"]) == 0
     out = capsys.readouterr().out
-    assert "reasoning   'move left to phone' (given)" in out and "timing (ms)" in out
+    assert "reasoning   'move left to phone' (given, free, 0 decode steps)" in out and "timing (ms)" in out
+
+
+def test_infer_decodes_under_the_grammar_of_given_objects(dataset_and_policy, capsys):
+    from intentionvla.annotate.motion import COMPACT_GRAMMAR
+
+    ds, ck, _ = dataset_and_policy
+    assert main(["infer", "--policy", str(ck), "--dataset", str(ds), "--objects", "phone, hand", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert report["constrained"] and COMPACT_GRAMMAR.match(report["reasoning"])
+    assert report["reasoning"].endswith((" phone", " hand")) and report["stop_reason"] == "end_token"
+    assert main(["infer", "--policy", str(ck), "--dataset", str(ds), "--objects", "sim", "--free-decoding",
+                 "--json"]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert not report["constrained"] and report["stop_reason"] == "max_tokens"
+    assert main(["infer", "--policy", str(ck), "--dataset", str(ds), "--objects", " , "]) == 2
+    assert "--objects" in capsys.readouterr().err
+
+
+def test_registering_the_command_does_not_import_torch():
+    import subprocess
+    import sys
+
+    code = "import sys, intentionvla.infer.cli; print('torch' in sys.modules, 'transformers' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "False"]
 
 
 def test_bad_frame_is_one_clear_error(dataset_and_policy, capsys):

@@ -88,7 +88,8 @@ def test_from_checkpoint_matches_in_memory_engine(tmp_path, image):
 
 def test_observation_schema(engine):
     schema = engine.observation_schema
-    assert schema["image"]["shape"] == [224, 224, 3] and schema["image"]["dtype"] == "uint8"
+    assert schema["image"]["shape"] == [None, None, 3] and schema["image"]["dtype"] == "uint8"
+    assert schema["image"]["min_side"] == 14 and schema["image"]["nominal_shape"] == [224, 224, 3]
     assert schema["state"]["shape"] == [7] and schema["state"]["required"] is False
     assert schema["actions"]["shape"] == [16, 7] and schema["policy_type"] == engine.config.policy_type
     assert "{instruction}" in schema["prompt_template"]
@@ -101,6 +102,12 @@ def test_bad_inputs_raise(engine, image):
         engine.infer(image[..., 0], INSTRUCTION)
     with pytest.raises(ValueError, match="instruction"):
         engine.infer(image, "  ")
+    for small in (image[:3], image[:, :1], image[:13]):  # 1- or 3-px sides would read as channels
+        with pytest.raises(ValueError, match=">= 14 px"):
+            engine.infer(small, INSTRUCTION)
+    with pytest.raises(ValueError, match="aspect ratio"):
+        engine.infer(np.zeros((14, 3000, 3), np.uint8), INSTRUCTION)
+    assert engine.infer(image[:14, :60], INSTRUCTION).actions.shape == (16, 7)  # any size >= 14 px
 
 
 def test_state_is_validated_when_used(image):

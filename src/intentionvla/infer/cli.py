@@ -1,14 +1,16 @@
 """`intentionvla infer`: run a checkpoint on one dataset frame and print what it does.
 
     intentionvla infer --policy CKPT --dataset DIR --episode E --frame F [--json]
+                       [--objects phone,cup | --objects sim] [--free-decoding]
+
+Only argparse is imported at registration: the engine (torch, transformers) loads when
+the command runs, so `intentionvla --help` stays fast.
 """
 from __future__ import annotations
 
 import argparse
 import json
 from typing import Any
-
-import numpy as np
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -21,6 +23,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--camera", default="front", help="camera name (default: front)")
     p.add_argument("--instruction", default=None, help="override the episode's instruction")
     p.add_argument("--reasoning", default=None, help="reuse this reasoning instead of decoding one")
+    p.add_argument("--objects", default=None,
+                   help="object names (comma-separated) of the compact-reasoning grammar, or 'sim' for the "
+                        "simulator's catalog (default: the checkpoint's grammar, if it has one)")
+    p.add_argument("--free-decoding", action="store_true",
+                   help="plain greedy decoding instead of decoding under the compact-reasoning grammar")
     p.add_argument("--device", default="cpu")
     p.add_argument("--dtype", default=None, choices=["float32", "bfloat16", "float16"],
                    help="backbone dtype (default: the checkpoint's)")
@@ -46,7 +53,10 @@ def run(args: argparse.Namespace) -> int:
     instruction = args.instruction or dataset.episode_meta(args.episode).get("instruction") or item["task"]
     state = item.get("observation.state")
 
-    engine = InferenceEngine.from_checkpoint(args.policy, device=args.device, dtype=args.dtype)
+    grammar = {"constrained": False} if args.free_decoding else {}
+    if args.objects:
+        grammar["reasoning_objects"] = _objects(args.objects)
+    engine = InferenceEngine.from_checkpoint(args.policy, device=args.device, dtype=args.dtype, **grammar)
     engine.warmup(args.warmup)
     result = engine.infer(item[image_key], instruction, state, reasoning=args.reasoning, seed=args.seed)
     recorded = _recorded_chunk(dataset, args.episode, args.frame, len(result.actions))
@@ -58,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
         "instruction": instruction,
         "reasoning": result.reasoning,
         "stop_reason": result.stop_reason,
+        "constrained": engine.constrained,
+        "decode_steps": result.decode_steps,
         "actions": result.actions.tolist(),
         "recorded_actions": recorded.tolist(),
         "timing": result.timing,
@@ -66,20 +78,37 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _recorded_chunk(dataset: Any, episode: int, frame: int, horizon: int) -> np.ndarray:
-    """The dataset's own actions for frames F..F+H-1 (shorter at the episode's end)."""
+def _objects(spec: str) -> list[str]:
+    """--objects: 'sim' (the simulator's catalog) or comma-separated names."""
+    if spec.strip() == "sim":
+        from .constrained import catalog_objects
+
+        return catalog_objects()
+    names = [n.strip() for n in spec.split(",") if n.strip()]
+    if not names:
+        raise ValueError(f"--objects needs comma-separated object names or 'sim', got {spec!r}")
+    return names
+
+
+def _recorded_chunk(dataset: Any, episode: int, frame: int, horizon: int) -> Any:
+    """The dataset's own actions (h, 7) for frames F..F+H-1 (shorter at the episode's end)."""
+    import numpy as np
+
     actions = dataset.episode_frames(episode)["action"]
     return np.asarray(actions[frame : frame + horizon], dtype=np.float32)
 
 
 def _as_text(report: dict[str, Any]) -> str:
+    import numpy as np
+
     np.set_printoptions(precision=4, suppress=True, linewidth=120)
     actions, recorded = np.array(report["actions"]), np.array(report["recorded_actions"])
     lines = [
         f"policy      {report['policy']} ({report['policy_type']})",
         f"frame       episode {report['episode']} frame {report['frame']}",
         f"instruction {report['instruction']}",
-        f"reasoning   {report['reasoning']!r} ({report['stop_reason']})",
+        (f"reasoning   {report['reasoning']!r} ({report['stop_reason']}, "
+         f"{'grammar' if report['constrained'] else 'free'}, {report['decode_steps']} decode steps)"),
         "actions     [dx dy dz droll dpitch dyaw gripper], one row per step:",
         str(actions),
     ]

@@ -66,12 +66,13 @@ class InferenceEngine:
     engine's generator (`seed` at construction) or, with seed=None, torch's global RNG.
 
     Reasoning grammar, first found: `reasoning_choices` (phrases), `reasoning_objects`
-    (object names -> `compact_phrases`), the config's `reasoning_choices`.
+    (object names -> `compact_phrases`), the config's `reasoning_choices`, and (from_checkpoint)
+    the checkpoint's `extra["reasoning_objects"]`.
     `constrained`: None (default) decodes under the grammar for intentionvla policies when
     there is one; False: free greedy decoding (`stop_ids` end it); True: under the grammar
     for any reasoning policy. Under the grammar the phrase's end stops decoding, and
-    `max_reasoning_tokens` only bounds free decoding (an explicit one shorter than the
-    longest phrase is an error)."""
+    `max_reasoning_tokens` (or the config's) only bounds free decoding; passing one shorter
+    than the longest phrase together with the grammar is an error."""
 
     def __init__(self, policy: IntentionVLAPolicy, normalizer: Normalizer, seed: int | None = None,
                  max_reasoning_tokens: int | None = None, num_inference_steps: int | None = None,
@@ -99,7 +100,7 @@ class InferenceEngine:
             reasoning_choices = compact_phrases(reasoning_objects)
         choices = reasoning_choices if reasoning_choices is not None else policy.config.reasoning_choices
         self.constraint = PhraseConstraint(choices, tok, end_id) if choices is not None else None
-        self._explicit_budget = max_reasoning_tokens is not None or policy.config.max_reasoning_tokens is not None
+        self._explicit_budget = max_reasoning_tokens is not None  # the config's is a free-decoding budget
         self.constrained = constrained
         self._lock = threading.Lock()
 
@@ -109,7 +110,8 @@ class InferenceEngine:
         """Load CKPT (see model.checkpoint) and wrap it; kwargs go to __init__."""
         loaded = load_policy(path, device=device, dtype=dtype)
         objects = loaded.extra.get("reasoning_objects")  # the trainer's object vocabulary, if saved
-        if objects and not {"reasoning_choices", "reasoning_objects"} & set(kwargs):
+        if (objects and loaded.policy.config.reasoning_choices is None
+                and not {"reasoning_choices", "reasoning_objects"} & set(kwargs)):
             kwargs["reasoning_objects"] = objects
         return cls(loaded.policy, loaded.normalizer, **kwargs)
 
