@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from train_synthetic import TINY_OVERRIDES
 
+from intentionvla.annotate.motion import compact_object
 from intentionvla.cli import main
 from intentionvla.train.feature_cache import CACHE_DIR
 from intentionvla.train.loop import read_log
@@ -38,7 +39,13 @@ def test_cli_trains_both_stages_on_a_recorded_dataset(annotated, tmp_path):
     norm = json.loads((s2 / "normalization.json").read_text())
     assert "action" in json.dumps(norm)
 
+    # The grammar of the dataset's compact reasoning travels from stage 1 through stage 2,
+    # so the engine decodes under it by default.
+    s1_objects = json.loads((s1 / "config.json").read_text())["extra"]["reasoning_objects"]
+    assert "phone" in s1_objects and "hand" in s1_objects
     frames = LeRobotFrames(annotated)
     engine = InferenceEngine.from_checkpoint(s2)
+    assert engine.constrained
     result = engine.infer(frames.image(0, 0), frames.instruction(0))
     assert result.actions.shape == (TINY_OVERRIDES["chunk_size"], 7) and np.isfinite(result.actions).all()
+    assert compact_object(result.reasoning) in s1_objects

@@ -30,6 +30,14 @@ COMPACT_GRAMMAR = re.compile(
 )
 
 
+
+def compact_object(text: str) -> str:
+    """The object a compact reasoning names: "move forward left to pencil box" -> "pencil box"."""
+    if not COMPACT_GRAMMAR.match(text):
+        raise ValueError(f"not a compact reasoning (expected 'move <direction> to <object>' or "
+                         f"'stay at <object>'): {text!r}")
+    return text.split(" to ", 1)[1] if text.startswith("move ") else text[len("stay at "):]
+
 @dataclass(frozen=True)
 class DeltaBins:
     """Per-dimension bin edges: ``edges`` (D, N_BINS + 1), strictly increasing."""

@@ -135,7 +135,7 @@ class IntentionSimEnv(gym.Env):
         self._index_objects()
 
         self.bounds = LayoutBounds()
-        for spec, (x, y, yaw) in zip(self.specs, sample_layout(self.specs, rng, self.bounds)):
+        for spec, (x, y, yaw) in zip(self.specs, sample_layout(self.specs, rng, self.bounds, num_reachable=2)):
             self._set_object_pose(spec, np.array([x, y, 0.0005 if spec.movable else 0.0]), yaw)
         start = START_EE + rng.uniform([-0.03, -0.05, -0.02], [0.03, 0.05, 0.03])
         start_rot = euler_to_mat(np.array([0.0, 0.0, rng.uniform(-0.3, 0.3)]))

@@ -147,10 +147,14 @@ def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
 
 @dataclass(frozen=True)
 class LayoutBounds:
-    """Where footprint centres may go (reachable area) and what must stay on the table."""
+    """Where footprint centres may go (the task's two objects: reachable; distractors: a
+    wider area, all in the front camera's view) and what must stay on the table."""
 
     center_x: tuple[float, float] = (0.17, 0.41)
     center_y: tuple[float, float] = (-0.28, 0.28)
+    distractor_x: tuple[float, float] = (0.15, 0.5)
+    distractor_y: tuple[float, float] = (-0.3, 0.3)
+    distractor_max_radius: float = 0.55
     table_x: tuple[float, float] = (0.08, 0.72)
     table_y: tuple[float, float] = (-0.5, 0.5)
     max_radius: float = 0.41  # from the robot base: top-down reach at carry height
@@ -158,12 +162,19 @@ class LayoutBounds:
     margin: float = 0.025  # free space kept around each object (m)
 
 
+def _centre_region(bounds: LayoutBounds, reach: bool) -> tuple[tuple, tuple, float]:
+    if reach:
+        return bounds.center_x, bounds.center_y, bounds.max_radius
+    return bounds.distractor_x, bounds.distractor_y, bounds.distractor_max_radius
+
+
 def pose_fits(spec: ObjectSpec, pose: tuple[float, float, float], bounds: LayoutBounds,
-              placed: list[np.ndarray]) -> bool:
-    """Is (x, y, yaw) reachable, on the table and clear of the `placed` footprints?"""
+              placed: list[np.ndarray], reach: bool = True) -> bool:
+    """Is (x, y, yaw) in its region (reachable if `reach`), on the table and clear of the
+    `placed` footprints?"""
     x, y, yaw = pose
-    if not (bounds.center_x[0] <= x <= bounds.center_x[1] and bounds.center_y[0] <= y <= bounds.center_y[1]
-            and bounds.min_radius <= np.hypot(x, y) <= bounds.max_radius):
+    (x0, x1), (y0, y1), max_radius = _centre_region(bounds, reach)
+    if not (x0 <= x <= x1 and y0 <= y <= y1 and bounds.min_radius <= np.hypot(x, y) <= max_radius):
         return False
     corners = footprint_corners(spec, x, y, yaw, bounds.margin)
     if (corners[:, 0].min() < bounds.table_x[0] or corners[:, 0].max() > bounds.table_x[1]
@@ -173,25 +184,29 @@ def pose_fits(spec: ObjectSpec, pose: tuple[float, float, float], bounds: Layout
 
 
 def sample_pose(spec: ObjectSpec, rng: np.random.Generator, bounds: LayoutBounds,
-                placed: list[np.ndarray], tries: int = 200) -> tuple[float, float, float] | None:
+                placed: list[np.ndarray], reach: bool = True, tries: int = 200) -> tuple[float, float, float] | None:
     """One (x, y, yaw) that keeps `spec` clear of the `placed` footprints, or None."""
+    xs, ys, _ = _centre_region(bounds, reach)
     for _ in range(tries):
-        pose = (float(rng.uniform(*bounds.center_x)), float(rng.uniform(*bounds.center_y)),
-                float(rng.uniform(*spec.yaw_range)))
-        if pose_fits(spec, pose, bounds, placed):
+        pose = (float(rng.uniform(*xs)), float(rng.uniform(*ys)), float(rng.uniform(*spec.yaw_range)))
+        if pose_fits(spec, pose, bounds, placed, reach):
             return pose
     return None
 
 
-def sample_layout(specs: list[ObjectSpec], rng: np.random.Generator,
-                  bounds: LayoutBounds = LayoutBounds(), attempts: int = 50) -> list[tuple[float, float, float]]:
-    """Non-overlapping (x, y, yaw) for every spec (largest first), deterministic in `rng`."""
-    order = sorted(range(len(specs)), key=lambda i: -float(np.prod(specs[i].box_half[:2])))
+def sample_layout(specs: list[ObjectSpec], rng: np.random.Generator, bounds: LayoutBounds = LayoutBounds(),
+                  num_reachable: int | None = None, attempts: int = 100) -> list[tuple[float, float, float]]:
+    """Non-overlapping (x, y, yaw) for every spec, deterministic in `rng`. The first
+    `num_reachable` specs (default: all) must be in reach; the rest are distractors.
+    The task's objects are placed first, then the rest, largest first."""
+    num_reachable = len(specs) if num_reachable is None else num_reachable
+    by_size = lambda i: -float(np.prod(specs[i].box_half[:2]))  # noqa: E731
+    order = sorted(range(num_reachable), key=by_size) + sorted(range(num_reachable, len(specs)), key=by_size)
     for _ in range(attempts):
         poses: dict[int, tuple[float, float, float]] = {}
         placed: list[np.ndarray] = []
         for i in order:
-            pose = sample_pose(specs[i], rng, bounds, placed)
+            pose = sample_pose(specs[i], rng, bounds, placed, reach=i < num_reachable)
             if pose is None:
                 break
             poses[i] = pose

@@ -14,7 +14,7 @@ from intentionvla.sim import robot
 TABLE_HALF = (0.45, 0.65)  # x, y half sizes of the desk top (m)
 TABLE_CENTER_X = 0.32
 TABLE_HEIGHT = 0.75  # the desk top is the world's z = 0; the floor is at -0.75
-FRONT_CAMERA = {"pos": (0.86, -0.34, 0.46), "target": (0.31, 0.0, 0.02), "fovy": 45.0}
+FRONT_CAMERA = {"pos": (0.86, -0.36, 0.48), "target": (0.31, 0.0, 0.0), "fovy": 58.0}
 CAMERAS = ("front", "wrist")
 
 

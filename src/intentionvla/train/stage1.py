@@ -147,6 +147,14 @@ def trainable_params(policy, lora: bool) -> list[tuple[str, nn.Parameter]]:
     return [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
 
 
+def reasoning_objects(dataset_root: str | Path) -> list[str]:
+    """Sorted names of the objects the dataset's compact reasoning refers to."""
+    from intentionvla.annotate.formats import compact_reasoning_for
+    from intentionvla.annotate.motion import compact_object
+
+    return sorted({compact_object(text) for text in compact_reasoning_for(dataset_root).values()})
+
+
 # ----------------------------------------------------------------------------- run
 
 
@@ -189,6 +197,10 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
         return policy.build_lm_batch([x.image for x in examples], [x.prompt for x in examples],
                                      [x.target for x in examples])
 
+    # The objects the compact reasoning names: the engine decodes under this grammar.
+    grammar = ({"reasoning_objects": reasoning_objects(cfg.dataset)}
+               if cfg.dataset and cfg.policy_type == "intentionvla" else {})
+
     def save_checkpoint(path: Path, write_extra) -> None:
         to_save = merged_copy(policy) if cfg.lora else policy
 
@@ -197,7 +209,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
             if cfg.lora:
                 save_file(lora_state(policy), str(tmp / TRAIN_STATE_DIR / LORA_FILE))
 
-        save_policy(to_save, path, normalizer, {"stage": 1, "train": _jsonable(asdict(cfg))}, extra)
+        save_policy(to_save, path, normalizer, {"stage": 1, "train": _jsonable(asdict(cfg)), **grammar}, extra)
 
     policy.train()
     return run_training(

@@ -29,6 +29,9 @@ from .feature_cache import CACHE_DIR, build_or_load, checkpoint_fingerprint, sam
 from .loop import LoopConfig, LoopResult, make_accelerator, run_training
 from .normalization import dataset_normalizer
 
+# Checkpoint facts that stage 2 carries over from its stage-1 init (the reasoning grammar).
+INHERITED_EXTRA = ("reasoning_objects",)
+
 
 @dataclass
 class Stage2Config(LoopConfig):
@@ -98,7 +101,8 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     accelerator = accelerator or make_accelerator(cfg.mixed_precision)
     out = Path(cfg.out)
     resuming = cfg.resume and has_train_state(out)
-    policy = load_policy(out if resuming else cfg.init, device=accelerator.device).policy
+    loaded = load_policy(out if resuming else cfg.init, device=accelerator.device)
+    policy = loaded.policy
     pcfg = policy.config
     if dataset is None:
         if not cfg.dataset:
@@ -140,7 +144,8 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
         return batch
 
     extra = {"stage": 2, "init": str(cfg.init), "train": {k: v for k, v in asdict(cfg).items()
-                                                          if not isinstance(v, (set, tuple))}}
+                                                          if not isinstance(v, (set, tuple))},
+             **{k: loaded.extra[k] for k in INHERITED_EXTRA if k in loaded.extra}}
 
     def save_checkpoint(path: Path, write_extra) -> None:
         save_policy(policy, path, normalizer, extra, write_extra)
