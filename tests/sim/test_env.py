@@ -72,19 +72,19 @@ def test_gt_boxes_contain_projected_object_centres(small_env):
 
 
 def test_ee_projection_matches_segmentation_centroid():
-    env = IntentionSimEnv(image_size=128)
+    env = IntentionSimEnv(image_size=160)
     env.reset(seed=2, options={"task": "phone_on_hand"})
     for _ in range(3):
         obs, *_ = env.step(np.array([0.02, 0.01, -0.01, 0, 0, 0, 1.0]))
     calib = env.calibration()["front"]
     uv, in_view = project_points(calib, obs["state"][None, :3].astype(np.float64))
     assert in_view[0]
-    # render only the gripper site (a 6 mm sphere in group 5), unoccluded
+    # render only the gripper site (a 1 cm sphere in group 5), unoccluded
     option = mujoco.MjvOption()
     option.geomgroup[:] = 0
     option.sitegroup[:] = 0
     option.sitegroup[5] = 1
-    with mujoco.Renderer(env.model, 128, 128) as renderer:
+    with mujoco.Renderer(env.model, 160, 160) as renderer:
         renderer.enable_segmentation_rendering()
         renderer.update_scene(env.data, "front", scene_option=option)
         seg = renderer.render()

@@ -136,6 +136,8 @@ def footprint_corners(spec: ObjectSpec, x: float, y: float, yaw: float, margin: 
 
 def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     """Separating-axis test for two convex polygons (N, 2)."""
+    if np.any(a.max(0) < b.min(0)) or np.any(b.max(0) < a.min(0)):  # bounding boxes apart
+        return False
     for poly in (a, b):
         edges = np.roll(poly, -1, axis=0) - poly
         for nx, ny in np.stack([-edges[:, 1], edges[:, 0]], axis=1):
@@ -200,7 +202,7 @@ def sample_layout(specs: list[ObjectSpec], rng: np.random.Generator, bounds: Lay
     `num_reachable` specs (default: all) must be in reach; the rest are distractors.
     The task's objects are placed first, then the rest, largest first."""
     num_reachable = len(specs) if num_reachable is None else num_reachable
-    by_size = lambda i: -float(np.prod(specs[i].box_half[:2]))  # noqa: E731
+    by_size = lambda i: -float(np.prod(specs[i].box_half[:2]))
     order = sorted(range(num_reachable), key=by_size) + sorted(range(num_reachable, len(specs)), key=by_size)
     for _ in range(attempts):
         poses: dict[int, tuple[float, float, float]] = {}

@@ -92,7 +92,7 @@ def _link_xml(robot: urdf.Robot, name: str, joint: urdf.Joint | None, depth: int
         lines.append(f'{pad}  <geom name="{short.removesuffix("_link")}_pad" class="finger_pad" type="box" '
                      f'size="0.018 0.003 0.011" pos="0.025 {_fmt(-side * (FINGER_INSET - 0.003))} 0"/>')
     if short == "ee_gripper_link":
-        lines.append(f'{pad}  <site name="{SITE}" quat="{_fmt(_SITE_QUAT)}" size="0.006" rgba="1 0 0 1" group="5"/>')
+        lines.append(f'{pad}  <site name="{SITE}" quat="{_fmt(_SITE_QUAT)}" size="0.01" rgba="1 0 0 1" group="5"/>')
     for child in robot.child_joints(name):
         if child.type == "continuous":  # the gripper servo horn: rigid here
             child = urdf.Joint(child.name, "fixed", child.parent, child.child, child.xyz, child.rpy, child.axis)
