@@ -28,9 +28,12 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--episodes-per-task", type=int, default=4)
     p.add_argument("--image-size", type=int, default=224)
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--stage1-steps", type=int, default=300)
-    p.add_argument("--stage2-steps", type=int, default=400)
-    p.add_argument("--trials", type=int, default=2, help="rollouts per task per suite")
+    p.add_argument("--stage1-steps", type=int, default=600)
+    p.add_argument("--stage2-steps", type=int, default=1000)
+    p.add_argument("--stage2-batch-size", type=int, default=32)
+    p.add_argument("--trials", type=int, default=4, help="rollouts per task per suite")
+    p.add_argument("--steps-per-chunk", type=int, default=8,
+                   help="actions executed from each predicted chunk before re-planning")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--baselines", default="",
                    help="comma list of extra policy types to train and evaluate "
@@ -55,10 +58,15 @@ def _train_and_eval(args, dataset: Path, out: Path, policy_type: str, label: str
           "--policy-type", policy_type, "--out", str(stage1),
           "--steps", str(args.stage1_steps), "--seed", str(args.seed), "--resume"])
     _run(["train", "stage2", "--dataset", str(dataset), "--init", str(stage1),
-          "--out", str(policy), "--steps", str(args.stage2_steps), "--seed", str(args.seed),
-          "--resume"])
+          "--out", str(policy), "--steps", str(args.stage2_steps),
+          "--batch-size", str(args.stage2_batch_size), "--n-noise-samples", "2",
+          "--seed", str(args.seed), "--resume"])
+    if results.exists():  # evaluated before: keep it (delete the file to re-run)
+        print(f"\n(results exist, skipping: {results})")
+        return results
     _run(["eval", "--policy", str(policy), "--suite", EVAL_SUITES,
           "--trials", str(args.trials), "--seed", str(args.seed),
+          "--steps-per-chunk", str(args.steps_per_chunk),
           "--workers", str(args.workers), "--label", label, "--json", str(results)])
     return results
 
