@@ -38,6 +38,10 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--baselines", default="",
                    help="comma list of extra policy types to train and evaluate "
                         "(ecot, action-only); they share the dataset and the recipe")
+    p.add_argument("--ablations", action="store_true",
+                   help="also train and evaluate (on id-intention) the paper's ablations: "
+                        "stage-1 data without intention / spatial / compact reasoning, and "
+                        "stage 2 with the VLM trained jointly")
     return p.parse_args(argv)
 
 
@@ -50,23 +54,36 @@ def _run(cmd: list[str]) -> None:
     print(f"  ({time.perf_counter() - start:.0f} s)", flush=True)
 
 
-def _train_and_eval(args, dataset: Path, out: Path, policy_type: str, label: str) -> Path:
-    stage1 = out / f"{label}-stage1"
-    policy = out / ("policy" if label == "intentionvla" else f"policy-{label}")
-    results = out / ("results.json" if label == "intentionvla" else f"results-{label}.json")
+# label -> (policy type, stage-1 --drop, stage-2 flags, eval --ablation tag)
+ABLATIONS = {
+    "intentionvla-no-intention": ("intentionvla", "intention", [], "no-intention"),
+    "intentionvla-no-spatial": ("intentionvla", "spatial", [], "no-spatial"),
+    "intentionvla-no-compact": ("action-only", "compact", [], "no-compact"),
+    "intentionvla-vlm-and-expert": ("intentionvla", "", ["--train-vlm"], "vlm-and-expert"),
+}
+
+
+def _train_and_eval(args, dataset: Path, out: Path, label: str, policy_type: str, *,
+                    drop: str = "", stage2_flags: tuple[str, ...] = (), ablation: str = "",
+                    suites: str = EVAL_SUITES) -> Path:
+    main_policy = label == "intentionvla"
+    # The joint-training ablation shares the main stage 1; the data ablations have their own.
+    stage1 = out / ("intentionvla-stage1" if stage2_flags else f"{label}-stage1")
+    policy = out / ("policy" if main_policy else f"policy-{label}")
+    results = out / ("results.json" if main_policy else f"results-{label}.json")
     _run(["train", "stage1", "--dataset", str(dataset), "--preset", "tiny",
-          "--policy-type", policy_type, "--out", str(stage1),
+          "--policy-type", policy_type, "--out", str(stage1), *(["--drop", drop] if drop else []),
           "--steps", str(args.stage1_steps), "--seed", str(args.seed), "--resume"])
     _run(["train", "stage2", "--dataset", str(dataset), "--init", str(stage1),
-          "--out", str(policy), "--steps", str(args.stage2_steps),
+          "--out", str(policy), "--steps", str(args.stage2_steps), *stage2_flags,
           "--batch-size", str(args.stage2_batch_size), "--n-noise-samples", "2",
           "--seed", str(args.seed), "--resume"])
     if results.exists():  # evaluated before: keep it (delete the file to re-run)
         print(f"\n(results exist, skipping: {results})")
         return results
-    _run(["eval", "--policy", str(policy), "--suite", EVAL_SUITES,
+    _run(["eval", "--policy", str(policy), "--suite", suites,
           "--trials", str(args.trials), "--seed", str(args.seed),
-          "--steps-per-chunk", str(args.steps_per_chunk),
+          "--steps-per-chunk", str(args.steps_per_chunk), *(["--ablation", ablation] if ablation else []),
           "--workers", str(args.workers), "--label", label, "--json", str(results)])
     return results
 
@@ -82,9 +99,16 @@ def main(argv: list[str] | None = None) -> int:
           "--workers", str(args.workers), "--image-size", str(args.image_size)])
     _run(["annotate", str(dataset), "--reasoner", "template", "--detector", "sim",
           "--workers", str(args.workers), "--json", str(out / "annotation_summary.json")])
-    results = [_train_and_eval(args, dataset, out, "intentionvla", "intentionvla")]
+    # The main policy is also the ablations' reference: full data, only the action expert.
+    results = [_train_and_eval(args, dataset, out, "intentionvla", "intentionvla",
+                               ablation="full,expert-only")]
     for name in filter(None, (b.strip() for b in args.baselines.split(","))):
         results.append(_train_and_eval(args, dataset, out, name, name))
+    if args.ablations:
+        for label, (policy_type, drop, flags, tag) in ABLATIONS.items():
+            results.append(_train_and_eval(args, dataset, out, label, policy_type, drop=drop,
+                                           stage2_flags=tuple(flags), ablation=tag,
+                                           suites="id-intention"))
     _run(["report", *map(str, results), "--out", str(out / "report")])
     print((out / "report" / "report.md").read_text() if (out / "report" / "report.md").exists()
           else "")

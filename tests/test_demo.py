@@ -1,0 +1,25 @@
+"""`make demo` end to end at toy scale: every stage runs, leaves the policy, the results
+(with the documented schema) and the report, and a re-run resumes instead of redoing."""
+import json
+
+import pytest
+
+from intentionvla.demo import EVAL_SUITES, main
+
+
+@pytest.mark.slow
+def test_demo_runs_every_stage_and_resumes(tmp_path, capsys):
+    args = ["--out", str(tmp_path), "--episodes-per-task", "1", "--image-size", "112",
+            "--stage1-steps", "2", "--stage2-steps", "2", "--stage2-batch-size", "4",
+            "--trials", "1", "--workers", "1"]
+    assert main(args) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results["suites"]) == set(EVAL_SUITES.split(","))
+    for entry in results["suites"].values():
+        assert 0.0 <= entry["success_rate"] <= 1.0 and entry["trials"] >= 1
+    assert (tmp_path / "policy" / "model.safetensors").is_file()
+    report = (tmp_path / "report" / "report.md").read_text()
+    assert "Table I" in report and "intentionvla" in report
+    capsys.readouterr()
+    assert main(args) == 0  # everything is done: the re-run only resumes / skips
+    assert "results exist, skipping" in capsys.readouterr().out
