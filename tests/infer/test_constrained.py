@@ -14,7 +14,7 @@ from intentionvla.infer.constrained import (
 from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
 from intentionvla.model.inputs import encode_prompt
 
-from .conftest import TEXTS
+from tiny_fixtures import TEXTS, overfit_lm
 
 OBJECTS = ["phone", "cup", "pencil_box", "hand", "marker"]
 PHRASES = compact_phrases(OBJECTS)
@@ -72,16 +72,8 @@ def test_constrained_equals_greedy_on_a_trained_model(policy):
     images, targets = _images(2), ["move forward left up to pencil box", "stay at cup"]
     trained = build_tiny_policy("intentionvla", TEXTS + PHRASES, vocab_size=512, seed=1)
     batch = trained.build_lm_batch(images, [trained.user_text(INSTRUCTION)] * 2, targets)
-    opt = torch.optim.AdamW(trained.backbone.parameters(), lr=3e-3)
     torch.manual_seed(0)
-    trained.train()
-    for _ in range(60):
-        loss = trained.lm_loss(batch)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    trained.eval()
-    assert loss.item() < 0.05
+    assert overfit_lm(trained, batch, steps=60) < 0.05
     constrained = InferenceEngine(trained, default_action_stats(), reasoning_objects=OBJECTS)
     free = InferenceEngine(trained, default_action_stats(), reasoning_objects=OBJECTS, constrained=False)
     for image, target in zip(images, targets):

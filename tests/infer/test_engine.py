@@ -7,7 +7,7 @@ from intentionvla.infer import TIMING_KEYS, InferenceEngine
 from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
 from intentionvla.model.inputs import collate, encode_prompt
 
-from .conftest import TEXTS
+from tiny_fixtures import TEXTS, overfit_lm
 
 INSTRUCTION = "give me the phone"
 
@@ -60,14 +60,7 @@ def test_decoding_stops_at_the_end_token_after_learning_a_reasoning(image):
     torch.manual_seed(0)
     policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512, seed=0)
     batch = policy.build_lm_batch([image], [policy.user_text(INSTRUCTION)], ["move left to phone"])
-    opt = torch.optim.AdamW(policy.backbone.parameters(), lr=3e-3)
-    policy.train()
-    for _ in range(40):
-        loss = policy.lm_loss(batch)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    assert loss.item() < 0.05
+    assert overfit_lm(policy, batch, steps=40) < 0.05
     result = InferenceEngine(policy, default_action_stats()).infer(image, INSTRUCTION)
     assert result.reasoning == "move left to phone" and result.stop_reason == "end_token"
     assert result.reasoning_ids == policy.tokenizer("move left to phone", add_special_tokens=False)["input_ids"]

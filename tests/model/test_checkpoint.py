@@ -6,7 +6,7 @@ from safetensors.torch import load_file, save_file
 
 from intentionvla.model import build_tiny_policy, default_action_stats, load_policy, save_policy, save_tiny_checkpoint
 
-from .conftest import TEXTS
+from tiny_fixtures import TEXTS
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import torch
 
 from intentionvla.model import IGNORE_INDEX, build_tiny_policy
 
-from .conftest import TEXTS
+from tiny_fixtures import TEXTS
 
 B = 2
 

@@ -4,7 +4,7 @@ import torch
 
 from intentionvla.model import BackboneConfig, PolicyConfig, build_policy, build_tiny_policy
 
-from .conftest import TEXTS
+from tiny_fixtures import TEXTS
 
 
 @pytest.fixture(scope="module")
