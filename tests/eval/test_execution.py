@@ -49,3 +49,17 @@ def test_bad_settings_and_shapes_raise() -> None:
         ActionScheduler(0)
     with pytest.raises(ValueError, match=r"expected \(H, 7\)"):
         ActionScheduler().add_chunk(0, np.zeros((4, 6)))
+
+
+def test_engine_policy_grammar_names_every_simulator_object(tmp_path):
+    """A checkpoint trained on in-distribution objects still names novel / HRI ones in eval."""
+    from intentionvla.eval.policy import EnginePolicy
+    from intentionvla.infer.constrained import catalog_objects, compact_phrases
+    from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
+
+    policy = build_tiny_policy("intentionvla", ["move left to phone", "stay at hand"], vocab_size=300)
+    save_policy(policy, tmp_path / "ck", default_action_stats(), {"reasoning_objects": ["phone", "hand"]})
+    engine = EnginePolicy.from_checkpoint(tmp_path / "ck").engine
+    objects = {"phone", "hand", *catalog_objects()}
+    assert {"plate", "moving hand", "storage box"} <= objects
+    assert engine.constrained and engine.constraint.num_phrases == len(compact_phrases(objects))

@@ -139,13 +139,16 @@ class CrashingPolicy(ScriptedPolicy):
 
 @pytest.mark.parametrize("debug", [False, True])
 def test_nan_and_crashing_policies_yield_errors_never_commands(debug):
-    for policy, words in ((NaNPolicy(), "non-finite action"), (CrashingPolicy(), "policy failed: RuntimeError")):
+    crash_words = "policy failed: RuntimeError" if debug else r"policy failed \(see the server log\)"
+    for policy, words in ((NaNPolicy(), "non-finite action"), (CrashingPolicy(), crash_words)):
         with ServerThread(policy, ServerConfig(port=0, debug=debug)) as server:
             client = PolicyClient(server.url)
             for _ in range(2):  # the connection survives the error
                 with pytest.raises(ServerError, match=words) as err:
                     client.infer(observation())
                 assert ("Traceback" in str(err.value)) == debug
+                # without --debug the client learns nothing of the server's internals
+                assert ("CUDA" in str(err.value)) == (debug and isinstance(policy, CrashingPolicy))
 
 
 def test_concurrent_clients_get_their_own_answers_and_the_loop_stays_responsive():

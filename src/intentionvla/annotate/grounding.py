@@ -134,7 +134,7 @@ class Florence2Detector:
         self.max_new_tokens = max_new_tokens
         self.processor = AutoProcessor.from_pretrained(path, local_files_only=True)
         self.model = Florence2ForConditionalGeneration.from_pretrained(
-            path, local_files_only=True).to(device).eval()
+            path, local_files_only=True, use_safetensors=True).to(device).eval()
         self._torch = torch
         self._lock = threading.Lock()  # one generate at a time: the pipeline is threaded
 

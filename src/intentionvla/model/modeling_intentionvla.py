@@ -53,7 +53,9 @@ class IntentionVLAPolicy(nn.Module):
         scheduler_kwargs = dict(
             num_train_timesteps=config.num_train_timesteps,
             beta_schedule=config.beta_schedule,
-            clip_sample=True,
+            # Clip predicted clean actions to [-1, 1]: exactly min_max's range (mean_std
+            # actions leave it, so they are not clipped).
+            clip_sample=config.normalization_mode == "min_max",
             prediction_type="epsilon",
         )
         self.train_scheduler = DDPMScheduler(**scheduler_kwargs)

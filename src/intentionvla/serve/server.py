@@ -121,12 +121,19 @@ class PolicyServer:
         if self._connections >= self.config.max_connections:
             return connection.respond(http.HTTPStatus.SERVICE_UNAVAILABLE,
                                       f"server is full ({self.config.max_connections} connections)\n")
+        # Reserve the slot now, so concurrent handshakes cannot overshoot the limit; it is
+        # released when the connection closes, whether or not the handshake completed.
+        self._connections += 1
+        asyncio.get_running_loop().create_task(self._release_slot(connection))
         return None
+
+    async def _release_slot(self, connection: ServerConnection) -> None:
+        await connection.wait_closed()
+        self._connections -= 1
 
     # -- one connection ----------------------------------------------------------------
     async def _handler(self, websocket: ServerConnection) -> None:
-        self._connections += 1
-        state = ConnectionState()
+        state = ConnectionState()  # its connection slot is held by _process_request
         try:
             await websocket.send(protocol.pack(self.metadata))
             async for message in websocket:
@@ -139,7 +146,6 @@ class PolicyServer:
         except websockets.ConnectionClosed:
             pass
         finally:
-            self._connections -= 1
             log.info("connection from %s closed after %d requests (%d errors)",
                      websocket.remote_address, state.requests + state.errors, state.errors)
 
@@ -154,7 +160,8 @@ class PolicyServer:
             return self._error_text(f"policy rejected the observation: {exc}", exc)
         except Exception as exc:  # the policy crashed: log here, tell the client briefly
             log.exception("policy failed")
-            return self._error_text(f"policy failed: {type(exc).__name__}: {exc}", exc)
+            detail = f": {type(exc).__name__}: {exc}" if self.config.debug else " (see the server log)"
+            return self._error_text(f"policy failed{detail}", exc)
 
     def _error_text(self, message: str, exc: BaseException) -> str:
         text = f"error: {message}"

@@ -150,7 +150,7 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--instruction")
     p.add_argument("--steps-per-chunk", type=int, default=None, help="actions executed per server call")
-    p.add_argument("--refresh-every", type=int, default=None, help="refresh compact reasoning every K calls")
+    p.add_argument("--refresh-every", type=int, default=None, help="refresh compact reasoning every K control steps")
     p.add_argument("--max-steps", type=int, default=None, help="default: the task's time limit")
     p.add_argument("--api-key")
     p.add_argument("--video", help="write the rollout's front camera to this MP4")

@@ -246,7 +246,7 @@ def run_expert_episode(env, task: str, instruction: str | None = None, seed: int
     options = {"task": task, "instruction": instruction, "instruction_kind": instruction_kind}
     obs, info = env.reset(seed=seed, options={k: v for k, v in options.items() if v is not None})
     expert = ScriptedExpert()
-    expert.reset(env, np.random.default_rng([seed, 7]))
+    expert.reset(env, np.random.default_rng(seed))  # as the recorder does: same seed, same demo
     names = info["object_names"]
     images = {cam: [] for cam in obs["images"]}
     states, joints, actions, boxes, poses, grasped = [], [], [], [], [], []
