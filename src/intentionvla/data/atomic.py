@@ -48,15 +48,23 @@ def write_json(path: str | os.PathLike, obj: Any) -> None:
         tmp.write_text(json.dumps(obj, indent=4, ensure_ascii=False))
 
 
-def read_json(path: str | os.PathLike, what: str = "JSON file") -> Any:
-    """Parse a JSON file; a missing or corrupt file raises an error naming `what` and the path."""
+def read_json(path: str | os.PathLike, what: str = "JSON file",
+              version: tuple[str, Any] | None = None) -> Any:
+    """Parse a JSON file; a missing or corrupt file raises an error naming `what` and the path.
+    `version=(key, expected)` also requires a JSON object whose `key` equals `expected`."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{what} not found: {path}")
     try:
-        return json.loads(path.read_text())
+        data = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"{what} {path} is not valid JSON: {exc}") from None
+    if version is not None:
+        key, expected = version
+        got = data.get(key) if isinstance(data, dict) else None
+        if got != expected:
+            raise ValueError(f"{path}: {key} is {got!r}; this version of intentionvla reads {expected!r} only")
+    return data
 
 
 def write_parquet(path: str | os.PathLike, table: pa.Table) -> None:

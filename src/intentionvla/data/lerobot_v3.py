@@ -190,10 +190,7 @@ def _read_info(root: Path) -> dict:
     path = root / INFO_PATH
     if not path.is_file():
         raise FileNotFoundError(f"not a LeRobot dataset (no {INFO_PATH}): {root}")
-    info = read_json(path, "dataset info")
-    version = info.get("codebase_version")
-    if version != CODEBASE_VERSION:
-        raise ValueError(f"{path}: codebase_version is {version!r}; this reader supports {CODEBASE_VERSION!r} only")
+    info = read_json(path, "dataset info", version=("codebase_version", CODEBASE_VERSION))
     for key in ("fps", "features", "data_path", "total_episodes", "total_frames"):
         if key not in info:
             raise ValueError(f"{path}: missing required field {key!r}")

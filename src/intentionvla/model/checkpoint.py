@@ -116,10 +116,7 @@ def read_config(path: str | Path) -> tuple[PolicyConfig, dict[str, Any]]:
     file = Path(path) / CONFIG_FILE
     if not file.is_file():
         raise FileNotFoundError(f"not a policy checkpoint: {file} is missing")
-    data = read_json(file, "policy config")
-    version = data.get("format_version")
-    if version != FORMAT_VERSION:
-        raise ValueError(f"{file}: unsupported checkpoint format_version {version!r} (expected {FORMAT_VERSION})")
+    data = read_json(file, "policy config", version=("format_version", FORMAT_VERSION))
     if "policy" not in data:
         raise ValueError(f"{file} has no 'policy' section")
     if data["policy"].get("policy_type") not in POLICY_TYPES:
