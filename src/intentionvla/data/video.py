@@ -19,7 +19,7 @@ PIX_FMT = "yuv420p"
 CRF = 18  # visually lossless at 224 px; keeps fine detail for detectors and policies
 
 
-def encode_video(path: str | os.PathLike, frames: np.ndarray, fps: int) -> None:
+def encode_video(path: str | os.PathLike, frames: np.ndarray, fps: int, crf: int = CRF) -> None:
     """Atomically write `frames` (T, H, W, 3) uint8 RGB as an h264 MP4 at `fps`."""
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
         raise ValueError(f"video frames must be (T, H, W, 3) uint8, got {frames.shape} {frames.dtype}")
@@ -30,7 +30,7 @@ def encode_video(path: str | os.PathLike, frames: np.ndarray, fps: int) -> None:
         raise ValueError(f"h264/yuv420p needs even image sides, got {h}x{w}")
     with atomic_path(path) as tmp, av.open(str(tmp), mode="w", format="mp4") as container:
         stream = container.add_stream(
-            CODEC, rate=fps, options={"crf": str(CRF), "preset": "fast", "g": str(fps)}
+            CODEC, rate=fps, options={"crf": str(crf), "preset": "fast", "g": str(fps)}
         )
         stream.width, stream.height, stream.pix_fmt = w, h, PIX_FMT
         stream.codec_context.time_base = Fraction(1, fps)

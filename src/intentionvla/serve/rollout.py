@@ -81,7 +81,7 @@ def main(args: argparse.Namespace) -> int:
     import os
 
     from intentionvla.data.atomic import write_json
-    from intentionvla.data.video import encode_video
+    from intentionvla.sim.video import write_mp4
 
     api_key = args.api_key or os.environ.get("INTENTIONVLA_API_KEY")
     try:
@@ -97,7 +97,7 @@ def main(args: argparse.Namespace) -> int:
           f"({summary['fresh_reasonings']} fresh reasonings), request p50 "
           f"{summary['request_p50_s'] * 1e3:.1f} ms, p95 {summary['request_p95_s'] * 1e3:.1f} ms")
     if args.video is not None:
-        encode_video(args.video, frames, fps=10)
+        write_mp4(args.video, frames, fps=10)
         print(f"video: {args.video}")
     if args.json is not None:
         write_json(args.json, summary)
