@@ -145,14 +145,7 @@ def register(subparsers) -> None:
     p.set_defaults(func=_record)
 
     p = sub.add_parser("rollout", help="closed-loop episode driven by a policy server")
-    p.add_argument("--server", required=True, help="ws://HOST:PORT")
-    p.add_argument("--task", required=True)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--instruction")
-    p.add_argument("--steps-per-chunk", type=int, default=None, help="actions executed per server call")
-    p.add_argument("--refresh-every", type=int, default=None, help="refresh compact reasoning every K control steps")
-    p.add_argument("--max-steps", type=int, default=None, help="default: the task's time limit")
-    p.add_argument("--api-key")
-    p.add_argument("--video", help="write the rollout's front camera to this MP4")
-    p.add_argument("--json", help="write the rollout summary here")
+    from intentionvla.serve.rollout import add_arguments  # the client owns its flags
+
+    add_arguments(p)
     p.set_defaults(func=_rollout)
