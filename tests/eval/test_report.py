@@ -141,3 +141,26 @@ def test_report_cli(results_files: list[Path], tmp_path: Path, capsys: pytest.Ca
     assert (out / "report.md").is_file() and (out / "hri.csv").is_file()
     assert main(["report", str(tmp_path / "missing.json"), "--out", str(out)]) == 2
     assert "results file not found" in capsys.readouterr().err
+
+
+def _trial(suite: str, task: str, success: bool, grasped: bool | None) -> dict:
+    rec = {"suite": suite, "task": task, "success": success, "mean_inference_s": 0.1, "inference_calls": 2}
+    return rec if grasped is None else rec | {"grasped": grasped}
+
+
+def test_grasp_rate_table_from_trial_records(tmp_path: Path) -> None:
+    from intentionvla.eval.results import summarize_trials
+
+    new = summarize_trials([_trial("id-direct", "t1", False, True), _trial("id-direct", "t1", False, False),
+                            _trial("id-direct", "t2", True, True), _trial("hri-static", "t3", False, False)])
+    assert new["id-direct"]["grasp_rate"] == pytest.approx(2 / 3)
+    assert new["id-direct"]["tasks"]["t1"] == {"success_rate": 0.0, "grasp_rate": 0.5, "trials": 2}
+    old = summarize_trials([_trial("id-direct", "t1", True, None)])  # written before grasp tracking
+    assert "grasp_rate" not in old["id-direct"] and "grasp_rate" not in old["id-direct"]["tasks"]["t1"]
+
+    a, b = _write(tmp_path / "a.json", new, label="A"), _write(tmp_path / "b.json", old, label="B")
+    markdown = build_report([a, b], tmp_path / "out")
+    progress = _csv(tmp_path / "out" / "progress_grasp_rate.csv")
+    assert progress[0] == ["Model", "id-direct", "hri-static"] and progress[2] == ["B", "", ""]
+    assert progress[1][0] == "A" and [float(x) for x in progress[1][1:]] == pytest.approx([66.667, 0.0], abs=1e-3)
+    assert "Partial progress: grasp rate per suite" in markdown

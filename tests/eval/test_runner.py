@@ -34,12 +34,15 @@ def test_results_schema(tiny_results: dict, tiny_checkpoint: Path) -> None:
         assert set(suite) >= {"success_rate", "trials", "mean_inference_s", "tasks"}
         assert suite["trials"] == 2 and 0.0 <= suite["success_rate"] <= 1.0
         assert suite["mean_inference_s"] > 0
-        assert all(set(t) == {"success_rate", "trials"} and t["trials"] == 2 for t in suite["tasks"].values())
+        assert all(set(t) == {"success_rate", "grasp_rate", "trials"} and t["trials"] == 2
+                   for t in suite["tasks"].values())
     assert len(tiny_results["trials"]) == 4
     for rec in tiny_results["trials"]:
         assert rec["steps"] == 3  # max_steps; a random policy does not succeed in 3 steps
         assert rec["inference_calls"] == 2  # steps 0 and 2 with steps_per_chunk=2
         assert len(rec["final_state"]) == 7 and isinstance(rec["instruction"], str)
+        assert rec["grasped"] is False  # nothing is grasped in 3 steps from the start pose
+        assert 0.02 < rec["min_target_distance_m"] < 1.0
     config = tiny_results["config"]
     assert config["policy"] == str(tiny_checkpoint)
     assert config["policy_type"] == config["label"] == "intentionvla"
@@ -73,6 +76,8 @@ def test_temporal_ensemble_queries_every_step(tiny_checkpoint: Path) -> None:
 def test_expert_adapter_succeeds_and_writes_videos(tmp_path: Path) -> None:
     res = evaluate("expert", "hri-static", trials=2, video_dir=tmp_path, progress=False)
     assert res["suites"]["hri-static"]["success_rate"] == 1.0
+    assert res["suites"]["hri-static"]["grasp_rate"] == 1.0  # no hand-over without a grasp
+    assert all(rec["min_target_distance_m"] < 0.03 for rec in res["trials"])
     assert res["config"]["policy_type"] == res["config"]["label"] == "scripted-expert"
     videos = sorted(tmp_path.glob("*.mp4"))
     assert len(videos) == 2

@@ -21,6 +21,7 @@ from typing import Any
 
 from intentionvla.data.atomic import atomic_path
 from intentionvla.eval.results import (
+    EVAL_SUITES,
     FINETUNE_ABLATIONS,
     PRETRAIN_ABLATIONS,
     load_results,
@@ -45,12 +46,13 @@ class Model:
     suites: dict[str, dict[str, Any]] = field(default_factory=dict)
     sources: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
 
-    def rate(self, suite: str, task: str | None = None) -> float | None:
-        """Success rate in percent, or None when the suite/task was not evaluated."""
+    def rate(self, suite: str, task: str | None = None, metric: str = "success_rate") -> float | None:
+        """`metric` (success_rate or grasp_rate) in percent, or None when the suite/task was
+        not evaluated or its file lacks the metric."""
         entry = self.suites.get(suite)
         if entry is not None and task is not None:
             entry = entry["tasks"].get(task)
-        return None if entry is None else 100.0 * float(entry["success_rate"])
+        return None if entry is None or metric not in entry else 100.0 * float(entry[metric])
 
 
 @dataclass
@@ -236,6 +238,20 @@ def table_hri(models: Sequence[Model]) -> Table:
     )
 
 
+def table_progress(models: Sequence[Model]) -> Table:
+    suites = [s for s in EVAL_SUITES if any(s in m.suites for m in models)]
+    return Table(
+        name="progress_grasp_rate",
+        title="Partial progress: grasp rate per suite",
+        header=["Model"] + suites,
+        rows=[[m.label] + [m.rate(s, metric="grasp_rate") for s in suites] for m in models],
+        bold_in_column=list(range(1, len(suites) + 1)),
+        notes=["Grasp rate (%): trials in which the target object was grasped at some point, "
+               "whether or not it was then placed (not a metric of the paper; it shows progress "
+               "where success rates are low)."],
+    )
+
+
 def table_ablation(models: Sequence[Model], tags: dict[str, str], name: str, title: str) -> Table:
     """Columns: one per (tag, model carrying it); a tag nobody carries is a '-' column."""
     columns: list[tuple[str, Model | None]] = []
@@ -269,6 +285,7 @@ def build_tables(models: Sequence[Model]) -> list[Table]:
         table_unseen(models),
         table_novel(models),
         table_hri(models),
+        table_progress(models),
         table_ablation(models, PRETRAIN_ABLATIONS, "ablation_pretraining", "Ablation: pretraining data"),
         table_ablation(models, FINETUNE_ABLATIONS, "ablation_finetuning", "Ablation: fine-tuning strategy"),
     ]

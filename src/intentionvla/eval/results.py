@@ -2,16 +2,21 @@
 
 Schema (JSON)::
 
-    {"suites": {suite: {"success_rate": float, "trials": int, "mean_inference_s": float,
-                        "tasks": {task_id: {"success_rate": float, "trials": int}}}},
+    {"suites": {suite: {"success_rate": float, "grasp_rate": float, "trials": int,
+                        "mean_inference_s": float,
+                        "tasks": {task_id: {"success_rate": float, "grasp_rate": float,
+                                            "trials": int}}}},
      "config": {"label", "policy", "policy_type", "ablation", "suites", "trials", "seed",
                 "steps_per_chunk", "temporal_ensemble", "max_steps", "versions",
                 "hardware", "date", ...},
      "trials": [{"suite", "task", "instruction", "instruction_kind", "trial", "seed",
                  "success", "steps", "inference_calls", "mean_inference_s",
-                 "reasoning" (the first chunk's), "final_state" (7,)}, ...]}
+                 "reasoning" (the first chunk's), "grasped", "min_target_distance_m",
+                 "final_state" (7,)}, ...]}
 
-Success rates are fractions in [0, 1]; the report shows them as percentages.
+Success and grasp rates are fractions in [0, 1]; the report shows them as percentages.
+The grasp rate (target grasped at some point of the trial) measures partial progress;
+files written before it existed lack it, and the report shows "-" for them.
 """
 from __future__ import annotations
 
@@ -54,35 +59,43 @@ def parse_ablation_tags(value: str | Iterable[str] | None) -> list[str]:
 
 
 def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per-trial records -> {suite: {success_rate, trials, mean_inference_s, tasks}}.
+    """Per-trial records -> {suite: {success_rate, grasp_rate, trials, mean_inference_s, tasks}}.
 
     Suites and tasks keep the order in which they first appear. The suite's
     mean_inference_s averages over every policy call of the suite (not over trials).
+    grasp_rate is left out where a trial lacks "grasped" (records of older versions).
     """
     suites: dict[str, dict[str, Any]] = {}
     for rec in trials:
-        s = suites.setdefault(
-            rec["suite"], {"successes": 0, "trials": 0, "infer_s": 0.0, "calls": 0, "tasks": {}}
-        )
-        t = s["tasks"].setdefault(rec["task"], {"successes": 0, "trials": 0})
+        s = suites.setdefault(rec["suite"], {**_counts(), "infer_s": 0.0, "calls": 0, "tasks": {}})
+        t = s["tasks"].setdefault(rec["task"], _counts())
         for acc in (s, t):
             acc["successes"] += int(bool(rec["success"]))
+            acc["grasps"] += int(bool(rec.get("grasped", False)))
+            acc["graded"] += int("grasped" in rec)
             acc["trials"] += 1
         s["infer_s"] += rec["mean_inference_s"] * rec["inference_calls"]
         s["calls"] += rec["inference_calls"]
     return {
         name: {
-            "success_rate": s["successes"] / s["trials"],
-            "trials": s["trials"],
+            **_rates(s),
             "mean_inference_s": s["infer_s"] / s["calls"] if s["calls"] else 0.0,
             "inference_calls": s["calls"],
-            "tasks": {
-                task: {"success_rate": t["successes"] / t["trials"], "trials": t["trials"]}
-                for task, t in s["tasks"].items()
-            },
+            "tasks": {task: _rates(t) for task, t in s["tasks"].items()},
         }
         for name, s in suites.items()
     }
+
+
+def _counts() -> dict[str, int]:
+    return {"successes": 0, "grasps": 0, "graded": 0, "trials": 0}
+
+
+def _rates(acc: dict[str, Any]) -> dict[str, Any]:
+    rates = {"success_rate": acc["successes"] / acc["trials"], "trials": acc["trials"]}
+    if acc["graded"] == acc["trials"]:
+        rates["grasp_rate"] = acc["grasps"] / acc["trials"]
+    return rates
 
 
 def validate_results(results: Any, source: str = "results") -> dict[str, Any]:

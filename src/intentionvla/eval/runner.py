@@ -124,6 +124,21 @@ def plan_trials(suites: Sequence[str], trials: int, seed: int,
 
 
 # ----------------------------------------------------------------------------- rollout
+class Progress:
+    """Partial progress of one rollout, for policies that do not finish the task yet:
+    whether the target was ever grasped, and the closest the gripper came to it."""
+
+    def __init__(self) -> None:
+        self.grasped, self.min_distance = False, float("inf")
+
+    def update(self, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
+        self.grasped = self.grasped or bool(info.get("grasped", False))
+        pose = info.get("object_poses", {}).get(info.get("target_object"))
+        if pose is not None:  # state[:3] is the gripper site position (m)
+            gap = float(np.linalg.norm(np.asarray(obs["state"][:3]) - np.asarray(pose[:3])))
+            self.min_distance = min(self.min_distance, gap)
+
+
 def video_name(suite: str, task: str, seed: int, success: bool) -> str:
     return f"{suite}__{task}__seed{seed}__{'success' if success else 'fail'}.mp4"
 
@@ -162,6 +177,8 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
     infer_s: list[float] = []
     reasoning = ""
     success, steps = bool(info.get("success", False)), 0
+    progress = Progress()
+    progress.update(obs, info)
     limit = _step_limit(spec.task, settings)
     while not success and steps < limit:
         if scheduler.needs_query(steps):
@@ -173,6 +190,7 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
         obs, _, terminated, truncated, info = env.step(scheduler.action(steps))
         steps += 1
         success = bool(info.get("success", False))
+        progress.update(obs, info)
         if settings.video_dir:
             frames.append(obs["images"]["front"])
         if terminated or truncated:
@@ -189,6 +207,8 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
         "inference_calls": len(infer_s),
         "mean_inference_s": float(np.mean(infer_s)) if infer_s else 0.0,
         "reasoning": reasoning,
+        "grasped": progress.grasped,
+        "min_target_distance_m": round(progress.min_distance, 4),
         "final_state": [round(float(x), 6) for x in obs["state"]],  # (7,) end-effector pose, for audits
     }
 
