@@ -35,6 +35,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--steps-per-chunk", type=int, default=8,
                    help="actions executed from each predicted chunk before re-planning")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--use-state", action="store_true",
+                   help="condition the action expert on the robot state (proprioception) too")
     p.add_argument("--baselines", default="",
                    help="comma list of extra policy types to train and evaluate "
                         "(ecot, action-only); they share the dataset and the recipe")
@@ -73,6 +75,7 @@ def _train_and_eval(args, dataset: Path, out: Path, label: str, policy_type: str
     results = out / ("results.json" if main_policy else f"results-{label}.json")
     _run(["train", "stage1", "--dataset", str(dataset), "--preset", "tiny",
           "--policy-type", policy_type, "--out", str(stage1), *(["--drop", drop] if drop else []),
+          *(["--model-config", '{"use_state": true}'] if args.use_state else []),
           "--steps", str(args.stage1_steps), "--seed", str(args.seed), "--resume"])
     _run(["train", "stage2", "--dataset", str(dataset), "--init", str(stage1),
           "--out", str(policy), "--steps", str(args.stage2_steps), *stage2_flags,

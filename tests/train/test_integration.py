@@ -18,12 +18,12 @@ def annotated(tmp_path_factory):
     record = pytest.importorskip("intentionvla.sim.record", reason="simulator recorder not available")
     pipeline = pytest.importorskip("intentionvla.annotate.pipeline", reason="annotator not available")
     root = tmp_path_factory.mktemp("real") / "ds"
-    record.record_dataset("train", 1, root, seed=0, workers=1, tasks=["phone_on_hand"], image_size=96)
+    record.record_dataset("train", 2, root, seed=0, workers=1, tasks=["phone_on_hand"], image_size=96)
     pipeline.AnnotationPipeline(root, pipeline.open_dataset(root), workers=1, progress=False).run()
     return root
 
 
-def test_cli_trains_both_stages_on_a_recorded_dataset(annotated, tmp_path):
+def test_cli_trains_both_stages_on_a_recorded_dataset(annotated, tmp_path, capsys):
     from intentionvla.infer.engine import InferenceEngine
     from intentionvla.train.data import LeRobotFrames
 
@@ -35,6 +35,14 @@ def test_cli_trains_both_stages_on_a_recorded_dataset(annotated, tmp_path):
     assert main(["train", "stage2", *common, "--init", str(s1), "--out", str(s2), "--steps", "5",
                  "--resume"]) == 0
     assert [r["step"] for r in read_log(s2)] == [1, 2, 3, 4, 5]
+    # Resuming a finished run is a no-op that reads no data (an empty --dataset proves it),
+    # and still refuses changed settings.
+    finished = ["--init", str(s1), "--out", str(s2), "--steps", "5", "--resume", "--no-progress"]
+    assert main(["train", "stage2", "--dataset", str(tmp_path / "nowhere"), "--batch-size", "4", *finished]) == 0
+    assert "already trained to step 5" in capsys.readouterr().out
+    assert [r["step"] for r in read_log(s2)] == [1, 2, 3, 4, 5]
+    assert main(["train", "stage2", "--dataset", str(annotated), "--batch-size", "2", *finished]) != 0
+    assert "batch_size: 4 -> 2" in capsys.readouterr().err
     assert (s2 / CACHE_DIR / "cache.json").is_file()
     norm = json.loads((s2 / "normalization.json").read_text())
     assert "action" in json.dumps(norm)
@@ -49,3 +57,13 @@ def test_cli_trains_both_stages_on_a_recorded_dataset(annotated, tmp_path):
     result = engine.infer(frames.image(0, 0), frames.instruction(0))
     assert result.actions.shape == (TINY_OVERRIDES["chunk_size"], 7) and np.isfinite(result.actions).all()
     assert compact_object(result.reasoning) in s1_objects
+
+
+def test_frame_cache_evicts_by_size_and_returns_the_same_frames(annotated):
+    from intentionvla.train.data import LeRobotFrames
+
+    roomy, tight = LeRobotFrames(annotated), LeRobotFrames(annotated, cache_bytes=1)
+    for episode, frame in [(0, 0), (1, 3), (0, 5), (1, 0)]:
+        np.testing.assert_array_equal(tight.image(episode, frame), roomy.image(episode, frame))
+        assert list(tight._videos) == [episode]  # over budget: only the last episode is kept
+    assert len(roomy._videos) == 2

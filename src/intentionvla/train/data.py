@@ -127,10 +127,11 @@ class InMemoryFrames:
 
 class LeRobotFrames:
     """A `FrameSource` over a LeRobot v3.0 dataset; decoded episode videos are kept in
-    an LRU of `cache_episodes` episodes (decoding a whole episode once is much cheaper
-    than seeking frame by frame)."""
+    an LRU of at most `cache_bytes` of frames (decoding a whole episode once is much
+    cheaper than seeking frame by frame; the default holds about 28,000 224x224 frames,
+    so a dataset of that size is decoded once, not once per visit)."""
 
-    def __init__(self, root: str | Path, camera: str = "front", cache_episodes: int = 32):
+    def __init__(self, root: str | Path, camera: str = "front", cache_bytes: int = 4 << 30):
         from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
         self.dataset = LeRobotV3Dataset(root)
@@ -142,7 +143,7 @@ class LeRobotFrames:
         self._videos: OrderedDict[int, np.ndarray] = OrderedDict()
         self._frames: dict[int, dict[str, np.ndarray]] = {}
         self._meta: dict[int, dict] = {}
-        self.cache_episodes = cache_episodes
+        self.cache_bytes, self._cached_bytes = cache_bytes, 0
 
     def episodes(self) -> list[int]:
         return list(range(self.dataset.num_episodes))
@@ -164,9 +165,10 @@ class LeRobotFrames:
         if episode in self._videos:
             self._videos.move_to_end(episode)
         else:
-            self._videos[episode] = self.dataset.episode_video(episode, self.camera)
-            while len(self._videos) > self.cache_episodes:
-                self._videos.popitem(last=False)
+            self._videos[episode] = video = self.dataset.episode_video(episode, self.camera)
+            self._cached_bytes += video.nbytes
+            while self._cached_bytes > self.cache_bytes and len(self._videos) > 1:
+                self._cached_bytes -= self._videos.popitem(last=False)[1].nbytes
         return self._videos[episode][frame]
 
     def instruction(self, episode: int) -> str:

@@ -31,8 +31,11 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from intentionvla.data.atomic import read_json
+
 from .checkpointing import (
     TRAIN_STATE_DIR,
+    TRAINER_JSON,
     TrainState,
     capture_rng,
     carry_over,
@@ -231,6 +234,21 @@ def run_training(
     result.seconds = time.perf_counter() - t_start
     result.samples_per_s = samples_done / result.seconds if result.seconds else 0.0
     return result
+
+
+def finished_run(config: LoopConfig, run_config: dict[str, Any]) -> LoopResult | None:
+    """With --resume on a checkpoint already trained to `config.steps` (or more): a result
+    for it, read from its train-state JSON alone, so the caller skips loading data and
+    models; None otherwise. The settings must match as in a real resume."""
+    out = Path(config.out)
+    if not (config.resume and has_train_state(out)):
+        return None
+    saved = read_json(out / TRAIN_STATE_DIR / TRAINER_JSON, "train state")
+    if int(saved.get("step", 0)) < config.steps:
+        return None
+    _check_same_run(saved.get("run_config", {}), run_config)
+    print(f"{out} is already trained to step {saved['step']} (--steps {config.steps}): nothing to do")
+    return LoopResult(step=int(saved["step"]))
 
 
 def _save(out: Path, save_checkpoint: Callable[[Path, Callable[[Path], None]], None],
