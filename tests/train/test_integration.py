@@ -58,6 +58,17 @@ def test_cli_trains_both_stages_on_a_recorded_dataset(annotated, tmp_path, capsy
     assert result.actions.shape == (TINY_OVERRIDES["chunk_size"], 7) and np.isfinite(result.actions).all()
     assert compact_object(result.reasoning) in s1_objects
 
+    # The image-reliance probe scores every format with true, shuffled and blank frames.
+    probe = tmp_path / "probe.json"
+    assert main(["train", "probe-image", "--policy", str(s1), "--dataset", str(annotated),
+                 "--samples", "12", "--json", str(probe), "--no-progress"]) == 0
+    formats = json.loads(probe.read_text())["formats"]
+    assert set(formats) == {"intention", "spatial", "compact"}  # all formats, even one stage 1 dropped
+    for row in formats.values():
+        assert all(np.isfinite(row[v]) and row[v] > 0 for v in ("true", "shuffled", "blank"))
+        assert row["blank"] != row["true"]  # the image reaches the loss
+    assert sum(row["samples"] for row in formats.values()) == 12
+
 
 def test_frame_cache_evicts_by_size_and_returns_the_same_frames(annotated):
     from intentionvla.train.data import LeRobotFrames

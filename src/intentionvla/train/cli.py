@@ -72,6 +72,24 @@ def _stage1(args: argparse.Namespace) -> int:
     return 0
 
 
+def _probe_image(args: argparse.Namespace) -> int:
+    from intentionvla.data.atomic import write_json
+    from intentionvla.model.checkpoint import load_policy
+
+    from .data import Stage1Dataset
+    from .probe import IMAGE_VARIANTS, image_reliance
+
+    policy = load_policy(args.policy).policy
+    dataset = Stage1Dataset.from_dataset(args.dataset, policy.config.policy_type, camera=args.camera)
+    result = image_reliance(policy, dataset, args.samples, args.seed, progress=not args.no_progress)
+    print("cross-entropy per token | " + " | ".join(IMAGE_VARIANTS) + " | samples")
+    for kind, row in result.items():
+        print(f"{kind:23s} | " + " | ".join(f"{row[v]:.3f}" for v in IMAGE_VARIANTS) + f" | {row['samples']}")
+    if args.json:
+        write_json(args.json, {"policy": args.policy, "dataset": args.dataset, "seed": args.seed, "formats": result})
+    return 0
+
+
 def _stage2(args: argparse.Namespace) -> int:
     from .stage2 import Stage2Config, run_stage2
 
@@ -112,3 +130,14 @@ def register(subparsers) -> None:
     s2.add_argument("--n-noise-samples", type=int, default=1, help="noise draws per sample per step")
     s2.add_argument("--cache-batch-size", type=int, default=16, help="batch size of the feature caching pass")
     s2.set_defaults(func=_stage2)
+
+    probe = stages.add_parser(
+        "probe-image", help="how much a trained VLM relies on the image (CE with true / shuffled / blank frames)")
+    probe.add_argument("--policy", required=True, help="a stage-1 or stage-2 checkpoint")
+    probe.add_argument("--dataset", required=True, help="annotated LeRobot v3.0 dataset")
+    probe.add_argument("--samples", type=int, default=200, help="stage-1 samples to score (default 200)")
+    probe.add_argument("--seed", type=int, default=0)
+    probe.add_argument("--camera", default="front")
+    probe.add_argument("--json", help="also write the numbers to this file")
+    probe.add_argument("--no-progress", action="store_true")
+    probe.set_defaults(func=_probe_image)
