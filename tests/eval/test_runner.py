@@ -42,7 +42,7 @@ def test_results_schema(tiny_results: dict, tiny_checkpoint: Path) -> None:
         assert rec["inference_calls"] == 2  # steps 0 and 2 with steps_per_chunk=2
         assert len(rec["final_state"]) == 7 and isinstance(rec["instruction"], str)
         assert rec["grasped"] is False  # nothing is grasped in 3 steps from the start pose
-        assert 0.02 < rec["min_target_distance_m"] < 1.0
+        assert 0.02 < rec["min_target_distance_m"] <= rec["start_target_distance_m"] < 1.0
     config = tiny_results["config"]
     assert config["policy"] == str(tiny_checkpoint)
     assert config["policy_type"] == config["label"] == "intentionvla"

@@ -12,7 +12,7 @@ Schema (JSON)::
      "trials": [{"suite", "task", "instruction", "instruction_kind", "trial", "seed",
                  "success", "steps", "inference_calls", "mean_inference_s",
                  "reasoning" (the first chunk's), "grasped", "min_target_distance_m",
-                 "final_state" (7,)}, ...]}
+                 "start_target_distance_m", "final_state" (7,)}, ...]}
 
 Success and grasp rates are fractions in [0, 1]; the report shows them as percentages.
 The grasp rate (target grasped at some point of the trial) measures partial progress;

@@ -126,10 +126,11 @@ def plan_trials(suites: Sequence[str], trials: int, seed: int,
 # ----------------------------------------------------------------------------- rollout
 class Progress:
     """Partial progress of one rollout, for policies that do not finish the task yet:
-    whether the target was ever grasped, and the closest the gripper came to it."""
+    whether the target was ever grasped, and the closest the gripper came to it (next to
+    where it started)."""
 
     def __init__(self) -> None:
-        self.grasped, self.min_distance = False, float("inf")
+        self.grasped, self.min_distance, self.start_distance = False, float("inf"), None
 
     def update(self, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
         self.grasped = self.grasped or bool(info.get("grasped", False))
@@ -137,6 +138,7 @@ class Progress:
         if pose is not None:  # state[:3] is the gripper site position (m)
             gap = float(np.linalg.norm(np.asarray(obs["state"][:3]) - np.asarray(pose[:3])))
             self.min_distance = min(self.min_distance, gap)
+            self.start_distance = gap if self.start_distance is None else self.start_distance
 
 
 def video_name(suite: str, task: str, seed: int, success: bool) -> str:
@@ -209,6 +211,7 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
         "reasoning": reasoning,
         "grasped": progress.grasped,
         "min_target_distance_m": round(progress.min_distance, 4),
+        "start_target_distance_m": round(progress.start_distance or 0.0, 4),
         "final_state": [round(float(x), 6) for x in obs["state"]],  # (7,) end-effector pose, for audits
     }
 
