@@ -143,24 +143,39 @@ def test_report_cli(results_files: list[Path], tmp_path: Path, capsys: pytest.Ca
     assert "results file not found" in capsys.readouterr().err
 
 
-def _trial(suite: str, task: str, success: bool, grasped: bool | None) -> dict:
+def _trial(suite: str, task: str, success: bool, grasped: bool | None, closest: float = 0.1) -> dict:
     rec = {"suite": suite, "task": task, "success": success, "mean_inference_s": 0.1, "inference_calls": 2}
-    return rec if grasped is None else rec | {"grasped": grasped}
+    return rec if grasped is None else rec | {"grasped": grasped, "min_target_distance_m": closest}
 
 
-def test_grasp_rate_table_from_trial_records(tmp_path: Path) -> None:
+def test_progress_table_from_trial_records(tmp_path: Path) -> None:
     from intentionvla.eval.results import summarize_trials
 
-    new = summarize_trials([_trial("id-direct", "t1", False, True), _trial("id-direct", "t1", False, False),
-                            _trial("id-direct", "t2", True, True), _trial("hri-static", "t3", False, False)])
+    records = [_trial("id-direct", "t1", False, True, 0.02), _trial("id-direct", "t1", False, False, 0.30),
+               _trial("id-direct", "t2", True, True, 0.01), _trial("hri-static", "t3", False, False, 0.2)]
+    new = summarize_trials(records)
     assert new["id-direct"]["grasp_rate"] == pytest.approx(2 / 3)
-    assert new["id-direct"]["tasks"]["t1"] == {"success_rate": 0.0, "grasp_rate": 0.5, "trials": 2}
-    old = summarize_trials([_trial("id-direct", "t1", True, None)])  # written before grasp tracking
-    assert "grasp_rate" not in old["id-direct"] and "grasp_rate" not in old["id-direct"]["tasks"]["t1"]
+    assert new["id-direct"]["closest_approach_m"] == pytest.approx(0.02)  # median of 0.02, 0.30, 0.01
+    assert new["id-direct"]["tasks"]["t1"] == {"success_rate": 0.0, "grasp_rate": 0.5,
+                                               "closest_approach_m": pytest.approx(0.16), "trials": 2}
+    old = summarize_trials([_trial("id-direct", "t1", True, None)])  # written before progress tracking
+    assert not {"grasp_rate", "closest_approach_m"} & set(old["id-direct"])
 
-    a, b = _write(tmp_path / "a.json", new, label="A"), _write(tmp_path / "b.json", old, label="B")
+    # A file whose summaries predate the metrics gets them from its trial records.
+    a = tmp_path / "a.json"
+    a.write_text(json.dumps({"suites": summarize_trials([_trial("id-direct", "t1", False, None)]),
+                             "trials": records, "config": {"label": "A"}}))
+    b = _write(tmp_path / "b.json", old, label="B")
     markdown = build_report([a, b], tmp_path / "out")
-    progress = _csv(tmp_path / "out" / "progress_grasp_rate.csv")
-    assert progress[0] == ["Model", "id-direct", "hri-static"] and progress[2] == ["B", "", ""]
-    assert progress[1][0] == "A" and [float(x) for x in progress[1][1:]] == pytest.approx([66.667, 0.0], abs=1e-3)
-    assert "Partial progress: grasp rate per suite" in markdown
+    progress = _csv(tmp_path / "out" / "progress.csv")
+    assert progress[0] == ["Model", "id-direct grasp %", "hri-static grasp %",
+                           "id-direct closest cm", "hri-static closest cm"]
+    assert progress[1][0] == "A" and [float(x) for x in progress[1][1:]] == pytest.approx([66.667, 0.0, 2.0, 20.0],
+                                                                                          abs=1e-3)
+    assert progress[2] == ["B", "", "", "", ""]
+    assert "Partial progress: grasp rate and closest approach" in markdown
+
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"suites": {}, "trials": [{"suite": "id-direct"}]}))
+    with pytest.raises(ValueError, match="malformed trial records"):
+        build_report([bad], tmp_path / "out")

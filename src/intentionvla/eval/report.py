@@ -26,6 +26,7 @@ from intentionvla.eval.results import (
     PRETRAIN_ABLATIONS,
     load_results,
     parse_ablation_tags,
+    summarize_trials,
 )
 
 ID_DIRECT, ID_INTENTION = "id-direct", "id-intention"
@@ -110,6 +111,18 @@ def _label_of(config: dict[str, Any], path: Path) -> str:
     return str(config.get("label") or config.get("policy_type") or path.stem)
 
 
+def _suite_summaries(results: dict[str, Any], path: Path) -> dict[str, Any]:
+    """The file's per-suite numbers, recomputed from its trial records when it has them
+    (so metrics added after the file was written, like the closest approach, appear)."""
+    trials = results.get("trials")
+    if not trials:
+        return results["suites"]
+    try:
+        return summarize_trials(trials)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: malformed trial records ({type(exc).__name__}: {exc})") from None
+
+
 def collect_models(paths: Sequence[str | os.PathLike]) -> list[Model]:
     """Load results files and merge them by label (order of first appearance)."""
     if not paths:
@@ -124,7 +137,7 @@ def collect_models(paths: Sequence[str | os.PathLike]) -> list[Model]:
         for tag in parse_ablation_tags(config.get("ablation")):
             if tag not in model.ablation:
                 model.ablation.append(tag)
-        for suite, entry in results["suites"].items():
+        for suite, entry in _suite_summaries(results, path).items():
             if suite in model.suites:
                 print(f"warning: {path}: suite {suite!r} of {label!r} given twice; "
                       "using this file's numbers", file=sys.stderr)
@@ -240,15 +253,22 @@ def table_hri(models: Sequence[Model]) -> Table:
 
 def table_progress(models: Sequence[Model]) -> Table:
     suites = [s for s in EVAL_SUITES if any(s in m.suites for m in models)]
+
+    def closest_cm(m: Model, suite: str) -> float | None:
+        value = m.suites.get(suite, {}).get("closest_approach_m")
+        return None if value is None else 100.0 * float(value)
+
     return Table(
-        name="progress_grasp_rate",
-        title="Partial progress: grasp rate per suite",
-        header=["Model"] + suites,
-        rows=[[m.label] + [m.rate(s, metric="grasp_rate") for s in suites] for m in models],
+        name="progress",
+        title="Partial progress: grasp rate and closest approach per suite",
+        header=["Model"] + [f"{s} grasp %" for s in suites] + [f"{s} closest cm" for s in suites],
+        rows=[[m.label] + [m.rate(s, metric="grasp_rate") for s in suites] + [closest_cm(m, s) for s in suites]
+              for m in models],
         bold_in_column=list(range(1, len(suites) + 1)),
         notes=["Grasp rate (%): trials in which the target object was grasped at some point, "
-               "whether or not it was then placed (not a metric of the paper; it shows progress "
-               "where success rates are low)."],
+               "whether or not it was then placed. Closest (cm): median over trials of the closest "
+               "gripper-to-target distance. Neither is a metric of the paper; they show progress "
+               "where success rates are low."],
     )
 
 

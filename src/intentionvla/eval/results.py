@@ -2,10 +2,11 @@
 
 Schema (JSON)::
 
-    {"suites": {suite: {"success_rate": float, "grasp_rate": float, "trials": int,
+    {"suites": {suite: {"success_rate": float, "grasp_rate": float,
+                        "closest_approach_m": float, "trials": int,
                         "mean_inference_s": float,
                         "tasks": {task_id: {"success_rate": float, "grasp_rate": float,
-                                            "trials": int}}}},
+                                            "closest_approach_m": float, "trials": int}}}},
      "config": {"label", "policy", "policy_type", "ablation", "suites", "trials", "seed",
                 "steps_per_chunk", "temporal_ensemble", "max_steps", "versions",
                 "hardware", "date", ...},
@@ -23,6 +24,8 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable
 from typing import Any
+
+import numpy as np
 
 from intentionvla.data.atomic import read_json, write_json
 
@@ -63,7 +66,8 @@ def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
     Suites and tasks keep the order in which they first appear. The suite's
     mean_inference_s averages over every policy call of the suite (not over trials).
-    grasp_rate is left out where a trial lacks "grasped" (records of older versions).
+    grasp_rate (and closest_approach_m, the median closest gripper-to-target distance) is
+    left out where a trial lacks "grasped" ("min_target_distance_m"): older records.
     """
     suites: dict[str, dict[str, Any]] = {}
     for rec in trials:
@@ -74,6 +78,8 @@ def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             acc["grasps"] += int(bool(rec.get("grasped", False)))
             acc["graded"] += int("grasped" in rec)
             acc["trials"] += 1
+            if "min_target_distance_m" in rec:
+                acc["closest"].append(float(rec["min_target_distance_m"]))
         s["infer_s"] += rec["mean_inference_s"] * rec["inference_calls"]
         s["calls"] += rec["inference_calls"]
     return {
@@ -87,14 +93,16 @@ def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     }
 
 
-def _counts() -> dict[str, int]:
-    return {"successes": 0, "grasps": 0, "graded": 0, "trials": 0}
+def _counts() -> dict[str, Any]:
+    return {"successes": 0, "grasps": 0, "graded": 0, "trials": 0, "closest": []}
 
 
 def _rates(acc: dict[str, Any]) -> dict[str, Any]:
     rates = {"success_rate": acc["successes"] / acc["trials"], "trials": acc["trials"]}
     if acc["graded"] == acc["trials"]:
         rates["grasp_rate"] = acc["grasps"] / acc["trials"]
+    if len(acc["closest"]) == acc["trials"]:
+        rates["closest_approach_m"] = float(np.median(acc["closest"]))
     return rates
 
 
