@@ -78,7 +78,7 @@ def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
             acc["grasps"] += int(bool(rec.get("grasped", False)))
             acc["graded"] += int("grasped" in rec)
             acc["trials"] += 1
-            if "min_target_distance_m" in rec:
+            if rec.get("min_target_distance_m") is not None:
                 acc["closest"].append(float(rec["min_target_distance_m"]))
         s["infer_s"] += rec["mean_inference_s"] * rec["inference_calls"]
         s["calls"] += rec["inference_calls"]

@@ -210,8 +210,9 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
         "mean_inference_s": float(np.mean(infer_s)) if infer_s else 0.0,
         "reasoning": reasoning,
         "grasped": progress.grasped,
-        "min_target_distance_m": round(progress.min_distance, 4),
-        "start_target_distance_m": round(progress.start_distance or 0.0, 4),
+        # None where the env reports no target pose (a custom env)
+        "min_target_distance_m": None if progress.start_distance is None else round(progress.min_distance, 4),
+        "start_target_distance_m": None if progress.start_distance is None else round(progress.start_distance, 4),
         "final_state": [round(float(x), 6) for x in obs["state"]],  # (7,) end-effector pose, for audits
     }
 
