@@ -168,11 +168,11 @@ def test_progress_table_from_trial_records(tmp_path: Path) -> None:
     b = _write(tmp_path / "b.json", old, label="B")
     markdown = build_report([a, b], tmp_path / "out")
     progress = _csv(tmp_path / "out" / "progress.csv")
-    assert progress[0] == ["Model", "id-direct grasp %", "hri-static grasp %",
-                           "id-direct closest cm", "hri-static closest cm"]
-    assert progress[1][0] == "A" and [float(x) for x in progress[1][1:]] == pytest.approx([66.667, 0.0, 2.0, 20.0],
-                                                                                          abs=1e-3)
-    assert progress[2] == ["B", "", "", "", ""]
+    assert progress[0] == ["Suite", "Grasp %: A", "Grasp %: B", "Closest cm: A", "Closest cm: B"]
+    assert progress[1][0] == "id-direct" and progress[2][0] == "hri-static"
+    assert [float(progress[1][1]), float(progress[1][3])] == pytest.approx([66.667, 2.0], abs=1e-3)
+    assert [float(progress[2][1]), float(progress[2][3])] == pytest.approx([0.0, 20.0], abs=1e-3)
+    assert progress[1][2] == progress[1][4] == ""  # B predates the metrics
     assert "Partial progress: grasp rate and closest approach" in markdown
 
     bad = tmp_path / "bad.json"

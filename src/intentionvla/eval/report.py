@@ -258,13 +258,14 @@ def table_progress(models: Sequence[Model]) -> Table:
         value = m.suites.get(suite, {}).get("closest_approach_m")
         return None if value is None else 100.0 * float(value)
 
+    n = len(models)
     return Table(
         name="progress",
         title="Partial progress: grasp rate and closest approach per suite",
-        header=["Model"] + [f"{s} grasp %" for s in suites] + [f"{s} closest cm" for s in suites],
-        rows=[[m.label] + [m.rate(s, metric="grasp_rate") for s in suites] + [closest_cm(m, s) for s in suites]
-              for m in models],
-        bold_in_column=list(range(1, len(suites) + 1)),
+        header=["Suite"] + [f"Grasp %: {m.label}" for m in models] + [f"Closest cm: {m.label}" for m in models],
+        rows=[[s] + [m.rate(s, metric="grasp_rate") for m in models] + [closest_cm(m, s) for m in models]
+              for s in suites],
+        bold_in_row=[list(range(1, n + 1))],
         notes=["Grasp rate (%): trials in which the target object was grasped at some point, "
                "whether or not it was then placed. Closest (cm): median over trials of the closest "
                "gripper-to-target distance. Neither is a metric of the paper; they show progress "
