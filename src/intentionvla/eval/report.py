@@ -47,13 +47,18 @@ class Model:
     suites: dict[str, dict[str, Any]] = field(default_factory=dict)
     sources: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
 
-    def rate(self, suite: str, task: str | None = None, metric: str = "success_rate") -> float | None:
-        """`metric` (success_rate or grasp_rate) in percent, or None when the suite/task was
-        not evaluated or its file lacks the metric."""
+    def value(self, suite: str, key: str, task: str | None = None) -> float | None:
+        """The suite's (or task's) `key`, or None when it was not evaluated or its file
+        lacks the key."""
         entry = self.suites.get(suite)
         if entry is not None and task is not None:
             entry = entry["tasks"].get(task)
-        return None if entry is None or metric not in entry else 100.0 * float(entry[metric])
+        return None if entry is None or key not in entry else float(entry[key])
+
+    def rate(self, suite: str, task: str | None = None, metric: str = "success_rate") -> float | None:
+        """`metric` (success_rate or grasp_rate) in percent, or None (see `value`)."""
+        value = self.value(suite, metric, task)
+        return None if value is None else 100.0 * value
 
 
 @dataclass
@@ -255,8 +260,8 @@ def table_progress(models: Sequence[Model]) -> Table:
     suites = [s for s in EVAL_SUITES if any(s in m.suites for m in models)]
 
     def closest_cm(m: Model, suite: str) -> float | None:
-        value = m.suites.get(suite, {}).get("closest_approach_m")
-        return None if value is None else 100.0 * float(value)
+        metres = m.value(suite, "closest_approach_m")
+        return None if metres is None else 100.0 * metres
 
     n = len(models)
     return Table(

@@ -75,9 +75,9 @@ def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         t = s["tasks"].setdefault(rec["task"], _counts())
         for acc in (s, t):
             acc["successes"] += int(bool(rec["success"]))
-            acc["grasps"] += int(bool(rec.get("grasped", False)))
-            acc["graded"] += int("grasped" in rec)
             acc["trials"] += 1
+            if "grasped" in rec:
+                acc["grasped"].append(bool(rec["grasped"]))
             if rec.get("min_target_distance_m") is not None:
                 acc["closest"].append(float(rec["min_target_distance_m"]))
         s["infer_s"] += rec["mean_inference_s"] * rec["inference_calls"]
@@ -94,13 +94,14 @@ def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 
 def _counts() -> dict[str, Any]:
-    return {"successes": 0, "grasps": 0, "graded": 0, "trials": 0, "closest": []}
+    return {"successes": 0, "trials": 0, "grasped": [], "closest": []}
 
 
 def _rates(acc: dict[str, Any]) -> dict[str, Any]:
+    """Rates of one accumulator; a progress metric only where every trial reports it."""
     rates = {"success_rate": acc["successes"] / acc["trials"], "trials": acc["trials"]}
-    if acc["graded"] == acc["trials"]:
-        rates["grasp_rate"] = acc["grasps"] / acc["trials"]
+    if len(acc["grasped"]) == acc["trials"]:
+        rates["grasp_rate"] = float(np.mean(acc["grasped"]))
     if len(acc["closest"]) == acc["trials"]:
         rates["closest_approach_m"] = float(np.median(acc["closest"]))
     return rates

@@ -130,15 +130,23 @@ class Progress:
     where it started)."""
 
     def __init__(self) -> None:
-        self.grasped, self.min_distance, self.start_distance = False, float("inf"), None
+        self.grasped = False
+        self.start_distance: float | None = None  # None until the env reports a target pose
+        self.min_distance: float | None = None
 
     def update(self, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
         self.grasped = self.grasped or bool(info.get("grasped", False))
         pose = info.get("object_poses", {}).get(info.get("target_object"))
         if pose is not None:  # state[:3] is the gripper site position (m)
             gap = float(np.linalg.norm(np.asarray(obs["state"][:3]) - np.asarray(pose[:3])))
-            self.min_distance = min(self.min_distance, gap)
+            self.min_distance = gap if self.min_distance is None else min(self.min_distance, gap)
             self.start_distance = gap if self.start_distance is None else self.start_distance
+
+    def record(self) -> dict[str, Any]:
+        """The trial record's progress fields (distances None for an env without target poses)."""
+        rounded = lambda d: None if d is None else round(d, 4)
+        return {"grasped": self.grasped, "min_target_distance_m": rounded(self.min_distance),
+                "start_target_distance_m": rounded(self.start_distance)}
 
 
 def video_name(suite: str, task: str, seed: int, success: bool) -> str:
@@ -209,10 +217,7 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
         "inference_calls": len(infer_s),
         "mean_inference_s": float(np.mean(infer_s)) if infer_s else 0.0,
         "reasoning": reasoning,
-        "grasped": progress.grasped,
-        # None where the env reports no target pose (a custom env)
-        "min_target_distance_m": None if progress.start_distance is None else round(progress.min_distance, 4),
-        "start_target_distance_m": None if progress.start_distance is None else round(progress.start_distance, 4),
+        **progress.record(),
         "final_state": [round(float(x), 6) for x in obs["state"]],  # (7,) end-effector pose, for audits
     }
 
