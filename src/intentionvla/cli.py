@@ -17,6 +17,7 @@ _COMMAND_MODULES = (
     "intentionvla.train.cli",
     "intentionvla.infer.cli",
     "intentionvla.eval.cli",
+    "intentionvla.ladder.cli",
     "intentionvla.serve.cli",
 )
 

@@ -63,3 +63,28 @@ def test_bad_stats_and_inputs_raise(stats, tmp_path):
     (tmp_path / "bad.json").write_text("{not json")
     with pytest.raises(ValueError, match="not valid JSON"):
         Normalizer.load(tmp_path / "bad.json")
+
+
+def test_state_guards_keep_out_of_range_inputs_bounded_and_persist(tmp_path):
+    """A 0.05 rad tilt where the data held |roll| <= 0.006 rad would normalize to ~8; the
+    state's scale floor and clip keep it in range, and both survive save/load."""
+    from intentionvla.model.normalization import DEFAULT_CLIP, DEFAULT_MIN_SCALE, FeatureStats, Normalizer
+
+    states = np.zeros((100, 7))
+    states[:, 3] = np.linspace(-0.006, 0.006, 100)
+    states[:, 0] = np.linspace(0.1, 0.4, 100)
+    stats = {"state": FeatureStats.from_data(states), "action": FeatureStats.from_data(states)}
+    unguarded = Normalizer(stats)
+    tilted = np.array([0.25, 0, 0, 0.05, 0, 0, 0])
+    assert unguarded.normalize("state", tilted)[3] > 8
+    guarded = Normalizer(stats, min_scale=DEFAULT_MIN_SCALE, clip=DEFAULT_CLIP)
+    assert abs(guarded.normalize("state", tilted)[3] - 1.0) < 1e-6  # 0.05 / the 0.05 floor
+    assert guarded.normalize("state", np.array([0.25, 0, 0, 3.0, 0, 0, 0]))[3] == DEFAULT_CLIP["state"]
+    np.testing.assert_allclose(guarded.normalize("state", tilted)[0], unguarded.normalize("state", tilted)[0])
+    # actions keep their exact [min, max] -> [-1, 1] mapping (no guard on them)
+    np.testing.assert_allclose(guarded.normalize("action", states), unguarded.normalize("action", states))
+    guarded.save(tmp_path / "n.json")
+    again = Normalizer.load(tmp_path / "n.json")
+    np.testing.assert_allclose(again.normalize("state", tilted), guarded.normalize("state", tilted))
+    with pytest.raises(ValueError, match="finite"):
+        Normalizer(stats, clip={"state": float("nan")})

@@ -36,6 +36,40 @@ def test_rollout_arrays_line_up(small_env):
 
 
 def test_expert_demos_differ_across_seeds(blind_env):
+    # different layouts (and, with variation "random", different motion parameters)
     a = run_expert_episode(blind_env, "phone_on_hand", seed=0, record=False)
-    b = run_expert_episode(blind_env, "phone_on_hand", seed=1, record=False)
+    b = run_expert_episode(blind_env, "phone_on_hand", seed=1, record=False, variation="random")
     assert a.num_steps != b.num_steps or not np.allclose(a.actions, b.actions)
+
+
+def test_default_expert_has_no_hidden_per_episode_variation(blind_env):
+    """variation "none": the motion parameters are the same in every episode, so the action
+    is a function of the observation; "random" keeps version 1's per-episode draws."""
+    from intentionvla.sim.expert import ExpertParams, ScriptedExpert
+
+    blind_env.reset(seed=0, options={"task": "phone_on_hand"})
+    params = []
+    for seed in (0, 1):
+        expert = ScriptedExpert()
+        expert.reset(blind_env, np.random.default_rng(seed))
+        params.append(expert.params)
+    assert params[0] == params[1] == ExpertParams.nominal()
+    drawn = []
+    for seed in (0, 1):
+        expert = ScriptedExpert(variation="random")
+        expert.reset(blind_env, np.random.default_rng(seed))
+        drawn.append(expert.params)
+    assert drawn[0] != drawn[1]
+    with pytest.raises(ValueError, match="variation"):
+        ScriptedExpert(variation="sometimes")
+
+
+@pytest.mark.parametrize("task", ["phone_on_hand", "pencilbox_on_hand", "phone_on_charger"])
+def test_expert_yaw_never_wraps_and_wrist_stays_level(blind_env, task):
+    """The state's yaw stays within +-pi/2 (+ tolerance), far from the +-pi wrap, and the
+    commanded roll/pitch deltas are exactly zero (the command is level from the start)."""
+    for seed in range(3):
+        rollout = run_expert_episode(blind_env, task, seed=seed, record=False)
+        assert rollout.success
+        assert np.abs(rollout.states[:, 5]).max() < np.pi / 2 + 0.15
+        assert np.abs(rollout.actions[:, 3:5]).max() < 1e-6

@@ -78,3 +78,21 @@ def test_ik_solves_reachable_pose(small_env):
     mujoco.mj_kinematics(small_env.model, data)
     np.testing.assert_allclose(data.site_xpos[ctrl.site], goal, atol=1e-3)
     np.testing.assert_allclose(data.site_xmat[ctrl.site].reshape(3, 3), np.eye(3), atol=1e-2)
+
+
+def test_a_pushed_wrist_returns_level_orientation_is_commanded(small_env):
+    """Orientation deltas apply to the commanded orientation: a tilt pushed into the wrist
+    (as a contact does) is undone by zero rotation actions, not kept as the new setpoint."""
+    import mujoco
+
+    obs, info = small_env.reset(seed=4, options={"task": "phone_on_hand"})
+    assert np.abs(info["commanded_rpy"][:2]).max() < 1e-9  # the command starts level
+    wrist = small_env.model.joint("wrist_angle").qposadr[0]
+    small_env.data.qpos[wrist] += 0.15  # the push
+    mujoco.mj_forward(small_env.model, small_env.data)
+    tilted = small_env.controller.state()
+    assert np.abs(tilted[3:5]).max() > 0.1
+    for _ in range(4):
+        obs, _, _, _, info = small_env.step(np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    assert np.abs(obs["state"][3:5]).max() < 0.02
+    assert np.abs(info["commanded_rpy"][:2]).max() < 1e-9

@@ -240,7 +240,10 @@ class LeRobotV3Writer:
         image_shape: tuple[int, int] = (224, 224),
         features: Mapping[str, FeatureSpec] | None = None,
         robot_type: str = ROBOT_TYPE,
+        source: Mapping[str, Any] | None = None,
     ):
+        """`source`: JSON facts about what made the episodes (simulator and expert
+        versions), stored as info.json's "source"; resuming requires the same."""
         self.root = Path(root)
         self.fps = int(fps)
         if self.fps <= 0:
@@ -252,6 +255,7 @@ class LeRobotV3Writer:
         self.video_keys = [video_key(c) for c in cameras]
         self.image_shape = (int(image_shape[0]), int(image_shape[1]))
         self.robot_type = robot_type
+        self.source = json.loads(json.dumps(dict(source))) if source else None
         self.root.mkdir(parents=True, exist_ok=True)
         self._lock: int | None = self._acquire_lock()
         self.tasks: list[str] = []
@@ -307,6 +311,7 @@ class LeRobotV3Writer:
             "data_path": DATA_PATH,
             "video_path": VIDEO_PATH if self.video_keys else None,
             "features": features,
+            **({"source": self.source} if self.source else {}),
         }
 
     def _resume(self) -> None:
@@ -317,6 +322,9 @@ class LeRobotV3Writer:
                 f"existing dataset at {self.root} was recorded with fps={info['fps']} and features "
                 f"{theirs}; this writer asks fps={self.fps} and features {ours}. Use another output folder."
             )
+        if info.get("source") != self.source:
+            raise ValueError(f"existing dataset at {self.root} was made by {info.get('source')}; this writer "
+                             f"records {self.source}. Use another output folder.")
         self._info = info
         self.tasks = _read_tasks(self.root / TASKS_PATH) if (self.root / TASKS_PATH).exists() else []
         self.rows = _read_episode_rows(self.root) if (self.root / EPISODES_DIR).exists() else []

@@ -3,12 +3,19 @@
     query states z (B, N, D) --Connector--> condition c (B, N, D_diff)
     [c; (state token); timestep token; noisy action tokens] --DiT self-attention-->
         last H tokens --MLP head--> predicted noise (B, H, A)
+
+`ActionExpert` also owns the diffusion: `loss` (DDPM noise-prediction MSE) and `sample`
+(DDIM with "trailing" spacing, so sampling starts at the last training step). Every
+condition goes through it: VLM query states for the policies, privileged state or frozen
+image features for the diagnostic ladder (intentionvla.ladder).
 """
 from __future__ import annotations
 
 import math
 
 import torch
+import torch.nn.functional as F
+from diffusers import DDIMScheduler, DDPMScheduler
 from torch import nn
 
 
@@ -67,15 +74,24 @@ class DiTDenoiser(nn.Module):
 
 
 class ActionExpert(nn.Module):
-    """Connector + DiT (+ an optional state token): everything stage 2 trains on cached features."""
+    """Connector + DiT (+ an optional state token) and their diffusion: everything stage 2
+    trains on cached features."""
 
     def __init__(self, vlm_dim: int, num_queries: int, action_dim: int, chunk_size: int, width: int,
                  connector_layers: int, dit_layers: int, heads: int, mlp_ratio: float, dropout: float,
-                 state_dim: int | None = None):
+                 state_dim: int | None = None, num_train_timesteps: int = 100,
+                 beta_schedule: str = "squaredcos_cap_v2", clip_sample: bool = True,
+                 num_inference_steps: int = 10):
         super().__init__()
+        self.chunk_size, self.action_dim, self.num_inference_steps = chunk_size, action_dim, num_inference_steps
         self.connector = Connector(vlm_dim, width, num_queries, connector_layers, heads, mlp_ratio, dropout)
         self.state_proj = nn.Linear(state_dim, width) if state_dim else None
         self.dit = DiTDenoiser(action_dim, chunk_size, width, dit_layers, heads, mlp_ratio, dropout)
+        # clip_sample: predicted clean actions clipped to [-1, 1] (min_max normalization's range)
+        scheduler = dict(num_train_timesteps=num_train_timesteps, beta_schedule=beta_schedule,
+                         clip_sample=clip_sample, prediction_type="epsilon")
+        self.train_scheduler = DDPMScheduler(**scheduler)
+        self.sample_scheduler = DDIMScheduler(**scheduler, timestep_spacing="trailing")
 
     def condition(self, query_feats: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
         """(B, N, D) query states [+ (B, S) normalized state] -> (B, N[+1], D_diff)."""
@@ -89,3 +105,33 @@ class ActionExpert(nn.Module):
     def forward(self, noisy: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         """Noise prediction, see DiTDenoiser.forward."""
         return self.dit(noisy, t, cond)
+
+    def loss(self, feats: torch.Tensor, actions: torch.Tensor, n_noise_samples: int = 1,
+             state: torch.Tensor | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Diffusion MSE: feats (B, N, D), normalized actions (B, H, A) [, state (B, S)];
+        `n_noise_samples` noise draws per condition (CogACT style)."""
+        want = (feats.shape[0], self.chunk_size, self.action_dim)
+        if tuple(actions.shape) != want:
+            raise ValueError(f"actions must have shape (B, H, A) = {want}, got {tuple(actions.shape)}")
+        k = n_noise_samples
+        cond = self.condition(feats.float(), state).repeat_interleave(k, dim=0)  # (B*k, C, D_diff)
+        clean = actions.float().repeat_interleave(k, dim=0)  # (B*k, H, A)
+        noise = torch.randn(clean.shape, generator=generator, device=clean.device)
+        t = torch.randint(0, self.train_scheduler.config.num_train_timesteps, (clean.shape[0],),
+                          generator=generator, device=clean.device)
+        noisy = self.train_scheduler.add_noise(clean, noise, t)
+        return F.mse_loss(self(noisy, t, cond), noise)
+
+    @torch.no_grad()
+    def sample(self, feats: torch.Tensor, steps: int | None = None, state: torch.Tensor | None = None,
+               generator: torch.Generator | None = None) -> torch.Tensor:
+        """DDIM from Gaussian noise: feats (B, N, D) -> (B, H, A) normalized actions."""
+        cond = self.condition(feats.float(), state)
+        b = feats.shape[0]
+        x = torch.randn((b, self.chunk_size, self.action_dim), generator=generator, device=cond.device)
+        scheduler = self.sample_scheduler
+        scheduler.set_timesteps(steps or self.num_inference_steps, device=cond.device)
+        for t in scheduler.timesteps:
+            eps = self(x, t.expand(b).to(cond.device), cond)
+            x = scheduler.step(eps, t, x).prev_sample
+        return x

@@ -95,14 +95,14 @@ def save_policy(
         normalizer.save(tmp / NORMALIZATION_FILE)
         if write_extra is not None:
             write_extra(tmp)
-        _swap_into_place(tmp, out)
+        swap_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return out
 
 
-def _swap_into_place(tmp: Path, out: Path) -> None:
+def swap_into_place(tmp: Path, out: Path) -> None:
     """Atomic rename of tmp onto out; a previous checkpoint is moved aside, then deleted."""
     old = out.parent / f".{out.name}.old-{os.getpid()}"
     if out.exists():

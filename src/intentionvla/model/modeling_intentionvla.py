@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
-from diffusers import DDIMScheduler, DDPMScheduler
 from torch import nn
 
 from . import inputs
@@ -49,17 +48,12 @@ class IntentionVLAPolicy(nn.Module):
             mlp_ratio=config.mlp_ratio,
             dropout=config.dropout,
             state_dim=config.state_dim if config.use_state else None,
-        )
-        scheduler_kwargs = dict(
             num_train_timesteps=config.num_train_timesteps,
             beta_schedule=config.beta_schedule,
-            # Clip predicted clean actions to [-1, 1]: exactly min_max's range (mean_std
-            # actions leave it, so they are not clipped).
+            # min_max actions live in [-1, 1]; mean_std actions leave it, so are not clipped
             clip_sample=config.normalization_mode == "min_max",
-            prediction_type="epsilon",
+            num_inference_steps=config.num_inference_steps,
         )
-        self.train_scheduler = DDPMScheduler(**scheduler_kwargs)
-        self.sample_scheduler = DDIMScheduler(**scheduler_kwargs)
 
     @property
     def tokenizer(self):
@@ -139,18 +133,8 @@ class IntentionVLAPolicy(nn.Module):
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
         """Diffusion MSE; `n_noise_samples` noise draws per VLM feature (CogACT style)."""
-        self._check_actions(actions, query_feats.shape[0])
-        cond = self.action_expert.condition(query_feats.float(), state)  # (B, C, D_diff)
-        k = n_noise_samples
-        cond = cond.repeat_interleave(k, dim=0)  # (B*k, C, D_diff)
-        clean = actions.float().repeat_interleave(k, dim=0)  # (B*k, H, A)
-        noise = torch.randn(clean.shape, generator=generator, device=clean.device)
-        t = torch.randint(0, self.config.num_train_timesteps, (clean.shape[0],), generator=generator,
-                          device=clean.device)
-        noisy = self.train_scheduler.add_noise(clean, noise, t)
-        return F.mse_loss(self.action_expert(noisy, t, cond), noise)
+        return self.action_expert.loss(query_feats, actions, n_noise_samples, state, generator)
 
-    @torch.no_grad()
     def sample_actions(
         self,
         query_feats: torch.Tensor,  # (B, N, D)
@@ -158,22 +142,8 @@ class IntentionVLAPolicy(nn.Module):
         state: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
-        """DDIM from Gaussian noise: (B, H, A) normalized actions (clipped to [-1, 1])."""
-        steps = steps or self.config.num_inference_steps
-        cond = self.action_expert.condition(query_feats.float(), state)
-        b, h, a = query_feats.shape[0], self.config.chunk_size, self.config.action_dim
-        x = torch.randn((b, h, a), generator=generator, device=cond.device)
-        scheduler = self.sample_scheduler
-        scheduler.set_timesteps(steps, device=cond.device)
-        for t in scheduler.timesteps:
-            eps = self.action_expert(x, t.expand(b).to(cond.device), cond)
-            x = scheduler.step(eps, t, x).prev_sample
-        return x
-
-    def _check_actions(self, actions: torch.Tensor, batch: int) -> None:
-        want = (batch, self.config.chunk_size, self.config.action_dim)
-        if tuple(actions.shape) != want:
-            raise ValueError(f"actions must have shape (B, H, A) = {want}, got {tuple(actions.shape)}")
+        """DDIM from Gaussian noise: (B, H, A) normalized actions."""
+        return self.action_expert.sample(query_feats, steps, state, generator)
 
     def freeze_backbone(self) -> None:
         """Stage-2 default: VLM weights frozen (queries and action expert stay trainable)."""

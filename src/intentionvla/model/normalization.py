@@ -3,6 +3,12 @@
 `min_max` maps [min, max] to [-1, 1] (matches DDIM's clip_sample=True); `mean_std`
 standardizes. Constant dimensions (max == min or std == 0) map to a fixed value and
 come back exactly. Works on numpy arrays and torch tensors alike.
+
+Inputs can leave the range the data spanned: a wrist tilted 0.05 rad by a contact, where
+the demonstrations held |roll| <= 0.006 rad, would normalize to ~8. Two per-feature
+guards keep such inputs in a range the network saw: `min_scale` floors the scale (half
+range or std, in the feature's units) and `clip` bounds normalized values; the defaults
+(DEFAULT_MIN_SCALE, DEFAULT_CLIP) apply them to the robot state, not to actions.
 """
 from __future__ import annotations
 
@@ -21,6 +27,8 @@ EPS = 1e-8
 Array = np.ndarray | torch.Tensor
 # Our names for features -> LeRobot v3.0 feature keys in meta/stats.json.
 LEROBOT_KEYS = {"action": "action", "state": "observation.state"}
+DEFAULT_MIN_SCALE = {"state": 0.05}  # m for positions, rad for angles, opening fraction
+DEFAULT_CLIP = {"state": 3.0}
 
 
 @dataclass
@@ -57,11 +65,17 @@ class FeatureStats:
 class Normalizer:
     """normalize / unnormalize named features ("action", "state") with stored stats."""
 
-    def __init__(self, stats: dict[str, FeatureStats], mode: str = "min_max"):
+    def __init__(self, stats: dict[str, FeatureStats], mode: str = "min_max",
+                 min_scale: dict[str, float] | None = None, clip: dict[str, float] | None = None):
         if mode not in NORMALIZATION_MODES:
             raise ValueError(f"normalization mode must be one of {list(NORMALIZATION_MODES)}, got {mode!r}")
         self.stats = stats
         self.mode = mode
+        self.min_scale = {k: float(v) for k, v in (min_scale or {}).items()}
+        self.clip = {k: float(v) for k, v in (clip or {}).items()}
+        for name, value in [*self.min_scale.items(), *self.clip.items()]:
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"normalization guard for {name!r} must be finite and >= 0, got {value}")
 
     def _scale_shift(self, name: str, like: Array) -> tuple[Array, Array]:
         """x_norm = (x - shift) / scale, per dimension."""
@@ -75,6 +89,7 @@ class Normalizer:
         else:
             scale = np.where(s.std < EPS, 1.0, s.std)
             shift = s.mean
+        scale = np.maximum(scale, self.min_scale.get(name, 0.0))
         if isinstance(like, torch.Tensor):
             return (torch.as_tensor(scale, dtype=like.dtype, device=like.device),
                     torch.as_tensor(shift, dtype=like.dtype, device=like.device))
@@ -84,7 +99,11 @@ class Normalizer:
         """(..., dim) raw -> (..., dim) normalized."""
         self._check_dim(name, x)
         scale, shift = self._scale_shift(name, x)
-        return (x - shift) / scale
+        out = (x - shift) / scale
+        bound = self.clip.get(name)
+        if bound is None:
+            return out
+        return out.clamp(-bound, bound) if isinstance(out, torch.Tensor) else np.clip(out, -bound, bound)
 
     def unnormalize(self, name: str, x: Array) -> Array:
         """(..., dim) normalized -> (..., dim) raw."""
@@ -99,14 +118,15 @@ class Normalizer:
 
     # ---- persistence (normalization.json) ----
     def to_dict(self) -> dict[str, Any]:
-        return {"mode": self.mode, "features": {k: v.to_dict() for k, v in self.stats.items()}}
+        return {"mode": self.mode, "features": {k: v.to_dict() for k, v in self.stats.items()},
+                "min_scale": self.min_scale, "clip": self.clip}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Normalizer:
         if "features" not in data:
             raise ValueError("normalization data lacks 'features'")
         stats = {k: FeatureStats.from_dict(v, k) for k, v in data["features"].items()}
-        return cls(stats, data.get("mode", "min_max"))
+        return cls(stats, data.get("mode", "min_max"), data.get("min_scale"), data.get("clip"))
 
     def save(self, path: str | Path) -> None:
         write_json(path, self.to_dict())
@@ -116,10 +136,12 @@ class Normalizer:
         return cls.from_dict(read_json(path, "normalization stats"))
 
     @classmethod
-    def from_lerobot_stats(cls, stats: dict[str, Any], mode: str = "min_max") -> Normalizer:
+    def from_lerobot_stats(cls, stats: dict[str, Any], mode: str = "min_max",
+                           min_scale: dict[str, float] | None = DEFAULT_MIN_SCALE,
+                           clip: dict[str, float] | None = DEFAULT_CLIP) -> Normalizer:
         """From a LeRobot v3.0 `meta/stats.json` dict (keys "action", "observation.state")."""
         picked = {ours: FeatureStats.from_dict(stats[theirs], theirs)
                   for ours, theirs in LEROBOT_KEYS.items() if theirs in stats}
         if "action" not in picked:
             raise ValueError("dataset stats have no 'action' entry")
-        return cls(picked, mode)
+        return cls(picked, mode, min_scale, clip)

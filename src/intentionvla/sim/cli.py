@@ -55,7 +55,8 @@ def _expert_eval(args) -> int:
         for i in range(args.episodes_per_task):
             entry = entries[i % len(entries)]
             rollout = run_expert_episode(env, task_id, entry.instruction, seed=args.seed + i, record=False,
-                                         instruction_kind=entry.instruction_kind)
+                                         instruction_kind=entry.instruction_kind,
+                                         variation=args.expert_variation)
             wins += rollout.success
             bar.update(1)
         results[task_id] = {"success_rate": wins / args.episodes_per_task, "episodes": args.episodes_per_task}
@@ -68,7 +69,8 @@ def _expert_eval(args) -> int:
         out = Path(args.json)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(json.dumps({"suite": args.suite, "seed": args.seed, "tasks": results}, indent=2))
+        tmp.write_text(json.dumps({"suite": args.suite, "seed": args.seed, "expert_variation": args.expert_variation,
+                                   "tasks": results}, indent=2))
         os.replace(tmp, out)
     return 0
 
@@ -94,7 +96,8 @@ def _record(args) -> int:
     instructions = load_instruction_file(args.instructions) if args.instructions else None
     cameras = tuple(c for c in args.cameras.split(",") if c)
     summary = record_dataset(args.suite, args.episodes_per_task, args.out, seed=args.seed, workers=args.workers,
-                             tasks=tasks, image_size=args.image_size, instructions=instructions, cameras=cameras)
+                             tasks=tasks, image_size=args.image_size, instructions=instructions, cameras=cameras,
+                             variation=args.expert_variation)
     print(json.dumps(summary, indent=2, default=str))
     return 0
 
@@ -103,6 +106,14 @@ def _rollout(args) -> int:
     from intentionvla.serve.rollout import main
 
     return main(args)
+
+
+def add_variation_argument(parser) -> None:
+    from intentionvla.sim.expert import VARIATIONS
+
+    parser.add_argument("--expert-variation", default="none", choices=VARIATIONS,
+                        help="scripted expert: 'none' = the same motion parameters every episode (imitable), "
+                             "'random' = drawn per episode, hidden from the observation")
 
 
 def register(subparsers) -> None:
@@ -120,6 +131,7 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
     p.add_argument("--json", help="write {'tasks': {task_id: {'success_rate', 'episodes'}}} here")
+    add_variation_argument(p)
     p.set_defaults(func=_expert_eval)
 
     p = sub.add_parser("video", help="render one scripted-expert episode to MP4")
@@ -142,6 +154,7 @@ def register(subparsers) -> None:
     p.add_argument("--image-size", type=int, default=224)
     p.add_argument("--cameras", default="front", help="comma-separated: front[,wrist]")
     p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
+    add_variation_argument(p)
     p.set_defaults(func=_record)
 
     p = sub.add_parser("rollout", help="closed-loop episode driven by a policy server")

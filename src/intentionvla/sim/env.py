@@ -34,6 +34,11 @@ MOVE_DISTANCE = (0.06, 0.2)  # m
 MOVE_MARGIN = 0.012  # m of free space kept around objects by the moving hand
 SETTLE_STEPS = 100  # physics steps after reset (objects come to rest)
 ACTION_LOW = np.array([-robot.MAX_DPOS] * 3 + [-robot.MAX_DROT] * 3 + [0.0], dtype=np.float32)
+# info["environment_state"]: the true poses of the task's two objects (privileged; what the
+# ladder's rung 0 conditions on, recorded as observation.environment_state). Yaw enters as
+# (cos 2yaw, sin 2yaw): continuous, and blind to the half turn a two-finger grasp ignores.
+ENVIRONMENT_STATE_NAMES = [f"{obj}_{field}" for obj in ("target", "placement")
+                           for field in ("x", "y", "z", "cos2yaw", "sin2yaw")]
 ACTION_HIGH = np.array([robot.MAX_DPOS] * 3 + [robot.MAX_DROT] * 3 + [1.0], dtype=np.float32)
 
 
@@ -141,7 +146,8 @@ class IntentionSimEnv(gym.Env):
         start_rot = euler_to_mat(np.array([0.0, 0.0, rng.uniform(-0.3, 0.3)]))
         self.controller.reset(robot.HOME)
         mujoco.mj_forward(self.model, self.data)
-        self.controller.reset(self.controller.solve_ik(start, start_rot, robot.HOME, iterations=50))
+        self.controller.reset(self.controller.solve_ik(start, start_rot, robot.HOME, iterations=50),
+                              command_rot=start_rot)
         mujoco.mj_step(self.model, self.data, nstep=SETTLE_STEPS)
         self.data.time = 0.0
 
@@ -277,6 +283,15 @@ class IntentionSimEnv(gym.Env):
         """name -> (7,) float64 [x, y, z, qw, qx, qy, qz] of each object's body frame."""
         return {n: np.concatenate([self.data.xpos[b], self.data.xquat[b]]) for n, b in self._body_ids.items()}
 
+    def environment_state(self) -> np.ndarray:
+        """(10,) float32, see ENVIRONMENT_STATE_NAMES."""
+        poses = self.object_poses()
+        parts = []
+        for name in (self.task.target, self.task.placement):
+            yaw = 2.0 * quat_yaw(poses[name][3:])
+            parts += [*poses[name][:3], np.cos(yaw), np.sin(yaw)]
+        return np.asarray(parts, dtype=np.float32)
+
     def _info(self, state) -> dict:
         return {
             "task": self.task.task_id, "instruction": self.instruction,
@@ -287,6 +302,8 @@ class IntentionSimEnv(gym.Env):
             "target_object": self.task.target, "placement_object": self.task.placement,
             "relation": self.task.relation, "success": bool(state.success), "grasped": bool(state.grasped),
             "placed": bool(state.placed), "applied_action": self.last_action.copy(),
+            "commanded_rpy": self.controller.commanded_rpy(),
+            "environment_state": self.environment_state(),
             "time_limit": self.task.time_limit,
         }
 

@@ -1,6 +1,13 @@
 """Scripted expert: plans a top-down grasp and a placement from object poses and drives
-the env with end-effector deltas. Each episode draws its own heights, offsets, speed and
-timing so demonstrations differ; it re-plans when the placement object moves.
+the env with end-effector deltas; it re-plans when the placement object moves.
+
+Variation (`ScriptedExpert(variation=...)`, recorded in the dataset's info.json):
+"none" (the default since EXPERT_VERSION 2) uses the same heights, offsets, speed and
+timing in every episode, so the action is a function of what the robot observes and a
+policy can imitate it; "random" draws them per episode (version 1's behaviour), which
+the observation does not reveal. Orientation deltas are relative to the commanded
+orientation (info["commanded_rpy"]), and the gripper's yaw stays within +-pi/2 (a
+two-finger grasp is symmetric under a half turn), so the state's yaw never wraps.
 
 `run_expert_episode(env, task, instruction, seed)` runs one episode and returns the
 frames, states and actions (what the recorder stores)."""
@@ -20,6 +27,8 @@ GRASP_TOL = 0.0025  # m: tighter for the grasp point
 YAW_TOL = 0.06  # rad
 PHASE_TIMEOUT = 45  # control steps before a phase gives up waiting
 MAX_ACCEL = 0.012  # m per step^2: change of the position delta between steps (smooth starts/stops)
+EXPERT_VERSION = 2  # 2: deterministic by default, commanded-orientation deltas, yaw within +-pi/2
+VARIATIONS = ("none", "random")
 
 
 @dataclass(frozen=True)
@@ -36,6 +45,13 @@ class ExpertParams:
     speed: float  # fraction of the per-step delta limits
     close_steps: int
     open_steps: int
+
+    @staticmethod
+    def nominal() -> ExpertParams:
+        """The middle of every range of `sample` (variation "none")."""
+        return ExpertParams(approach_height=0.08, carry_height=0.145, grasp_offset=0.0, grasp_depth=0.0015,
+                            place_offset=(0.0, 0.0), place_yaw_noise=0.0, release_gap=0.014, speed=0.85,
+                            close_steps=5, open_steps=4)
 
     @staticmethod
     def sample(rng: np.random.Generator) -> ExpertParams:
@@ -75,15 +91,18 @@ class _Plan:
 class ScriptedExpert:
     """approach -> descend -> close -> lift -> carry -> lower -> release -> retreat."""
 
-    def __init__(self, rng: np.random.Generator | None = None):
+    def __init__(self, rng: np.random.Generator | None = None, variation: str = "none"):
+        if variation not in VARIATIONS:
+            raise ValueError(f"expert variation must be one of {VARIATIONS}, got {variation!r}")
         self.rng = rng or np.random.default_rng(0)
+        self.variation = variation
 
     def reset(self, env, rng: np.random.Generator | None = None) -> None:
         if rng is not None:
             self.rng = rng
         self.task = env.task
         self.target, self.placement = get_object(env.task.target), get_object(env.task.placement)
-        self.params = ExpertParams.sample(self.rng)
+        self.params = ExpertParams.sample(self.rng) if self.variation == "random" else ExpertParams.nominal()
         self.plan = _Plan()
         self.last_dpos = np.zeros(3)
 
@@ -97,9 +116,8 @@ class ScriptedExpert:
         self.plan.grasp_xy = point[:2]
         self.plan.grasp_z = max(bottom + spec.grasp_height - p.grasp_depth, MIN_SITE_Z)
         # fingers (site y) across the object's local y: site yaw = object yaw (mod pi),
-        # chosen near the arm's heading so the wrist stays mid-range
-        heading = float(np.arctan2(point[1], point[0]))
-        self.plan.grasp_yaw = _nearest_equivalent(quat_yaw(pose[3:]), heading)
+        # chosen within +-pi/2 so the state's yaw never wraps
+        self.plan.grasp_yaw = _nearest_equivalent(quat_yaw(pose[3:]), 0.0)
 
     def _place_target(self, poses: dict) -> tuple[np.ndarray, float]:
         """Site (x, y, z) and yaw that put the held object on / in the placement object."""
@@ -119,21 +137,24 @@ class ScriptedExpert:
         # turn the held object to the placement's axis (mod pi), the smaller way
         object_yaw = plan.grasp_yaw + plan.held_yaw_offset
         aligned = _nearest_equivalent(yaw + (p.place_yaw_noise if self.task.relation == "on" else 0.0), object_yaw)
-        site_yaw = plan.grasp_yaw + (aligned - object_yaw)
+        site_yaw = _nearest_equivalent(plan.grasp_yaw + (aligned - object_yaw), 0.0)  # a half turn holds it too
         c, s = np.cos(site_yaw), np.sin(site_yaw)
         xy = goal[:2] - np.array([[c, -s], [s, c]]) @ plan.held_offset
         return np.array([xy[0], xy[1], goal[2] + plan.held_height + p.release_gap]), site_yaw
 
     # -- control ---------------------------------------------------------------------------
-    def _drive(self, state: np.ndarray, pos: np.ndarray, yaw: float, gripper: float,
+    def _drive(self, state: np.ndarray, pos: np.ndarray, yaw: float | None, gripper: float,
                tol: float = POS_TOL) -> tuple[np.ndarray, bool]:
-        speed = self.params.speed
+        """Position delta from the measured position; orientation delta from the commanded
+        orientation (level, at `yaw`; None holds the commanded yaw)."""
+        speed, command = self.params.speed, self.command_rpy
         dpos = np.clip(pos - state[:3], -robot.MAX_DPOS * speed, robot.MAX_DPOS * speed)
         braking = (np.sign(dpos) == np.sign(self.last_dpos)) & (np.abs(dpos) <= np.abs(self.last_dpos))
         dpos = np.where(braking, dpos, np.clip(dpos, self.last_dpos - MAX_ACCEL, self.last_dpos + MAX_ACCEL))
         self.last_dpos = dpos  # accelerate gently, brake at once
-        dyaw = float(np.clip(wrap_angle(yaw - state[5]), -robot.MAX_DROT * speed, robot.MAX_DROT * speed))
-        drp = np.clip(-wrap_angle(state[3:5]), -robot.MAX_DROT, robot.MAX_DROT)  # keep pointing down
+        yaw = command[2] if yaw is None else yaw
+        dyaw = float(np.clip(wrap_angle(yaw - command[2]), -robot.MAX_DROT * speed, robot.MAX_DROT * speed))
+        drp = np.clip(-wrap_angle(command[:2]), -robot.MAX_DROT, robot.MAX_DROT)  # keep pointing down
         reached = np.linalg.norm(pos - state[:3]) < tol and abs(wrap_angle(yaw - state[5])) < YAW_TOL
         return np.array([*dpos, *drp, dyaw, gripper], dtype=np.float32), reached
 
@@ -143,6 +164,7 @@ class ScriptedExpert:
     def act(self, obs: dict, info: dict) -> np.ndarray:
         """(7,) action for the current observation."""
         state, poses, plan, p = obs["state"].astype(np.float64), info["object_poses"], self.plan, self.params
+        self.command_rpy = np.asarray(info.get("commanded_rpy", state[3:6]), dtype=np.float64)
         plan.phase_steps += 1
         timeout = plan.phase_steps > PHASE_TIMEOUT
         target_pose = poses[self.target.name]
@@ -192,12 +214,12 @@ class ScriptedExpert:
                 self._next("release")
             return action
         if plan.phase == "release":
-            action, _ = self._drive(state, state[:3], state[5], 1.0)
+            action, _ = self._drive(state, state[:3], None, 1.0)
             action[:6] = 0.0
             if plan.phase_steps >= p.open_steps:
                 self._next("retreat")
             return action
-        action, _ = self._drive(state, np.array([*state[:2], p.carry_height]), state[5], 1.0)  # retreat
+        action, _ = self._drive(state, np.array([*state[:2], p.carry_height]), None, 1.0)  # retreat
         return action
 
     def _clear_height(self, poses: dict) -> float:
@@ -240,12 +262,13 @@ class EpisodeRollout:
 
 
 def run_expert_episode(env, task: str, instruction: str | None = None, seed: int = 0,
-                       record: bool = True, instruction_kind: str | None = None) -> EpisodeRollout:
+                       record: bool = True, instruction_kind: str | None = None,
+                       variation: str = "none") -> EpisodeRollout:
     """Reset `env` to (task, instruction, seed), run the scripted expert until success or
     the task's time limit, and collect the frames (images only when `record`)."""
     options = {"task": task, "instruction": instruction, "instruction_kind": instruction_kind}
     obs, info = env.reset(seed=seed, options={k: v for k, v in options.items() if v is not None})
-    expert = ScriptedExpert()
+    expert = ScriptedExpert(variation=variation)
     expert.reset(env, np.random.default_rng(seed))  # as the recorder does: same seed, same demo
     names = info["object_names"]
     images = {cam: [] for cam in obs["images"]}

@@ -27,12 +27,30 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from intentionvla.data.lerobot_v3 import ROBOT_FEATURES, LeRobotV3Writer
+from intentionvla.data.lerobot_v3 import ROBOT_FEATURES, FeatureSpec, LeRobotV3Writer
 from intentionvla.sim.tasks import SuiteEntry, get_suite, load_instruction_file
 
 MAX_ATTEMPTS = 5
+SIM_VERSION = 2  # 2: orientation deltas relative to the commanded orientation (sim/robot.py)
 MAX_OBJECTS = ROBOT_FEATURES["observation.gt_boxes"].shape[0]  # gt_boxes rows (6)
 FPS = 10  # robot.CONTROL_HZ; checked against the env at start-up
+
+
+def sim_features() -> dict[str, FeatureSpec]:
+    """What a simulator recording stores per frame: the robot features plus the
+    privileged object poses (observation.environment_state, LeRobot's name for it)."""
+    from intentionvla.sim.env import ENVIRONMENT_STATE_NAMES
+
+    state = FeatureSpec("float32", (len(ENVIRONMENT_STATE_NAMES),), list(ENVIRONMENT_STATE_NAMES))
+    return {**ROBOT_FEATURES, "observation.environment_state": state}
+
+
+def sim_source(variation: str) -> dict:
+    """The dataset's `source` entry in info.json: which simulator and expert made it."""
+    from intentionvla.sim.expert import EXPERT_VERSION
+
+    return {"simulator": "intentionvla-sim", "sim_version": SIM_VERSION,
+            "expert": {"version": EXPERT_VERSION, "variation": variation}}
 
 
 @dataclass(frozen=True)
@@ -71,12 +89,12 @@ def plan_jobs(entries: Sequence[SuiteEntry], episodes_per_task: int, base_seed: 
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(cameras: tuple[str, ...], image_size: int) -> None:
+def _init_worker(cameras: tuple[str, ...], image_size: int, variation: str) -> None:
     from intentionvla.sim.env import IntentionSimEnv
     from intentionvla.sim.expert import ScriptedExpert
 
     _WORKER["env"] = IntentionSimEnv(cameras=cameras, image_size=image_size, gt_boxes=True)
-    _WORKER["expert"] = ScriptedExpert()
+    _WORKER["expert"] = ScriptedExpert(variation=variation)
 
 
 def _boxes_array(boxes: Mapping[str, np.ndarray], names: Sequence[str]) -> np.ndarray:
@@ -102,7 +120,7 @@ def _rollout(job: Job, seed: int) -> dict | None:
         "object_names": names, "calibration": info["calibration"], "seed": seed,
     }
     images: dict[str, list[np.ndarray]] = {cam: [] for cam in obs["images"]}
-    cols: dict[str, list[np.ndarray]] = {k: [] for k in ROBOT_FEATURES}
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in sim_features()}
     while True:
         action = expert.act(obs, info)
         next_obs, _, terminated, truncated, next_info = env.step(action)
@@ -112,6 +130,7 @@ def _rollout(job: Job, seed: int) -> dict | None:
         cols["observation.joints"].append(obs["joints"])
         cols["action"].append(next_info["applied_action"])  # what the arm executed (limits applied)
         cols["observation.gt_boxes"].append(_boxes_array(info["gt_boxes"], names))
+        cols["observation.environment_state"].append(info["environment_state"])
         obs, info = next_obs, next_info
         if terminated or truncated:
             break
@@ -133,17 +152,17 @@ def _record_job(job: Job) -> tuple[Job, dict | None, int]:
     return job, None, MAX_ATTEMPTS
 
 
-def _results(jobs: list[Job], workers: int, cameras: tuple[str, ...], image_size: int
+def _results(jobs: list[Job], workers: int, cameras: tuple[str, ...], image_size: int, variation: str
              ) -> Iterator[tuple[Job, dict | None, int]]:
     if workers <= 1:
-        _init_worker(cameras, image_size)
+        _init_worker(cameras, image_size, variation)
         try:
             yield from map(_record_job, jobs)
         finally:
             _WORKER.pop("env").close()
         return
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(cameras, image_size)) as pool:
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(cameras, image_size, variation)) as pool:
         yield from pool.imap(_record_job, jobs)  # ordered: the dataset does not depend on workers
 
 
@@ -157,12 +176,14 @@ def record_dataset(
     image_size: int = 224,
     instructions: Mapping[str, list[str]] | str | os.PathLike | None = None,
     cameras: Sequence[str] = ("front",),
+    variation: str = "none",
 ) -> dict:
     """Record successful expert episodes of `suite` into a LeRobot v3.0 dataset at `out`.
 
     tasks: restrict to these task ids of the suite; instructions: {task_id: [instruction]}
-    or an instruction file (YAML/JSON) replacing the suite's instructions. Resumes an
-    existing dataset at `out`. Returns a summary dict (counts, per-task attempts, time).
+    or an instruction file (YAML/JSON) replacing the suite's instructions; variation: the
+    scripted expert's ("none" or "random", see sim/expert.py). Resumes an existing
+    dataset at `out` (made by the same simulator and expert version). Returns a summary dict (counts, per-task attempts, time).
     """
     if episodes_per_task < 1:
         raise ValueError(f"episodes_per_task must be at least 1, got {episodes_per_task}")
@@ -187,11 +208,12 @@ def record_dataset(
     cameras = tuple(cameras)
     per_task: dict[str, dict[str, int]] = defaultdict(lambda: {"recorded": 0, "attempts": 0, "failed": 0})
     failed: list[str] = []
-    with LeRobotV3Writer(Path(out), fps=FPS, cameras=cameras, image_shape=(image_size, image_size)) as writer:
+    with LeRobotV3Writer(Path(out), fps=FPS, cameras=cameras, image_shape=(image_size, image_size),
+                         features=sim_features(), source=sim_source(variation)) as writer:
         pending = [j for j in jobs if not writer.has_episode(j.key)]
         skipped = len(jobs) - len(pending)
         bar = tqdm(total=len(pending), desc=f"record {suite}", unit="ep", disable=not pending)
-        for job, episode, attempts in _results(pending, workers, cameras, image_size):
+        for job, episode, attempts in _results(pending, workers, cameras, image_size, variation):
             stats = per_task[job.task_id]
             stats["attempts"] += attempts
             if episode is None:

@@ -145,7 +145,12 @@ def enable_gravity_compensation(spec: mujoco.MjSpec) -> None:
 
 
 class WidowXController:
-    """Maps 7-DoF end-effector delta actions to joint position targets (10 Hz)."""
+    """Maps 7-DoF end-effector delta actions to joint position targets (10 Hz).
+
+    Position deltas apply to the measured gripper position; orientation deltas apply to
+    the *commanded* orientation (sim version 2), so a tilt that a contact pushes into the
+    wrist is undone by the servos instead of becoming the next setpoint. The commanded
+    orientation starts at the measured one and is exposed as `commanded_rpy()`."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData):
         self.model, self.data = model, data
@@ -160,15 +165,27 @@ class WidowXController:
         self._ik_data = mujoco.MjData(model)
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
+        self._command_rot: np.ndarray | None = None
 
     # -- state -------------------------------------------------------------------------
-    def reset(self, arm_q: np.ndarray = HOME, opening: float = 1.0) -> None:
-        """Put the arm at `arm_q` (6,) with servos holding it, gripper at `opening`."""
+    def reset(self, arm_q: np.ndarray = HOME, opening: float = 1.0, command_rot: np.ndarray | None = None) -> None:
+        """Put the arm at `arm_q` (6,) with servos holding it, gripper at `opening`;
+        `command_rot` (3, 3) is the commanded orientation (None: the measured one at the
+        first action)."""
         q_finger = self._finger_target(opening)
         self.data.qpos[self.arm_qpos] = arm_q
         self.data.qpos[self.finger_qpos] = (q_finger, -q_finger)
         self.data.ctrl[self.arm_act] = arm_q
         self.data.ctrl[self.finger_act] = (q_finger, -q_finger)
+        self._command_rot = None if command_rot is None else np.array(command_rot, dtype=np.float64)
+
+    def command_rot(self) -> np.ndarray:
+        """(3, 3) commanded gripper orientation (the measured one until the first action)."""
+        return self.ee_pose()[1] if self._command_rot is None else self._command_rot.copy()
+
+    def commanded_rpy(self) -> np.ndarray:
+        """(3,) float32 roll, pitch, yaw of the commanded orientation."""
+        return mat_to_euler(self.command_rot()).astype(np.float32)
 
     def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Gripper site (position (3,), rotation (3, 3)) in the world frame."""
@@ -199,9 +216,10 @@ class WidowXController:
         applied[:3] = np.clip(applied[:3], -MAX_DPOS, MAX_DPOS)
         applied[3:6] = np.clip(applied[3:6], -MAX_DROT, MAX_DROT)
         applied[6] = np.clip(applied[6], 0.0, 1.0)
-        pos, rot = self.ee_pose()
+        pos, _ = self.ee_pose()
         target_pos = pos + applied[:3]
-        target_rot = euler_to_mat(wrap_angle(mat_to_euler(rot) + applied[3:6]))
+        target_rot = euler_to_mat(wrap_angle(mat_to_euler(self.command_rot()) + applied[3:6]))
+        self._command_rot = target_rot
         self.data.ctrl[self.arm_act] = self.solve_ik(target_pos, target_rot, self.data.qpos[self.arm_qpos])
         q_finger = self._finger_target(applied[6])
         self.data.ctrl[self.finger_act] = (q_finger, -q_finger)

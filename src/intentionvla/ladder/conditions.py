@@ -1,0 +1,70 @@
+"""What each rung of the diagnostic ladder conditions the action expert on.
+
+A rung differs from the real policy only in its condition: the same connector + DiT,
+normalization, chunk execution and evaluation harness read it.
+
+    privileged (rung 0): true object poses + end-effector state + task one-hot, no vision,
+        no language. Per frame, a vector laid out as `privileged_names(tasks)`:
+        observation.environment_state (the task's target and placement poses,
+        sim.env.ENVIRONMENT_STATE_NAMES), observation.state (7,), the target and
+        placement positions relative to the gripper (3 + 3), and the task one-hot.
+
+Rungs 1 (frozen pretrained vision) and 2 (the full policy) plug in as further conditions.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from intentionvla.sim.env import ENVIRONMENT_STATE_NAMES
+
+RUNGS = ("privileged",)
+ENV_STATE_KEY = "observation.environment_state"
+STATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
+# The environment-state layout rung 0 expects (the simulator's; a user's dataset must match).
+ENV_STATE_NAMES = tuple(ENVIRONMENT_STATE_NAMES)
+_TARGET_XYZ, _PLACEMENT_XYZ = slice(0, 3), slice(5, 8)
+
+
+def check_rungs(rungs: str | Sequence[str]) -> list[str]:
+    """'privileged' or a list -> validated rung names (unknown names raise)."""
+    names = [r.strip() for r in (rungs.split(",") if isinstance(rungs, str) else rungs) if r.strip()]
+    unknown = [r for r in names if r not in RUNGS]
+    if not names or unknown:
+        raise ValueError(f"unknown rung(s) {unknown or names}; this ladder has {', '.join(RUNGS)}")
+    return list(dict.fromkeys(names))
+
+
+def privileged_names(tasks: Sequence[str]) -> list[str]:
+    """Names of the privileged condition's dimensions."""
+    return [*(f"env.{n}" for n in ENV_STATE_NAMES), *(f"state.{n}" for n in STATE_NAMES),
+            *(f"target_rel.{a}" for a in "xyz"), *(f"placement_rel.{a}" for a in "xyz"),
+            *(f"task.{t}" for t in tasks)]
+
+
+def privileged_condition(state: np.ndarray, env_state: np.ndarray, task: str | Sequence[str],
+                         tasks: Sequence[str]) -> np.ndarray:
+    """state (..., 7), env_state (..., 10), task id(s) -> (..., F) float32 raw condition."""
+    state = np.asarray(state, dtype=np.float32)
+    env_state = np.asarray(env_state, dtype=np.float32)
+    if state.shape[-1] != len(STATE_NAMES) or env_state.shape[-1] != len(ENV_STATE_NAMES):
+        raise ValueError(f"privileged condition needs state (..., {len(STATE_NAMES)}) and environment state "
+                         f"(..., {len(ENV_STATE_NAMES)}), got {state.shape} and {env_state.shape}")
+    ids = [task] if isinstance(task, str) else list(task)
+    unknown = sorted(set(ids) - set(tasks))
+    if unknown:
+        raise ValueError(f"task(s) {unknown} are not among the rung's training tasks {list(tasks)}")
+    onehot = np.eye(len(tasks), dtype=np.float32)[[list(tasks).index(t) for t in ids]]  # (N, T)
+    if isinstance(task, str):
+        onehot = onehot[0]
+    rel_target = env_state[..., _TARGET_XYZ] - state[..., :3]
+    rel_place = env_state[..., _PLACEMENT_XYZ] - state[..., :3]
+    return np.concatenate([env_state, state, rel_target, rel_place, onehot], axis=-1).astype(np.float32)
+
+
+def check_env_state_names(names: Sequence[str] | None, where: str) -> None:
+    """A dataset's environment-state names must be rung 0's layout."""
+    if names is None or tuple(names) != ENV_STATE_NAMES:
+        raise ValueError(f"{where}: {ENV_STATE_KEY} must list {list(ENV_STATE_NAMES)} (the target and placement "
+                         f"poses), got {names}; record the dataset with `intentionvla sim record` (sim version 2)")

@@ -1,0 +1,219 @@
+"""The diagnostic ladder: record (or reuse) demonstrations, train each rung, evaluate it
+in closed loop, write one JSON. A failure lives on the first rung that fails.
+
+    run_ladder(LadderConfig) -> {"rungs": {name: {"success_rate", "grasp_rate",
+                                 "closest_approach_m", "trials", "train_s", ...}}, "config": {...}}
+
+Every stage resumes: recording skips recorded slots, training continues from its train
+state, evaluation from its trial log; a finished rung is only re-read.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from intentionvla.data.atomic import read_json, write_json
+from intentionvla.model.configuration_intentionvla import PolicyConfig
+from intentionvla.model.normalization import FeatureStats, Normalizer
+
+from .conditions import ENV_STATE_KEY, check_env_state_names, check_rungs, privileged_condition, privileged_names
+from .rung import RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, save_rung
+
+CONDITION_MIN_SCALE = 0.05  # floor of a condition dimension's half range (m, rad, one-hot units)
+CONDITION_CLIP = 3.0
+
+
+@dataclass
+class LadderConfig:
+    out: str
+    dataset: str | None = None  # None: record <out>/dataset with the scripted expert
+    episodes_per_task: int = 30
+    rungs: list[str] = field(default_factory=lambda: ["privileged"])
+    trials: int = 20  # per task and suite
+    suites: list[str] = field(default_factory=lambda: ["id-direct", "id-intention"])
+    seed: int = 0
+    steps: int = 4000
+    batch_size: int = 64
+    lr: float = 3e-4
+    warmup_steps: int = 200
+    n_noise_samples: int = 2
+    steps_per_chunk: int = 8  # actions executed per policy call (the demo's)
+    workers: int = 2
+    record_workers: int = 2
+    progress: bool = True
+
+
+# ------------------------------------------------------------------------------ data
+@dataclass
+class RungData:
+    conditions: np.ndarray  # (S, F) raw
+    chunks: np.ndarray  # (S, H, A) raw actions
+    tasks: list[str]
+    names: list[str]
+
+
+def load_privileged_data(root: str | Path, horizon: int) -> RungData:
+    """Every frame of a LeRobot v3.0 dataset -> (privileged condition, action chunk)."""
+    from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
+    from intentionvla.train.data import action_chunk
+
+    ds = LeRobotV3Dataset(root)
+    feature = ds.features.get(ENV_STATE_KEY)
+    if feature is None:
+        raise ValueError(f"{root} has no {ENV_STATE_KEY} (true object poses): rung 0 needs it; record the "
+                         f"dataset with `intentionvla sim record` (sim version 2) or add that feature")
+    check_env_state_names(feature.get("names"), str(root))
+    episodes = [(ds.episode_meta(e)["task_id"], ds.episode_frames(e)) for e in range(ds.num_episodes)]
+    tasks = sorted({task for task, _ in episodes})
+    conditions, chunks = [], []
+    for task, frames in episodes:
+        actions = frames["action"]
+        conditions.append(privileged_condition(frames["observation.state"], frames[ENV_STATE_KEY],
+                                               [task] * len(actions), tasks))
+        chunks.extend(action_chunk(actions, i, horizon) for i in range(len(actions)))
+    return RungData(np.concatenate(conditions), np.stack(chunks), tasks, privileged_names(tasks))
+
+
+def rung_normalizer(data: RungData, dataset_root: str | Path, mode: str) -> Normalizer:
+    """Actions as the real policy normalizes them (the dataset's stats.json); the condition
+    over the training frames, with a scale floor and a clip."""
+    from intentionvla.train.normalization import dataset_normalizer
+
+    policy_norm = dataset_normalizer(dataset_root, PolicyConfig(normalization_mode=mode))
+    return Normalizer({"action": policy_norm.stats["action"], "condition": FeatureStats.from_data(data.conditions)},
+                      mode, min_scale={"condition": CONDITION_MIN_SCALE}, clip={"condition": CONDITION_CLIP})
+
+
+# -------------------------------------------------------------------------- training
+def train_rung(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path,
+               expert: PolicyConfig | None = None) -> dict[str, Any]:
+    """Train one rung into `out` (resumable); returns {"train_s", "final_loss", "steps"}."""
+    from intentionvla.train.data import dataset_fingerprint
+    from intentionvla.train.loop import LoopConfig, finished_run, read_log
+
+    loop = LoopConfig(out=str(out), steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr,
+                      warmup_steps=cfg.warmup_steps, seed=cfg.seed, resume=True, save_every=1000,
+                      progress=cfg.progress, log_every=50)
+    run_config = {"stage": f"ladder-{rung}", "batch_size": cfg.batch_size, "seed": cfg.seed,
+                  "n_noise_samples": cfg.n_noise_samples,
+                  "dataset_fingerprint": dataset_fingerprint(dataset)}
+    if finished_run(loop, run_config) is None:
+        _train(cfg, rung, dataset, out, loop, run_config, expert or PolicyConfig())
+    logged = [r["loss"] for r in read_log(out)][-10:]  # the last 500 steps
+    train = read_json(out / "rung.json", "rung config")["extra"]["train"]
+    return {**train, "steps": trained_steps(out), "final_loss": round(float(np.mean(logged)), 5) if logged else None}
+
+
+def trained_steps(checkpoint: Path) -> int:
+    """Optimizer steps behind a rung checkpoint (its train state)."""
+    from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON
+
+    return int(read_json(checkpoint / TRAIN_STATE_DIR / TRAINER_JSON, "train state")["step"])
+
+
+def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, run_config: dict[str, Any],
+           expert: PolicyConfig) -> None:
+    from intentionvla.train.data import SampleOrder
+    from intentionvla.train.loop import make_accelerator, run_training
+
+    data = load_privileged_data(dataset, expert.chunk_size)
+    normalizer = rung_normalizer(data, dataset, expert.normalization_mode)
+    config = RungConfig(rung=rung, condition_names=data.names, tasks=data.tasks, expert=expert)
+    resuming = is_rung_checkpoint(out)
+    model = load_rung(out)[0] if resuming else RungModel(config)
+    conditions = torch.from_numpy(np.asarray(normalizer.normalize("condition", data.conditions), np.float32))
+    chunks = torch.from_numpy(np.asarray(normalizer.normalize("action", data.chunks), np.float32))
+
+    def make_batch(indices: np.ndarray) -> dict[str, Any]:
+        idx = torch.from_numpy(indices)
+        return {"condition": conditions[idx], "actions": chunks[idx], "n_noise_samples": cfg.n_noise_samples}
+
+    previous_s = read_json(out / "rung.json", "rung config")["extra"]["train"]["train_s"] if resuming else 0.0
+    started = time.perf_counter()
+
+    def save(path: Path, write_extra) -> None:
+        train = {"train_s": round(previous_s + time.perf_counter() - started, 1), "samples": len(chunks)}
+        save_rung(model, normalizer, path, {"dataset": str(dataset), "train": train}, write_extra)
+
+    model.train()
+    run_training(config=loop, objective=model, named_params=list(model.named_parameters()),
+                 order=SampleOrder(len(chunks), cfg.seed), make_batch=make_batch, save_checkpoint=save,
+                 run_config=run_config, accelerator=make_accelerator("no"))
+
+
+# ------------------------------------------------------------------------ evaluation
+def evaluate_rung(cfg: LadderConfig, rung: str, checkpoint: Path, steps_per_chunk: int | None = None,
+                  trials: int | None = None) -> dict[str, Any]:
+    """Closed-loop success of a trained rung on `cfg.suites` (resumable trial log)."""
+    from intentionvla.eval.runner import evaluate
+
+    spc = steps_per_chunk or cfg.steps_per_chunk
+    trials = trials or cfg.trials
+    log = checkpoint.parent / f"{checkpoint.name}-eval-step{trained_steps(checkpoint)}-spc{spc}-t{trials}.jsonl"
+    results = evaluate(functools.partial(RungPolicy, str(checkpoint)), cfg.suites, trials, seed=cfg.seed,
+                       workers=cfg.workers, steps_per_chunk=spc, label=f"ladder-{rung}",
+                       env_kwargs={"cameras": ()}, resume_log=log, progress=cfg.progress)
+    records = results["trials"]
+    closest = [r["min_target_distance_m"] for r in records if r.get("min_target_distance_m") is not None]
+    return {
+        "success_rate": float(np.mean([r["success"] for r in records])),
+        "grasp_rate": float(np.mean([r["grasped"] for r in records])),
+        "closest_approach_m": float(np.median(closest)) if closest else None,
+        "trials": len(records),
+        "steps_per_chunk": spc,
+        "suites": {name: {k: s[k] for k in ("success_rate", "grasp_rate", "trials") if k in s}
+                   for name, s in results["suites"].items()},
+        "tasks": {f"{name}/{task}": t["success_rate"] for name, s in results["suites"].items()
+                  for task, t in s["tasks"].items()},
+    }
+
+
+# ---------------------------------------------------------------------------- ladder
+def ensure_dataset(cfg: LadderConfig) -> Path:
+    """The dataset to train on: the user's, or <out>/dataset recorded (resumably) here."""
+    if cfg.dataset:
+        root = Path(cfg.dataset)
+        if not (root / "meta" / "info.json").is_file():
+            raise FileNotFoundError(f"not a LeRobot v3.0 dataset: {root}/meta/info.json is missing")
+        return root
+    from intentionvla.sim.record import record_dataset
+
+    root = Path(cfg.out) / "dataset"
+    record_dataset("train", cfg.episodes_per_task, root, seed=cfg.seed, workers=cfg.record_workers)
+    return root
+
+
+def run_ladder(cfg: LadderConfig, json_out: str | Path | None = None) -> dict[str, Any]:
+    rungs = check_rungs(cfg.rungs)
+    dataset = ensure_dataset(cfg)
+    report: dict[str, Any] = {"rungs": {}, "config": {**asdict(cfg), "dataset": str(dataset)}}
+    for rung in rungs:
+        checkpoint = Path(cfg.out) / rung
+        train = train_rung(cfg, rung, dataset, checkpoint)
+        report["rungs"][rung] = {**evaluate_rung(cfg, rung, checkpoint), "train_s": train["train_s"],
+                                 "train_steps": train["steps"], "final_loss": train.get("final_loss")}
+        if json_out:
+            write_json(json_out, report)  # after each rung: a crash keeps what is done
+    if json_out:
+        write_json(json_out, report)
+    return report
+
+
+def format_report(report: dict[str, Any]) -> str:
+    lines = [f"{'rung':12} {'success':>8} {'grasp':>7} {'closest cm':>11} {'trials':>7} {'train s':>8}"]
+    for name, r in report["rungs"].items():
+        closest = "-" if r["closest_approach_m"] is None else f"{100 * r['closest_approach_m']:.1f}"
+        lines.append(f"{name:12} {r['success_rate']:8.1%} {r['grasp_rate']:7.1%} {closest:>11} "
+                     f"{r['trials']:7d} {r['train_s']:8.0f}")
+    return "\n".join(lines)
+
+
+def dumps(report: dict[str, Any]) -> str:
+    return json.dumps(report, indent=2)

@@ -1,0 +1,165 @@
+"""A rung of the diagnostic ladder: a condition encoder in front of the policy's own
+action expert (connector + DiT + diffusion), its checkpoint, and its eval-harness policy.
+
+    condition (B, F) --normalize--> --encoder MLP--> tokens (B, N, D)
+        --ActionExpert (connector, DiT, DDIM)--> normalized chunk (B, H, A) --unnormalize--> (B, H, A)
+
+The action expert is built from the same `PolicyConfig` fields as IntentionVLA's, so a
+rung measures exactly the action path the real policy uses; only the condition differs.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from intentionvla.data.atomic import read_json
+from intentionvla.eval.policy import ActionChunk, Policy
+from intentionvla.model.action_head import ActionExpert
+from intentionvla.model.checkpoint import swap_into_place
+from intentionvla.model.configuration_intentionvla import PolicyConfig
+from intentionvla.model.normalization import Normalizer
+
+from .conditions import RUNGS, privileged_condition
+
+RUNG_FORMAT = 1
+CONFIG_FILE, WEIGHTS_FILE, NORMALIZATION_FILE = "rung.json", "model.safetensors", "normalization.json"
+
+
+@dataclass
+class RungConfig:
+    rung: str
+    condition_names: list[str]
+    tasks: list[str]  # the task one-hot's order
+    expert: PolicyConfig = field(default_factory=PolicyConfig)  # action-expert fields only are used
+    encoder_hidden: int = 256
+    binary_gripper: bool = True  # executed gripper command snapped to 0 / 1 (the demonstrations' values)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "expert": self.expert.to_dict(), "format": RUNG_FORMAT}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RungConfig:
+        if data.get("format") != RUNG_FORMAT:
+            raise ValueError(f"rung checkpoint format {data.get('format')!r} is not {RUNG_FORMAT}")
+        if data.get("rung") not in RUNGS:
+            raise ValueError(f"unknown rung {data.get('rung')!r}; known: {', '.join(RUNGS)}")
+        data = {k: v for k, v in data.items() if k != "format"}
+        return cls(**{**data, "expert": PolicyConfig.from_dict(data["expert"])})
+
+
+class RungModel(nn.Module):
+    def __init__(self, config: RungConfig):
+        super().__init__()
+        self.config = config
+        e = config.expert
+        n, d = e.num_queries, e.diffusion_hidden
+        self.num_tokens, self.token_dim = n, d
+        self.encoder = nn.Sequential(nn.Linear(len(config.condition_names), config.encoder_hidden), nn.GELU(),
+                                     nn.Linear(config.encoder_hidden, n * d))
+        self.action_expert = ActionExpert(
+            vlm_dim=d, num_queries=n, action_dim=e.action_dim, chunk_size=e.chunk_size, width=e.diffusion_hidden,
+            connector_layers=e.connector_layers, dit_layers=e.dit_layers, heads=e.num_heads,
+            mlp_ratio=e.mlp_ratio, dropout=e.dropout, num_train_timesteps=e.num_train_timesteps,
+            beta_schedule=e.beta_schedule, clip_sample=e.normalization_mode == "min_max",
+            num_inference_steps=e.num_inference_steps,
+        )
+
+    def tokens(self, condition: torch.Tensor) -> torch.Tensor:
+        """(B, F) normalized condition -> (B, N, D) condition tokens."""
+        return self.encoder(condition).view(-1, self.num_tokens, self.token_dim)
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Diffusion MSE of batch {"condition" (B, F), "actions" (B, H, A)}."""
+        return self.action_expert.loss(self.tokens(batch["condition"]), batch["actions"],
+                                       int(batch.get("n_noise_samples", 1)))
+
+    @staticmethod
+    def loss_weight(batch: dict[str, Any]) -> int:
+        return int(batch["actions"].shape[0])
+
+    def sample(self, condition: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """(B, F) normalized condition -> (B, H, A) normalized actions."""
+        return self.action_expert.sample(self.tokens(condition), generator=generator)
+
+
+# ------------------------------------------------------------------------ checkpoints
+def save_rung(model: RungModel, normalizer: Normalizer, out: str | os.PathLike, extra: dict[str, Any],
+              write_extra=None) -> Path:
+    """Atomic: written beside `out`, then swapped into place."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        (tmp / CONFIG_FILE).write_text(json.dumps({**model.config.to_dict(), "extra": extra}, indent=2))
+        state = {k: v.detach().float().contiguous().cpu() for k, v in model.state_dict().items()}
+        save_file(state, str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})
+        normalizer.save(tmp / NORMALIZATION_FILE)
+        if write_extra is not None:
+            write_extra(tmp)
+        swap_into_place(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def is_rung_checkpoint(path: str | os.PathLike) -> bool:
+    return (Path(path) / CONFIG_FILE).is_file()
+
+
+def load_rung(path: str | os.PathLike) -> tuple[RungModel, Normalizer, dict[str, Any]]:
+    path = Path(path)
+    if not is_rung_checkpoint(path):
+        raise FileNotFoundError(f"not a ladder rung checkpoint: {path / CONFIG_FILE} is missing")
+    data = read_json(path / CONFIG_FILE, "rung config")
+    extra = data.pop("extra", {})
+    model = RungModel(RungConfig.from_dict(data))
+    model.load_state_dict(load_file(str(path / WEIGHTS_FILE)))
+    model.eval()
+    return model, Normalizer.load(path / NORMALIZATION_FILE), extra
+
+
+# ------------------------------------------------------------------ eval-harness policy
+class RungPolicy(Policy):
+    """A trained rung behind the eval harness's Policy interface."""
+
+    policy_type = "ladder"
+
+    def __init__(self, path: str | os.PathLike):
+        self.model, self.normalizer, _ = load_rung(path)
+        self.name = f"ladder-{self.model.config.rung}"
+        self.seed = self.calls = 0
+
+    def reset(self, env: Any, seed: int) -> None:
+        self.seed, self.calls = seed, 0
+
+    def condition(self, obs: dict[str, Any], info: dict[str, Any]) -> np.ndarray:
+        """(F,) raw condition of the current step."""
+        if "environment_state" not in info:
+            raise ValueError("the privileged rung needs info['environment_state'] (IntentionSimEnv provides it)")
+        return privileged_condition(obs["state"], info["environment_state"], info["task"], self.model.config.tasks)
+
+    @torch.no_grad()
+    def infer(self, obs: dict[str, Any], info: dict[str, Any], instruction: str) -> ActionChunk:
+        # the diffusion noise of call n of a rollout depends only on (rollout seed, n)
+        generator = torch.Generator().manual_seed((self.seed * 1_000_003 + self.calls) & 0x7FFFFFFF)
+        self.calls += 1
+        cond = self.normalizer.normalize("condition", self.condition(obs, info))
+        normalized = self.model.sample(torch.from_numpy(np.asarray(cond, dtype=np.float32))[None], generator)
+        actions = np.asarray(self.normalizer.unnormalize("action", normalized[0].numpy()), dtype=np.float32)
+        if self.model.config.binary_gripper:
+            actions[:, -1] = (actions[:, -1] >= 0.5).astype(np.float32)
+        if not np.isfinite(actions).all():
+            raise FloatingPointError("the rung produced non-finite actions")
+        return ActionChunk(actions)

@@ -1,0 +1,96 @@
+"""The diagnostic ladder's rung 0 (privileged state) end to end on a tiny recording."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from intentionvla.ladder.conditions import ENV_STATE_NAMES, check_rungs, privileged_condition, privileged_names
+from intentionvla.ladder.rung import RungPolicy, load_rung
+from intentionvla.ladder.run import LadderConfig, load_privileged_data, run_ladder
+from intentionvla.sim.record import record_dataset
+from intentionvla.sim.tasks import suite_tasks
+
+TASKS = suite_tasks("id-direct")
+
+
+@pytest.fixture(scope="module")
+def blind_dataset(tmp_path_factory):
+    """One expert episode per in-distribution task, no camera (rung 0 reads no pixels)."""
+    root = tmp_path_factory.mktemp("ladder") / "dataset"
+    summary = record_dataset("train", 1, root, seed=0, cameras=(), tasks=TASKS)
+    assert summary["episodes"] == len(TASKS)
+    return root
+
+
+def test_privileged_condition_layout():
+    tasks = ["a", "b"]
+    state = np.arange(7, dtype=np.float32)
+    env = np.arange(10, dtype=np.float32) + 100
+    cond = privileged_condition(state, env, "b", tasks)
+    names = privileged_names(tasks)
+    assert cond.shape == (len(names),) == (10 + 7 + 3 + 3 + 2,)
+    np.testing.assert_allclose(cond[names.index("target_rel.x"):][:3], env[:3] - state[:3])
+    np.testing.assert_allclose(cond[names.index("placement_rel.x"):][:3], env[5:8] - state[:3])
+    assert cond[-2:].tolist() == [0.0, 1.0]
+    batch = privileged_condition(np.stack([state] * 3), np.stack([env] * 3), ["a", "b", "a"], tasks)
+    assert batch.shape == (3, len(names)) and batch[:, -2].tolist() == [1.0, 0.0, 1.0]
+    with pytest.raises(ValueError, match="not among the rung's training tasks"):
+        privileged_condition(state, env, "c", tasks)
+    with pytest.raises(ValueError, match="unknown rung"):
+        check_rungs("privileged,telepathy")
+
+
+def test_recording_stores_true_poses_and_its_versions(blind_dataset):
+    info = json.loads((blind_dataset / "meta" / "info.json").read_text())
+    assert info["features"]["observation.environment_state"]["names"] == list(ENV_STATE_NAMES)
+    assert info["source"]["sim_version"] == 2 and info["source"]["expert"]["variation"] == "none"
+    data = load_privileged_data(blind_dataset, horizon=16)
+    assert data.conditions.shape[0] == data.chunks.shape[0] and data.chunks.shape[1:] == (16, 7)
+    assert data.tasks == sorted(TASKS) and np.isfinite(data.conditions).all()
+    # a resumed recording must come from the same expert: mixing variations is refused
+    with pytest.raises(ValueError, match="made by"):
+        record_dataset("train", 1, blind_dataset, seed=0, cameras=(), tasks=TASKS, variation="random")
+
+
+def test_a_dataset_without_true_poses_gets_a_clear_error(tmp_path):
+    from intentionvla.data.lerobot_v3 import ROBOT_FEATURES, LeRobotV3Writer
+
+    frames = {k: np.zeros((3, *spec.shape), dtype=spec.dtype) for k, spec in ROBOT_FEATURES.items()}
+    meta = {"task_id": "phone_on_hand", "instruction": "x", "instruction_kind": "direct",
+            "target_object": "phone", "placement_object": "hand", "object_names": ["phone", "hand"],
+            "calibration": {}, "seed": 0}
+    with LeRobotV3Writer(tmp_path / "ds", cameras=()) as writer:
+        writer.add_episode(frames, {}, meta)
+        writer.finalize()
+    with pytest.raises(ValueError, match="observation.environment_state"):
+        load_privileged_data(tmp_path / "ds", horizon=16)
+
+
+def test_ladder_trains_evaluates_and_resumes(blind_dataset, tmp_path):
+    cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(blind_dataset), steps=4, batch_size=8,
+                       warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False)
+    report = run_ladder(cfg, tmp_path / "ladder.json")
+    rung = report["rungs"]["privileged"]
+    assert rung["trials"] == len(TASKS) and 0.0 <= rung["success_rate"] <= 1.0
+    assert set(rung) >= {"success_rate", "grasp_rate", "closest_approach_m", "trials", "train_s"}
+    assert json.loads((tmp_path / "ladder.json").read_text())["rungs"]["privileged"] == rung
+    again = run_ladder(cfg)  # finished: re-read, not retrained or re-rolled
+    assert again["rungs"]["privileged"] == rung
+
+    # the checkpoint round-trips, and the executed gripper is a clean open/close command
+    ckpt = tmp_path / "ladder" / "privileged"
+    model, normalizer, _ = load_rung(ckpt)
+    policy = RungPolicy(ckpt)
+    cond = torch.randn(1, len(model.config.condition_names))
+    a = model.sample(cond, torch.Generator().manual_seed(0))
+    b = policy.model.sample(cond, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(a, b)
+    from intentionvla.sim.env import IntentionSimEnv
+
+    env = IntentionSimEnv(cameras=())
+    obs, info = env.reset(seed=0, options={"task": TASKS[0]})
+    policy.reset(env, 0)
+    chunk = policy.infer(obs, info, info["instruction"])
+    env.close()
+    assert chunk.actions.shape == (16, 7) and set(np.unique(chunk.actions[:, 6])) <= {0.0, 1.0}
