@@ -103,9 +103,20 @@ def save_policy(
 
 
 def swap_into_place(tmp: Path, out: Path) -> None:
-    """Atomic rename of tmp onto out; a previous checkpoint is moved aside, then deleted."""
+    """Atomic rename of tmp onto out; a previous checkpoint is moved aside, then deleted.
+
+    Only a checkpoint is ever deleted: an existing `out` must be a policy checkpoint (it
+    holds config.json) or hold nothing that `tmp` does not hold too (the run's own files
+    carried over, an empty folder); anything else raises ValueError and stays as it was."""
     old = out.parent / f".{out.name}.old-{os.getpid()}"
     if out.exists():
+        if not out.is_dir():
+            raise ValueError(f"cannot write a checkpoint to {out}: it exists and is not a folder")
+        if not (out / CONFIG_FILE).is_file():
+            foreign = sorted(p.name for p in out.iterdir() if not (tmp / p.name).exists())
+            if foreign:
+                raise ValueError(f"refusing to replace {out}: it is not a checkpoint and holds "
+                                 f"{foreign[:5]}{' ...' if len(foreign) > 5 else ''}")
         os.replace(out, old)
     os.replace(tmp, out)
     shutil.rmtree(old, ignore_errors=True)

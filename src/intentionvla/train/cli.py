@@ -25,6 +25,8 @@ def _add_loop_args(p: argparse.ArgumentParser, lr: float) -> None:
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--save-every", type=int, default=0, help="checkpoint every N steps (0: at the end)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start over in an --out that holds a checkpoint (never replaces other folders)")
     p.add_argument("--camera", default="front")
     p.add_argument("--tensorboard", action="store_true", help="also log to <out>/tensorboard")
     p.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (if installed)")
@@ -37,7 +39,8 @@ def _loop_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         weight_decay=args.weight_decay, warmup_steps=args.warmup_steps, lr_schedule=args.lr_schedule,
         max_grad_norm=args.max_grad_norm or None, seed=args.seed,
         mixed_precision="bf16" if args.bf16 else "no", log_every=args.log_every, save_every=args.save_every,
-        resume=args.resume, tensorboard=args.tensorboard, wandb=args.wandb, progress=not args.no_progress,
+        resume=args.resume, overwrite=args.overwrite, tensorboard=args.tensorboard, wandb=args.wandb,
+        progress=not args.no_progress,
         dataset=args.dataset, camera=args.camera,
     )
 

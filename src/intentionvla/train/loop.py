@@ -32,6 +32,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from intentionvla.data.atomic import read_json
+from intentionvla.model.checkpoint import CONFIG_FILE
 
 from .checkpointing import (
     TRAIN_STATE_DIR,
@@ -68,6 +69,7 @@ class LoopConfig:
     log_every: int = 10
     save_every: int = 0  # 0: only at the end
     resume: bool = False
+    overwrite: bool = False  # start over in an --out that holds a checkpoint
     stop_after: int | None = None  # leave after this many steps (as if interrupted)
     tensorboard: bool = False
     wandb: bool = False
@@ -160,9 +162,7 @@ def run_training(
 
     out = Path(config.out)
     step, position = 0, 0
-    if not config.resume and has_train_state(out):
-        raise ValueError(f"{out} already holds a training checkpoint: pass --resume to continue "
-                         f"it, or choose another --out")
+    check_out(config, run_config, carry)
     if config.resume:
         recover_interrupted_swap(out)
         if has_train_state(out):
@@ -234,6 +234,46 @@ def run_training(
     result.seconds = time.perf_counter() - t_start
     result.samples_per_s = samples_done / result.seconds if result.seconds else 0.0
     return result
+
+
+def check_out(config: LoopConfig, run_config: dict[str, Any], own: tuple[str, ...] = (),
+              dataset: str | os.PathLike | None = None) -> None:
+    """Refuse an --out that this run would damage, before any work: inside (or holding)
+    --dataset; not a folder; a folder that is no checkpoint and holds more than the run's
+    own files (its log, tensorboard/, `own` such as a feature cache); a checkpoint of
+    another kind, or any checkpoint without --resume, unless --overwrite. The checkpoint
+    swap (`model.checkpoint.swap_into_place`) re-checks the last case on its own."""
+    out = Path(config.out)
+    if dataset:
+        data, where = Path(dataset).resolve(), out.resolve()
+        if where == data or data in where.parents or where in data.parents:
+            raise ValueError(f"--out {out} and --dataset {dataset} overlap: writing the checkpoint "
+                             f"would replace the dataset; choose an --out outside it")
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a folder")
+    if has_train_state(out):
+        saved = read_json(out / TRAIN_STATE_DIR / TRAINER_JSON, "train state").get("run_config", {})
+        if config.overwrite:
+            return
+        if saved.get("stage") != run_config.get("stage"):
+            raise ValueError(f"--out {out} holds a stage-{saved.get('stage')} checkpoint, this is stage "
+                             f"{run_config.get('stage')}: choose another --out (or --overwrite to replace it)")
+        if not config.resume:
+            raise ValueError(f"{out} already holds a training checkpoint: pass --resume to continue "
+                             f"it, --overwrite to start over, or choose another --out")
+        return
+    if (out / CONFIG_FILE).is_file():
+        if not config.overwrite:
+            raise ValueError(f"--out {out} holds a policy checkpoint that training did not write: "
+                             f"choose another --out (or --overwrite to replace it)")
+        return
+    foreign = sorted(p.name for p in out.iterdir() if p.name not in (LOG_FILE, "tensorboard", *own))
+    if foreign:
+        raise ValueError(f"--out {out} is not a checkpoint and holds {foreign[:5]}"
+                         f"{' ...' if len(foreign) > 5 else ''}: training would replace the folder; "
+                         f"choose another --out (an empty or new folder)")
 
 
 def finished_run(config: LoopConfig, run_config: dict[str, Any]) -> LoopResult | None:

@@ -26,7 +26,7 @@ from intentionvla.model.tokenizer import train_tokenizer
 
 from .checkpointing import TRAIN_STATE_DIR, has_train_state
 from .data import FrameSource, SampleOrder, Stage1Dataset, parse_format_weights
-from .loop import LoopConfig, LoopResult, finished_run, make_accelerator, run_training, seed_everything
+from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training, seed_everything
 from .normalization import dataset_normalizer
 
 LORA_FILE = "lora.safetensors"
@@ -168,6 +168,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
     if cfg.preset == "qwen2.5-vl" and not cfg.model_path:
         raise ValueError("--preset qwen2.5-vl needs --model-path (a local Hugging Face checkpoint dir)")
     weights = parse_format_weights(cfg.format_weights)
+    check_out(cfg, cfg.run_config(), dataset=cfg.dataset)
     done = finished_run(cfg, cfg.run_config())
     if done is not None:
         return done

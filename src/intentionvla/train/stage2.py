@@ -26,7 +26,7 @@ from intentionvla.model import load_policy, save_policy
 from .checkpointing import has_train_state
 from .data import SampleOrder, Stage2Dataset, dataset_fingerprint
 from .feature_cache import CACHE_DIR, build_or_load, checkpoint_fingerprint, samples_fingerprint
-from .loop import LoopConfig, LoopResult, finished_run, make_accelerator, run_training
+from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
 from .normalization import dataset_normalizer
 
 # Checkpoint facts that stage 2 carries over from its stage-1 init (the reasoning grammar).
@@ -98,6 +98,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
         raise ValueError("--init (a stage-1 checkpoint) is required")
     if cfg.n_noise_samples < 1 or cfg.cache_batch_size < 1:
         raise ValueError("--n-noise-samples and --cache-batch-size must be >= 1")
+    check_out(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
     done = finished_run(cfg, cfg.run_config())
     if done is not None:
         return done
