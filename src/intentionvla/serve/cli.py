@@ -22,6 +22,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--debug", action="store_true", help="send tracebacks to clients with errors")
     p.add_argument("--max-message-bytes", type=int, default=ServerConfig.max_message_bytes)
     p.add_argument("--max-connections", type=int, default=ServerConfig.max_connections)
+    p.add_argument("--idle-timeout", type=float, default=ServerConfig.idle_timeout_s, metavar="S",
+                   help="close a connection that sends nothing for S seconds (0: never; default %(default)s)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--workspace", type=_floats(6), default=None, metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
                    help="workspace box for end-effector targets (m)")
@@ -48,6 +50,11 @@ def safety_limits(args: argparse.Namespace) -> SafetyLimits:
 def run_serve(args: argparse.Namespace) -> int:
     if not os.path.isdir(args.policy):
         raise FileNotFoundError(f"checkpoint directory not found: {args.policy}")
+    # Bad limits and settings fail before the checkpoint loads.
+    config = ServerConfig(host=args.host, port=args.port, api_key=args.api_key, debug=args.debug,
+                          max_message_bytes=args.max_message_bytes,
+                          max_connections=args.max_connections, safety=safety_limits(args),
+                          idle_timeout_s=args.idle_timeout or None)
     from intentionvla.infer.engine import InferenceEngine
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -55,9 +62,6 @@ def run_serve(args: argparse.Namespace) -> int:
         print(f"warning: serving on {args.host} without --api-key: anyone who can reach it can "
               "command the robot", file=sys.stderr)
     engine = InferenceEngine.from_checkpoint(args.policy, device=args.device)
-    config = ServerConfig(host=args.host, port=args.port, api_key=args.api_key, debug=args.debug,
-                          max_message_bytes=args.max_message_bytes,
-                          max_connections=args.max_connections, safety=safety_limits(args))
     try:
         asyncio.run(PolicyServer(engine, config).run())
     except KeyboardInterrupt:

@@ -37,10 +37,22 @@ class SafetyLimits:
     gripper_high: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.max_delta_pos <= 0 or self.max_delta_rot <= 0:
-            raise ValueError("delta limits must be positive")
+        # NaN compares False with everything, so test for the good case: a NaN limit would
+        # clip every action to NaN, an infinite one would silently remove the bound.
+        for name in ("max_delta_pos", "max_delta_rot"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"safety limit {name} must be a finite positive number, got {value}")
+        box = np.asarray([*self.workspace_low, *self.workspace_high, self.gripper_low, self.gripper_high],
+                         dtype=np.float64)
+        if box.shape != (8,) or not np.isfinite(box).all():
+            raise ValueError(f"the workspace box and gripper range must be finite numbers (3 + 3 + 2), got "
+                             f"low {self.workspace_low}, high {self.workspace_high}, "
+                             f"gripper [{self.gripper_low}, {self.gripper_high}]")
         if not all(lo < hi for lo, hi in zip(self.workspace_low, self.workspace_high)):
             raise ValueError(f"workspace box low {self.workspace_low} must be below high {self.workspace_high}")
+        if not self.gripper_low < self.gripper_high:
+            raise ValueError(f"gripper range [{self.gripper_low}, {self.gripper_high}] must be increasing")
 
     def to_json(self) -> dict:
         return {
@@ -84,5 +96,7 @@ def make_safe(actions: np.ndarray, state: np.ndarray | None,
             target = np.clip(position + step[:3], np.minimum(low, position), np.maximum(high, position))
             step[:3] = (target - position).astype(np.float32)
             position = position + step[:3].astype(np.float64)
+    if not np.isfinite(safe).all():  # the last word: whatever happened above, no NaN leaves
+        raise UnsafeActionError("the safety filter produced a non-finite action; no command was sent")
     changed = int(np.count_nonzero(safe != actions.astype(np.float32)))
     return safe, SafetyReport(clamped_values=changed, workspace_checked=state is not None)

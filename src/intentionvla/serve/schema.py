@@ -190,6 +190,30 @@ CONTROL_FIELDS: dict[str, FieldSpec] = {
 }
 
 
+# Other names clients use for a field: openpi's clients and examples send the instruction
+# as "prompt". The server accepts an alias when the schema has the field and not the alias.
+FIELD_ALIASES: dict[str, str] = {"prompt": "instruction"}
+
+
+def aliases_for(observation_schema: ObservationSchema) -> dict[str, str]:
+    """The `FIELD_ALIASES` that apply to this schema (reported in the server metadata)."""
+    fields = observation_schema.fields
+    return {alias: name for alias, name in FIELD_ALIASES.items() if name in fields and alias not in fields}
+
+
+def resolve_aliases(obs: Any, aliases: Mapping[str, str]) -> Any:
+    """`obs` with each alias key renamed to its field; both present is an error."""
+    if not isinstance(obs, dict) or not any(a in obs for a in aliases):
+        return obs
+    obs = dict(obs)
+    for alias, name in aliases.items():
+        if alias in obs:
+            if name in obs:
+                raise SchemaError(f"send either '{name}' or '{alias}' (its openpi name), not both")
+            obs[name] = obs.pop(alias)
+    return obs
+
+
 def with_state_field(declared: ObservationSchema, required: bool) -> ObservationSchema:
     """`declared` with a 7-D "state" field the safety gate can use: added when missing,
     given the default value range when it declares none, and required when asked."""

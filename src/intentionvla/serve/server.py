@@ -53,8 +53,16 @@ class ServerConfig:
     debug: bool = False  # send tracebacks to clients
     max_message_bytes: int = 16 * 2**20
     max_connections: int = 32
+    idle_timeout_s: float | None = 300.0  # close a connection silent this long (None: never)
     require_state: bool = True  # the workspace box needs the robot's current position
     safety: safety.SafetyLimits = field(default_factory=safety.SafetyLimits)
+
+    def __post_init__(self) -> None:
+        timeout = self.idle_timeout_s
+        if timeout is not None and not (np.isfinite(timeout) and timeout > 0):
+            raise ValueError(f"idle timeout must be a positive number of seconds (None: never), got {timeout}")
+        if self.max_connections < 1:
+            raise ValueError(f"max_connections must be >= 1, got {self.max_connections}")
 
     def decode_limits(self) -> protocol.DecodeLimits:
         return protocol.DecodeLimits(max_message_bytes=self.max_message_bytes)
@@ -88,6 +96,7 @@ class PolicyServer:
         self._schema = schema.with_state_field(declared, config.require_state).extended(schema.CONTROL_FIELDS)
         # Observation fields handed to policy.infer as keyword arguments.
         self._policy_inputs = [k for k in self._schema.fields if k not in schema.CONTROL_FIELDS]
+        self._aliases = schema.aliases_for(self._schema)
         self._limits = config.decode_limits()
         self._worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="policy")
         self._connections = 0
@@ -98,6 +107,8 @@ class PolicyServer:
             "policy": {**policy_info, **(metadata or getattr(policy, "metadata", None) or {})},
             "observation_schema": self._schema.to_json(),
             "control_fields": sorted(schema.CONTROL_FIELDS),
+            "field_aliases": self._aliases,
+            "idle_timeout_s": config.idle_timeout_s,
             "safety": config.safety.to_json(),
             "max_message_bytes": config.max_message_bytes,
             "auth_required": config.api_key is not None,
@@ -136,7 +147,12 @@ class PolicyServer:
         state = ConnectionState()  # its connection slot is held by _process_request
         try:
             await websocket.send(protocol.pack(self.metadata))
-            async for message in websocket:
+            while True:
+                try:  # cancelling recv() loses nothing (websockets' guarantee)
+                    message = await asyncio.wait_for(websocket.recv(), self.config.idle_timeout_s)
+                except TimeoutError:
+                    await websocket.close(1000, f"idle for {self.config.idle_timeout_s:g} s")
+                    break
                 start = time.perf_counter()
                 reply = await self._answer(message, state)
                 if isinstance(reply, str):
@@ -175,7 +191,7 @@ class PolicyServer:
             raise RequestError("expected a binary msgpack frame, got a text frame")
         obs = protocol.unpack(message, self._limits)
         t1 = time.perf_counter()
-        obs = self._schema.validate(obs)
+        obs = self._schema.validate(schema.resolve_aliases(obs, self._aliases))
         t2 = time.perf_counter()
         reasoning = obs.pop("reasoning", None)
         if reasoning is None and obs.pop("reuse_reasoning", False):
@@ -232,6 +248,9 @@ def _timed_infer(policy: Policy, inputs: dict, reasoning: str | None,
         result = policy.infer(**inputs, reasoning=reasoning)
     except ValueError as exc:  # the policy's own input check (e.g. an empty instruction)
         raise PolicyRejected(str(exc)) from exc
+    except (StopIteration, StopAsyncIteration) as exc:
+        # An asyncio future cannot carry these: the request would never be answered.
+        raise RuntimeError(f"{type(exc).__name__} {exc}".strip()) from exc
     return result, start - submitted, time.perf_counter() - start
 
 
