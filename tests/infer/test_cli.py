@@ -3,6 +3,7 @@ import json
 
 import numpy as np
 import pytest
+from safetensors.torch import load_file, save_file
 
 from intentionvla.cli import main
 from intentionvla.data.lerobot_v3 import LeRobotV3Writer
@@ -82,3 +83,30 @@ def test_bad_frame_is_one_clear_error(dataset_and_policy, capsys):
     assert "frame 99 out of range" in capsys.readouterr().err
     assert main(["infer", "--policy", str(ds), "--dataset", str(ds)]) == 2
     assert "config.json" in capsys.readouterr().err
+
+
+# Robustness (issue 12): a special token in free text is one error line (item 2), and
+# --json output is standard JSON even when the actions are NaN (item 7).
+def test_infer_cli_with_a_special_token_is_one_error_line(dataset_and_policy, capsys):
+    ds, ck, _ = dataset_and_policy
+    assert main(["infer", "--policy", str(ck), "--dataset", str(ds), "--reasoning", "move up to <|image_pad|>"]) == 2
+    last = capsys.readouterr().err.splitlines()[-1]  # after transformers' weight-loading bar
+    assert last.startswith("error: text 'move up to <|image_pad|>' contains the special token")
+
+
+def test_infer_json_is_standard_json_when_actions_are_nan(dataset_and_policy, tmp_path, capsys):
+    import shutil
+
+    ds, ck, _ = dataset_and_policy
+    broken = shutil.copytree(ck, tmp_path / "nan_ck")
+    weights = load_file(str(broken / "model.safetensors"))
+    save_file({k: v.fill_(float("nan")) for k, v in weights.items()}, str(broken / "model.safetensors"))
+    assert main(["infer", "--policy", str(broken), "--dataset", str(ds), "--reasoning", "move up to phone",
+                 "--json"]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+
+    def refuse(token):
+        raise AssertionError(f"non-standard JSON token {token}")
+
+    report = json.loads(line, parse_constant=refuse)
+    assert report["actions"][0][0] is None

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import threading
 from collections.abc import Iterator
@@ -46,6 +47,21 @@ def write_json(path: str | os.PathLike, obj: Any) -> None:
     """Atomically write `obj` as indented JSON (NaN allowed, as Python's json reads it)."""
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(obj, indent=4, ensure_ascii=False))
+
+
+def strict_json(obj: Any, **kwargs: Any) -> str:
+    """`obj` as standard JSON, NaN and +-Infinity written as null (json.dumps would write
+    the non-standard tokens NaN / Infinity, which other JSON readers refuse)."""
+    def clean(value: Any) -> Any:
+        if isinstance(value, float):
+            return value if math.isfinite(value) else None
+        if isinstance(value, dict):
+            return {k: clean(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v) for v in value]
+        return value
+
+    return json.dumps(clean(obj), allow_nan=False, **kwargs)
 
 
 def read_json(path: str | os.PathLike, what: str = "JSON file",

@@ -9,7 +9,6 @@ the command runs, so `intentionvla --help` stays fast.
 from __future__ import annotations
 
 import argparse
-import json
 from typing import Any
 
 
@@ -38,6 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from intentionvla.data.atomic import strict_json
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
     from .engine import InferenceEngine
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         "recorded_actions": recorded.tolist(),
         "timing": result.timing,
     }
-    print(json.dumps(report) if args.json else _as_text(report))
+    print(strict_json(report) if args.json else _as_text(report))
     return 0
 
 

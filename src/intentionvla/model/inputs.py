@@ -43,15 +43,30 @@ def check_image(image: np.ndarray | Image.Image) -> np.ndarray | Image.Image:
     return image
 
 
+def check_free_text(tokenizer, text: str) -> str:
+    """Refuse a free text (instruction, reasoning, annotation) holding a special token of
+    `tokenizer` such as <|image_pad|>: it would be read as the real marker (a stray image
+    placeholder breaks the image-token layout). Returns `text`."""
+    found = sorted(t.content for t in tokenizer.added_tokens_decoder.values() if t.special and t.content in text)
+    if found:
+        shown = text if len(text) <= 80 else text[:77] + "..."
+        raise ValueError(f"text {shown!r} contains the special token(s) {found}: instructions, reasoning "
+                         f"and annotations must be plain text")
+    return text
+
+
 def encode_prompt(processor: ImageOnlyQwenProcessor, image: np.ndarray | Image.Image, user_text: str) -> PromptInputs:
     """Process one image and the user turn (instruction or stage-1 prompt)."""
+    check_free_text(processor.tokenizer, user_text)
     out = processor(images=[check_image(image)], text=[format_user_turn(user_text)], return_tensors="pt")
     return PromptInputs(out["input_ids"][0], out["pixel_values"], out["image_grid_thw"])
 
 
 def encode_text(processor: ImageOnlyQwenProcessor, text: str) -> list[int]:
     """Token ids of a free text (reasoning, target) without special tokens added."""
-    return processor.tokenizer(text, add_special_tokens=False)["input_ids"] if text else []
+    if not text:
+        return []
+    return processor.tokenizer(check_free_text(processor.tokenizer, text), add_special_tokens=False)["input_ids"]
 
 
 def collate(

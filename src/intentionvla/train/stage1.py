@@ -21,6 +21,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from intentionvla.model import IGNORE_INDEX, BackboneConfig, PolicyConfig, build_policy, load_policy, save_policy
+from intentionvla.model.inputs import check_free_text
 from intentionvla.model.presets import load_tokenizer
 from intentionvla.model.tokenizer import train_tokenizer
 
@@ -194,6 +195,8 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
             add_lora(policy, cfg.lora_rank, cfg.lora_alpha)
             if resuming:
                 _load_lora(policy, out / TRAIN_STATE_DIR / LORA_FILE)
+    for text in set(dataset.texts()):  # a special token in the data fails now, not mid-run
+        check_free_text(policy.processor.tokenizer, text)
     named = trainable_params(policy, cfg.lora)
 
     def make_batch(indices: np.ndarray) -> dict[str, torch.Tensor]:

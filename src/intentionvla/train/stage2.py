@@ -22,6 +22,7 @@ import torch
 from torch import nn
 
 from intentionvla.model import load_policy, save_policy
+from intentionvla.model.inputs import check_free_text
 
 from .checkpointing import has_train_state
 from .data import SampleOrder, Stage2Dataset, dataset_fingerprint
@@ -119,6 +120,9 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     if dataset.horizon != pcfg.chunk_size or dataset.policy_type != pcfg.policy_type:
         raise ValueError(f"dataset (horizon {dataset.horizon}, {dataset.policy_type}) does not match the "
                          f"policy (chunk_size {pcfg.chunk_size}, {pcfg.policy_type})")
+    texts = {dataset.frames.instruction(e) for e, _ in dataset.keys} | set((dataset.reasoning or {}).values())
+    for text in texts:  # a special token in the data fails now, not mid-run
+        check_free_text(policy.processor.tokenizer, text)
     named = select_trainable(policy, cfg.train_vlm, cfg.train_queries)
 
     actions = torch.from_numpy(np.stack([dataset.chunk(i) for i in range(len(dataset))]))  # (S, H, A)
