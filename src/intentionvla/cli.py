@@ -7,7 +7,9 @@ exit code). Importing a package's CLI lazily keeps `intentionvla --help` fast.
 from __future__ import annotations
 
 import argparse
+import ctypes.util
 import importlib
+import os
 import sys
 
 # (package module, group name or None for top-level commands)
@@ -28,6 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="IntentionVLA: simulate, annotate, train, infer, evaluate and serve "
         "reasoning-guided VLA policies.",
     )
+    parser.add_argument("--debug", dest="traceback", action="store_true",
+                        help="show the traceback of a failure (also INTENTIONVLA_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _COMMAND_MODULES:
         try:
@@ -40,7 +44,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def use_offscreen_gl() -> None:
+    """MuJoCo renders offscreen; left to itself it asks for a windowed GLFW context, which a
+    headless machine cannot give ("an OpenGL platform library has not been loaded"). Pick
+    EGL (or OSMesa when only that is installed) unless the user chose a backend."""
+    if "MUJOCO_GL" not in os.environ:
+        osmesa_only = not ctypes.util.find_library("EGL") and ctypes.util.find_library("OSMesa")
+        os.environ["MUJOCO_GL"] = "osmesa" if osmesa_only else "egl"
+    if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
+        os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+
+def error_line(exc: BaseException) -> str:
+    """One line naming what went wrong (the user-facing form of every failure)."""
+    if isinstance(exc, KeyError) and exc.args and isinstance(exc.args[0], str) and " " in exc.args[0]:
+        text = exc.args[0]  # our own KeyError messages ("no camera 'x' in ...")
+    elif isinstance(exc, KeyError):
+        text = f"missing key {exc.args[0]!r}" if exc.args else "missing key"
+    elif isinstance(exc, (ValueError, FileNotFoundError, PermissionError)):
+        text = str(exc)
+    else:  # an unexpected kind: say which, and where to see more
+        text = f"{type(exc).__name__}: {exc} (run with --debug for the traceback)"
+    return "error: " + " ".join(text.split())
+
+
+def _close_progress_bars() -> None:
+    """End open tqdm bars first, so the error line starts a line of its own."""
+    tqdm = sys.modules.get("tqdm")
+    for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", ())):
+        bar.close()
+
+
 def main(argv: list[str] | None = None) -> int:
+    use_offscreen_gl()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -48,14 +84,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError, KeyError) as exc:
-        # Bad input: one clear line, no traceback (set INTENTIONVLA_DEBUG=1 for one).
-        import os
-
-        if os.environ.get("INTENTIONVLA_DEBUG"):
+    except KeyboardInterrupt:
+        if args.traceback or os.environ.get("INTENTIONVLA_DEBUG"):
             raise
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        _close_progress_bars()
+        print("error: interrupted (Ctrl-C); what was finished is kept (re-run to resume; training with --resume)",
+              file=sys.stderr)
+        return 130
+    except Exception as exc:
+        # One clear line, no traceback (--debug or INTENTIONVLA_DEBUG=1 for one).
+        if args.traceback or os.environ.get("INTENTIONVLA_DEBUG"):
+            raise
+        _close_progress_bars()
+        print(error_line(exc), file=sys.stderr)
+        return 2 if isinstance(exc, (ValueError, FileNotFoundError, KeyError, PermissionError)) else 1
 
 
 if __name__ == "__main__":

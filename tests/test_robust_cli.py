@@ -1,0 +1,88 @@
+"""Robustness of the newcomer path (issue 12, item 7): rendering works without MUJOCO_GL
+set, Ctrl-C and unexpected failures end in one `error:` line (a traceback only with
+--debug), and an interrupted recording resumes without lost or duplicated episodes."""
+import _thread
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from intentionvla.cli import error_line, main
+
+SCENE = '<mujoco><worldbody><light pos="0 0 3"/><geom size="1 1 .1" type="box"/></worldbody></mujoco>'
+
+
+def _env_without_gl() -> dict:
+    return {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
+
+
+def test_an_offscreen_gl_backend_is_picked_when_none_is_set():
+    code = ("from intentionvla.cli import use_offscreen_gl; use_offscreen_gl(); import os, mujoco; "
+            f"m = mujoco.MjModel.from_xml_string('{SCENE}'); r = mujoco.Renderer(m, 16, 16); "
+            "r.update_scene(mujoco.MjData(m)); print(os.environ['MUJOCO_GL'], r.render().shape)")
+    out = subprocess.run([sys.executable, "-c", code], env=_env_without_gl(), capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    backend, shape = out.stdout.split(maxsplit=1)
+    assert backend in ("egl", "osmesa") and shape.strip() == "(16, 16, 3)"
+
+
+def test_ctrl_c_is_one_error_line(capsys):
+    import intentionvla.sim.env  # noqa: F401  (imports done: the interrupt lands in the command)
+    from intentionvla.cli import build_parser
+
+    build_parser()
+    timer = threading.Timer(1.0, _thread.interrupt_main)
+    timer.start()
+    try:
+        rc = main(["sim", "expert-eval", "--suite", "hri-static", "--episodes-per-task", "50"])
+    finally:
+        timer.cancel()
+    assert rc == 130
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith("error: interrupted (Ctrl-C)")
+
+
+def test_every_failure_is_one_line_naming_the_problem():
+    assert error_line(KeyError("summary")) == "error: missing key 'summary'"
+    assert error_line(KeyError("no camera 'x' in the dataset")) == "error: no camera 'x' in the dataset"
+    line = error_line(RuntimeError("gave up after 3 attempts:\n401 Unauthorized"))
+    assert line == "error: RuntimeError: gave up after 3 attempts: 401 Unauthorized (run with --debug for the traceback)"
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    args = ["train", "stage1", "--dataset", str(tmp_path / "nope"), "--out", str(tmp_path / "o"), "--steps", "1"]
+    assert main(args) == 2
+    with pytest.raises(FileNotFoundError):
+        main(["--debug", *args])
+
+
+@pytest.mark.slow
+def test_interrupted_recording_without_mujoco_gl_resumes_exactly(tmp_path):
+    from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
+
+    out = tmp_path / "ds"
+    cmd = [sys.executable, "-m", "intentionvla.cli", "sim", "record", "--suite", "train", "--tasks",
+           "gluestick_on_hand,phone_on_hand", "--episodes-per-task", "3", "--out", str(out),
+           "--image-size", "32"]
+    proc = subprocess.Popen(cmd, env=_env_without_gl(), stderr=subprocess.PIPE, text=True)
+    episodes = out / "meta" / "episodes"
+    deadline = time.monotonic() + 120
+    while not episodes.exists() and proc.poll() is None and time.monotonic() < deadline:  # interrupt once one episode is in
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    err = proc.communicate(timeout=60)[1]
+    assert proc.returncode in (0, 130), err[-2000:]
+    assert "Traceback" not in err
+    if proc.returncode == 130:
+        assert err.strip().splitlines()[-1].startswith("error: interrupted")
+    done = subprocess.run(cmd, env=_env_without_gl(), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    ds = LeRobotV3Dataset(out)
+    keys = [ds.episode_meta(e)["episode_key"] for e in range(ds.num_episodes)]
+    assert ds.num_episodes == 6 and len(set(keys)) == 6
+    assert ds.num_frames == sum(ds.episode_length(e) for e in range(ds.num_episodes))
