@@ -11,8 +11,9 @@ GOOD_REPLY = {"said": "I want to call my friend.", "meant": "The user needs a ph
 
 
 class FakeOpenAI:
-    """``faults``: actions consumed one per request ("timeout", "429", "500", "malformed",
-    "wrong_schema", "ok"); once empty every request succeeds. ``latency`` seconds per reply."""
+    """``faults``: actions consumed one per request ("timeout", "401", "429", "500",
+    "malformed", "wrong_schema", "special_token", "huge" (a 2 MB summary), "body_not_json",
+    "ok"); once empty every request succeeds. ``latency`` seconds per reply."""
 
     def __init__(self, faults=(), latency: float = 0.0, timeout_sleep: float = 1.0):
         self.faults = list(faults)
@@ -45,10 +46,15 @@ class FakeOpenAI:
                 time.sleep(server.latency)
                 if fault == "timeout":
                     time.sleep(server.timeout_sleep)
-                if fault in ("429", "500"):
+                if fault in ("401", "429", "500"):
                     return self._send(int(fault), {"error": {"message": f"injected {fault}"}})
+                if fault == "body_not_json":  # a proxy's error page with status 200
+                    return self._send_raw(200, b"<html>upstream error</html>", "application/json")
                 content = {"malformed": '{"said": "unterminated',
-                           "wrong_schema": json.dumps({"said": "x", "meant": 3})}.get(fault, json.dumps(GOOD_REPLY))
+                           "wrong_schema": json.dumps({"said": "x", "meant": 3}),
+                           "special_token": json.dumps({**GOOD_REPLY, "summary": "Put the <|image_pad|> phone."}),
+                           "huge": json.dumps({**GOOD_REPLY, "summary": "Put the phone. " * 140_000}),
+                           }.get(fault, json.dumps(GOOD_REPLY))
                 self._send(200, {"id": "c1", "object": "chat.completion", "created": 0,
                                  "model": body["model"],
                                  "choices": [{"index": 0, "finish_reason": "stop",
@@ -56,9 +62,11 @@ class FakeOpenAI:
                                  "usage": {"prompt_tokens": 1, "completion_tokens": 1, "total_tokens": 2}})
 
             def _send(self, code, obj):
-                data = json.dumps(obj).encode()
+                self._send_raw(code, json.dumps(obj).encode(), "application/json")
+
+            def _send_raw(self, code, data, content_type):
                 self.send_response(code)
-                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Type", content_type)
                 self.send_header("Content-Length", str(len(data)))
                 self.end_headers()
                 self.wfile.write(data)

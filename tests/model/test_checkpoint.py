@@ -94,6 +94,14 @@ def test_missing_and_broken_checkpoints_raise_clearly(saved, tmp_path):
         load_policy(ck)
 
 
+def test_truncated_backbone_weights_are_a_clear_error(saved, tmp_path):
+    ck = _copy(saved[1], tmp_path)
+    weights = ck / "backbone" / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[: weights.stat().st_size // 2])
+    with pytest.raises(ValueError, match="cannot load backbone weights"):
+        load_policy(ck)
+
+
 def test_wrong_policy_type_raises(saved, tmp_path):
     with pytest.raises(ValueError, match="expected 'intentionvla'"):
         load_policy(saved[1], expected_policy_type="intentionvla")

@@ -17,6 +17,7 @@ import io
 import json
 import os
 import random
+import re
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -28,6 +29,9 @@ import numpy as np
 
 STEP_NAMES = ("said", "meant", "object", "goal")
 DEFAULT_PROMPT_VERSION = "intention_v1"
+# Longest reply field accepted (where the prompt's schema sets no maxLength): the prompt
+# asks for under 20 words; a runaway reply must not become a 2 MB training target.
+MAX_FIELD_CHARS = 400
 
 
 def humanize(name: str) -> str:
@@ -148,6 +152,9 @@ def load_prompt(version: str = DEFAULT_PROMPT_VERSION) -> PromptTemplate:
         if not res.is_file():
             raise ValueError(f"unknown prompt version {version!r}")
         obj = json.loads(res.read_text())
+    for spec in obj["schema"].get("properties", {}).values():  # every text field is bounded
+        if spec.get("type") == "string":
+            spec.setdefault("maxLength", MAX_FIELD_CHARS)
     return PromptTemplate(obj["version"], "\n".join(obj["template"]), obj["schema"])
 
 
@@ -157,7 +164,7 @@ _JSON_TYPES = {"object": dict, "array": list, "string": str, "number": (int, flo
 
 def schema_errors(value: Any, schema: dict, where: str = "$") -> list[str]:
     """The JSON-schema subset our prompts use (type, required, properties, items,
-    minLength, additionalProperties=false). Returns human-readable errors."""
+    minLength, maxLength, additionalProperties=false). Returns human-readable errors."""
     kind = schema.get("type")
     wrong_type = kind and not isinstance(value, _JSON_TYPES[kind])
     if wrong_type or (kind in ("number", "integer") and isinstance(value, bool)):
@@ -165,6 +172,8 @@ def schema_errors(value: Any, schema: dict, where: str = "$") -> list[str]:
     errors = []
     if isinstance(value, str) and len(value.strip()) < schema.get("minLength", 0):
         errors.append(f"{where}: shorter than {schema['minLength']}")
+    if isinstance(value, str) and len(value) > schema.get("maxLength", len(value)):
+        errors.append(f"{where}: {len(value)} characters, longer than {schema['maxLength']}")
     if isinstance(value, dict):
         errors += [f"{where}: missing {k!r}" for k in schema.get("required", ()) if k not in value]
         props = schema.get("properties", {})
@@ -177,6 +186,21 @@ def schema_errors(value: Any, schema: dict, where: str = "$") -> list[str]:
         for i, item in enumerate(value):
             errors += schema_errors(item, schema["items"], f"{where}[{i}]")
     return errors
+
+
+# Chat-template markup of the Qwen family (<|image_pad|>, <|im_end|>, ...): in a training
+# target it would be read as the real marker, so replies are cleaned of it.
+_SPECIAL_TOKEN = re.compile(r"<\|[^<>|]*\|>")
+
+
+def clean_reply(reply: Any) -> Any:
+    """A reply with every string field stripped of special-token markup and of repeated
+    whitespace (checked against the schema afterwards: a field that was only markup is
+    then empty)."""
+    if not isinstance(reply, dict):
+        return reply
+    return {k: " ".join(_SPECIAL_TOKEN.sub(" ", v).split()) if isinstance(v, str) else v
+            for k, v in reply.items()}
 
 
 # ----------------------------------------------------------------------------- plumbing
@@ -223,9 +247,10 @@ class ResponseCache:
             return self._entries.get(key)
 
     def put(self, key: str, reply: dict) -> None:
+        """Store `reply` (a new line for a key replaces the older one: the last line wins)."""
         line = json.dumps({"key": key, "reply": reply}) + "\n"
         with self._lock:
-            if key in self._entries:
+            if self._entries.get(key) == reply:
                 return
             # Start on a fresh line if a previous run left a torn one.
             if self.path.exists() and self.path.stat().st_size:
@@ -315,9 +340,15 @@ class OpenAIReasoner:
             reply = json.loads(text)
         except json.JSONDecodeError as exc:
             raise MalformedReply(f"reply is not JSON: {exc}") from None
+        return self.validated(reply)
+
+    def validated(self, reply: Any) -> dict:
+        """`reply` cleaned (`clean_reply`) and checked against the prompt's schema (fresh
+        and cached replies alike); MalformedReply when it does not fit."""
+        reply = clean_reply(reply)
         errors = schema_errors(reply, self.prompt.schema)
         if errors:
-            raise MalformedReply("reply does not match the schema: " + "; ".join(errors))
+            raise MalformedReply("reply does not match the schema: " + "; ".join(errors[:5]))
         return reply
 
     def _request(self, ctx: TaskContext) -> dict:
@@ -340,21 +371,31 @@ class OpenAIReasoner:
                 return self._parse(resp.choices[0].message.content)
             except retryable as exc:
                 last = exc
+            except (json.JSONDecodeError, self._openai.APIResponseValidationError) as exc:
+                last = MalformedReply(f"the endpoint sent a body that is not a chat completion: {exc}")
             except (AttributeError, IndexError, TypeError) as exc:  # a reply without choices
                 last = MalformedReply(f"unexpected reply shape: {exc}")
+            except self._openai.APIStatusError as exc:  # 401, 403, 404, ...: retrying cannot help
+                hint = " (check the key: annotate --api-key-env)" if exc.status_code in (401, 403) else ""
+                raise ReasonerError(f"{self.name}: the endpoint refused the request with HTTP "
+                                    f"{exc.status_code}: {exc.message}{hint}") from None
         raise ReasonerError(f"{self.name}: gave up after {self.max_retries + 1} attempts: {last}")
 
     def reason(self, ctx: TaskContext) -> IntentionChain:
         key = ResponseCache.key(self.prompt_version, self.model, image_hash(ctx.image), ctx.instruction)
         reply = self.cache.get(key) if self.cache is not None else None
         if reply is not None:
-            self._count("cache_hits")
-        else:
+            try:
+                reply = self.validated(reply)
+                self._count("cache_hits")
+            except MalformedReply:  # an edited or older entry: ask again, and replace it
+                reply = None
+        if reply is None:
             reply = self._request(ctx)
             if self.cache is not None:
                 self.cache.put(key, reply)
-        steps = tuple(" ".join(str(reply[k]).split()) for k in STEP_NAMES)
-        return IntentionChain(steps, " ".join(reply["summary"].split()), self.name, self.prompt_version)
+        return IntentionChain(tuple(reply[k] for k in STEP_NAMES), reply["summary"], self.name,
+                              self.prompt_version)
 
 
 def make_reasoner(name: str, *, base_url: str | None = None, model: str | None = None,

@@ -163,7 +163,7 @@ def load_policy(
     try:
         backbone = load_hf_backbone(str(path / BACKBONE_DIR), config.backbone.dtype,
                                     config.backbone.attn_implementation, device)
-    except (RuntimeError, OSError) as exc:  # size mismatch, missing/corrupt weight files
+    except (RuntimeError, OSError, SafetensorError) as exc:  # size mismatch, missing/corrupt/truncated files
         raise ValueError(f"cannot load backbone weights from {path / BACKBONE_DIR}: {exc}") from exc
     processor = build_processor(config.backbone, load_tokenizer(path))
     policy = IntentionVLAPolicy(config, backbone, processor)
