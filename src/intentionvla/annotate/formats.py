@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
-import pyarrow.parquet as pq
+from intentionvla.data.atomic import read_parquet
 
 KINDS = ("intention", "spatial", "compact")
 PROMPTS = {
@@ -83,7 +83,7 @@ def load_reasoning(dataset_root: str | Path) -> list[dict]:
     path = Path(dataset_root) / "annotations" / "reasoning.parquet"
     if not path.is_file():
         raise FileNotFoundError(f"no reasoning sidecar at {path}: run `intentionvla annotate {dataset_root}`")
-    rows = pq.read_table(path).to_pylist()
+    rows = read_parquet(path).to_pylist()
     return sorted(rows, key=lambda r: (r["episode_index"], r["frame_index"]))
 
 

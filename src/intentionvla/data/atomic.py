@@ -84,9 +84,22 @@ def read_json(path: str | os.PathLike, what: str = "JSON file",
 
 
 def write_parquet(path: str | os.PathLike, table: pa.Table) -> None:
-    """Atomically write a pyarrow table as a snappy-compressed parquet file."""
+    """Atomically write a pyarrow table as a snappy-compressed parquet file, with a CRC
+    checksum per page (`read_parquet` verifies them)."""
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="snappy")
+        pq.write_table(table, tmp, compression="snappy", write_page_checksum=True)
+
+
+def read_parquet(path: str | os.PathLike, **kwargs: Any) -> pa.Table:
+    """`pq.read_table` verifying page checksums (files written without them, e.g. by
+    lerobot itself, read as before); a missing or corrupt file raises a clear error."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"dataset file missing: {path}")
+    try:
+        return pq.read_table(path, page_checksum_verification=True, **kwargs)
+    except (pa.ArrowException, OSError) as exc:
+        raise ValueError(f"corrupt parquet file {path}: {exc}") from exc
 
 
 def remove_stale_tmp_files(root: Path) -> int:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import string
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,10 +29,9 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from intentionvla.data import stats as st
-from intentionvla.data.atomic import read_json, remove_stale_tmp_files, write_json, write_parquet
+from intentionvla.data.atomic import read_json, read_parquet, remove_stale_tmp_files, write_json, write_parquet
 from intentionvla.data.video import decode_video, encode_video, video_info
 
 CODEBASE_VERSION = "v3.0"
@@ -167,7 +167,7 @@ def _tasks_table(tasks: Sequence[str]) -> pa.Table:
 
 
 def _read_tasks(path: Path) -> list[str]:
-    table = _read_parquet(path)
+    table = read_parquet(path)
     name = "task" if "task" in table.column_names else "__index_level_0__"
     if name not in table.column_names or "task_index" not in table.column_names:
         raise ValueError(f"{path} has no task column (columns: {table.column_names})")
@@ -175,15 +175,6 @@ def _read_tasks(path: Path) -> list[str]:
     if sorted(by_index) != list(range(len(by_index))):
         raise ValueError(f"{path}: task_index values are not 0..{len(by_index) - 1}")
     return [by_index[i] for i in range(len(by_index))]
-
-
-def _read_parquet(path: Path, **kwargs: Any) -> pa.Table:
-    if not path.is_file():
-        raise FileNotFoundError(f"dataset file missing: {path}")
-    try:
-        return pq.read_table(path, **kwargs)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise ValueError(f"corrupt parquet file {path}: {exc}") from exc
 
 
 def _read_info(root: Path) -> dict:
@@ -194,14 +185,49 @@ def _read_info(root: Path) -> dict:
     for key in ("fps", "features", "data_path", "total_episodes", "total_frames"):
         if key not in info:
             raise ValueError(f"{path}: missing required field {key!r}")
+    fps = info["fps"]
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps < 10_000:
+        raise ValueError(f"{path}: fps must be a positive number, got {fps!r}")
+    for key in ("total_episodes", "total_frames"):
+        if isinstance(info[key], bool) or not isinstance(info[key], int) or info[key] < 0:
+            raise ValueError(f"{path}: {key} must be a non-negative integer, got {info[key]!r}")
+    features = info["features"]
+    if not isinstance(features, dict) or not all(
+            isinstance(f, dict) and isinstance(f.get("dtype"), str) and isinstance(f.get("shape"), list)
+            for f in features.values()):
+        raise ValueError(f"{path}: features must map each name to {{\"dtype\": str, \"shape\": [...]}}, "
+                         f"got {type(features).__name__}")
+    for key, fields in (("data_path", _DATA_FIELDS), ("video_path", _VIDEO_FIELDS)):
+        if info.get(key) is not None:
+            _check_template(path, key, info[key], fields)
     return info
+
+
+_DATA_FIELDS = frozenset({"chunk_index", "file_index"})
+_VIDEO_FIELDS = _DATA_FIELDS | {"video_key"}
+
+
+def _check_template(path: Path, key: str, template: Any, allowed: frozenset[str]) -> None:
+    """A file-name template of info.json: plain named fields only (no attribute or index
+    access such as {chunk_index.__class__}), a relative path that stays in the dataset."""
+    if not isinstance(template, str):
+        raise ValueError(f"{path}: {key} must be a string, got {type(template).__name__}")
+    try:
+        fields = [(name, spec or "") for _, name, spec, _ in string.Formatter().parse(template) if name is not None]
+    except ValueError as exc:
+        raise ValueError(f"{path}: {key} {template!r} is not a valid template: {exc}") from None
+    bad = [n for n, spec in fields if n not in allowed or "{" in spec]
+    parts = Path(template).parts
+    if bad or Path(template).is_absolute() or ".." in parts or "\\" in template:
+        raise ValueError(f"{path}: {key} {template!r} must be a relative path inside the dataset using "
+                         f"only the fields {sorted(allowed)}" + (f" (not {bad})" if bad else ""))
 
 
 def _read_episode_rows(root: Path) -> list[dict]:
     files = sorted((root / EPISODES_DIR).glob("*/*.parquet"))
     if not files:
         raise FileNotFoundError(f"dataset has no episode metadata under {root / EPISODES_DIR}")
-    rows = [row for f in files for row in _read_parquet(f).to_pylist()]
+    rows = [row for f in files for row in read_parquet(f).to_pylist()]
     rows.sort(key=lambda r: r["episode_index"])
     if [r["episode_index"] for r in rows] != list(range(len(rows))):
         raise ValueError(f"{root / EPISODES_DIR}: episode_index values are not 0..{len(rows) - 1}")
@@ -222,6 +248,27 @@ def _to_json(obj: Any) -> Any:
     if isinstance(obj, np.ndarray | np.generic):
         return obj.tolist()
     raise TypeError(f"not JSON-serializable: {type(obj).__name__}")
+
+
+def _check_against_stats(path: Path, e: int, frames: Mapping[str, np.ndarray], row: Mapping[str, Any]) -> None:
+    """Values outside the episode's own recorded min/max (or NaN where the feature allows
+    none) mean the file changed after it was written: a cheap check for files without
+    page checksums (lerobot's own, older ones)."""
+    for key, values in frames.items():
+        low, high = row.get(f"stats/{key}/min"), row.get(f"stats/{key}/max")
+        if low is None or high is None or not np.issubdtype(values.dtype, np.number):
+            continue
+        v = values.astype(np.float64).reshape(len(values), *np.shape(low))
+        low, high = np.asarray(low, np.float64), np.asarray(high, np.float64)
+        slack = 1e-6 * np.maximum(1.0, np.abs(high - low))
+        bad = (v < low - slack) | (v > high + slack) | np.isinf(v)
+        spec = ROBOT_FEATURES.get(key) or INDEX_FEATURES.get(key)
+        if spec is not None and not spec.allow_nan:
+            bad |= np.isnan(v)
+        if bad.any():
+            frame = int(np.argwhere(bad)[0][0])
+            raise ValueError(f"{path}: episode {e} frame {frame}: {key} = {values[frame].tolist()} is outside "
+                             f"the recorded range [{low.min()}, {high.max()}]: the file is corrupt")
 
 
 class LeRobotV3Writer:
@@ -511,7 +558,7 @@ class LeRobotV3Writer:
             raise ValueError(f"no episodes recorded in {self.root}; nothing to finalize")
         stats = self._aggregated_stats()
         numeric = {**self.frame_features, **INDEX_FEATURES}
-        tables = [_read_parquet(self.root / DATA_PATH.format(**_chunk_file(r["episode_index"])),
+        tables = [read_parquet(self.root / DATA_PATH.format(**_chunk_file(r["episode_index"])),
                                 columns=list(numeric)) for r in self.rows]
         table = pa.concat_tables(tables)
         for k, spec in numeric.items():
@@ -582,6 +629,14 @@ class LeRobotV3Dataset:
     def episode_length(self, e: int) -> int:
         return int(self._row(e)["length"])
 
+    def _file(self, template: str, **fields: Any) -> Path:
+        """A file named by info.json's `template` (checked by `_read_info`), kept inside the
+        dataset folder whatever the fields hold (a video key with "../" included)."""
+        path = self.root / self.info[template].format(**fields)
+        if self.root.resolve() not in path.resolve().parents:
+            raise ValueError(f"{self.root / INFO_PATH}: {template} names {path}, outside the dataset")
+        return path
+
     # -- episodes -----------------------------------------------------------------------
     def episode_meta(self, e: int) -> dict:
         """Episode row without stats columns; `calibration` parsed to a dict, `task` added."""
@@ -603,9 +658,8 @@ class LeRobotV3Dataset:
         row = self._row(e)
         self._select(e)
         if not self._cached_frames:
-            path = self.root / self.info["data_path"].format(
-                chunk_index=row["data/chunk_index"], file_index=row["data/file_index"])
-            table = _read_parquet(path, filters=[("episode_index", "=", e)])
+            path = self._file("data_path", chunk_index=row["data/chunk_index"], file_index=row["data/file_index"])
+            table = read_parquet(path, filters=[("episode_index", "=", e)])
             if table.num_rows != row["length"]:
                 raise ValueError(f"{path}: episode {e} has {table.num_rows} frames, metadata says {row['length']}")
             keys = [k for k, f in self.features.items() if f["dtype"] != "video"]
@@ -613,8 +667,9 @@ class LeRobotV3Dataset:
             if missing:
                 raise ValueError(f"{path} lacks feature columns {missing}")
             order = np.argsort(table["frame_index"].to_numpy())
-            self._cached_frames = {
-                k: _column_to_numpy(table[k], self.features[k]["shape"])[order] for k in keys}
+            frames = {k: _column_to_numpy(table[k], self.features[k]["shape"])[order] for k in keys}
+            _check_against_stats(path, e, frames, row)
+            self._cached_frames = frames
         return self._cached_frames
 
     def episode_video(self, e: int, camera: str) -> np.ndarray:
@@ -625,8 +680,8 @@ class LeRobotV3Dataset:
         row = self._row(e)
         self._select(e)
         if vk not in self._cached_videos:
-            path = self.root / self.info["video_path"].format(
-                video_key=vk, chunk_index=row[f"videos/{vk}/chunk_index"], file_index=row[f"videos/{vk}/file_index"])
+            path = self._file("video_path", video_key=vk, chunk_index=row[f"videos/{vk}/chunk_index"],
+                              file_index=row[f"videos/{vk}/file_index"])
             frames, _ = decode_video(path, row[f"videos/{vk}/from_timestamp"], row[f"videos/{vk}/to_timestamp"])
             if len(frames) != row["length"]:
                 raise ValueError(f"{path}: decoded {len(frames)} frames for episode {e}, metadata says {row['length']}")
