@@ -10,8 +10,8 @@ def stats():
     rng = np.random.default_rng(1)
     x = rng.normal(size=(500, 7)) * [0.01, 0.02, 0.03, 0.1, 0.1, 0.1, 0.5]
     x[:, 6] = rng.integers(0, 2, 500)  # binary gripper
+    x[:, 3] = 0.25  # a constant dimension
     s = FeatureStats.from_data(x)
-    s.min[3] = s.max[3] = 0.25  # a constant dimension
     s.std[4] = 0.0
     return x, s
 
@@ -88,3 +88,21 @@ def test_state_guards_keep_out_of_range_inputs_bounded_and_persist(tmp_path):
     np.testing.assert_allclose(again.normalize("state", tilted), guarded.normalize("state", tilted))
     with pytest.raises(ValueError, match="finite"):
         Normalizer(stats, clip={"state": float("nan")})
+
+
+def test_constant_dimensions_come_back_as_their_constant_whatever_the_model_says():
+    """The level wrist's roll/pitch deltas are 0 in every demonstration; a diffusion head's
+    residual noise there (up to +-1 after clip_sample) must not reach the robot."""
+    from intentionvla.model.normalization import FeatureStats, Normalizer
+
+    actions = np.zeros((50, 7))
+    actions[:, 0] = np.linspace(-0.03, 0.03, 50)
+    actions[:, 4] = 0.25  # constant, not zero
+    for mode in ("min_max", "mean_std"):
+        norm = Normalizer({"action": FeatureStats.from_data(actions)}, mode)
+        noisy = np.full((4, 7), 0.3, dtype=np.float32)
+        out = norm.unnormalize("action", noisy)
+        assert (out[:, 3] == 0).all() and np.allclose(out[:, 4], 0.25)
+        assert np.allclose(out[:, 0], norm.unnormalize("action", noisy[:, :1].repeat(7, 1))[:, 0])
+        t = norm.unnormalize("action", torch.from_numpy(noisy))
+        assert torch.all(t[:, 3] == 0) and torch.allclose(t[:, 4], torch.tensor(0.25))

@@ -66,10 +66,12 @@ def test_default_expert_has_no_hidden_per_episode_variation(blind_env):
 
 @pytest.mark.parametrize("task", ["phone_on_hand", "pencilbox_on_hand", "phone_on_charger"])
 def test_expert_yaw_never_wraps_and_wrist_stays_level(blind_env, task):
-    """The state's yaw stays within +-pi/2 (+ tolerance), far from the +-pi wrap, and the
-    commanded roll/pitch deltas are exactly zero (the command is level from the start)."""
+    """The state's yaw stays within +-MAX_SITE_YAW (+ tolerance), far from the +-pi wrap, and
+    the commanded roll/pitch deltas are exactly zero (the command is level from the start)."""
+    from intentionvla.sim.expert import MAX_SITE_YAW
+
     for seed in range(3):
         rollout = run_expert_episode(blind_env, task, seed=seed, record=False)
         assert rollout.success
-        assert np.abs(rollout.states[:, 5]).max() < np.pi / 2 + 0.15
+        assert np.abs(rollout.states[:, 5]).max() < MAX_SITE_YAW + 0.1 < np.pi - 0.4
         assert np.abs(rollout.actions[:, 3:5]).max() < 1e-6

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from transformers import DynamicCache
 
+from ..model.action_head import snap_gripper
 from ..model.checkpoint import load_policy
 from ..model.inputs import encode_prompt, encode_text
 from ..model.modeling_intentionvla import IntentionVLAPolicy
@@ -179,6 +180,8 @@ class InferenceEngine:
             t0 = time.perf_counter()
             normalized = self.policy.sample_actions(feats, self.num_inference_steps, state_t, generator)
             actions = self.normalizer.unnormalize("action", normalized[0].float().cpu().numpy())
+            if self.config.binary_gripper:
+                actions = snap_gripper(actions)
             timing["denoise_s"] = self._elapsed(t0)
             timing["total_s"] = self._elapsed(start)
         return InferenceResult(actions.astype(np.float32), text, timing, ids, stop, steps)

@@ -36,6 +36,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--n-noise-samples", type=_positive_int, default=d.n_noise_samples)
     p.add_argument("--steps-per-chunk", type=_positive_int, default=d.steps_per_chunk,
                    help="actions executed per policy call")
+    p.add_argument("--curve-steps", default="", help="comma separated step counts: success against training steps "
+                   "(snapshots taken while training)")
+    p.add_argument("--curve-chunks", default="", help="comma separated: success against steps executed per chunk")
+    p.add_argument("--curve-trials", type=_positive_int, default=d.curve_trials, help="rollouts per task for curves")
     p.add_argument("--workers", type=_positive_int, default=d.workers, help="evaluation processes")
     p.add_argument("--record-workers", type=_positive_int, default=d.record_workers)
     p.add_argument("--json", help="write the ladder report here")
@@ -43,12 +47,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _ints(text: str) -> list[int]:
+    values = [int(t) for t in text.split(",") if t.strip()]
+    if any(v < 1 for v in values):
+        raise ValueError(f"curve values must be >= 1, got {text!r}")
+    return values
+
+
 def run(args) -> int:
     from .run import LadderConfig, format_report, run_ladder
 
     names = {f.name for f in fields(LadderConfig)}
     values = {k: v for k, v in vars(args).items() if k in names}
-    values.update(rungs=args.rungs.split(","), suites=args.suites.split(","), progress=not args.no_progress)
+    values.update(rungs=args.rungs.split(","), suites=args.suites.split(","), progress=not args.no_progress,
+                  curve_steps=_ints(args.curve_steps), curve_chunks=_ints(args.curve_chunks))
     report = run_ladder(LadderConfig(**values), args.json)
     print(format_report(report))
     return 0

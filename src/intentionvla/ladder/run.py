@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import functools
 import json
+import math
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -22,6 +24,7 @@ import torch
 from intentionvla.data.atomic import read_json, write_json
 from intentionvla.model.configuration_intentionvla import PolicyConfig
 from intentionvla.model.normalization import FeatureStats, Normalizer
+from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON
 
 from .conditions import ENV_STATE_KEY, check_env_state_names, check_rungs, privileged_condition, privileged_names
 from .rung import RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, save_rung
@@ -39,12 +42,15 @@ class LadderConfig:
     trials: int = 20  # per task and suite
     suites: list[str] = field(default_factory=lambda: ["id-direct", "id-intention"])
     seed: int = 0
-    steps: int = 4000
+    steps: int = 6000
     batch_size: int = 64
-    lr: float = 3e-4
+    lr: float = 5e-4
     warmup_steps: int = 200
-    n_noise_samples: int = 2
+    n_noise_samples: int = 1
     steps_per_chunk: int = 8  # actions executed per policy call (the demo's)
+    curve_steps: list[int] = field(default_factory=list)  # also evaluate the rung after these many steps
+    curve_chunks: list[int] = field(default_factory=list)  # also evaluate at these steps per chunk
+    curve_trials: int = 10  # per task and suite, for the curves
     workers: int = 2
     record_workers: int = 2
     progress: bool = True
@@ -99,7 +105,8 @@ def train_rung(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path,
     from intentionvla.train.loop import LoopConfig, finished_run, read_log
 
     loop = LoopConfig(out=str(out), steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr,
-                      warmup_steps=cfg.warmup_steps, seed=cfg.seed, resume=True, save_every=1000,
+                      warmup_steps=cfg.warmup_steps, seed=cfg.seed, resume=True,
+                      save_every=math.gcd(*cfg.curve_steps) if cfg.curve_steps else 1000,
                       progress=cfg.progress, log_every=50)
     run_config = {"stage": f"ladder-{rung}", "batch_size": cfg.batch_size, "seed": cfg.seed,
                   "n_noise_samples": cfg.n_noise_samples,
@@ -113,9 +120,11 @@ def train_rung(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path,
 
 def trained_steps(checkpoint: Path) -> int:
     """Optimizer steps behind a rung checkpoint (its train state)."""
-    from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON
-
     return int(read_json(checkpoint / TRAIN_STATE_DIR / TRAINER_JSON, "train state")["step"])
+
+
+def snapshot_dir(checkpoint: Path, step: int) -> Path:
+    return checkpoint.parent / f"{checkpoint.name}-snapshots" / f"step-{step}"
 
 
 def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, run_config: dict[str, Any],
@@ -137,14 +146,24 @@ def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, r
 
     previous_s = read_json(out / "rung.json", "rung config")["extra"]["train"]["train_s"] if resuming else 0.0
     started = time.perf_counter()
+    step = trained_steps(out) if resuming else 0
+
+    def make_batch_counted(indices: np.ndarray) -> dict[str, Any]:
+        nonlocal step
+        step += 1  # one batch per optimizer step (no accumulation here)
+        return make_batch(indices)
 
     def save(path: Path, write_extra) -> None:
         train = {"train_s": round(previous_s + time.perf_counter() - started, 1), "samples": len(chunks)}
         save_rung(model, normalizer, path, {"dataset": str(dataset), "train": train}, write_extra)
+        if step in cfg.curve_steps and step != cfg.steps:  # a snapshot for the training curve
+            snapshot = snapshot_dir(path, step)
+            save_rung(model, normalizer, snapshot, {"dataset": str(dataset), "train": train},
+                      lambda tmp: shutil.copytree(path / TRAIN_STATE_DIR, tmp / TRAIN_STATE_DIR))
 
     model.train()
     run_training(config=loop, objective=model, named_params=list(model.named_parameters()),
-                 order=SampleOrder(len(chunks), cfg.seed), make_batch=make_batch, save_checkpoint=save,
+                 order=SampleOrder(len(chunks), cfg.seed), make_batch=make_batch_counted, save_checkpoint=save,
                  run_config=run_config, accelerator=make_accelerator("no"))
 
 
@@ -193,17 +212,40 @@ def ensure_dataset(cfg: LadderConfig) -> Path:
 def run_ladder(cfg: LadderConfig, json_out: str | Path | None = None) -> dict[str, Any]:
     rungs = check_rungs(cfg.rungs)
     dataset = ensure_dataset(cfg)
-    report: dict[str, Any] = {"rungs": {}, "config": {**asdict(cfg), "dataset": str(dataset)}}
+    from intentionvla.eval.runner import environment_info
+
+    source = read_json(dataset / "meta" / "info.json", "dataset info").get("source")
+    report: dict[str, Any] = {"rungs": {}, "config": {**asdict(cfg), "dataset": str(dataset),
+                                                      "dataset_source": source, **environment_info()}}
     for rung in rungs:
         checkpoint = Path(cfg.out) / rung
         train = train_rung(cfg, rung, dataset, checkpoint)
         report["rungs"][rung] = {**evaluate_rung(cfg, rung, checkpoint), "train_s": train["train_s"],
                                  "train_steps": train["steps"], "final_loss": train.get("final_loss")}
+        curves = training_curves(cfg, rung, checkpoint)
+        if curves:
+            report["rungs"][rung]["curves"] = curves
         if json_out:
             write_json(json_out, report)  # after each rung: a crash keeps what is done
     if json_out:
         write_json(json_out, report)
     return report
+
+
+def training_curves(cfg: LadderConfig, rung: str, checkpoint: Path) -> dict[str, list[dict[str, Any]]]:
+    """Success against training steps (snapshots) and against steps executed per chunk."""
+    keep = ("success_rate", "grasp_rate", "closest_approach_m", "trials")
+    curves: dict[str, list[dict[str, Any]]] = {}
+    for step in sorted(cfg.curve_steps):
+        path = checkpoint if step == cfg.steps else snapshot_dir(checkpoint, step)
+        if not is_rung_checkpoint(path):
+            raise FileNotFoundError(f"no snapshot at {path}: --curve-steps must be set before training")
+        r = evaluate_rung(cfg, rung, path, trials=cfg.curve_trials)
+        curves.setdefault("train_steps", []).append({"train_steps": step, **{k: r[k] for k in keep}})
+    for spc in sorted(cfg.curve_chunks):
+        r = evaluate_rung(cfg, rung, checkpoint, steps_per_chunk=spc, trials=cfg.curve_trials)
+        curves.setdefault("steps_per_chunk", []).append({"steps_per_chunk": spc, **{k: r[k] for k in keep}})
+    return curves
 
 
 def format_report(report: dict[str, Any]) -> str:

@@ -23,7 +23,7 @@ from torch import nn
 
 from intentionvla.data.atomic import read_json
 from intentionvla.eval.policy import ActionChunk, Policy
-from intentionvla.model.action_head import ActionExpert
+from intentionvla.model.action_head import ActionExpert, snap_gripper
 from intentionvla.model.checkpoint import swap_into_place
 from intentionvla.model.configuration_intentionvla import PolicyConfig
 from intentionvla.model.normalization import Normalizer
@@ -41,7 +41,6 @@ class RungConfig:
     tasks: list[str]  # the task one-hot's order
     expert: PolicyConfig = field(default_factory=PolicyConfig)  # action-expert fields only are used
     encoder_hidden: int = 256
-    binary_gripper: bool = True  # executed gripper command snapped to 0 / 1 (the demonstrations' values)
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "expert": self.expert.to_dict(), "format": RUNG_FORMAT}
@@ -158,8 +157,8 @@ class RungPolicy(Policy):
         cond = self.normalizer.normalize("condition", self.condition(obs, info))
         normalized = self.model.sample(torch.from_numpy(np.asarray(cond, dtype=np.float32))[None], generator)
         actions = np.asarray(self.normalizer.unnormalize("action", normalized[0].numpy()), dtype=np.float32)
-        if self.model.config.binary_gripper:
-            actions[:, -1] = (actions[:, -1] >= 0.5).astype(np.float32)
+        if self.model.config.expert.binary_gripper:
+            actions = snap_gripper(actions)
         if not np.isfinite(actions).all():
             raise FloatingPointError("the rung produced non-finite actions")
         return ActionChunk(actions)

@@ -19,6 +19,14 @@ from diffusers import DDIMScheduler, DDPMScheduler
 from torch import nn
 
 
+def snap_gripper(actions):
+    """(..., A) unnormalized actions with the last dimension (gripper opening) set to 1 where
+    it is >= 0.5 and 0 elsewhere (numpy or torch; returns a new array)."""
+    out = actions.clone() if isinstance(actions, torch.Tensor) else actions.copy()
+    out[..., -1] = (actions[..., -1] >= 0.5) * 1.0
+    return out
+
+
 def transformer_stack(width: int, layers: int, heads: int, mlp_ratio: float, dropout: float) -> nn.TransformerEncoder:
     """Pre-norm bidirectional transformer, (B, T, width) -> (B, T, width), final LayerNorm."""
     layer = nn.TransformerEncoderLayer(

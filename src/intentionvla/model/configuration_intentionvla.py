@@ -104,6 +104,9 @@ class PolicyConfig:
     # Optional: decoding is constrained to these phrases (e.g. infer.constrained.compact_phrases).
     reasoning_choices: list[str] | None = None
     normalization_mode: str = "min_max"
+    # The executed gripper command snapped to closed (0) / open (1), the demonstrations' two
+    # values: a half-denoised 0.5 would leave the fingers half shut.
+    binary_gripper: bool = True
     image_shape: list[int] = field(default_factory=lambda: [224, 224, 3])  # nominal input
 
     @property

@@ -106,10 +106,20 @@ class Normalizer:
         return out.clamp(-bound, bound) if isinstance(out, torch.Tensor) else np.clip(out, -bound, bound)
 
     def unnormalize(self, name: str, x: Array) -> Array:
-        """(..., dim) normalized -> (..., dim) raw."""
+        """(..., dim) normalized -> (..., dim) raw. A dimension that was constant in the data
+        comes back as that constant, whatever the model put there: a policy's residual noise
+        in an unused dimension (a level wrist's roll) must not become a command."""
         self._check_dim(name, x)
         scale, shift = self._scale_shift(name, x)
-        return x * scale + shift
+        out = x * scale + shift
+        s = self.stats[name]
+        constant = (s.max - s.min) < EPS
+        if not constant.any():
+            return out
+        if isinstance(out, torch.Tensor):
+            mask = torch.as_tensor(constant, device=out.device)
+            return torch.where(mask, shift.expand_as(out), out)
+        return np.where(constant, shift, out).astype(out.dtype)
 
     def _check_dim(self, name: str, x: Array) -> None:
         dim = len(self.stats[name].min) if name in self.stats else None

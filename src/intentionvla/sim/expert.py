@@ -2,12 +2,13 @@
 the env with end-effector deltas; it re-plans when the placement object moves.
 
 Variation (`ScriptedExpert(variation=...)`, recorded in the dataset's info.json):
-"none" (the default since EXPERT_VERSION 2) uses the same heights, offsets, speed and
+"none" (the default since expert version 2) uses the same heights, offsets, speed and
 timing in every episode, so the action is a function of what the robot observes and a
 policy can imitate it; "random" draws them per episode (version 1's behaviour), which
 the observation does not reveal. Orientation deltas are relative to the commanded
-orientation (info["commanded_rpy"]), and the gripper's yaw stays within +-pi/2 (a
-two-finger grasp is symmetric under a half turn), so the state's yaw never wraps.
+orientation (info["commanded_rpy"]); the gripper turns to the yaw equivalent (mod pi: a
+two-finger grasp is symmetric under a half turn) nearest to its current one, within
++-MAX_SITE_YAW, so the state's yaw never wraps.
 
 `run_expert_episode(env, task, instruction, seed)` runs one episode and returns the
 frames, states and actions (what the recorder stores)."""
@@ -27,8 +28,9 @@ GRASP_TOL = 0.0025  # m: tighter for the grasp point
 YAW_TOL = 0.06  # rad
 PHASE_TIMEOUT = 45  # control steps before a phase gives up waiting
 MAX_ACCEL = 0.012  # m per step^2: change of the position delta between steps (smooth starts/stops)
-EXPERT_VERSION = 2  # 2: deterministic by default, commanded-orientation deltas, yaw within +-pi/2
+EXPERT_VERSION = 3  # 2: deterministic, commanded-orientation deltas; 3: yaw nearest the current one
 VARIATIONS = ("none", "random")
+MAX_SITE_YAW = np.pi / 2 + 0.6  # rad: the state's yaw stays well inside +-pi (no wrap)
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,14 @@ def _nearest_equivalent(angle: float, reference: float, period: float = np.pi) -
     return float(reference + (angle - reference + period / 2) % period - period / 2)
 
 
+def _gripper_yaw(angle: float, current: float) -> float:
+    """The gripper yaw equivalent to `angle` (mod pi: the fingers are symmetric) nearest to
+    the `current` yaw, so a policy that has started turning one way is told to go on that
+    way (a function of what it observes); kept within +-MAX_SITE_YAW, away from the +-pi wrap."""
+    yaw = _nearest_equivalent(angle, current)
+    return yaw - np.pi * np.sign(yaw) if abs(yaw) > MAX_SITE_YAW else yaw
+
+
 @dataclass
 class _Plan:
     phase: str = "approach"
@@ -115,9 +125,8 @@ class ScriptedExpert:
         bottom = _box_points(spec, pose)[:, 2].min()
         self.plan.grasp_xy = point[:2]
         self.plan.grasp_z = max(bottom + spec.grasp_height - p.grasp_depth, MIN_SITE_Z)
-        # fingers (site y) across the object's local y: site yaw = object yaw (mod pi),
-        # chosen within +-pi/2 so the state's yaw never wraps
-        self.plan.grasp_yaw = _nearest_equivalent(quat_yaw(pose[3:]), 0.0)
+        # fingers (site y) across the object's local y: site yaw = object yaw (mod pi)
+        self.plan.grasp_yaw = _gripper_yaw(quat_yaw(pose[3:]), ee_yaw)
 
     def _place_target(self, poses: dict) -> tuple[np.ndarray, float]:
         """Site (x, y, z) and yaw that put the held object on / in the placement object."""
@@ -137,7 +146,7 @@ class ScriptedExpert:
         # turn the held object to the placement's axis (mod pi), the smaller way
         object_yaw = plan.grasp_yaw + plan.held_yaw_offset
         aligned = _nearest_equivalent(yaw + (p.place_yaw_noise if self.task.relation == "on" else 0.0), object_yaw)
-        site_yaw = _nearest_equivalent(plan.grasp_yaw + (aligned - object_yaw), 0.0)  # a half turn holds it too
+        site_yaw = _gripper_yaw(plan.grasp_yaw + (aligned - object_yaw), self.command_rpy[2])  # mod pi holds it too
         c, s = np.cos(site_yaw), np.sin(site_yaw)
         xy = goal[:2] - np.array([[c, -s], [s, c]]) @ plan.held_offset
         return np.array([xy[0], xy[1], goal[2] + plan.held_height + p.release_gap]), site_yaw
@@ -169,7 +178,7 @@ class ScriptedExpert:
         timeout = plan.phase_steps > PHASE_TIMEOUT
         target_pose = poses[self.target.name]
         if plan.phase in ("approach", "descend"):
-            self._plan_grasp(target_pose, state[5])
+            self._plan_grasp(target_pose, self.command_rpy[2])
         if plan.phase == "approach":
             goal = np.array([*plan.grasp_xy, plan.grasp_z + p.approach_height])
             if np.linalg.norm(goal[:2] - state[:2]) > 0.03:  # travel above everything else
