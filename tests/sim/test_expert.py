@@ -75,3 +75,18 @@ def test_expert_yaw_never_wraps_and_wrist_stays_level(blind_env, task):
         assert rollout.success
         assert np.abs(rollout.states[:, 5]).max() < MAX_SITE_YAW + 0.1 < np.pi - 0.4
         assert np.abs(rollout.actions[:, 3:5]).max() < 1e-6
+
+
+def test_gripper_yaw_follows_the_way_the_gripper_already_turns():
+    """An object at ~90 degrees can be taken turning either way; the expert's answer
+    depends on the gripper's current yaw (observed), so a policy that has started one way
+    is told to go on, not to swing back a half turn. It never leaves +-MAX_SITE_YAW."""
+    from intentionvla.sim.expert import MAX_SITE_YAW, _gripper_yaw
+
+    near_90 = np.pi / 2 + 0.05
+    assert _gripper_yaw(near_90, 0.3) == pytest.approx(near_90)
+    assert _gripper_yaw(near_90, -0.3) == pytest.approx(near_90 - np.pi)
+    assert _gripper_yaw(near_90 + np.pi, 0.3) == pytest.approx(near_90)  # mod pi
+    for current in np.linspace(-MAX_SITE_YAW, MAX_SITE_YAW, 25):
+        for angle in np.linspace(-np.pi, np.pi, 25):
+            assert abs(_gripper_yaw(angle, current)) <= MAX_SITE_YAW + 1e-9

@@ -89,8 +89,13 @@ def plan_jobs(entries: Sequence[SuiteEntry], episodes_per_task: int, base_seed: 
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(cameras: tuple[str, ...], image_size: int, variation: str) -> None:
+def _init_worker(cameras: tuple[str, ...], image_size: int, variation: str, pool: bool = False) -> None:
+    import signal
+
     from intentionvla.sim.env import IntentionSimEnv
+
+    if pool:  # Ctrl-C is the parent's to handle (one clean error line, resumable); workers just stop
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     from intentionvla.sim.expert import ScriptedExpert
 
     _WORKER["env"] = IntentionSimEnv(cameras=cameras, image_size=image_size, gt_boxes=True)
@@ -162,7 +167,7 @@ def _results(jobs: list[Job], workers: int, cameras: tuple[str, ...], image_size
             _WORKER.pop("env").close()
         return
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(cameras, image_size, variation)) as pool:
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(cameras, image_size, variation, True)) as pool:
         yield from pool.imap(_record_job, jobs)  # ordered: the dataset does not depend on workers
 
 
