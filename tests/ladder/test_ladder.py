@@ -94,3 +94,24 @@ def test_ladder_trains_evaluates_and_resumes(blind_dataset, tmp_path):
     chunk = policy.infer(obs, info, info["instruction"])
     env.close()
     assert chunk.actions.shape == (16, 7) and set(np.unique(chunk.actions[:, 6])) <= {0.0, 1.0}
+
+
+def test_noise_injected_demonstrations_keep_the_experts_labels(tmp_path):
+    """DART: the executed deltas carry noise (states leave the expert's path), the labels
+    stay the expert's commands within the arm's limits, and the source says so."""
+    from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
+    from intentionvla.sim.env import ACTION_HIGH, ACTION_LOW
+
+    gaps = {}
+    for noise in (0.0, 0.005):
+        root = tmp_path / f"noise-{noise}"
+        record_dataset("train", 1, root, seed=3, cameras=(), tasks=["rag_on_hand"], action_noise=noise)
+        ds = LeRobotV3Dataset(root)
+        assert ds.info["source"]["expert"]["action_noise"] == noise
+        frames = ds.episode_frames(0)
+        actions, states = frames["action"], frames["observation.state"]
+        assert (actions >= ACTION_LOW - 1e-6).all() and (actions <= ACTION_HIGH + 1e-6).all()
+        gaps[noise] = np.abs(states[1:, :3] - states[:-1, :3] - actions[:-1, :3]).mean()
+    assert gaps[0.005] > 2 * gaps[0.0]
+    with pytest.raises(ValueError, match="action_noise"):
+        record_dataset("train", 1, tmp_path / "bad", cameras=(), tasks=["rag_on_hand"], action_noise=float("nan"))

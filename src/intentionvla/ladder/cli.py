@@ -25,6 +25,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                      "(default: record <out>/dataset with the scripted expert)")
     p.add_argument("--episodes-per-task", type=_positive_int, default=d.episodes_per_task,
                    help="demonstrations per in-distribution task when recording")
+    p.add_argument("--action-noise", type=float, default=d.action_noise,
+                   help="when recording: std (m) of noise injected into executed actions (DART)")
     p.add_argument("--rungs", default=",".join(d.rungs), help="comma separated: privileged")
     p.add_argument("--trials", type=_positive_int, default=d.trials, help="rollouts per task and suite")
     p.add_argument("--suites", default=",".join(d.suites), help="evaluation suites, comma separated")

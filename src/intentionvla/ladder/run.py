@@ -38,6 +38,7 @@ class LadderConfig:
     out: str
     dataset: str | None = None  # None: record <out>/dataset with the scripted expert
     episodes_per_task: int = 30
+    action_noise: float = 0.0  # DART noise when recording (sim.record.record_dataset)
     rungs: list[str] = field(default_factory=lambda: ["privileged"])
     trials: int = 20  # per task and suite
     suites: list[str] = field(default_factory=lambda: ["id-direct", "id-intention"])
@@ -205,7 +206,8 @@ def ensure_dataset(cfg: LadderConfig) -> Path:
     from intentionvla.sim.record import record_dataset
 
     root = Path(cfg.out) / "dataset"
-    record_dataset("train", cfg.episodes_per_task, root, seed=cfg.seed, workers=cfg.record_workers)
+    record_dataset("train", cfg.episodes_per_task, root, seed=cfg.seed, workers=cfg.record_workers,
+                   action_noise=cfg.action_noise)
     return root
 
 

@@ -56,7 +56,7 @@ def _expert_eval(args) -> int:
             entry = entries[i % len(entries)]
             rollout = run_expert_episode(env, task_id, entry.instruction, seed=args.seed + i, record=False,
                                          instruction_kind=entry.instruction_kind,
-                                         variation=args.expert_variation)
+                                         variation=args.expert_variation, action_noise=args.action_noise)
             wins += rollout.success
             bar.update(1)
         results[task_id] = {"success_rate": wins / args.episodes_per_task, "episodes": args.episodes_per_task}
@@ -97,7 +97,7 @@ def _record(args) -> int:
     cameras = tuple(c for c in args.cameras.split(",") if c)
     summary = record_dataset(args.suite, args.episodes_per_task, args.out, seed=args.seed, workers=args.workers,
                              tasks=tasks, image_size=args.image_size, instructions=instructions, cameras=cameras,
-                             variation=args.expert_variation)
+                             variation=args.expert_variation, action_noise=args.action_noise)
     print(json.dumps(summary, indent=2, default=str))
     return 0
 
@@ -155,6 +155,9 @@ def register(subparsers) -> None:
     p.add_argument("--cameras", default="front", help="comma-separated: front[,wrist]")
     p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
     add_variation_argument(p)
+    p.add_argument("--action-noise", type=float, default=0.0,
+                   help="std (m) of noise injected into the executed position deltas, labels stay the "
+                        "expert's (DART: demonstrations that show how to recover; 0 = none)")
     p.set_defaults(func=_record)
 
     p = sub.add_parser("rollout", help="closed-loop episode driven by a policy server")

@@ -45,12 +45,21 @@ def sim_features() -> dict[str, FeatureSpec]:
     return {**ROBOT_FEATURES, "observation.environment_state": state}
 
 
-def sim_source(variation: str) -> dict:
+def sim_source(variation: str, action_noise: float = 0.0) -> dict:
     """The dataset's `source` entry in info.json: which simulator and expert made it."""
     from intentionvla.sim.expert import EXPERT_VERSION
 
     return {"simulator": "intentionvla-sim", "sim_version": SIM_VERSION,
-            "expert": {"version": EXPERT_VERSION, "variation": variation}}
+            "expert": {"version": EXPERT_VERSION, "variation": variation, "action_noise": action_noise}}
+
+
+def perturb(action: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
+    """The executed action of a noise-injected demonstration (DART): Gaussian noise of
+    std `noise` m on the position deltas and 10 * `noise` rad on the yaw delta."""
+    out = np.asarray(action, dtype=np.float64).copy()
+    out[:3] += rng.normal(0.0, noise, 3)
+    out[5] += rng.normal(0.0, 10.0 * noise)
+    return out
 
 
 @dataclass(frozen=True)
@@ -89,7 +98,8 @@ def plan_jobs(entries: Sequence[SuiteEntry], episodes_per_task: int, base_seed: 
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(cameras: tuple[str, ...], image_size: int, variation: str, pool: bool = False) -> None:
+def _init_worker(cameras: tuple[str, ...], image_size: int, variation: str, action_noise: float = 0.0,
+                 pool: bool = False) -> None:
     import signal
 
     from intentionvla.sim.env import IntentionSimEnv
@@ -100,6 +110,7 @@ def _init_worker(cameras: tuple[str, ...], image_size: int, variation: str, pool
 
     _WORKER["env"] = IntentionSimEnv(cameras=cameras, image_size=image_size, gt_boxes=True)
     _WORKER["expert"] = ScriptedExpert(variation=variation)
+    _WORKER["action_noise"] = action_noise
 
 
 def _boxes_array(boxes: Mapping[str, np.ndarray], names: Sequence[str]) -> np.ndarray:
@@ -112,10 +123,13 @@ def _boxes_array(boxes: Mapping[str, np.ndarray], names: Sequence[str]) -> np.nd
 
 def _rollout(job: Job, seed: int) -> dict | None:
     """Run the expert on one seed; the episode as writer input if it succeeded, else None."""
+    from intentionvla.sim.env import ACTION_HIGH, ACTION_LOW
+
     env, expert = _WORKER["env"], _WORKER["expert"]
     obs, info = env.reset(seed=seed, options={"task": job.task_id, "instruction": job.instruction,
                                               "instruction_kind": job.instruction_kind})
     expert.reset(env, np.random.default_rng(seed))
+    noise, noise_rng = _WORKER.get("action_noise", 0.0), np.random.default_rng([seed, 1])
     names = list(info["object_names"])
     if len(names) > MAX_OBJECTS:
         raise ValueError(f"task {job.task_id} has {len(names)} objects; the dataset stores at most {MAX_OBJECTS}")
@@ -128,12 +142,16 @@ def _rollout(job: Job, seed: int) -> dict | None:
     cols: dict[str, list[np.ndarray]] = {k: [] for k in sim_features()}
     while True:
         action = expert.act(obs, info)
-        next_obs, _, terminated, truncated, next_info = env.step(action)
+        executed = perturb(action, noise, noise_rng) if noise else action
+        next_obs, _, terminated, truncated, next_info = env.step(executed)
         for cam, image in obs["images"].items():
             images[cam].append(image)
         cols["observation.state"].append(obs["state"])
         cols["observation.joints"].append(obs["joints"])
-        cols["action"].append(next_info["applied_action"])  # what the arm executed (limits applied)
+        # the label: what the expert commanded, within the arm's limits (without injected
+        # noise, exactly what the arm executed)
+        cols["action"].append(np.clip(action, ACTION_LOW, ACTION_HIGH).astype(np.float32) if noise
+                              else next_info["applied_action"])
         cols["observation.gt_boxes"].append(_boxes_array(info["gt_boxes"], names))
         cols["observation.environment_state"].append(info["environment_state"])
         obs, info = next_obs, next_info
@@ -157,17 +175,17 @@ def _record_job(job: Job) -> tuple[Job, dict | None, int]:
     return job, None, MAX_ATTEMPTS
 
 
-def _results(jobs: list[Job], workers: int, cameras: tuple[str, ...], image_size: int, variation: str
-             ) -> Iterator[tuple[Job, dict | None, int]]:
+def _results(jobs: list[Job], workers: int, cameras: tuple[str, ...], image_size: int, variation: str,
+             action_noise: float) -> Iterator[tuple[Job, dict | None, int]]:
     if workers <= 1:
-        _init_worker(cameras, image_size, variation)
+        _init_worker(cameras, image_size, variation, action_noise)
         try:
             yield from map(_record_job, jobs)
         finally:
             _WORKER.pop("env").close()
         return
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(cameras, image_size, variation, True)) as pool:
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(cameras, image_size, variation, action_noise, True)) as pool:
         yield from pool.imap(_record_job, jobs)  # ordered: the dataset does not depend on workers
 
 
@@ -182,18 +200,24 @@ def record_dataset(
     instructions: Mapping[str, list[str]] | str | os.PathLike | None = None,
     cameras: Sequence[str] = ("front",),
     variation: str = "none",
+    action_noise: float = 0.0,
 ) -> dict:
     """Record successful expert episodes of `suite` into a LeRobot v3.0 dataset at `out`.
 
     tasks: restrict to these task ids of the suite; instructions: {task_id: [instruction]}
     or an instruction file (YAML/JSON) replacing the suite's instructions; variation: the
-    scripted expert's ("none" or "random", see sim/expert.py). Resumes an existing
+    scripted expert's ("none" or "random", see sim/expert.py); action_noise: std (m) of the
+    noise injected into the executed position deltas (DART: the demonstrations then visit
+    states off the expert's path and label them with the expert's correction; 0 = none).
+    Resumes an existing
     dataset at `out` (made by the same simulator and expert version). Returns a summary dict (counts, per-task attempts, time).
     """
     if episodes_per_task < 1:
         raise ValueError(f"episodes_per_task must be at least 1, got {episodes_per_task}")
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
+    if not (np.isfinite(action_noise) and 0 <= action_noise <= 0.02):
+        raise ValueError(f"action_noise must be in [0, 0.02] m, got {action_noise}")
     if isinstance(instructions, str | os.PathLike):
         instructions = load_instruction_file(instructions)
     entries = get_suite(suite, instructions)
@@ -214,11 +238,11 @@ def record_dataset(
     per_task: dict[str, dict[str, int]] = defaultdict(lambda: {"recorded": 0, "attempts": 0, "failed": 0})
     failed: list[str] = []
     with LeRobotV3Writer(Path(out), fps=FPS, cameras=cameras, image_shape=(image_size, image_size),
-                         features=sim_features(), source=sim_source(variation)) as writer:
+                         features=sim_features(), source=sim_source(variation, action_noise)) as writer:
         pending = [j for j in jobs if not writer.has_episode(j.key)]
         skipped = len(jobs) - len(pending)
         bar = tqdm(total=len(pending), desc=f"record {suite}", unit="ep", disable=not pending)
-        for job, episode, attempts in _results(pending, workers, cameras, image_size, variation):
+        for job, episode, attempts in _results(pending, workers, cameras, image_size, variation, action_noise):
             stats = per_task[job.task_id]
             stats["attempts"] += attempts
             if episode is None:
