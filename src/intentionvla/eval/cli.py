@@ -6,7 +6,7 @@ import shlex
 from pathlib import Path
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text}")
@@ -20,17 +20,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--policy", required=True,
                     help="checkpoint folder, or 'expert' for the scripted expert (an upper bound)")
     ev.add_argument("--suite", required=True, help="suite name(s), comma separated (e.g. id-direct,id-intention)")
-    ev.add_argument("--trials", type=_positive_int, required=True, help="rollouts per task")
+    ev.add_argument("--trials", type=positive_int, required=True, help="rollouts per task")
     ev.add_argument("--seed", type=int, default=0, help="base seed; each trial's seed derives from it")
-    ev.add_argument("--workers", type=_positive_int, default=1, help="parallel rollout processes")
+    ev.add_argument("--workers", type=positive_int, default=1, help="parallel rollout processes")
     ev.add_argument("--instructions", help="YAML/JSON instruction file replacing the suite's instructions")
     ev.add_argument("--video-dir", help="write one mp4 per rollout here")
-    ev.add_argument("--steps-per-chunk", type=_positive_int, default=None,
+    ev.add_argument("--steps-per-chunk", type=positive_int, default=None,
                     help="actions executed per policy call (default: the whole chunk; 1 with ensembling)")
     ev.add_argument("--temporal-ensemble", action="store_true",
                     help="average overlapping chunks with exponential weights (ACT)")
     ev.add_argument("--ensemble-decay", type=float, default=0.01, help="weight decay of temporal ensembling")
-    ev.add_argument("--max-steps", type=_positive_int, default=None,
+    ev.add_argument("--max-steps", type=positive_int, default=None,
                     help="step limit per rollout (default and upper bound: the task's time limit)")
     ev.add_argument("--label", help="the model's name in reports (default: its policy type)")
     ev.add_argument("--ablation", help="ablation tag(s) for the report, comma separated: full, no-intention, "

@@ -6,12 +6,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import fields
 
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text}")
-    return value
+from intentionvla.eval.cli import positive_int
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -23,27 +18,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="folder for the dataset (when recorded), rungs and eval logs")
     p.add_argument("--dataset", help="LeRobot v3.0 dataset with observation.environment_state "
                                      "(default: record <out>/dataset with the scripted expert)")
-    p.add_argument("--episodes-per-task", type=_positive_int, default=d.episodes_per_task,
+    p.add_argument("--episodes-per-task", type=positive_int, default=d.episodes_per_task,
                    help="demonstrations per in-distribution task when recording")
     p.add_argument("--action-noise", type=float, default=d.action_noise,
                    help="when recording: std (m) of noise injected into executed actions (DART)")
     p.add_argument("--rungs", default=",".join(d.rungs), help="comma separated: privileged")
-    p.add_argument("--trials", type=_positive_int, default=d.trials, help="rollouts per task and suite")
+    p.add_argument("--trials", type=positive_int, default=d.trials, help="rollouts per task and suite")
     p.add_argument("--suites", default=",".join(d.suites), help="evaluation suites, comma separated")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of recording, training and evaluation")
-    p.add_argument("--steps", type=_positive_int, default=d.steps, help="optimizer steps per rung")
-    p.add_argument("--batch-size", type=_positive_int, default=d.batch_size)
+    p.add_argument("--steps", type=positive_int, default=d.steps, help="optimizer steps per rung")
+    p.add_argument("--batch-size", type=positive_int, default=d.batch_size)
     p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--warmup-steps", type=int, default=d.warmup_steps)
-    p.add_argument("--n-noise-samples", type=_positive_int, default=d.n_noise_samples)
-    p.add_argument("--steps-per-chunk", type=_positive_int, default=d.steps_per_chunk,
+    p.add_argument("--n-noise-samples", type=positive_int, default=d.n_noise_samples)
+    p.add_argument("--steps-per-chunk", type=positive_int, default=d.steps_per_chunk,
                    help="actions executed per policy call")
     p.add_argument("--curve-steps", default="", help="comma separated step counts: success against training steps "
                    "(snapshots taken while training)")
     p.add_argument("--curve-chunks", default="", help="comma separated: success against steps executed per chunk")
-    p.add_argument("--curve-trials", type=_positive_int, default=d.curve_trials, help="rollouts per task for curves")
-    p.add_argument("--workers", type=_positive_int, default=d.workers, help="evaluation processes")
-    p.add_argument("--record-workers", type=_positive_int, default=d.record_workers)
+    p.add_argument("--curve-trials", type=positive_int, default=d.curve_trials, help="rollouts per task for curves")
+    p.add_argument("--workers", type=positive_int, default=d.workers, help="evaluation processes")
+    p.add_argument("--record-workers", type=positive_int, default=d.record_workers)
     p.add_argument("--json", help="write the ladder report here")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,7 @@ from torch import nn
 from intentionvla.data.atomic import read_json
 from intentionvla.eval.policy import ActionChunk, Policy
 from intentionvla.model.action_head import ActionExpert, snap_gripper
-from intentionvla.model.checkpoint import swap_into_place
+from intentionvla.model.checkpoint import checkpoint_dir
 from intentionvla.model.configuration_intentionvla import PolicyConfig
 from intentionvla.model.normalization import Normalizer
 
@@ -95,21 +94,13 @@ def save_rung(model: RungModel, normalizer: Normalizer, out: str | os.PathLike, 
               write_extra=None) -> Path:
     """Atomic: written beside `out`, then swapped into place."""
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
+    with checkpoint_dir(out) as tmp:
         (tmp / CONFIG_FILE).write_text(json.dumps({**model.config.to_dict(), "extra": extra}, indent=2))
         state = {k: v.detach().float().contiguous().cpu() for k, v in model.state_dict().items()}
         save_file(state, str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})
         normalizer.save(tmp / NORMALIZATION_FILE)
         if write_extra is not None:
             write_extra(tmp)
-        swap_into_place(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

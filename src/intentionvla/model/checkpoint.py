@@ -18,7 +18,8 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -76,11 +77,7 @@ def save_policy(
     extra_config = dict(extra_config or {})
     json.dumps(extra_config)  # fail early on non-JSON extra config
     out = Path(out_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    try:
+    with checkpoint_dir(out) as tmp:
         config = {
             "format_version": FORMAT_VERSION,
             "policy_type": policy.config.policy_type,
@@ -95,11 +92,23 @@ def save_policy(
         normalizer.save(tmp / NORMALIZATION_FILE)
         if write_extra is not None:
             write_extra(tmp)
+    return out
+
+
+@contextmanager
+def checkpoint_dir(out: Path) -> Iterator[Path]:
+    """A temporary sibling folder of `out` to write a checkpoint into: swapped into place
+    (`swap_into_place`) when the block ends, removed if it raises."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        yield tmp
         swap_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return out
 
 
 def swap_into_place(tmp: Path, out: Path) -> None:
