@@ -56,7 +56,7 @@ def _expert_eval(args) -> int:
             entry = entries[i % len(entries)]
             rollout = run_expert_episode(env, task_id, entry.instruction, seed=args.seed + i, record=False,
                                          instruction_kind=entry.instruction_kind,
-                                         variation=args.expert_variation, action_noise=args.action_noise)
+                                         variation=args.expert_variation)
             wins += rollout.success
             bar.update(1)
         results[task_id] = {"success_rate": wins / args.episodes_per_task, "episodes": args.episodes_per_task}
