@@ -29,8 +29,12 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--image-size", type=int, default=224)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--stage1-steps", type=int, default=600)
-    p.add_argument("--stage2-steps", type=int, default=1000)
-    p.add_argument("--stage2-batch-size", type=int, default=32)
+    # Stage 2's budget is what the ladder's rung 0 (the same action expert on true state)
+    # needed to act (docs/results.md, section 5): less leaves the action expert under-fit.
+    p.add_argument("--stage2-steps", type=int, default=4000)
+    p.add_argument("--stage2-batch-size", type=int, default=64)
+    p.add_argument("--stage2-lr", type=float, default=5e-4)
+    p.add_argument("--stage2-noise-samples", type=int, default=1)
     p.add_argument("--trials", type=int, default=4, help="rollouts per task per suite")
     p.add_argument("--steps-per-chunk", type=int, default=8,
                    help="actions executed from each predicted chunk before re-planning")
@@ -79,7 +83,8 @@ def _train_and_eval(args, dataset: Path, out: Path, label: str, policy_type: str
           "--steps", str(args.stage1_steps), "--seed", str(args.seed), "--resume"])
     _run(["train", "stage2", "--dataset", str(dataset), "--init", str(stage1),
           "--out", str(policy), "--steps", str(args.stage2_steps), *stage2_flags,
-          "--batch-size", str(args.stage2_batch_size), "--n-noise-samples", "2",
+          "--batch-size", str(args.stage2_batch_size), "--n-noise-samples", str(args.stage2_noise_samples),
+          "--lr", str(args.stage2_lr), "--warmup-steps", "200",
           "--seed", str(args.seed), "--resume"])
     if results.exists():  # evaluated before: keep it (delete the file to re-run)
         print(f"\n(results exist, skipping: {results})")

@@ -107,7 +107,7 @@ def test_noise_injected_demonstrations_keep_the_experts_labels(tmp_path):
         root = tmp_path / f"noise-{noise}"
         record_dataset("train", 1, root, seed=3, cameras=(), tasks=["rag_on_hand"], action_noise=noise)
         ds = LeRobotV3Dataset(root)
-        assert ds.info["source"]["expert"]["action_noise"] == noise
+        assert ds.info["source"]["expert"].get("action_noise", 0.0) == noise
         frames = ds.episode_frames(0)
         actions, states = frames["action"], frames["observation.state"]
         assert (actions >= ACTION_LOW - 1e-6).all() and (actions <= ACTION_HIGH + 1e-6).all()

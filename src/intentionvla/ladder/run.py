@@ -38,12 +38,12 @@ class LadderConfig:
     out: str
     dataset: str | None = None  # None: record <out>/dataset with the scripted expert
     episodes_per_task: int = 30
-    action_noise: float = 0.0  # DART noise when recording (sim.record.record_dataset)
+    action_noise: float = 0.005  # DART noise when recording (sim.record.record_dataset); measured better
     rungs: list[str] = field(default_factory=lambda: ["privileged"])
     trials: int = 20  # per task and suite
     suites: list[str] = field(default_factory=lambda: ["id-direct", "id-intention"])
     seed: int = 0
-    steps: int = 6000
+    steps: int = 4000
     batch_size: int = 64
     lr: float = 5e-4
     warmup_steps: int = 200

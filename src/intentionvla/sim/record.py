@@ -50,7 +50,8 @@ def sim_source(variation: str, action_noise: float = 0.0) -> dict:
     from intentionvla.sim.expert import EXPERT_VERSION
 
     return {"simulator": "intentionvla-sim", "sim_version": SIM_VERSION,
-            "expert": {"version": EXPERT_VERSION, "variation": variation, "action_noise": action_noise}}
+            "expert": {"version": EXPERT_VERSION, "variation": variation,
+                       **({"action_noise": action_noise} if action_noise else {})}}  # absent: none
 
 
 def perturb(action: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
