@@ -10,7 +10,6 @@ state, evaluation from its trial log; a finished rung is only re-read.
 from __future__ import annotations
 
 import functools
-import json
 import math
 import shutil
 import time
@@ -257,7 +256,3 @@ def format_report(report: dict[str, Any]) -> str:
         lines.append(f"{name:12} {r['success_rate']:8.1%} {r['grasp_rate']:7.1%} {closest:>11} "
                      f"{r['trials']:7d} {r['train_s']:8.0f}")
     return "\n".join(lines)
-
-
-def dumps(report: dict[str, Any]) -> str:
-    return json.dumps(report, indent=2)
