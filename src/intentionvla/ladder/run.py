@@ -26,7 +26,7 @@ from intentionvla.model.normalization import FeatureStats, Normalizer
 from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON
 
 from .conditions import ENV_STATE_KEY, check_env_state_names, check_rungs, privileged_condition, privileged_names
-from .rung import RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, save_rung
+from .rung import RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, rung_extra, save_rung
 
 CONDITION_MIN_SCALE = 0.05  # floor of a condition dimension's half range (m, rad, one-hot units)
 CONDITION_CLIP = 3.0
@@ -114,7 +114,7 @@ def train_rung(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path,
     if finished_run(loop, run_config) is None:
         _train(cfg, rung, dataset, out, loop, run_config, expert or PolicyConfig())
     logged = [r["loss"] for r in read_log(out)][-10:]  # the last 500 steps
-    train = read_json(out / "rung.json", "rung config")["extra"]["train"]
+    train = rung_extra(out)["train"]
     return {**train, "steps": trained_steps(out), "final_loss": round(float(np.mean(logged)), 5) if logged else None}
 
 
@@ -144,7 +144,7 @@ def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, r
         idx = torch.from_numpy(indices)
         return {"condition": conditions[idx], "actions": chunks[idx], "n_noise_samples": cfg.n_noise_samples}
 
-    previous_s = read_json(out / "rung.json", "rung config")["extra"]["train"]["train_s"] if resuming else 0.0
+    previous_s = rung_extra(out)["train"]["train_s"] if resuming else 0.0
     started = time.perf_counter()
     step = trained_steps(out) if resuming else 0
 

@@ -108,6 +108,11 @@ def is_rung_checkpoint(path: str | os.PathLike) -> bool:
     return (Path(path) / CONFIG_FILE).is_file()
 
 
+def rung_extra(path: str | os.PathLike) -> dict[str, Any]:
+    """The `extra` facts a rung checkpoint was saved with (dataset, training time)."""
+    return read_json(Path(path) / CONFIG_FILE, "rung config").get("extra", {})
+
+
 def load_rung(path: str | os.PathLike) -> tuple[RungModel, Normalizer, dict[str, Any]]:
     path = Path(path)
     if not is_rung_checkpoint(path):
