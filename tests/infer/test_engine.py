@@ -139,3 +139,27 @@ def test_constrained_decoding_yields_a_listed_phrase(image):
         assert result.reasoning in phrases and result.stop_reason == "end_token"
     full = _full_forward_features(policy, image, engine.query_states(image, INSTRUCTION)[2])
     torch.testing.assert_close(engine.query_states(image, INSTRUCTION)[0], full, atol=1e-4, rtol=0)
+
+
+def test_relative_policy_returns_world_targets_and_needs_the_state(image):
+    """A "relative" action-space policy places its chunk around the gripper it is given."""
+    from intentionvla.model.action_space import open_loop_deltas
+
+    policy = build_tiny_policy("action-only", TEXTS, vocab_size=512, action_space="relative")
+    eng = InferenceEngine(policy, default_action_stats())
+    assert eng.observation_schema["state"]["required"]
+    assert eng.observation_schema["actions"]["action_space"] == "relative"
+    with pytest.raises(ValueError, match="relative to the gripper"):
+        eng.infer(image, INSTRUCTION)
+    state = np.array([0.3, -0.1, 0.12, 0, 0, 0.2, 1], np.float32)
+    far = state.copy()
+    far[:3] += 0.2
+    a = eng.infer(image, INSTRUCTION, state, seed=0)
+    b = eng.infer(image, INSTRUCTION, far, seed=0)
+    assert a.world_positions and a.actions.shape == (16, 7)
+    np.testing.assert_allclose(b.actions[:, :3] - a.actions[:, :3], 0.2, atol=1e-6)  # targets follow the gripper
+    np.testing.assert_allclose(b.actions[:, 3:], a.actions[:, 3:])
+    deltas = open_loop_deltas(a.actions, state[:3])
+    np.testing.assert_allclose(np.cumsum(deltas[:, :3], 0) + state[:3], a.actions[:, :3], atol=1e-6)
+    with pytest.raises(ValueError, match="action_space"):
+        build_tiny_policy("action-only", TEXTS, vocab_size=512, action_space="joint")

@@ -115,3 +115,25 @@ def test_noise_injected_demonstrations_keep_the_experts_labels(tmp_path):
     assert gaps[0.005] > 2 * gaps[0.0]
     with pytest.raises(ValueError, match="action_noise"):
         record_dataset("train", 1, tmp_path / "bad", cameras=(), tasks=["rag_on_hand"], action_noise=float("nan"))
+
+
+def test_a_relative_action_space_rung_returns_world_targets(blind_dataset, tmp_path):
+    """--action-space relative: chunks are trained per chunk position and come back as
+    world-frame position targets near the gripper, which the harness executes."""
+    cfg = LadderConfig(out=str(tmp_path / "rel"), dataset=str(blind_dataset), steps=2, batch_size=8,
+                       warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False,
+                       action_space="relative")
+    report = run_ladder(cfg)
+    assert report["rungs"]["privileged"]["trials"] == len(TASKS)
+    policy = RungPolicy(tmp_path / "rel" / "privileged")
+    assert policy.model.config.expert.action_space == "relative"
+    assert policy.normalizer.stats["action"].shape == (16, 7)  # one scale per chunk position
+    from intentionvla.sim.env import IntentionSimEnv
+
+    env = IntentionSimEnv(cameras=())
+    obs, info = env.reset(seed=0, options={"task": TASKS[0]})
+    policy.reset(env, 0)
+    chunk = policy.infer(obs, info, info["instruction"])
+    env.close()
+    assert chunk.world_positions and chunk.actions.shape == (16, 7)
+    assert np.abs(chunk.actions[:, :3] - obs["state"][:3]).max() < 0.5  # targets, not deltas

@@ -106,3 +106,20 @@ def test_constant_dimensions_come_back_as_their_constant_whatever_the_model_says
         assert np.allclose(out[:, 0], norm.unnormalize("action", noisy[:, :1].repeat(7, 1))[:, 0])
         t = norm.unnormalize("action", torch.from_numpy(noisy))
         assert torch.all(t[:, 3] == 0) and torch.allclose(t[:, 4], torch.tensor(0.25))
+
+
+def test_per_chunk_position_stats_round_trip(tmp_path):
+    """Stats over (N, H, A) chunks keep one scale per chunk position (H, A)."""
+    rng = np.random.default_rng(0)
+    chunks = rng.normal(size=(50, 4, 3)) * np.arange(1, 5)[None, :, None]  # later positions span more
+    stats = FeatureStats.from_data(chunks)
+    assert stats.shape == (4, 3)
+    norm = Normalizer({"action": stats}, "min_max")
+    out = norm.normalize("action", chunks)
+    assert np.abs(out).max() <= 1 + 1e-9 and np.isclose(np.abs(out[:, 0]).max(), 1.0)
+    np.testing.assert_allclose(norm.unnormalize("action", out), chunks, atol=1e-9)
+    norm.save(tmp_path / "n.json")
+    again = Normalizer.load(tmp_path / "n.json")
+    np.testing.assert_allclose(again.normalize("action", chunks), out)
+    with pytest.raises(ValueError, match="trailing shape"):
+        norm.normalize("action", chunks[:, :3])

@@ -10,7 +10,7 @@ from train_synthetic import make_stage1_samples
 
 from intentionvla.cli import main
 from intentionvla.train.checkpointing import TRAIN_STATE_DIR, load_train_state
-from intentionvla.train.data import SampleOrder, Stage1Dataset, action_chunk, parse_format_weights, rank_slice
+from intentionvla.train.data import SampleOrder, Stage1Dataset, parse_format_weights, rank_slice
 from intentionvla.train.stage1 import run_stage1
 from intentionvla.train.stage2 import Stage2Config, run_stage2
 
@@ -38,14 +38,6 @@ def test_format_weights_set_the_mix(frames):
         parse_format_weights("intent=1")
     with pytest.raises(ValueError, match="number"):
         parse_format_weights("compact=lots")
-
-
-def test_action_chunk_pads_with_zero_motion_and_final_gripper():
-    actions = np.arange(3 * 7, dtype=np.float32).reshape(3, 7)
-    chunk = action_chunk(actions, 1, 4)
-    assert chunk.shape == (4, 7)
-    assert np.array_equal(chunk[:2], actions[1:])
-    assert np.all(chunk[2:, :6] == 0) and np.all(chunk[2:, 6] == actions[-1, 6])
 
 
 def test_bad_configs_raise_clear_errors(compact_dataset, tmp_path):

@@ -24,6 +24,10 @@ EXPERT_NAMES = ("expert", "scripted-expert")
 class ActionChunk:
     actions: np.ndarray  # (H, 7) float32, the action convention of docs/architecture.md
     reasoning: str = ""
+    # True: actions[:, :3] are world-frame gripper position targets (a "relative" action
+    # space policy, model.action_space.world_targets); each executed step moves to its
+    # target from the measured position
+    world_positions: bool = False
 
 
 class Policy(ABC):
@@ -82,7 +86,7 @@ class EnginePolicy(Policy):
         self.calls += 1
         result = self.engine.infer(obs["images"][self.camera], instruction, obs["state"], seed=noise_seed)
         actions = np.asarray(result.actions, dtype=np.float32).reshape(-1, 7)  # (H, 7)
-        return ActionChunk(actions, result.reasoning or "")
+        return ActionChunk(actions, result.reasoning or "", bool(result.world_positions))
 
 
 class ExpertPolicy(Policy):

@@ -196,8 +196,8 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
             chunk = policy.infer(obs, info, spec.instruction)
             infer_s.append(time.perf_counter() - start)
             reasoning = reasoning or chunk.reasoning
-            scheduler.add_chunk(steps, chunk.actions)
-        obs, _, terminated, truncated, info = env.step(scheduler.action(steps))
+            scheduler.add_chunk(steps, chunk.actions, chunk.world_positions)
+        obs, _, terminated, truncated, info = env.step(scheduler.action(steps, obs["state"][:3]))
         steps += 1
         success = bool(info.get("success", False))
         progress.update(obs, info)

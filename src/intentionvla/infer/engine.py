@@ -27,6 +27,7 @@ import torch
 from transformers import DynamicCache
 
 from ..model.action_head import snap_gripper
+from ..model.action_space import world_targets
 from ..model.checkpoint import load_policy
 from ..model.inputs import encode_prompt, encode_text
 from ..model.modeling_intentionvla import IntentionVLAPolicy
@@ -43,12 +44,15 @@ TIMING_KEYS = ("vision_prefill_s", "decode_s", "query_s", "denoise_s", "total_s"
 
 @dataclass
 class InferenceResult:
-    actions: np.ndarray  # (H, 7) float32, unnormalized (dataset action convention)
+    actions: np.ndarray  # (H, 7) float32, unnormalized (dataset action convention; see world_positions)
     reasoning: str  # decoded (or given) reasoning text; "" for action-only
     timing: dict[str, float]  # TIMING_KEYS, seconds
     reasoning_ids: list[int] = field(default_factory=list)  # tokens fed before the queries
     stop_reason: str = "none"  # "end_token" | "max_tokens" | "given" | "none"
     decode_steps: int = 0  # model forward passes while decoding (prefill and query pass excluded)
+    # True for a "relative" action-space policy: actions[:, :3] are world-frame position
+    # targets (model.action_space.world_targets), not per-step deltas
+    world_positions: bool = False
 
 
 @dataclass
@@ -152,12 +156,13 @@ class InferenceEngine:
                       "note": f"any H, W >= {MIN_IMAGE_SIDE} px with aspect ratio <= {MAX_ASPECT_RATIO}; "
                               f"resized by the processor to at most {cfg.backbone.image_max_pixels} pixels"},
             "state": {"shape": [cfg.state_dim], "dtype": ["float32", "float64"], "cast": "float32",
-                      "required": cfg.use_state},
+                      "required": self.needs_state},
             "instruction": {"type": "str"},
             "reasoning": {"type": "str", "required": False,
                           "note": "reuse a previous reasoning (skips decoding)"},
             "prompt_template": cfg.prompt_template,
-            "actions": {"shape": [cfg.chunk_size, cfg.action_dim], "dtype": "float32"},
+            "actions": {"shape": [cfg.chunk_size, cfg.action_dim], "dtype": "float32",
+                        "action_space": cfg.action_space},
             "max_reasoning_tokens": self.reasoning_token_bound,
             "constrained_reasoning": self.constrained,
             "num_inference_steps": self.num_inference_steps,
@@ -171,7 +176,8 @@ class InferenceEngine:
         if not isinstance(instruction, str) or not instruction.strip():
             raise ValueError("instruction must be a non-empty string")
         _check_image_size(image)
-        state_t = self._prepare_state(state)
+        state = self._check_state(state)
+        state_t = self._state_token(state)
         with self._lock:
             generator = self._generator if seed is None else self._new_generator(seed)
             timing = dict.fromkeys(TIMING_KEYS, 0.0)
@@ -182,9 +188,12 @@ class InferenceEngine:
             actions = self.normalizer.unnormalize("action", normalized[0].float().cpu().numpy())
             if self.config.binary_gripper:
                 actions = snap_gripper(actions)
+            relative = self.config.action_space == "relative"
+            if relative:
+                actions = world_targets(actions, state[:3])
             timing["denoise_s"] = self._elapsed(t0)
             timing["total_s"] = self._elapsed(start)
-        return InferenceResult(actions.astype(np.float32), text, timing, ids, stop, steps)
+        return InferenceResult(actions.astype(np.float32), text, timing, ids, stop, steps, relative)
 
     def warmup(self, runs: int = 1) -> None:
         """Run `runs` throw-away inferences on a blank image (first calls are slow)."""
@@ -278,16 +287,30 @@ class InferenceEngine:
         return Decoded(ids, ids[-1:], "max_tokens", max(len(ids) - 1, 0))
 
     # ----------------------------------------------------------------- helpers
-    def _prepare_state(self, state: np.ndarray | None) -> torch.Tensor | None:
-        if not self.config.use_state:
+    @property
+    def needs_state(self) -> bool:
+        """The robot state is required: as a DiT token (use_state), or to place a relative
+        chunk's targets in the world."""
+        return self.config.use_state or self.config.action_space == "relative"
+
+    def _check_state(self, state: np.ndarray | None) -> np.ndarray | None:
+        """The state (7,) float32, validated (None where the policy needs none)."""
+        if not self.needs_state:
             return None
         if state is None:
-            raise ValueError("this policy uses the robot state: pass state (7,) float32")
+            why = "uses the robot state" if self.config.use_state else "predicts targets relative to the gripper"
+            raise ValueError(f"this policy {why}: pass state (7,) float32")
         state = np.asarray(state, dtype=np.float32)
         if state.shape != (self.config.state_dim,):
             raise ValueError(f"state must have shape ({self.config.state_dim},), got {state.shape}")
         if not np.isfinite(state).all():
             raise ValueError("state contains NaN or inf")
+        return state
+
+    def _state_token(self, state: np.ndarray | None) -> torch.Tensor | None:
+        """(1, 7) normalized state for the DiT's state token, None unless use_state."""
+        if not self.config.use_state:
+            return None
         normalized = self.normalizer.normalize("state", state)
         return torch.from_numpy(normalized)[None].to(self.policy.device)
 

@@ -7,6 +7,7 @@ import argparse
 from dataclasses import fields
 
 from intentionvla.eval.cli import positive_int
+from intentionvla.model.action_space import ACTION_SPACES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -31,6 +32,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--warmup-steps", type=int, default=d.warmup_steps)
     p.add_argument("--n-noise-samples", type=positive_int, default=d.n_noise_samples)
+    p.add_argument("--action-space", choices=ACTION_SPACES, default=d.action_space,
+                   help="what a chunk step means: 'delta' = per-step pose changes (the paper's), 'relative' = "
+                        "targets relative to the chunk's observation, executed against the measured position")
+    p.add_argument("--ddim-init-noise", type=float, default=d.ddim_init_noise,
+                   help="scale of the noise DDIM starts from: 1 samples the learned distribution, 0 is "
+                        "deterministic (the chunk nearest the demonstrations' mean)")
     p.add_argument("--steps-per-chunk", type=positive_int, default=d.steps_per_chunk,
                    help="actions executed per policy call")
     p.add_argument("--curve-steps", default="", help="comma separated step counts: success against training steps "

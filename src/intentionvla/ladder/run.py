@@ -47,6 +47,8 @@ class LadderConfig:
     lr: float = 5e-4
     warmup_steps: int = 200
     n_noise_samples: int = 1
+    action_space: str = "delta"  # model.action_space: "delta" (the paper's) or "relative"
+    ddim_init_noise: float = 1.0  # PolicyConfig.ddim_init_noise: 0 = deterministic sampling
     steps_per_chunk: int = 8  # actions executed per policy call (the demo's)
     curve_steps: list[int] = field(default_factory=list)  # also evaluate the rung after these many steps
     curve_chunks: list[int] = field(default_factory=list)  # also evaluate at these steps per chunk
@@ -65,10 +67,11 @@ class RungData:
     names: list[str]
 
 
-def load_privileged_data(root: str | Path, horizon: int) -> RungData:
-    """Every frame of a LeRobot v3.0 dataset -> (privileged condition, action chunk)."""
+def load_privileged_data(root: str | Path, horizon: int, action_space: str = "delta") -> RungData:
+    """Every frame of a LeRobot v3.0 dataset -> (privileged condition, action chunk in
+    `action_space`, model.action_space)."""
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
-    from intentionvla.train.data import action_chunk
+    from intentionvla.model.action_space import chunk_targets
 
     ds = LeRobotV3Dataset(root)
     feature = ds.features.get(ENV_STATE_KEY)
@@ -83,18 +86,19 @@ def load_privileged_data(root: str | Path, horizon: int) -> RungData:
         actions = frames["action"]
         conditions.append(privileged_condition(frames["observation.state"], frames[ENV_STATE_KEY],
                                                [task] * len(actions), tasks))
-        chunks.extend(action_chunk(actions, i, horizon) for i in range(len(actions)))
-    return RungData(np.concatenate(conditions), np.stack(chunks), tasks, privileged_names(tasks))
+        chunks.append(chunk_targets(actions, frames["observation.state"][:, :3], horizon, action_space))
+    return RungData(np.concatenate(conditions), np.concatenate(chunks), tasks, privileged_names(tasks))
 
 
-def rung_normalizer(data: RungData, dataset_root: str | Path, mode: str) -> Normalizer:
-    """Actions as the real policy normalizes them (the dataset's stats.json); the condition
-    over the training frames, with a scale floor and a clip."""
+def rung_normalizer(data: RungData, dataset_root: str | Path, expert: PolicyConfig) -> Normalizer:
+    """Actions as the real policy normalizes them (train.normalization.dataset_normalizer);
+    the condition over the training frames, with a scale floor and a clip."""
     from intentionvla.train.normalization import dataset_normalizer
 
-    policy_norm = dataset_normalizer(dataset_root, PolicyConfig(normalization_mode=mode))
-    return Normalizer({"action": policy_norm.stats["action"], "condition": FeatureStats.from_data(data.conditions)},
-                      mode, min_scale={"condition": CONDITION_MIN_SCALE}, clip={"condition": CONDITION_CLIP})
+    action = dataset_normalizer(dataset_root, expert).stats["action"]
+    return Normalizer({"action": action, "condition": FeatureStats.from_data(data.conditions)},
+                      expert.normalization_mode, min_scale={"condition": CONDITION_MIN_SCALE},
+                      clip={"condition": CONDITION_CLIP})
 
 
 # -------------------------------------------------------------------------- training
@@ -109,10 +113,12 @@ def train_rung(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path,
                       save_every=math.gcd(*cfg.curve_steps) if cfg.curve_steps else 1000,
                       progress=cfg.progress, log_every=50)
     run_config = {"stage": f"ladder-{rung}", "batch_size": cfg.batch_size, "seed": cfg.seed,
-                  "n_noise_samples": cfg.n_noise_samples,
+                  "n_noise_samples": cfg.n_noise_samples, "action_space": cfg.action_space,
+                  "ddim_init_noise": cfg.ddim_init_noise,
                   "dataset_fingerprint": dataset_fingerprint(dataset)}
     if finished_run(loop, run_config) is None:
-        _train(cfg, rung, dataset, out, loop, run_config, expert or PolicyConfig())
+        expert = expert or PolicyConfig(action_space=cfg.action_space, ddim_init_noise=cfg.ddim_init_noise)
+        _train(cfg, rung, dataset, out, loop, run_config, expert)
     logged = [r["loss"] for r in read_log(out)][-10:]  # the last 500 steps
     train = rung_extra(out)["train"]
     return {**train, "steps": trained_steps(out), "final_loss": round(float(np.mean(logged)), 5) if logged else None}
@@ -132,8 +138,8 @@ def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, r
     from intentionvla.train.data import SampleOrder
     from intentionvla.train.loop import make_accelerator, run_training
 
-    data = load_privileged_data(dataset, expert.chunk_size)
-    normalizer = rung_normalizer(data, dataset, expert.normalization_mode)
+    data = load_privileged_data(dataset, expert.chunk_size, expert.action_space)
+    normalizer = rung_normalizer(data, dataset, expert)
     config = RungConfig(rung=rung, condition_names=data.names, tasks=data.tasks, expert=expert)
     resuming = is_rung_checkpoint(out)
     model = load_rung(out)[0] if resuming else RungModel(config)

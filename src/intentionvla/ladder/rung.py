@@ -23,6 +23,7 @@ from torch import nn
 from intentionvla.data.atomic import read_json
 from intentionvla.eval.policy import ActionChunk, Policy
 from intentionvla.model.action_head import ActionExpert, snap_gripper
+from intentionvla.model.action_space import world_targets
 from intentionvla.model.checkpoint import checkpoint_dir
 from intentionvla.model.configuration_intentionvla import PolicyConfig
 from intentionvla.model.normalization import Normalizer
@@ -63,13 +64,7 @@ class RungModel(nn.Module):
         self.num_tokens, self.token_dim = n, d
         self.encoder = nn.Sequential(nn.Linear(len(config.condition_names), config.encoder_hidden), nn.GELU(),
                                      nn.Linear(config.encoder_hidden, n * d))
-        self.action_expert = ActionExpert(
-            vlm_dim=d, num_queries=n, action_dim=e.action_dim, chunk_size=e.chunk_size, width=e.diffusion_hidden,
-            connector_layers=e.connector_layers, dit_layers=e.dit_layers, heads=e.num_heads,
-            mlp_ratio=e.mlp_ratio, dropout=e.dropout, num_train_timesteps=e.num_train_timesteps,
-            beta_schedule=e.beta_schedule, clip_sample=e.normalization_mode == "min_max",
-            num_inference_steps=e.num_inference_steps,
-        )
+        self.action_expert = ActionExpert.from_config(e, vlm_dim=d)
 
     def tokens(self, condition: torch.Tensor) -> torch.Tensor:
         """(B, F) normalized condition -> (B, N, D) condition tokens."""
@@ -157,4 +152,6 @@ class RungPolicy(Policy):
             actions = snap_gripper(actions)
         if not np.isfinite(actions).all():
             raise FloatingPointError("the rung produced non-finite actions")
+        if self.model.config.expert.action_space == "relative":
+            return ActionChunk(world_targets(actions, obs["state"][:3]), world_positions=True)
         return ActionChunk(actions)

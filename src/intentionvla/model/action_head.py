@@ -89,9 +89,10 @@ class ActionExpert(nn.Module):
                  connector_layers: int, dit_layers: int, heads: int, mlp_ratio: float, dropout: float,
                  state_dim: int | None = None, num_train_timesteps: int = 100,
                  beta_schedule: str = "squaredcos_cap_v2", clip_sample: bool = True,
-                 num_inference_steps: int = 10):
+                 num_inference_steps: int = 10, init_noise: float = 1.0):
         super().__init__()
         self.chunk_size, self.action_dim, self.num_inference_steps = chunk_size, action_dim, num_inference_steps
+        self.init_noise = init_noise  # scale of the Gaussian DDIM starts from (0: deterministic)
         self.connector = Connector(vlm_dim, width, num_queries, connector_layers, heads, mlp_ratio, dropout)
         self.state_proj = nn.Linear(state_dim, width) if state_dim else None
         self.dit = DiTDenoiser(action_dim, chunk_size, width, dit_layers, heads, mlp_ratio, dropout)
@@ -100,6 +101,20 @@ class ActionExpert(nn.Module):
                          clip_sample=clip_sample, prediction_type="epsilon")
         self.train_scheduler = DDPMScheduler(**scheduler)
         self.sample_scheduler = DDIMScheduler(**scheduler, timestep_spacing="trailing")
+
+    @classmethod
+    def from_config(cls, config, vlm_dim: int) -> ActionExpert:
+        """The action expert a `PolicyConfig` describes, on conditions of width `vlm_dim`."""
+        return cls(
+            vlm_dim=vlm_dim, num_queries=config.num_queries, action_dim=config.action_dim,
+            chunk_size=config.chunk_size, width=config.diffusion_hidden, connector_layers=config.connector_layers,
+            dit_layers=config.dit_layers, heads=config.num_heads, mlp_ratio=config.mlp_ratio,
+            dropout=config.dropout, state_dim=config.state_dim if config.use_state else None,
+            num_train_timesteps=config.num_train_timesteps, beta_schedule=config.beta_schedule,
+            # min_max actions live in [-1, 1]; mean_std actions leave it, so are not clipped
+            clip_sample=config.normalization_mode == "min_max",
+            num_inference_steps=config.num_inference_steps, init_noise=config.ddim_init_noise,
+        )
 
     def condition(self, query_feats: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
         """(B, N, D) query states [+ (B, S) normalized state] -> (B, N[+1], D_diff)."""
@@ -136,7 +151,7 @@ class ActionExpert(nn.Module):
         """DDIM from Gaussian noise: feats (B, N, D) -> (B, H, A) normalized actions."""
         cond = self.condition(feats.float(), state)
         b = feats.shape[0]
-        x = torch.randn((b, self.chunk_size, self.action_dim), generator=generator, device=cond.device)
+        x = torch.randn((b, self.chunk_size, self.action_dim), generator=generator, device=cond.device) * self.init_noise
         scheduler = self.sample_scheduler
         scheduler.set_timesteps(steps or self.num_inference_steps, device=cond.device)
         for t in scheduler.timesteps:

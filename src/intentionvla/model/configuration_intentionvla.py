@@ -9,6 +9,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from .action_space import ACTION_SPACES
+
 POLICY_TYPES = ("intentionvla", "ecot", "action-only")
 PRESETS = ("tiny", "qwen2.5-vl")
 DTYPES = ("float32", "bfloat16", "float16")
@@ -82,6 +84,9 @@ class PolicyConfig:
     # Action chunk.
     chunk_size: int = 16
     action_dim: int = 7
+    # What a chunk step means (model.action_space): "delta", the paper's per-step pose
+    # changes, or "relative", targets relative to the observation the chunk came from.
+    action_space: str = "delta"
     state_dim: int = 7
     use_state: bool = False  # add a proprioceptive state token to the DiT condition
     # Connector (D -> D_diff, 4 transformer layers) and DiT denoiser. The default width
@@ -97,6 +102,10 @@ class PolicyConfig:
     # Diffusion (diffusers DDPM for training noise, DDIM for sampling).
     num_train_timesteps: int = 100
     num_inference_steps: int = 10
+    # Scale of the Gaussian noise DDIM starts from: 1 samples the learned distribution;
+    # 0 starts from its centre, a deterministic chunk near the demonstrations' mean
+    # (more precise where the demonstrations are unimodal, docs/results.md section 5).
+    ddim_init_noise: float = 1.0
     beta_schedule: str = "squaredcos_cap_v2"
     # Prompting and reasoning.
     prompt_template: str = "{instruction}"
@@ -122,6 +131,7 @@ class PolicyConfig:
     def validate(self) -> None:
         _check_choice("policy_type", self.policy_type, POLICY_TYPES)
         _check_choice("normalization_mode", self.normalization_mode, NORMALIZATION_MODES)
+        _check_choice("action_space", self.action_space, ACTION_SPACES)
         for name in ("num_queries", "chunk_size", "action_dim", "state_dim", "diffusion_hidden",
                      "connector_layers", "dit_layers", "num_heads", "num_train_timesteps",
                      "num_inference_steps"):
@@ -131,6 +141,8 @@ class PolicyConfig:
             raise ValueError(
                 f"diffusion_hidden ({self.diffusion_hidden}) must be divisible by num_heads ({self.num_heads})"
             )
+        if not (0.0 <= float(self.ddim_init_noise) <= 1.0):
+            raise ValueError(f"ddim_init_noise must be in [0, 1], got {self.ddim_init_noise!r}")
         if self.num_inference_steps > self.num_train_timesteps:
             raise ValueError("num_inference_steps must be <= num_train_timesteps")
         if "{instruction}" not in self.prompt_template:

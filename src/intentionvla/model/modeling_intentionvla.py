@@ -36,24 +36,7 @@ class IntentionVLAPolicy(nn.Module):
         self.processor = processor  # not a module: tokenizer + image processor
         d = backbone.hidden_size
         self.queries = nn.Parameter(torch.randn(config.num_queries, d) * 0.02)  # (N, D)
-        self.action_expert = ActionExpert(
-            vlm_dim=d,
-            num_queries=config.num_queries,
-            action_dim=config.action_dim,
-            chunk_size=config.chunk_size,
-            width=config.diffusion_hidden,
-            connector_layers=config.connector_layers,
-            dit_layers=config.dit_layers,
-            heads=config.num_heads,
-            mlp_ratio=config.mlp_ratio,
-            dropout=config.dropout,
-            state_dim=config.state_dim if config.use_state else None,
-            num_train_timesteps=config.num_train_timesteps,
-            beta_schedule=config.beta_schedule,
-            # min_max actions live in [-1, 1]; mean_std actions leave it, so are not clipped
-            clip_sample=config.normalization_mode == "min_max",
-            num_inference_steps=config.num_inference_steps,
-        )
+        self.action_expert = ActionExpert.from_config(config, vlm_dim=d)
 
     @property
     def tokenizer(self):

@@ -33,20 +33,25 @@ DEFAULT_CLIP = {"state": 3.0}
 
 @dataclass
 class FeatureStats:
-    """Per-dimension statistics of one feature, each a (dim,) float array."""
+    """Per-dimension statistics of one feature, each a float array of the feature's shape:
+    (dim,) for most, (H, dim) for a chunk normalized per chunk position."""
 
     min: np.ndarray
     max: np.ndarray
     mean: np.ndarray
     std: np.ndarray
 
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(self.min.shape)
+
     @classmethod
     def from_dict(cls, data: dict[str, Any], name: str = "feature") -> FeatureStats:
         missing = [k for k in ("min", "max", "mean", "std") if k not in data]
         if missing:
             raise ValueError(f"normalization stats for {name!r} lack {missing}")
-        arrays = {k: np.asarray(data[k], dtype=np.float64).reshape(-1) for k in ("min", "max", "mean", "std")}
-        if len({a.shape for a in arrays.values()}) != 1:
+        arrays = {k: np.asarray(data[k], dtype=np.float64) for k in ("min", "max", "mean", "std")}
+        if len({a.shape for a in arrays.values()}) != 1 or arrays["min"].ndim not in (1, 2):
             raise ValueError(f"normalization stats for {name!r} have inconsistent shapes")
         if not all(np.isfinite(a).all() for a in arrays.values()):
             raise ValueError(f"normalization stats for {name!r} contain NaN or inf")
@@ -54,11 +59,12 @@ class FeatureStats:
 
     @classmethod
     def from_data(cls, x: np.ndarray) -> FeatureStats:
-        """Statistics of samples x (N, dim)."""
-        x = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
+        """Statistics over the first axis of samples x: (N, dim) -> (dim,), (N, H, dim) -> (H, dim)."""
+        x = np.asarray(x, dtype=np.float64)
+        x = x.reshape(len(x), -1) if x.ndim != 3 else x
         return cls(x.min(0), x.max(0), x.mean(0), x.std(0))
 
-    def to_dict(self) -> dict[str, list[float]]:
+    def to_dict(self) -> dict[str, list]:
         return {k: getattr(self, k).tolist() for k in ("min", "max", "mean", "std")}
 
 
@@ -122,9 +128,14 @@ class Normalizer:
         return np.where(constant, shift, out).astype(out.dtype)
 
     def _check_dim(self, name: str, x: Array) -> None:
-        dim = len(self.stats[name].min) if name in self.stats else None
-        if dim is not None and x.shape[-1] != dim:
-            raise ValueError(f"{name} has last dimension {x.shape[-1]}, normalization stats expect {dim}")
+        if name not in self.stats:
+            return
+        shape = self.stats[name].shape
+        if tuple(x.shape[-len(shape):]) != shape:
+            what = "last dimension" if len(shape) == 1 else "trailing shape"
+            got = x.shape[-1] if len(shape) == 1 else tuple(x.shape[-len(shape):])
+            want = shape[0] if len(shape) == 1 else shape
+            raise ValueError(f"{name} has {what} {got}, normalization stats expect {want}")
 
     # ---- persistence (normalization.json) ----
     def to_dict(self) -> dict[str, Any]:

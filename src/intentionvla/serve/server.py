@@ -30,6 +30,7 @@ from websockets.asyncio.server import ServerConnection, serve
 from websockets.http11 import Request, Response
 
 from intentionvla import __version__
+from intentionvla.model.action_space import open_loop_deltas
 from intentionvla.serve import protocol, safety, schema
 
 log = logging.getLogger(__name__)
@@ -202,7 +203,10 @@ class PolicyServer:
         result, queue_s, infer_s = await loop.run_in_executor(
             self._worker, _timed_infer, self.policy, inputs, reasoning, time.perf_counter())
         t3 = time.perf_counter()
-        actions, report = safety.make_safe(result.actions, obs.get("state"), self.config.safety)
+        actions = result.actions
+        if getattr(result, "world_positions", False):  # a relative policy: the reply is per-step deltas
+            actions = open_loop_deltas(actions, np.asarray(obs["state"], dtype=np.float32)[:3])
+        actions, report = safety.make_safe(actions, obs.get("state"), self.config.safety)
         state.last_reasoning = str(result.reasoning)
         state.requests += 1
         reply = {

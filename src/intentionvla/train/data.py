@@ -22,6 +22,8 @@ from typing import Protocol
 
 import numpy as np
 
+from intentionvla.model.action_space import check_action_space, chunk_targets
+
 STAGE1_KINDS = ("intention", "spatial", "compact", "ecot")  # ecot: the baseline's chain
 POLICY_TYPES = ("intentionvla", "ecot", "action-only")
 
@@ -296,24 +298,15 @@ class ActionExample:
     state: np.ndarray | None = None  # (7,) float32, normalized; only with use_state
 
 
-def action_chunk(actions: np.ndarray, start: int, horizon: int) -> np.ndarray:
-    """`horizon` actions from `start`: (horizon, 7). Past the episode's end the chunk is
-    padded with zero motion holding the final gripper command."""
-    chunk = actions[start : start + horizon]
-    if len(chunk) < horizon:
-        pad = np.zeros((horizon - len(chunk), actions.shape[1]), dtype=actions.dtype)
-        pad[:, -1] = actions[-1, -1]
-        chunk = np.concatenate([chunk, pad])
-    return chunk.astype(np.float32)
-
-
 class Stage2Dataset:
     """Every frame of every episode that has reasoning (or all frames for action-only)."""
 
     def __init__(self, frames: FrameSource, reasoning: Mapping[tuple[int, int], str] | None,
-                 horizon: int, normalizer, policy_type: str = "intentionvla", use_state: bool = False):
+                 horizon: int, normalizer, policy_type: str = "intentionvla", use_state: bool = False,
+                 action_space: str = "delta"):
         """`normalizer`: the policy's (`model.Normalizer`, features "action" [and "state"]);
-        `reasoning` maps (episode, frame) -> text, None for action-only."""
+        `reasoning` maps (episode, frame) -> text, None for action-only; `action_space` says
+        what a chunk step means (model.action_space)."""
         if policy_type not in POLICY_TYPES:
             raise ValueError(f"policy_type must be one of {POLICY_TYPES}, got {policy_type!r}")
         if (reasoning is None) != (policy_type == "action-only"):
@@ -323,6 +316,7 @@ class Stage2Dataset:
             raise ValueError(f"action horizon must be >= 1, got {horizon}")
         self.frames, self.reasoning, self.horizon = frames, reasoning, horizon
         self.normalizer, self.policy_type, self.use_state = normalizer, policy_type, use_state
+        self.action_space = check_action_space(action_space)
         self.keys = [
             (e, i) for e in frames.episodes() for i in range(frames.num_frames(e))
             if reasoning is None or (e, i) in reasoning
@@ -330,12 +324,12 @@ class Stage2Dataset:
         if not self.keys:
             raise ValueError("no stage-2 frames: the reasoning annotations match no frame of the "
                              "dataset (run `intentionvla annotate` on this dataset)")
-        self._actions: dict[int, np.ndarray] = {}
+        self._chunks: dict[int, np.ndarray] = {}  # episode -> (T, H, 7) raw chunks
         self._states: dict[int, np.ndarray] = {}
 
     @classmethod
     def from_dataset(cls, root: str | Path, policy_type: str, horizon: int, normalizer,
-                     camera: str = "front", use_state: bool = False) -> "Stage2Dataset":
+                     camera: str = "front", use_state: bool = False, action_space: str = "delta") -> "Stage2Dataset":
         frames = LeRobotFrames(root, camera)
         if policy_type == "intentionvla":
             from intentionvla.annotate.formats import compact_reasoning_for
@@ -347,7 +341,7 @@ class Stage2Dataset:
             reasoning = {(int(e), int(i)): t for (e, i), t in ecot_reasoning_for(root).items()}
         else:
             reasoning = None
-        return cls(frames, reasoning, horizon, normalizer, policy_type, use_state)
+        return cls(frames, reasoning, horizon, normalizer, policy_type, use_state, action_space)
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -355,10 +349,10 @@ class Stage2Dataset:
     def chunk(self, index: int) -> np.ndarray:
         """Normalized action chunk of sample `index`: (horizon, 7) float32."""
         e, i = self.keys[index]
-        if e not in self._actions:
-            self._actions[e] = self.frames.actions(e)
-        chunk = action_chunk(self._actions[e], i, self.horizon)
-        return np.asarray(self.normalizer.normalize("action", chunk), dtype=np.float32)
+        if e not in self._chunks:
+            positions = self.frames.states(e)[:, :3] if self.action_space == "relative" else None
+            self._chunks[e] = chunk_targets(self.frames.actions(e), positions, self.horizon, self.action_space)
+        return np.asarray(self.normalizer.normalize("action", self._chunks[e][i]), dtype=np.float32)
 
     def state(self, index: int) -> np.ndarray | None:
         """Normalized state (7,) of sample `index`, None unless use_state."""

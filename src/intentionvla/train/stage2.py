@@ -114,12 +114,14 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
             raise ValueError("--dataset is required")
         normalizer = normalizer or dataset_normalizer(cfg.dataset, pcfg)
         dataset = Stage2Dataset.from_dataset(cfg.dataset, pcfg.policy_type, pcfg.chunk_size, normalizer,
-                                             cfg.camera, pcfg.use_state)
+                                             cfg.camera, pcfg.use_state, pcfg.action_space)
     elif normalizer is None:
         normalizer = dataset.normalizer
-    if dataset.horizon != pcfg.chunk_size or dataset.policy_type != pcfg.policy_type:
-        raise ValueError(f"dataset (horizon {dataset.horizon}, {dataset.policy_type}) does not match the "
-                         f"policy (chunk_size {pcfg.chunk_size}, {pcfg.policy_type})")
+    if (dataset.horizon, dataset.policy_type, dataset.action_space) != (pcfg.chunk_size, pcfg.policy_type,
+                                                                        pcfg.action_space):
+        raise ValueError(f"dataset (horizon {dataset.horizon}, {dataset.policy_type}, {dataset.action_space} actions) "
+                         f"does not match the policy (chunk_size {pcfg.chunk_size}, {pcfg.policy_type}, "
+                         f"{pcfg.action_space} actions)")
     texts = {dataset.frames.instruction(e) for e, _ in dataset.keys} | set((dataset.reasoning or {}).values())
     for text in texts:  # a special token in the data fails now, not mid-run
         check_free_text(policy.processor.tokenizer, text)
