@@ -18,6 +18,8 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, capsys):
     for entry in results["suites"].values():
         assert 0.0 <= entry["success_rate"] <= 1.0 and entry["trials"] >= 1
     assert (tmp_path / "policy" / "model.safetensors").is_file()
+    policy = json.loads((tmp_path / "policy" / "config.json").read_text())["policy"]
+    assert (policy["action_space"], policy["ddim_init_noise"]) == ("relative", 0.0)  # rung 0's recipe
     report = (tmp_path / "report" / "report.md").read_text()
     assert "Table I" in report and "intentionvla" in report
     capsys.readouterr()

@@ -11,12 +11,14 @@ Flags scale it up (more episodes, steps, trials, baselines).
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 import time
 from pathlib import Path
 
 from intentionvla.cli import main as cli_main
+from intentionvla.model.action_space import ACTION_SPACES
 
 EVAL_SUITES = "id-direct,id-intention,unseen-instruction,novel-object,hri-static,hri-moving"
 
@@ -41,6 +43,12 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--use-state", action="store_true",
                    help="condition the action expert on the robot state (proprioception) too")
+    # The action space and sampling rung 0 measured best (docs/results.md, section 5); the
+    # paper's per-step deltas and sampled DDIM stay one flag away.
+    p.add_argument("--action-space", choices=ACTION_SPACES, default="relative",
+                   help="what a chunk step means: 'relative' targets or the paper's per-step 'delta'")
+    p.add_argument("--ddim-init-noise", type=float, default=0.0,
+                   help="scale of the noise DDIM starts from (0 = deterministic, 1 = sampled as the paper)")
     p.add_argument("--baselines", default="",
                    help="comma list of extra policy types to train and evaluate "
                         "(ecot, action-only); they share the dataset and the recipe")
@@ -69,6 +77,12 @@ ABLATIONS = {
 }
 
 
+def _model_config(args) -> dict:
+    """PolicyConfig overrides the demo's flags set at stage 1 (stage 2 inherits them)."""
+    return {"action_space": args.action_space, "ddim_init_noise": args.ddim_init_noise,
+            **({"use_state": True} if args.use_state else {})}
+
+
 def _train_and_eval(args, dataset: Path, out: Path, label: str, policy_type: str, *,
                     drop: str = "", stage2_flags: tuple[str, ...] = (), ablation: str = "",
                     suites: str = EVAL_SUITES) -> Path:
@@ -79,7 +93,7 @@ def _train_and_eval(args, dataset: Path, out: Path, label: str, policy_type: str
     results = out / ("results.json" if main_policy else f"results-{label}.json")
     _run(["train", "stage1", "--dataset", str(dataset), "--preset", "tiny",
           "--policy-type", policy_type, "--out", str(stage1), *(["--drop", drop] if drop else []),
-          *(["--model-config", '{"use_state": true}'] if args.use_state else []),
+          "--model-config", json.dumps(_model_config(args)),
           "--steps", str(args.stage1_steps), "--seed", str(args.seed), "--resume"])
     _run(["train", "stage2", "--dataset", str(dataset), "--init", str(stage1),
           "--out", str(policy), "--steps", str(args.stage2_steps), *stage2_flags,

@@ -69,7 +69,8 @@ def test_a_dataset_without_true_poses_gets_a_clear_error(tmp_path):
 
 def test_ladder_trains_evaluates_and_resumes(blind_dataset, tmp_path):
     cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(blind_dataset), steps=4, batch_size=8,
-                       warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False)
+                       warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False,
+                       action_space="delta", ddim_init_noise=1.0)
     report = run_ladder(cfg, tmp_path / "ladder.json")
     rung = report["rungs"]["privileged"]
     assert rung["trials"] == len(TASKS) and 0.0 <= rung["success_rate"] <= 1.0

@@ -28,3 +28,22 @@ def test_loss_and_sample_shapes_and_errors():
     assert out.shape == (3, 4, 7) and out.abs().max() <= 1 + 1e-6
     with pytest.raises(ValueError, match=r"\(B, H, A\)"):
         expert.loss(feats, torch.zeros(3, 5, 7))
+
+
+def test_init_noise_zero_samples_one_chunk_per_condition():
+    """ddim_init_noise 0: DDIM starts from the distribution's centre, so the chunk no longer
+    depends on the noise seed; 1 (the default) samples."""
+    from intentionvla.model.configuration_intentionvla import PolicyConfig
+
+    feats = torch.randn(2, 2, 16)
+    torch.manual_seed(0)
+    sampled = _expert()
+    torch.manual_seed(0)
+    centred = _expert(init_noise=0.0)
+    draws = [m.sample(feats, steps=3, generator=torch.Generator().manual_seed(s)) for m in (sampled, centred)
+             for s in (0, 1)]
+    assert not torch.allclose(draws[0], draws[1])
+    torch.testing.assert_close(draws[2], draws[3])
+    assert ActionExpert.from_config(PolicyConfig(ddim_init_noise=0.0), vlm_dim=16).init_noise == 0.0
+    with pytest.raises(ValueError, match="ddim_init_noise"):
+        PolicyConfig(ddim_init_noise=-1.0).validate()

@@ -55,3 +55,27 @@ def test_engine_errors_reach_the_client_clearly(engine):
         with pytest.raises(ServerError, match="missing required observation key 'state'"):
             client.infer({k: v for k, v in obs().items() if k != "state"})
         assert client.infer(obs())["actions"].shape == (4, 7)
+
+
+def test_relative_policy_replies_with_deltas_that_reach_its_targets(tmp_path):
+    """A relative action-space policy predicts world-frame targets; the wire format stays
+    per-step deltas, the ones that reach those targets from the state sent."""
+    from intentionvla.infer.engine import InferenceEngine
+    from intentionvla.model.checkpoint import save_policy
+    from intentionvla.model.normalization import FeatureStats, Normalizer
+    from intentionvla.model.presets import build_tiny_policy
+
+    stats = FeatureStats(min=np.full(7, -0.02), max=np.full(7, 0.02), mean=np.zeros(7), std=np.ones(7))
+    policy = build_tiny_policy("action-only", chunk_size=4, action_space="relative", ddim_init_noise=0.0)
+    engine = InferenceEngine.from_checkpoint(save_policy(policy, tmp_path / "rel", Normalizer({"action": stats,
+                                                                                               "state": stats})))
+    sent = obs()
+    direct = engine.infer(sent["image"], sent["instruction"], sent["state"])
+    assert direct.world_positions
+    with ServerThread(engine, ServerConfig(port=0)) as server, PolicyClient(server.url) as client:
+        assert client.metadata["observation_schema"]["state"]["required"]  # the policy needs it
+        with pytest.raises(ServerError, match="missing required observation key 'state'"):
+            client.infer({k: v for k, v in sent.items() if k != "state"})
+        reply = client.infer(sent)  # deterministic sampling (ddim_init_noise 0): the same chunk
+    reached = sent["state"][:3] + np.cumsum(reply["actions"][:, :3], axis=0)
+    np.testing.assert_allclose(reached, direct.actions[:, :3], atol=1e-5)

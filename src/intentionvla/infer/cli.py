@@ -40,6 +40,8 @@ def run(args: argparse.Namespace) -> int:
     from intentionvla.data.atomic import strict_json
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
+    from intentionvla.model.action_space import open_loop_deltas
+
     from .engine import InferenceEngine
 
     dataset = LeRobotV3Dataset(args.dataset)
@@ -70,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
         "stop_reason": result.stop_reason,
         "constrained": engine.constrained,
         "decode_steps": result.decode_steps,
-        "actions": result.actions.tolist(),
+        # in the recorded convention (a relative policy's targets as the deltas that reach them)
+        "actions": (open_loop_deltas(result.actions, state[:3]) if result.world_positions else result.actions).tolist(),
         "recorded_actions": recorded.tolist(),
         "timing": result.timing,
     }

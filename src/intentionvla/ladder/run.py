@@ -37,18 +37,18 @@ class LadderConfig:
     out: str
     dataset: str | None = None  # None: record <out>/dataset with the scripted expert
     episodes_per_task: int = 30
-    action_noise: float = 0.005  # DART noise when recording (sim.record.record_dataset); measured better
+    action_noise: float = 0.0  # DART noise when recording (sim.record.record_dataset); helps delta, not relative
     rungs: list[str] = field(default_factory=lambda: ["privileged"])
     trials: int = 20  # per task and suite
     suites: list[str] = field(default_factory=lambda: ["id-direct", "id-intention"])
     seed: int = 0
-    steps: int = 4000
+    steps: int = 5600  # about 28 min here (0.3 s a step on 2 cores)
     batch_size: int = 64
     lr: float = 5e-4
     warmup_steps: int = 200
     n_noise_samples: int = 1
-    action_space: str = "delta"  # model.action_space: "delta" (the paper's) or "relative"
-    ddim_init_noise: float = 1.0  # PolicyConfig.ddim_init_noise: 0 = deterministic sampling
+    action_space: str = "relative"  # model.action_space: "relative" (measured best) or "delta" (the paper's)
+    ddim_init_noise: float = 0.0  # PolicyConfig.ddim_init_noise: 0 = deterministic (measured best), 1 = sampled
     steps_per_chunk: int = 8  # actions executed per policy call (the demo's)
     curve_steps: list[int] = field(default_factory=list)  # also evaluate the rung after these many steps
     curve_chunks: list[int] = field(default_factory=list)  # also evaluate at these steps per chunk

@@ -216,9 +216,12 @@ def resolve_aliases(obs: Any, aliases: Mapping[str, str]) -> Any:
 
 def with_state_field(declared: ObservationSchema, required: bool) -> ObservationSchema:
     """`declared` with a 7-D "state" field the safety gate can use: added when missing,
-    given the default value range when it declares none, and required when asked."""
+    given the default value range when it declares none, and required when asked or when
+    the policy declares it required."""
     default = default_observation_schema().fields["state"]
     state = declared.fields.get("state", default)
     if state.low is None and state.high is None and state.shape == default.shape:
         state = dataclasses.replace(state, low=default.low, high=default.high)
-    return declared.extended({"state": dataclasses.replace(state, required=required)})
+    # required when asked, or when the policy itself needs it (use_state, a relative action space)
+    needed = "state" in declared.fields and declared.fields["state"].required
+    return declared.extended({"state": dataclasses.replace(state, required=required or needed)})
