@@ -33,7 +33,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--stage1-steps", type=int, default=600)
     # Stage 2's budget is what the ladder's rung 0 (the same action expert on true state)
     # needed to act (docs/results.md, section 5): less leaves the action expert under-fit.
-    p.add_argument("--stage2-steps", type=int, default=4000)
+    p.add_argument("--stage2-steps", type=int, default=5600)
     p.add_argument("--stage2-batch-size", type=int, default=64)
     p.add_argument("--stage2-lr", type=float, default=5e-4)
     p.add_argument("--stage2-noise-samples", type=int, default=1)

@@ -29,9 +29,19 @@ def test_privileged_condition_layout():
     env = np.arange(10, dtype=np.float32) + 100
     cond = privileged_condition(state, env, "b", tasks)
     names = privileged_names(tasks)
-    assert cond.shape == (len(names),) == (10 + 7 + 3 + 3 + 2,)
+    assert cond.shape == (len(names),) == (10 + 7 + 3 + 3 + 2 + 2,)
     np.testing.assert_allclose(cond[names.index("target_rel.x"):][:3], env[:3] - state[:3])
     np.testing.assert_allclose(cond[names.index("placement_rel.x"):][:3], env[5:8] - state[:3])
+    # the turns, mod pi: target at yaw 1.2 (stored as cos/sin of twice the yaw), gripper at
+    # -1.5 -> 2.7 rad is the same grasp as 2.7 - pi; placement at -0.3 -> -1.5 from the target
+    env_yaw = env.copy()
+    env_yaw[3:5] = np.cos(2 * 1.2), np.sin(2 * 1.2)
+    env_yaw[8:10] = np.cos(2 * -0.3), np.sin(2 * -0.3)
+    state_yaw = state.copy()
+    state_yaw[5] = -1.5
+    turned = privileged_condition(state_yaw, env_yaw, "a", tasks)
+    assert turned[names.index("target_rel.yaw")] == pytest.approx(2.7 - np.pi, abs=1e-5)
+    assert turned[names.index("placement_to_target.yaw")] == pytest.approx(-1.5, abs=1e-5)
     assert cond[-2:].tolist() == [0.0, 1.0]
     batch = privileged_condition(np.stack([state] * 3), np.stack([env] * 3), ["a", "b", "a"], tasks)
     assert batch.shape == (3, len(names)) and batch[:, -2].tolist() == [1.0, 0.0, 1.0]

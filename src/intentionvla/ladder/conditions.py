@@ -7,7 +7,9 @@ normalization, chunk execution and evaluation harness read it.
         no language. Per frame, a vector laid out as `privileged_names(tasks)`:
         observation.environment_state (the task's target and placement poses,
         sim.env.ENVIRONMENT_STATE_NAMES), observation.state (7,), the target and
-        placement positions relative to the gripper (3 + 3), and the task one-hot.
+        placement positions relative to the gripper (3 + 3), the turn that aligns the
+        gripper with the target and the one that aligns the target with the placement
+        (mod pi, 1 + 1), and the task one-hot.
 
 Rungs 1 (frozen pretrained vision) and 2 (the full policy) plug in as further conditions.
 """
@@ -25,6 +27,7 @@ STATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
 # The environment-state layout rung 0 expects (the simulator's; a user's dataset must match).
 ENV_STATE_NAMES = tuple(ENVIRONMENT_STATE_NAMES)
 _TARGET_XYZ, _PLACEMENT_XYZ = slice(0, 3), slice(5, 8)
+_TARGET_2YAW, _PLACEMENT_2YAW = slice(3, 5), slice(8, 10)  # (cos 2yaw, sin 2yaw)
 
 
 def check_rungs(rungs: str | Sequence[str]) -> list[str]:
@@ -40,7 +43,13 @@ def privileged_names(tasks: Sequence[str]) -> list[str]:
     """Names of the privileged condition's dimensions."""
     return [*(f"env.{n}" for n in ENV_STATE_NAMES), *(f"state.{n}" for n in STATE_NAMES),
             *(f"target_rel.{a}" for a in "xyz"), *(f"placement_rel.{a}" for a in "xyz"),
-            *(f"task.{t}" for t in tasks)]
+            "target_rel.yaw", "placement_to_target.yaw", *(f"task.{t}" for t in tasks)]
+
+
+def _half_turn(double_angle: np.ndarray) -> np.ndarray:
+    """A difference of doubled yaws (rad) -> the turn it asks for, in [-pi/2, pi/2]
+    (a two-finger grasp and these objects' footprints are symmetric under a half turn)."""
+    return np.arctan2(np.sin(double_angle), np.cos(double_angle)) / 2
 
 
 def privileged_condition(state: np.ndarray, env_state: np.ndarray, task: str | Sequence[str],
@@ -60,7 +69,11 @@ def privileged_condition(state: np.ndarray, env_state: np.ndarray, task: str | S
         onehot = onehot[0]
     rel_target = env_state[..., _TARGET_XYZ] - state[..., :3]
     rel_place = env_state[..., _PLACEMENT_XYZ] - state[..., :3]
-    return np.concatenate([env_state, state, rel_target, rel_place, onehot], axis=-1).astype(np.float32)
+    target_2yaw = np.arctan2(env_state[..., 4], env_state[..., 3])
+    placement_2yaw = np.arctan2(env_state[..., 9], env_state[..., 8])
+    turns = np.stack([_half_turn(target_2yaw - 2 * state[..., 5]),  # gripper -> target
+                      _half_turn(placement_2yaw - target_2yaw)], axis=-1)  # held target -> placement
+    return np.concatenate([env_state, state, rel_target, rel_place, turns, onehot], axis=-1).astype(np.float32)
 
 
 def check_env_state_names(names: Sequence[str] | None, where: str) -> None:
