@@ -42,7 +42,7 @@ class LadderConfig:
     trials: int = 20  # per task and suite
     suites: list[str] = field(default_factory=lambda: ["id-direct", "id-intention"])
     seed: int = 0
-    steps: int = 5600  # about 28 min here (0.3 s a step on 2 cores)
+    steps: int = 5600  # 20-25 min here (0.21-0.27 s a step on 2 quiet cores)
     batch_size: int = 64
     lr: float = 5e-4
     warmup_steps: int = 200
@@ -95,7 +95,7 @@ def rung_normalizer(data: RungData, dataset_root: str | Path, expert: PolicyConf
     the condition over the training frames, with a scale floor and a clip."""
     from intentionvla.train.normalization import dataset_normalizer
 
-    action = dataset_normalizer(dataset_root, expert).stats["action"]
+    action = dataset_normalizer(dataset_root, expert, data.chunks).stats["action"]  # chunks built once
     return Normalizer({"action": action, "condition": FeatureStats.from_data(data.conditions)},
                       expert.normalization_mode, min_scale={"condition": CONDITION_MIN_SCALE},
                       clip={"condition": CONDITION_CLIP})

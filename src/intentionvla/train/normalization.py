@@ -10,10 +10,11 @@ from intentionvla.model.action_space import chunk_targets
 from intentionvla.model.normalization import LEROBOT_KEYS, FeatureStats, Normalizer
 
 
-def dataset_normalizer(root: str | Path, config) -> Normalizer:
+def dataset_normalizer(root: str | Path, config, chunks: np.ndarray | None = None) -> Normalizer:
     """Normalizer over the dataset's stats.json ("action" and "state"); a policy in the
     "relative" action space normalizes its chunks per chunk position instead (a target 15
-    steps ahead spans far more than the next one), from every frame's chunk."""
+    steps ahead spans far more than the next one), from every frame's chunk: `chunks`
+    (N, H, 7) when the caller has built them already, else read from the dataset."""
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
     dataset = LeRobotV3Dataset(root)
@@ -24,7 +25,8 @@ def dataset_normalizer(root: str | Path, config) -> Normalizer:
                          f"(was the dataset finalized?)")
     normalizer = Normalizer.from_lerobot_stats(stats, config.normalization_mode)
     if config.action_space != "delta":
-        normalizer.stats["action"] = chunk_stats(dataset, config.chunk_size, config.action_space)
+        normalizer.stats["action"] = (FeatureStats.from_data(chunks) if chunks is not None
+                                      else chunk_stats(dataset, config.chunk_size, config.action_space))
     return normalizer
 
 
