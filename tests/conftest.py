@@ -27,3 +27,15 @@ sys.path.insert(0, str(Path(__file__).parent))  # tiny_fixtures (pytest runs in 
 def image() -> np.ndarray:
     """A random 224x224 RGB test image."""
     return np.random.default_rng(0).integers(0, 256, (224, 224, 3), dtype=np.uint8)
+
+
+@pytest.fixture(autouse=True)
+def _sigint_handler_is_left_alone():
+    """A test that leaves Ctrl-C ignored (or handled elsewhere) breaks every later test that
+    interrupts the process; name it where it happens instead."""
+    import signal
+
+    before = signal.getsignal(signal.SIGINT)
+    yield
+    after = signal.getsignal(signal.SIGINT)
+    assert after is before, f"this test changed the SIGINT handler from {before!r} to {after!r}"

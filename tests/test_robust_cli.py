@@ -47,6 +47,29 @@ def test_ctrl_c_is_one_error_line(capsys):
     assert last.startswith("error: interrupted (Ctrl-C)")
 
 
+class _InterruptedWhileFinalizing:
+    """The Ctrl-C arrives while the garbage collector runs this object's finalizer."""
+
+    def __del__(self):
+        _thread.interrupt_main()
+        for _ in range(1000):  # bytecode runs: the signal handler runs here, inside __del__
+            pass
+
+
+def _command_that_collects_garbage() -> None:
+    _InterruptedWhileFinalizing()  # finalized at once, in the middle of the command
+    for _ in range(100):
+        time.sleep(0.01)
+
+
+def test_a_ctrl_c_landing_in_a_finalizer_still_stops_the_command():
+    from intentionvla.cli import ctrl_c_is_never_lost
+
+    with pytest.raises(KeyboardInterrupt):
+        with ctrl_c_is_never_lost():
+            _command_that_collects_garbage()
+
+
 def test_every_failure_is_one_line_naming_the_problem():
     assert error_line(KeyError("summary")) == "error: missing key 'summary'"
     assert error_line(KeyError("no camera 'x' in the dataset")) == "error: no camera 'x' in the dataset"

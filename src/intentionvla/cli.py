@@ -6,11 +6,16 @@ exit code). Importing a package's CLI lazily keeps `intentionvla --help` fast.
 """
 from __future__ import annotations
 
+import _thread
 import argparse
+import contextlib
 import ctypes.util
 import importlib
 import os
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 
 # (package module, group name or None for top-level commands)
 _COMMAND_MODULES = (
@@ -55,6 +60,41 @@ def use_offscreen_gl() -> None:
         os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
 
+REDELIVER_S = 0.05  # a Ctrl-C that lands in a finalizer is delivered again this much later
+
+
+def _in_finalizer(frame) -> bool:
+    """Is this frame (or one it was called from) an object's `__del__`? CPython reports an
+    exception raised there as "Exception ignored in ..." and drops it."""
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _on_ctrl_c(signum, frame) -> None:
+    if _in_finalizer(frame):  # raising here would lose the Ctrl-C: deliver it once the finalizer is done
+        threading.Timer(REDELIVER_S, _thread.interrupt_main).start()
+        return
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def ctrl_c_is_never_lost() -> Iterator[None]:
+    """While a command runs, a Ctrl-C that arrives while the garbage collector runs a
+    finalizer (a MuJoCo renderer's, say) still stops the command (re-delivered after it)."""
+    ours = threading.current_thread() is threading.main_thread() and \
+        signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    if ours:
+        signal.signal(signal.SIGINT, _on_ctrl_c)
+    try:
+        yield
+    finally:
+        if ours:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def error_line(exc: BaseException) -> str:
     """One line naming what went wrong (the user-facing form of every failure)."""
     if isinstance(exc, KeyError) and exc.args and isinstance(exc.args[0], str) and " " in exc.args[0]:
@@ -83,7 +123,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        with ctrl_c_is_never_lost():
+            return int(args.func(args) or 0)
     except KeyboardInterrupt:
         if args.traceback or os.environ.get("INTENTIONVLA_DEBUG"):
             raise

@@ -1,0 +1,85 @@
+"""Rung 1's input: frozen pretrained image features, computed once per dataset frame.
+
+The encoder is frozen, so a frame's features never change during training: they are
+computed once (pretrained MobileNetV2, model.vision) and cached beside the rung.
+
+    camera frames (S, H, W, 3) uint8 --MobileNetV2 (frozen)--> (S, 1280, h, w)
+        --flatten--> image tokens (S, h*w, 1280) fp16   (224 px: 7 x 7 = 49 tokens)
+
+    <out>/vision-features.safetensors   "features" (S, T, C) fp16, "episode" (S,) int64;
+                                         metadata: the fingerprint (dataset, camera, weights)
+
+A cache whose fingerprint differs from the run's is recomputed (written atomically).
+"""
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import safe_open
+from safetensors.torch import save_file
+from tqdm.auto import tqdm
+
+from intentionvla.data.atomic import atomic_path
+
+CAMERA = "front"
+CACHE_FILE = "vision-features.safetensors"
+BATCH = 64
+
+
+def image_tokens(encoder: torch.nn.Module, images: np.ndarray) -> torch.Tensor:
+    """(B, H, W, 3) uint8 -> (B, T, C) float32 image tokens of a frozen encoder."""
+    with torch.no_grad():
+        fmap = encoder(images)  # (B, C, h, w)
+    return fmap.flatten(2).transpose(1, 2)  # (B, h*w, C)
+
+
+def encoder_fingerprint(encoder_name: str = "mobilenet_v2") -> str:
+    from intentionvla.model.vision import MOBILENET_FILE
+
+    return f"{encoder_name}:{Path(MOBILENET_FILE).name}"
+
+
+def cached_image_tokens(dataset_root: str | Path, cache: str | Path, camera: str = CAMERA,
+                        encoder_factory: Callable[[], torch.nn.Module] | None = None,
+                        progress: bool = True) -> torch.Tensor:
+    """Image tokens of every frame of a LeRobot v3.0 dataset, in episode then frame order:
+    (S, T, C) fp16 (the cache at `cache` when its fingerprint matches)."""
+    from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
+    from intentionvla.model.vision import pretrained_mobilenet_v2
+    from intentionvla.train.data import dataset_fingerprint
+
+    ds = LeRobotV3Dataset(dataset_root)
+    if camera not in ds.camera_keys:
+        raise KeyError(f"no camera {camera!r} in the dataset {dataset_root} (it has {ds.camera_keys}); "
+                       f"the vision rung reads that camera")
+    fingerprint = json.dumps({"dataset": dataset_fingerprint(dataset_root), "camera": camera,
+                              "encoder": encoder_fingerprint()}, sort_keys=True)
+    cache = Path(cache)
+    if cache.is_file():
+        with safe_open(str(cache), framework="pt") as f:
+            if (f.metadata() or {}).get("fingerprint") == fingerprint:
+                return f.get_tensor("features")
+    encoder = (encoder_factory or pretrained_mobilenet_v2)()
+    tokens, episodes = [], []
+    bar = tqdm(total=ds.num_frames, desc="frozen image features", unit="frame", disable=not progress)
+    for e in range(ds.num_episodes):
+        video = ds.episode_video(e, camera)  # (T, H, W, 3) uint8
+        for start in range(0, len(video), BATCH):
+            tokens.append(image_tokens(encoder, video[start:start + BATCH]).to(torch.float16))
+            bar.update(len(video[start:start + BATCH]))
+        episodes.append(torch.full((len(video),), e, dtype=torch.int64))
+    bar.close()
+    features = torch.cat(tokens)
+    with atomic_path(cache) as tmp:
+        save_file({"features": features.contiguous(), "episode": torch.cat(episodes)}, str(tmp),
+                  metadata={"fingerprint": fingerprint})
+    return features
+
+
+def describe(features: torch.Tensor) -> dict[str, Any]:
+    return {"image_tokens": int(features.shape[1]), "image_dim": int(features.shape[2])}
