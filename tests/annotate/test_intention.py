@@ -98,7 +98,8 @@ def test_cache_hits_persist_and_survive_torn_line(tmp_path):
 
 
 def test_in_flight_bound_and_rate_limit():
-    with FakeOpenAI(latency=0.1) as server:
+    # 0.3 s a reply: six requests overlap even on a loaded machine, so the bound is what limits them
+    with FakeOpenAI(latency=0.3) as server:
         r = reasoner(server, max_in_flight=2)
         ctxs = [TaskContext(f"instruction {i}", "phone", "hand", image=IMAGE) for i in range(6)]
         threads = [threading.Thread(target=r.reason, args=(c,)) for c in ctxs]

@@ -1,4 +1,4 @@
-"""The diagnostic ladder's rung 0 (privileged state) end to end on a tiny recording."""
+"""The diagnostic ladder's rungs 0 (privileged state) and 1 (frozen vision) end to end on tiny recordings."""
 import json
 
 import numpy as np
@@ -7,7 +7,7 @@ import torch
 
 from intentionvla.ladder.conditions import ENV_STATE_NAMES, check_rungs, privileged_condition, privileged_names
 from intentionvla.ladder.rung import RungPolicy, load_rung
-from intentionvla.ladder.run import LadderConfig, load_privileged_data, run_ladder
+from intentionvla.ladder.run import IMAGE_CACHE, LadderConfig, load_rung_data, run_ladder
 from intentionvla.sim.record import record_dataset
 from intentionvla.sim.tasks import suite_tasks
 
@@ -55,7 +55,7 @@ def test_recording_stores_true_poses_and_its_versions(blind_dataset):
     info = json.loads((blind_dataset / "meta" / "info.json").read_text())
     assert info["features"]["observation.environment_state"]["names"] == list(ENV_STATE_NAMES)
     assert info["source"]["sim_version"] == 2 and info["source"]["expert"]["variation"] == "none"
-    data = load_privileged_data(blind_dataset, horizon=16)
+    data = load_rung_data("privileged", blind_dataset, horizon=16)
     assert data.conditions.shape[0] == data.chunks.shape[0] and data.chunks.shape[1:] == (16, 7)
     assert data.tasks == sorted(TASKS) and np.isfinite(data.conditions).all()
     # a resumed recording must come from the same expert: mixing variations is refused
@@ -74,7 +74,7 @@ def test_a_dataset_without_true_poses_gets_a_clear_error(tmp_path):
         writer.add_episode(frames, {}, meta)
         writer.finalize()
     with pytest.raises(ValueError, match="observation.environment_state"):
-        load_privileged_data(tmp_path / "ds", horizon=16)
+        load_rung_data("privileged", tmp_path / "ds", horizon=16)
 
 
 def test_ladder_trains_evaluates_and_resumes(blind_dataset, tmp_path):
@@ -94,8 +94,8 @@ def test_ladder_trains_evaluates_and_resumes(blind_dataset, tmp_path):
     model, normalizer, _ = load_rung(ckpt)
     policy = RungPolicy(ckpt)
     cond = torch.randn(1, len(model.config.condition_names))
-    a = model.sample(cond, torch.Generator().manual_seed(0))
-    b = policy.model.sample(cond, torch.Generator().manual_seed(0))
+    a = model.sample(cond, generator=torch.Generator().manual_seed(0))
+    b = policy.model.sample(cond, generator=torch.Generator().manual_seed(0))
     torch.testing.assert_close(a, b)
     from intentionvla.sim.env import IntentionSimEnv
 
@@ -148,3 +148,46 @@ def test_a_relative_action_space_rung_returns_world_targets(blind_dataset, tmp_p
     env.close()
     assert chunk.world_positions and chunk.actions.shape == (16, 7)
     assert np.abs(chunk.actions[:, :3] - obs["state"][:3]).max() < 0.5  # targets, not deltas
+
+
+@pytest.fixture(scope="module")
+def camera_dataset(tmp_path_factory):
+    """One expert episode per in-distribution task, front camera at 64 px (2 x 2 image tokens)."""
+    root = tmp_path_factory.mktemp("ladder-vision") / "dataset"
+    record_dataset("train", 1, root, seed=0, cameras=("front",), image_size=64, tasks=TASKS)
+    return root
+
+
+def test_the_vision_rung_reads_cached_frozen_features_and_acts(camera_dataset, tmp_path):
+    from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
+    from intentionvla.ladder.vision import cached_image_tokens, image_tokens
+    from intentionvla.model.vision import pretrained_mobilenet_v2
+    from intentionvla.sim.env import IntentionSimEnv
+
+    cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(camera_dataset), rungs=["vision"], steps=2,
+                       batch_size=8, warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False)
+    report = run_ladder(cfg)
+    assert report["rungs"]["vision"]["trials"] == len(TASKS)
+    # the cache holds the frozen encoder's tokens of every frame, in dataset order
+    cache = tmp_path / "ladder" / IMAGE_CACHE
+    tokens = cached_image_tokens(camera_dataset, cache)
+    ds = LeRobotV3Dataset(camera_dataset)
+    assert tokens.shape == (ds.num_frames, 4, 1280) and tokens.dtype == torch.float16
+    direct = image_tokens(pretrained_mobilenet_v2(), ds.episode_video(0, "front")[:2])
+    torch.testing.assert_close(tokens[:2].float(), direct, atol=2e-2, rtol=1e-2)
+    stamp = cache.stat().st_mtime_ns
+    cached_image_tokens(camera_dataset, cache)
+    assert cache.stat().st_mtime_ns == stamp  # a matching fingerprint is read, not recomputed
+
+    policy = RungPolicy(tmp_path / "ladder" / "vision")
+    assert policy.model.config.image_tokens == 4 and policy.model.config.image_size == 64
+    assert "task.gluestick_on_hand" in policy.model.config.condition_names
+    assert not any(n.startswith(("env.", "target_rel")) for n in policy.model.config.condition_names)
+    env = IntentionSimEnv(cameras=("front",), image_size=64)
+    obs, info = env.reset(seed=0, options={"task": TASKS[0]})
+    policy.reset(env, 0)
+    chunk = policy.infer(obs, info, info["instruction"])
+    with pytest.raises(ValueError, match="reads camera 'front'"):
+        policy.infer({**obs, "images": {}}, info, info["instruction"])
+    env.close()
+    assert chunk.world_positions and chunk.actions.shape == (16, 7) and np.isfinite(chunk.actions).all()

@@ -23,7 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="demonstrations per in-distribution task when recording")
     p.add_argument("--action-noise", type=float, default=d.action_noise,
                    help="when recording: std (m) of noise injected into executed actions (DART)")
-    p.add_argument("--rungs", default=",".join(d.rungs), help="comma separated: privileged")
+    p.add_argument("--rungs", default=",".join(d.rungs), help="comma separated: privileged (rung 0), vision (rung 1)")
     p.add_argument("--trials", type=positive_int, default=d.trials, help="rollouts per task and suite")
     p.add_argument("--suites", default=",".join(d.suites), help="evaluation suites, comma separated")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of recording, training and evaluation")

@@ -11,7 +11,11 @@ normalization, chunk execution and evaluation harness read it.
         gripper with the target and the one that aligns the target with the placement
         (mod pi, 1 + 1), and the task one-hot.
 
-Rungs 1 (frozen pretrained vision) and 2 (the full policy) plug in as further conditions.
+    vision (rung 1): frozen pretrained image features (ladder.vision) + what a real robot
+        knows without a model of the scene: its end-effector state (7,) and the task one-hot,
+        laid out as `vision_names(tasks)`. No object poses, no language model.
+
+Rung 2 (the full policy) plugs in as a further condition.
 """
 from __future__ import annotations
 
@@ -21,7 +25,7 @@ import numpy as np
 
 from intentionvla.sim.env import ENVIRONMENT_STATE_NAMES
 
-RUNGS = ("privileged",)
+RUNGS = ("privileged", "vision")
 ENV_STATE_KEY = "observation.environment_state"
 STATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
 # The environment-state layout rung 0 expects (the simulator's; a user's dataset must match).
@@ -46,6 +50,34 @@ def privileged_names(tasks: Sequence[str]) -> list[str]:
             "target_rel.yaw", "placement_to_target.yaw", *(f"task.{t}" for t in tasks)]
 
 
+def vision_names(tasks: Sequence[str]) -> list[str]:
+    """Names of the vision rung's vector condition (its image tokens come beside it)."""
+    return [*(f"state.{n}" for n in STATE_NAMES), *(f"task.{t}" for t in tasks)]
+
+
+def task_onehot(task: str | Sequence[str], tasks: Sequence[str]) -> np.ndarray:
+    """A task id -> (T,) one-hot, a list of ids -> (N, T); unknown ids raise."""
+    ids = [task] if isinstance(task, str) else list(task)
+    unknown = sorted(set(ids) - set(tasks))
+    if unknown:
+        raise ValueError(f"task(s) {unknown} are not among the rung's training tasks {list(tasks)}")
+    onehot = np.eye(len(tasks), dtype=np.float32)[[list(tasks).index(t) for t in ids]]  # (N, T)
+    return onehot[0] if isinstance(task, str) else onehot
+
+
+def _check_state(state: np.ndarray) -> np.ndarray:
+    state = np.asarray(state, dtype=np.float32)
+    if state.shape[-1] != len(STATE_NAMES):
+        raise ValueError(f"the rung's condition needs the end-effector state (..., {len(STATE_NAMES)}), "
+                         f"got {state.shape}")
+    return state
+
+
+def vision_condition(state: np.ndarray, task: str | Sequence[str], tasks: Sequence[str]) -> np.ndarray:
+    """state (..., 7), task id(s) -> (..., 7 + T) float32 raw vector condition of rung 1."""
+    return np.concatenate([_check_state(state), task_onehot(task, tasks)], axis=-1).astype(np.float32)
+
+
 def _half_turn(double_angle: np.ndarray) -> np.ndarray:
     """A difference of doubled yaws (rad) -> the turn it asks for, in [-pi/2, pi/2]
     (a two-finger grasp and these objects' footprints are symmetric under a half turn)."""
@@ -55,18 +87,12 @@ def _half_turn(double_angle: np.ndarray) -> np.ndarray:
 def privileged_condition(state: np.ndarray, env_state: np.ndarray, task: str | Sequence[str],
                          tasks: Sequence[str]) -> np.ndarray:
     """state (..., 7), env_state (..., 10), task id(s) -> (..., F) float32 raw condition."""
-    state = np.asarray(state, dtype=np.float32)
+    state = _check_state(state)
     env_state = np.asarray(env_state, dtype=np.float32)
-    if state.shape[-1] != len(STATE_NAMES) or env_state.shape[-1] != len(ENV_STATE_NAMES):
-        raise ValueError(f"privileged condition needs state (..., {len(STATE_NAMES)}) and environment state "
-                         f"(..., {len(ENV_STATE_NAMES)}), got {state.shape} and {env_state.shape}")
-    ids = [task] if isinstance(task, str) else list(task)
-    unknown = sorted(set(ids) - set(tasks))
-    if unknown:
-        raise ValueError(f"task(s) {unknown} are not among the rung's training tasks {list(tasks)}")
-    onehot = np.eye(len(tasks), dtype=np.float32)[[list(tasks).index(t) for t in ids]]  # (N, T)
-    if isinstance(task, str):
-        onehot = onehot[0]
+    if env_state.shape[-1] != len(ENV_STATE_NAMES):
+        raise ValueError(f"privileged condition needs the environment state (..., {len(ENV_STATE_NAMES)}), "
+                         f"got {env_state.shape}")
+    onehot = task_onehot(task, tasks)
     rel_target = env_state[..., _TARGET_XYZ] - state[..., :3]
     rel_place = env_state[..., _PLACEMENT_XYZ] - state[..., :3]
     target_2yaw = np.arctan2(env_state[..., 4], env_state[..., 3])

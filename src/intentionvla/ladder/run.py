@@ -25,9 +25,12 @@ from intentionvla.model.configuration_intentionvla import PolicyConfig
 from intentionvla.model.normalization import FeatureStats, Normalizer
 from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON
 
-from .conditions import ENV_STATE_KEY, check_env_state_names, check_rungs, privileged_condition, privileged_names
-from .rung import RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, rung_extra, save_rung
+from .conditions import (ENV_STATE_KEY, check_env_state_names, check_rungs, privileged_condition, privileged_names,
+                         vision_condition, vision_names)
+from .rung import (RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, rung_env_kwargs, rung_extra,
+                   save_rung)
 
+IMAGE_CACHE = "vision-features.safetensors"  # beside the rungs: frozen image tokens of the dataset
 CONDITION_MIN_SCALE = 0.05  # floor of a condition dimension's half range (m, rad, one-hot units)
 CONDITION_CLIP = 3.0
 
@@ -65,29 +68,42 @@ class RungData:
     chunks: np.ndarray  # (S, H, A) raw actions
     tasks: list[str]
     names: list[str]
+    images: torch.Tensor | None = None  # (S, T, C) fp16 frozen image tokens (vision rung)
+    image_size: int = 0
 
 
-def load_privileged_data(root: str | Path, horizon: int, action_space: str = "delta") -> RungData:
-    """Every frame of a LeRobot v3.0 dataset -> (privileged condition, action chunk in
-    `action_space`, model.action_space)."""
+def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str = "delta",
+                   image_cache: str | Path | None = None, progress: bool = True) -> RungData:
+    """Every frame of a LeRobot v3.0 dataset -> (the rung's condition, action chunk in
+    `action_space`, model.action_space) [+ frozen image tokens, cached at `image_cache`]."""
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
     from intentionvla.model.action_space import chunk_targets
 
     ds = LeRobotV3Dataset(root)
-    feature = ds.features.get(ENV_STATE_KEY)
-    if feature is None:
-        raise ValueError(f"{root} has no {ENV_STATE_KEY} (true object poses): rung 0 needs it; record the "
-                         f"dataset with `intentionvla sim record` (sim version 2) or add that feature")
-    check_env_state_names(feature.get("names"), str(root))
+    if rung == "privileged":
+        feature = ds.features.get(ENV_STATE_KEY)
+        if feature is None:
+            raise ValueError(f"{root} has no {ENV_STATE_KEY} (true object poses): rung 0 needs it; record the "
+                             f"dataset with `intentionvla sim record` (sim version 2) or add that feature")
+        check_env_state_names(feature.get("names"), str(root))
     episodes = [(ds.episode_meta(e)["task_id"], ds.episode_frames(e)) for e in range(ds.num_episodes)]
     tasks = sorted({task for task, _ in episodes})
     conditions, chunks = [], []
     for task, frames in episodes:
-        actions = frames["action"]
-        conditions.append(privileged_condition(frames["observation.state"], frames[ENV_STATE_KEY],
-                                               [task] * len(actions), tasks))
-        chunks.append(chunk_targets(actions, frames["observation.state"][:, :3], horizon, action_space))
-    return RungData(np.concatenate(conditions), np.concatenate(chunks), tasks, privileged_names(tasks))
+        actions, state = frames["action"], frames["observation.state"]
+        conditions.append(privileged_condition(state, frames[ENV_STATE_KEY], [task] * len(actions), tasks)
+                          if rung == "privileged" else vision_condition(state, [task] * len(actions), tasks))
+        chunks.append(chunk_targets(actions, state[:, :3], horizon, action_space))
+    data = RungData(np.concatenate(conditions), np.concatenate(chunks), tasks,
+                    privileged_names(tasks) if rung == "privileged" else vision_names(tasks))
+    if rung == "vision":
+        from .vision import CAMERA, cached_image_tokens
+
+        if image_cache is None:
+            raise ValueError("the vision rung needs a path for its image-feature cache")
+        data.images = cached_image_tokens(root, image_cache, progress=progress)
+        data.image_size = int(ds.features[f"observation.images.{CAMERA}"]["shape"][0])
+    return data
 
 
 def rung_normalizer(data: RungData, dataset_root: str | Path, expert: PolicyConfig) -> Normalizer:
@@ -138,9 +154,13 @@ def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, r
     from intentionvla.train.data import SampleOrder
     from intentionvla.train.loop import make_accelerator, run_training
 
-    data = load_privileged_data(dataset, expert.chunk_size, expert.action_space)
+    data = load_rung_data(rung, dataset, expert.chunk_size, expert.action_space,
+                          image_cache=out.parent / IMAGE_CACHE, progress=cfg.progress)
     normalizer = rung_normalizer(data, dataset, expert)
-    config = RungConfig(rung=rung, condition_names=data.names, tasks=data.tasks, expert=expert)
+    images = data.images
+    config = RungConfig(rung=rung, condition_names=data.names, tasks=data.tasks, expert=expert,
+                        image_tokens=0 if images is None else int(images.shape[1]),
+                        image_dim=0 if images is None else int(images.shape[2]), image_size=data.image_size)
     resuming = is_rung_checkpoint(out)
     model = load_rung(out)[0] if resuming else RungModel(config)
     conditions = torch.from_numpy(np.asarray(normalizer.normalize("condition", data.conditions), np.float32))
@@ -148,7 +168,10 @@ def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, r
 
     def make_batch(indices: np.ndarray) -> dict[str, Any]:
         idx = torch.from_numpy(indices)
-        return {"condition": conditions[idx], "actions": chunks[idx], "n_noise_samples": cfg.n_noise_samples}
+        batch = {"condition": conditions[idx], "actions": chunks[idx], "n_noise_samples": cfg.n_noise_samples}
+        if images is not None:
+            batch["image"] = images[idx].float()  # (B, T, C)
+        return batch
 
     previous_s = rung_extra(out)["train"]["train_s"] if resuming else 0.0
     started = time.perf_counter()
@@ -182,9 +205,10 @@ def evaluate_rung(cfg: LadderConfig, rung: str, checkpoint: Path, steps_per_chun
     spc = steps_per_chunk or cfg.steps_per_chunk
     trials = trials or cfg.trials
     log = checkpoint.parent / f"{checkpoint.name}-eval-step{trained_steps(checkpoint)}-spc{spc}-t{trials}.jsonl"
+    env_kwargs = rung_env_kwargs(load_rung(checkpoint)[0].config)
     results = evaluate(functools.partial(RungPolicy, str(checkpoint)), cfg.suites, trials, seed=cfg.seed,
                        workers=cfg.workers, steps_per_chunk=spc, label=f"ladder-{rung}",
-                       env_kwargs={"cameras": ()}, resume_log=log, progress=cfg.progress)
+                       env_kwargs=env_kwargs, resume_log=log, progress=cfg.progress)
     records = results["trials"]
     closest = [r["min_target_distance_m"] for r in records if r.get("min_target_distance_m") is not None]
     return {

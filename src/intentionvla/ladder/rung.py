@@ -1,8 +1,9 @@
 """A rung of the diagnostic ladder: a condition encoder in front of the policy's own
 action expert (connector + DiT + diffusion), its checkpoint, and its eval-harness policy.
 
-    condition (B, F) --normalize--> --encoder MLP--> tokens (B, N, D)
-        --ActionExpert (connector, DiT, DDIM)--> normalized chunk (B, H, A) --unnormalize--> (B, H, A)
+    privileged: condition (B, F) --normalize--> --encoder MLP--> tokens (B, N, D)
+    vision:     image tokens (B, T, C) + condition (B, F) --ImageQueryEncoder--> tokens (B, N, D)
+    tokens --ActionExpert (connector, DiT, DDIM)--> normalized chunk (B, H, A) --unnormalize--> (B, H, A)
 
 The action expert is built from the same `PolicyConfig` fields as IntentionVLA's, so a
 rung measures exactly the action path the real policy uses; only the condition differs.
@@ -28,7 +29,7 @@ from intentionvla.model.checkpoint import checkpoint_dir
 from intentionvla.model.configuration_intentionvla import PolicyConfig
 from intentionvla.model.normalization import Normalizer
 
-from .conditions import RUNGS, privileged_condition
+from .conditions import RUNGS, privileged_condition, vision_condition
 
 RUNG_FORMAT = 1
 CONFIG_FILE, WEIGHTS_FILE, NORMALIZATION_FILE = "rung.json", "model.safetensors", "normalization.json"
@@ -41,6 +42,11 @@ class RungConfig:
     tasks: list[str]  # the task one-hot's order
     expert: PolicyConfig = field(default_factory=PolicyConfig)  # action-expert fields only are used
     encoder_hidden: int = 256
+    image_tokens: int = 0  # vision rung: frozen image tokens per frame (0: no image)
+    image_dim: int = 0  # their width (MobileNetV2: 1280)
+    camera: str = "front"
+    image_size: int = 224
+    encoder_layers: int = 2  # vision rung: cross-attention blocks of the queries over the image
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "expert": self.expert.to_dict(), "format": RUNG_FORMAT}
@@ -55,6 +61,27 @@ class RungConfig:
         return cls(**{**data, "expert": PolicyConfig.from_dict(data["expert"])})
 
 
+class ImageQueryEncoder(nn.Module):
+    """N learned queries, told the task and robot state, read frozen image tokens by
+    cross-attention: what the real policy's queries do through the VLM, without language."""
+
+    def __init__(self, condition_dim: int, image_tokens: int, image_dim: int, num_queries: int, width: int,
+                 layers: int, heads: int):
+        super().__init__()
+        self.image_in = nn.Sequential(nn.LayerNorm(image_dim), nn.Linear(image_dim, width))
+        self.image_pos = nn.Parameter(torch.randn(image_tokens, width) * 0.02)
+        self.queries = nn.Parameter(torch.randn(num_queries, width) * 0.02)
+        self.condition_in = nn.Sequential(nn.Linear(condition_dim, width), nn.GELU(), nn.Linear(width, width))
+        block = nn.TransformerDecoderLayer(width, heads, 4 * width, dropout=0.0, batch_first=True, norm_first=True)
+        self.blocks = nn.TransformerDecoder(block, layers)
+
+    def forward(self, condition: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+        """condition (B, F), image tokens (B, T, C) -> (B, N, D)."""
+        memory = self.image_in(image.float()) + self.image_pos  # (B, T, D)
+        queries = self.queries + self.condition_in(condition)[:, None]  # (B, N, D)
+        return self.blocks(queries, memory)
+
+
 class RungModel(nn.Module):
     def __init__(self, config: RungConfig):
         super().__init__()
@@ -62,26 +89,40 @@ class RungModel(nn.Module):
         e = config.expert
         n, d = e.num_queries, e.diffusion_hidden
         self.num_tokens, self.token_dim = n, d
-        self.encoder = nn.Sequential(nn.Linear(len(config.condition_names), config.encoder_hidden), nn.GELU(),
-                                     nn.Linear(config.encoder_hidden, n * d))
+        if config.image_tokens:
+            self.encoder = ImageQueryEncoder(len(config.condition_names), config.image_tokens, config.image_dim,
+                                             n, d, config.encoder_layers, e.num_heads)
+        else:
+            self.encoder = nn.Sequential(nn.Linear(len(config.condition_names), config.encoder_hidden), nn.GELU(),
+                                         nn.Linear(config.encoder_hidden, n * d))
         self.action_expert = ActionExpert.from_config(e, vlm_dim=d)
 
-    def tokens(self, condition: torch.Tensor) -> torch.Tensor:
-        """(B, F) normalized condition -> (B, N, D) condition tokens."""
+    def tokens(self, condition: torch.Tensor, image: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, F) normalized condition [+ (B, T, C) image tokens] -> (B, N, D) condition tokens."""
+        if self.config.image_tokens:
+            if image is None:
+                raise ValueError(f"the {self.config.rung} rung reads image tokens: pass them")
+            return self.encoder(condition, image)
         return self.encoder(condition).view(-1, self.num_tokens, self.token_dim)
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Diffusion MSE of batch {"condition" (B, F), "actions" (B, H, A)}."""
-        return self.action_expert.loss(self.tokens(batch["condition"]), batch["actions"],
+        """Diffusion MSE of batch {"condition" (B, F), ["image" (B, T, C),] "actions" (B, H, A)}."""
+        return self.action_expert.loss(self.tokens(batch["condition"], batch.get("image")), batch["actions"],
                                        int(batch.get("n_noise_samples", 1)))
 
     @staticmethod
     def loss_weight(batch: dict[str, Any]) -> int:
         return int(batch["actions"].shape[0])
 
-    def sample(self, condition: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """(B, F) normalized condition -> (B, H, A) normalized actions."""
-        return self.action_expert.sample(self.tokens(condition), generator=generator)
+    def sample(self, condition: torch.Tensor, image: torch.Tensor | None = None,
+               generator: torch.Generator | None = None) -> torch.Tensor:
+        """(B, F) normalized condition [+ (B, T, C) image tokens] -> (B, H, A) normalized actions."""
+        return self.action_expert.sample(self.tokens(condition, image), generator=generator)
+
+
+def rung_env_kwargs(config: RungConfig) -> dict[str, Any]:
+    """What the simulator must render for a rung: nothing (privileged) or its camera."""
+    return {"cameras": (config.camera,), "image_size": config.image_size} if config.image_tokens else {"cameras": ()}
 
 
 # ------------------------------------------------------------------------ checkpoints
@@ -130,12 +171,19 @@ class RungPolicy(Policy):
         self.model, self.normalizer, _ = load_rung(path)
         self.name = f"ladder-{self.model.config.rung}"
         self.seed = self.calls = 0
+        self.image_encoder = None
+        if self.model.config.image_tokens:
+            from intentionvla.model.vision import pretrained_mobilenet_v2
+
+            self.image_encoder = pretrained_mobilenet_v2()
 
     def reset(self, env: Any, seed: int) -> None:
         self.seed, self.calls = seed, 0
 
     def condition(self, obs: dict[str, Any], info: dict[str, Any]) -> np.ndarray:
         """(F,) raw condition of the current step."""
+        if self.model.config.rung == "vision":
+            return vision_condition(obs["state"], info["task"], self.model.config.tasks)
         if "environment_state" not in info:
             raise ValueError("the privileged rung needs info['environment_state'] (IntentionSimEnv provides it)")
         return privileged_condition(obs["state"], info["environment_state"], info["task"], self.model.config.tasks)
@@ -146,7 +194,16 @@ class RungPolicy(Policy):
         generator = torch.Generator().manual_seed((self.seed * 1_000_003 + self.calls) & 0x7FFFFFFF)
         self.calls += 1
         cond = self.normalizer.normalize("condition", self.condition(obs, info))
-        normalized = self.model.sample(torch.from_numpy(np.asarray(cond, dtype=np.float32))[None], generator)
+        image = None
+        if self.image_encoder is not None:
+            from .vision import image_tokens
+
+            camera = self.model.config.camera
+            if camera not in obs.get("images", {}):
+                raise ValueError(f"the {self.model.config.rung} rung reads camera {camera!r}; the observation has "
+                                 f"{sorted(obs.get('images', {}))}")
+            image = image_tokens(self.image_encoder, obs["images"][camera][None])  # (1, T, C)
+        normalized = self.model.sample(torch.from_numpy(np.asarray(cond, dtype=np.float32))[None], image, generator)
         actions = np.asarray(self.normalizer.unnormalize("action", normalized[0].numpy()), dtype=np.float32)
         if self.model.config.expert.binary_gripper:
             actions = snap_gripper(actions)

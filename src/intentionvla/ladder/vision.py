@@ -27,7 +27,6 @@ from tqdm.auto import tqdm
 from intentionvla.data.atomic import atomic_path
 
 CAMERA = "front"
-CACHE_FILE = "vision-features.safetensors"
 BATCH = 64
 
 
