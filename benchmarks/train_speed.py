@@ -1,14 +1,16 @@
 """Training throughput of both stages and model FLOP utilization (MFU) on this machine.
 
     .venv/bin/python benchmarks/train_speed.py [--threads 2] [--steps 8] [--batch-size 8]
-        [--image-size 224] [--small]
+        [--image-size 224] [--small] [--preset tiny|small] [--lora] [--mixed-precision no|bf16]
 
 Prints the measured matmul roofline (fp32 and bf16, at --threads), then samples/s and
 MFU (against the fp32 roofline) of: stage 1 (full fine-tune), stage 2 on cached query
 features (the default), stage 2 uncached (the frozen VLM runs every step, no grad), and
-stage 2 --train-queries. Synthetic in-memory frames; the default tiny preset (~6 M params).
-FLOPs are the usual estimates: 6 x params x tokens for a trained forward+backward,
-2 x params x tokens for a forward only.
+stage 2 --train-queries. Synthetic in-memory frames; the default tiny preset (~6 M params)
+or --preset small (pretrained MobileNetV2 + SmolLM2-135M from their wheels).
+FLOPs are the usual estimates: 6 x params x tokens for a trained forward+backward (4 x with
+LoRA: no weight gradients), 2 x params x tokens for a forward only; the small preset's CNN
+adds its forward per image (0.6 GFLOP at 224 px; frozen, no backward).
 """
 from __future__ import annotations
 
@@ -59,6 +61,9 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--image-size", type=int, default=224)
     ap.add_argument("--small", action="store_true", help="the test-suite model sizes (56 px)")
+    ap.add_argument("--preset", choices=("tiny", "small"), default="tiny")
+    ap.add_argument("--lora", action="store_true", help="stage 1 trains LoRA adapters (+ the small preset's projector)")
+    ap.add_argument("--mixed-precision", choices=("no", "bf16"), default="no")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -66,22 +71,24 @@ def main() -> None:
     print(f"matmul roofline ({args.threads} threads, 1024^3): fp32 {fp32 * 1e3:.0f} GFLOP/s, "
           f"bf16 {bf16 * 1e3:.0f} GFLOP/s")
 
-    overrides = TINY_OVERRIDES if args.small else {}
+    overrides = TINY_OVERRIDES if args.small and args.preset == "tiny" else {}
     size = 56 if args.small else args.image_size
     frames = make_frames(episodes=4, length=8, size=size)
     s1_data = Stage1Dataset(make_stage1_samples(frames), frames)
     tmp = Path(tempfile.mkdtemp(prefix="train_speed_"))
     loop = dict(steps=args.steps, batch_size=args.batch_size, lr=1e-4, progress=False, log_every=1)
-    accelerator = make_accelerator()
+    accelerator = make_accelerator(args.mixed_precision)
 
-    run_stage1(Stage1Config(out=str(tmp / "s1"), model_overrides=overrides, vocab_size=1024, **loop),
-               dataset=s1_data, accelerator=accelerator)
+    run_stage1(Stage1Config(out=str(tmp / "s1"), model_overrides=overrides, vocab_size=1024, preset=args.preset,
+                            lora=args.lora, **loop), dataset=s1_data, accelerator=accelerator)
     from intentionvla.model import load_policy
 
     policy = load_policy(tmp / "s1").policy
     sample = s1_data[0]
     lm_tokens = policy.build_lm_batch([sample.image], [sample.prompt], [sample.target])["input_ids"].shape[1]
-    vlm_params = count(policy.backbone)
+    cnn = getattr(policy.backbone, "vision", None)  # the small preset's frozen CNN
+    vlm_params = count(policy.backbone) - (count(cnn) if cnn is not None else 0)
+    cnn_flops = 0.6e9 * (size / 224) ** 2 if cnn is not None else 0.0  # one image forward
     expert_params = count(policy.action_expert)
     cfg = policy.config
     dit_tokens = cfg.num_queries + 1 + cfg.chunk_size  # condition + timestep + action tokens
@@ -94,7 +101,8 @@ def main() -> None:
 
     rows = []
     step_s = median_step_s(tmp / "s1")
-    rows.append(("stage 1 (full fine-tune)", step_s, 6 * vlm_params * lm_tokens))
+    rows.append((f"stage 1 ({'LoRA' if args.lora else 'full fine-tune'})", step_s,
+                 (4 if args.lora else 6) * vlm_params * lm_tokens + cnn_flops))
     t0 = time.perf_counter()
     run_stage2(Stage2Config(out=str(tmp / "cached"), init=str(tmp / "s1"), **loop), dataset=s2_data,
                accelerator=accelerator)
@@ -103,7 +111,7 @@ def main() -> None:
     run_stage2(Stage2Config(out=str(tmp / "queries"), init=str(tmp / "s1"), train_queries=True, **loop),
                dataset=s2_data, accelerator=accelerator)
     rows.append(("stage 2 --train-queries", median_step_s(tmp / "queries"),
-                 6 * vlm_params * act_tokens + expert_flops))
+                 6 * vlm_params * act_tokens + cnn_flops + expert_flops))
 
     # Uncached default maths: the frozen VLM forward every step (what the cache removes).
     import intentionvla.train.stage2 as s2
@@ -125,11 +133,11 @@ def main() -> None:
     finally:
         s2.build_or_load, s2.DiffusionObjective.forward = original, forward_only
     rows.append(("stage 2 uncached (VLM fwd each step)", median_step_s(tmp / "uncached"),
-                 2 * vlm_params * act_tokens + expert_flops))
+                 2 * vlm_params * act_tokens + cnn_flops + expert_flops))
 
-    print(f"model: VLM {vlm_params / 1e6:.2f} M params, action expert {expert_params / 1e6:.2f} M; "
+    print(f"model: {args.preset}, VLM {vlm_params / 1e6:.2f} M params (without a frozen CNN), action expert {expert_params / 1e6:.2f} M; "
           f"image {size}px; stage-1 seq {lm_tokens} tokens, stage-2 seq {act_tokens} tokens; "
-          f"global batch {args.batch_size}")
+          f"global batch {args.batch_size}; mixed precision {args.mixed_precision}")
     print(f"{'run':40s} {'step s':>8s} {'samples/s':>10s} {'GFLOP/s':>9s} {'MFU fp32':>9s}")
     for name, sec, flops in rows:
         sps = args.batch_size / sec

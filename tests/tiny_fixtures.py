@@ -17,3 +17,11 @@ def overfit_lm(policy, batch: dict, steps: int, lr: float = 3e-3) -> float:
         opt.step()
     policy.eval()
     return loss.item()
+
+
+def tiny_composite_backbone():
+    """A BackboneConfig for a random composite backbone (no wheel): 64 px images, 2 x 2
+    image tokens, a 2-layer Llama of width 64."""
+    from intentionvla.model import BackboneConfig, SmallBackboneSpec
+
+    return BackboneConfig(preset="small", small=SmallBackboneSpec(pretrained=False, image_size=64, image_grid=2))

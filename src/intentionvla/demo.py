@@ -30,6 +30,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--episodes-per-task", type=int, default=4)
     p.add_argument("--image-size", type=int, default=224)
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--preset", choices=("tiny", "small"), default="tiny",
+                   help="VLM backbone: tiny (random Qwen2.5-VL, fast) or small (pretrained MobileNetV2 + SmolLM2-135M)")
     p.add_argument("--stage1-steps", type=int, default=600)
     # Stage 2's budget is what the ladder's rung 0 (the same action expert on true state)
     # needed to act (docs/results.md, section 5): less leaves the action expert under-fit.
@@ -91,7 +93,7 @@ def _train_and_eval(args, dataset: Path, out: Path, label: str, policy_type: str
     stage1 = out / ("intentionvla-stage1" if stage2_flags else f"{label}-stage1")
     policy = out / ("policy" if main_policy else f"policy-{label}")
     results = out / ("results.json" if main_policy else f"results-{label}.json")
-    _run(["train", "stage1", "--dataset", str(dataset), "--preset", "tiny",
+    _run(["train", "stage1", "--dataset", str(dataset), "--preset", args.preset,
           "--policy-type", policy_type, "--out", str(stage1), *(["--drop", drop] if drop else []),
           "--model-config", json.dumps(_model_config(args)),
           "--steps", str(args.stage1_steps), "--seed", str(args.seed), "--resume"])

@@ -1,13 +1,17 @@
-"""Tiny random-weight policies and engines for the inference tests."""
+"""Tiny random-weight policies and engines for the inference tests: the three policy
+types on the tiny Qwen2.5-VL, and IntentionVLA on a random composite (CNN + Llama)
+backbone, so every engine test also runs on the second backbone family."""
 import pytest
 
 from intentionvla.infer import InferenceEngine
 from intentionvla.model import build_tiny_policy, default_action_stats
 
-from tiny_fixtures import TEXTS
+from tiny_fixtures import TEXTS, tiny_composite_backbone
 
 
-@pytest.fixture(scope="module", params=["intentionvla", "ecot", "action-only"])
+@pytest.fixture(scope="module", params=["intentionvla", "ecot", "action-only", "intentionvla/composite"])
 def engine(request) -> InferenceEngine:
-    policy = build_tiny_policy(request.param, TEXTS, vocab_size=512, seed=0)
+    policy_type, _, family = request.param.partition("/")
+    overrides = {"backbone": tiny_composite_backbone()} if family else {}
+    policy = build_tiny_policy(policy_type, TEXTS, vocab_size=512, seed=0, **overrides)
     return InferenceEngine(policy, default_action_stats(), max_reasoning_tokens=12)

@@ -85,18 +85,17 @@ def test_constrained_equals_greedy_on_a_trained_model(policy):
 
 
 def test_multi_token_extension_matches_one_token_at_a_time(policy):
-    engine = InferenceEngine(policy, default_action_stats())
     image = _images(1)[0]
     prompt = encode_prompt(policy.processor, image, policy.user_text(INSTRUCTION))
     ids = policy.tokenizer("move forward left up to pencil box", add_special_tokens=False)["input_ids"]
-    queries = policy.queries[None]
+    queries, backbone = policy.queries[None], policy.backbone
     with torch.inference_mode():
-        one_pass, _ = engine._prefill(prompt, [])
-        hidden_all = engine._extend(one_pass, engine._embed(ids))  # (1, T, D) in one pass
-        feats_all = engine._extend(one_pass, queries)
-        stepwise, _ = engine._prefill(prompt, [])
-        hidden_each = torch.cat([engine._extend(stepwise, engine._embed([t])) for t in ids], dim=1)
-        feats_each = engine._extend(stepwise, queries)
+        one_pass, _ = policy.prefill(prompt, [])
+        hidden_all = backbone.extend(one_pass, policy.embed_ids(ids))  # (1, T, D) in one pass
+        feats_all = backbone.extend(one_pass, queries)
+        stepwise, _ = policy.prefill(prompt, [])
+        hidden_each = torch.cat([backbone.extend(stepwise, policy.embed_ids([t])) for t in ids], dim=1)
+        feats_each = backbone.extend(stepwise, queries)
     assert one_pass.next_index == stepwise.next_index
     torch.testing.assert_close(hidden_all, hidden_each, atol=1e-5, rtol=0)
     torch.testing.assert_close(feats_all, feats_each, atol=1e-5, rtol=0)

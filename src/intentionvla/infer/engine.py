@@ -13,6 +13,8 @@
 
 Step 3 equals a full forward over [image; prompt; reasoning; queries] (tested), without
 recomputing the image and prompt. `reasoning=` skips step 2 and reuses a given text.
+The passes themselves are the policy's (prefill, feed, query_pass): the engine works
+with every backbone family.
 """
 from __future__ import annotations
 
@@ -24,10 +26,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from transformers import DynamicCache
 
 from ..model.action_head import snap_gripper
 from ..model.action_space import world_targets
+from ..model.backbone import KVContext
 from ..model.checkpoint import load_policy
 from ..model.inputs import encode_prompt, encode_text
 from ..model.modeling_intentionvla import IntentionVLAPolicy
@@ -53,15 +55,6 @@ class InferenceResult:
     # True for a "relative" action-space policy: actions[:, :3] are world-frame position
     # targets (model.action_space.world_targets), not per-step deltas
     world_positions: bool = False
-
-
-@dataclass
-class _Context:
-    """A KV cache positioned after [image; prompt; reasoning]."""
-
-    cache: DynamicCache
-    next_index: int  # sequence index of the next token to feed
-    rope_delta: int  # M-RoPE position = sequence index + rope_delta (text after the image)
 
 
 class InferenceEngine:
@@ -224,7 +217,7 @@ class InferenceEngine:
             known, text, stop = encode_text(policy.processor, reasoning), reasoning, "given"
         else:
             known, text, stop = None, "", ""  # decoded below
-        ctx, logits = self._prefill(prompt, known or [])
+        ctx, logits = policy.prefill(prompt, known or [])
         timing["vision_prefill_s"] = self._elapsed(t0)
 
         t0 = time.perf_counter()
@@ -234,47 +227,15 @@ class InferenceEngine:
         timing["decode_s"] = self._elapsed(t0)
 
         t0 = time.perf_counter()
-        queries = policy.queries[None].to(policy.backbone.dtype)  # (1, N, D)
-        tail = torch.cat([self._embed(decoded.pending), queries], dim=1)  # (1, P + N, D)
-        feats = self._extend(ctx, tail)[:, -queries.shape[1]:].float()  # (1, N, D): the query pass
+        feats = policy.query_pass(ctx, decoded.pending)  # (1, N, D)
         timing["query_s"] = self._elapsed(t0)
         return feats, text, decoded.ids, decoded.stop_reason, decoded.steps
 
-    def _prefill(self, prompt, tail_ids: list[int]) -> tuple[_Context, torch.Tensor]:
-        """Vision encoder + [prompt; tail] into a fresh cache -> (context, last logits (V,))."""
-        backbone, device = self.policy.backbone, self.policy.device
-        ids = torch.cat([prompt.input_ids, torch.tensor(tail_ids, dtype=torch.long)])[None].to(device)  # (1, L)
-        grid = prompt.image_grid_thw.to(device)
-        positions, delta = backbone.rope_positions(ids, grid)  # (3, 1, L), (1, 1)
-        cache = backbone.new_cache()
-        hidden = backbone(backbone.embed(ids), positions, input_ids=ids,
-                          pixel_values=prompt.pixel_values.to(device, backbone.dtype),
-                          image_grid_thw=grid, cache=cache)  # (1, L, D)
-        ctx = _Context(cache, ids.shape[1], int(delta[0, 0]))
-        return ctx, backbone.logits(hidden[0, -1])
-
-    def _extend(self, ctx: _Context, embeds: torch.Tensor) -> torch.Tensor:
-        """Feed embeds (1, T, D) after the cached tokens in one pass -> hidden (1, T, D);
-        the cache grows by T (text M-RoPE positions: sequence index + delta on all axes)."""
-        t = embeds.shape[1]
-        pos = torch.arange(ctx.next_index, ctx.next_index + t, device=embeds.device) + ctx.rope_delta
-        hidden = self.policy.backbone(embeds, pos.view(1, 1, t).expand(3, 1, t), cache=ctx.cache)
-        ctx.next_index += t
-        return hidden
-
-    def _embed(self, ids: list[int]) -> torch.Tensor:
-        """Token ids -> input embeddings (1, T, D) (T may be 0)."""
-        return self.policy.backbone.embed(torch.tensor([ids], dtype=torch.long, device=self.policy.device))
-
-    def _feed(self, ctx: _Context, ids: list[int]) -> torch.Tensor:
-        """Extend the cache by `ids` in one pass -> next-token logits (V,) after the last."""
-        return self.policy.backbone.logits(self._extend(ctx, self._embed(ids))[0, -1])
-
-    def _decode(self, ctx: _Context, logits: torch.Tensor) -> Decoded:
+    def _decode(self, ctx: KVContext, logits: torch.Tensor) -> Decoded:
         """The reasoning after the prefill; `logits` (V,) predict its first token. Kept
         tokens enter the cache (now, or as `pending` in the query pass); the end does not."""
         if self.constrained:
-            return self.constraint.decode(logits, lambda ids: self._feed(ctx, ids))
+            return self.constraint.decode(logits, lambda ids: self.policy.feed(ctx, ids))
         ids: list[int] = []
         for _ in range(self.max_reasoning_tokens):
             token = int(logits.argmax())
@@ -282,7 +243,7 @@ class InferenceEngine:
                 return Decoded(ids, [], "end_token", len(ids))
             ids.append(token)
             if len(ids) < self.max_reasoning_tokens:
-                logits = self._feed(ctx, [token])
+                logits = self.policy.feed(ctx, [token])
         # budget spent: the last token's logits are not needed, it joins the query pass
         return Decoded(ids, ids[-1:], "max_tokens", max(len(ids) - 1, 0))
 

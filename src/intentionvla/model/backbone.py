@@ -1,17 +1,23 @@
-"""One adapter over transformers' `Qwen2_5_VLForConditionalGeneration`, for every size.
+"""The backbone interface, and its Qwen2.5-VL family (every size).
 
-The adapter exposes exactly what the policy and the inference engine need, with the
-positions made explicit (nanoVLM style) so that a KV-cached continuation gets the same
-M-RoPE positions as a full forward:
+Every backbone family (this one; the composite CNN + Llama of model.composite) gives the
+policy the same methods, and owns its positions and KV cache, so the policy and the
+inference engine work with any family:
 
-    rope_positions(ids, grid, mask) -> (3, B, L) positions, (B, 1) text offset ("delta")
-    forward(ids, embeds, positions, ...) -> final hidden states (B, L, D) [+ cache]
-    logits(hidden) -> (..., V)
+    embed(ids (B, L)) -> (B, L, D) input embeddings
+    batch_hidden(embeds, batch) -> final hidden states (B, L, D) of a right-padded batch
+    prefill(input_ids (1, L), pixel_values, image_grid_thw) -> (KVContext, hidden (1, L, D))
+    extend(ctx, embeds (1, T, D)) -> hidden (1, T, D)   (the cache grows by T)
+    logits(hidden) -> (..., V);  save_pretrained(dir);  hidden_size, dtype, image_token_id
+    frozen_prefixes / adapter_prefixes: parameters never trained / trained beside LoRA
 
-After the image, a text token at sequence index i has M-RoPE position i + delta on all
-three axes, which is how cached continuations are positioned.
+Qwen2.5-VL positions are explicit (nanoVLM style) so that a KV-cached continuation gets
+the same M-RoPE positions as a full forward: after the image, a text token at sequence
+index i has M-RoPE position i + delta on all three axes.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -24,12 +30,30 @@ from .tokenizer import IM_END, IM_START, IMAGE_PAD, PAD_TOKEN, VIDEO_PAD, VISION
 TORCH_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 
 
+@dataclass
+class KVContext:
+    """A KV cache and where the next token goes."""
+
+    cache: DynamicCache
+    next_index: int  # sequence index of the next token to feed
+    rope_delta: int = 0  # Qwen2.5-VL: M-RoPE position = sequence index + rope_delta (text after the image)
+
+
 class QwenVLBackbone(nn.Module):
     """Qwen2.5-VL with explicit positions and cache; `hf` is the transformers model."""
+
+    family = "qwen2.5-vl"
+    frozen_prefixes: tuple[str, ...] = ()
+    adapter_prefixes: tuple[str, ...] = ()
 
     def __init__(self, hf: Qwen2_5_VLForConditionalGeneration):
         super().__init__()
         self.hf = hf
+
+    @property
+    def language_model(self) -> nn.Module:
+        """The decoder stack LoRA adapts."""
+        return self.hf.model.language_model
 
     @property
     def hidden_size(self) -> int:
@@ -88,6 +112,35 @@ class QwenVLBackbone(nn.Module):
 
     def new_cache(self) -> DynamicCache:
         return DynamicCache(config=self.hf.config.text_config)
+
+    def batch_hidden(self, embeds: torch.Tensor, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Full forward over a right-padded batch (input_ids, attention_mask, pixel_values,
+        image_grid_thw) with `embeds` (B, L, D) as the input embeddings -> (B, L, D)."""
+        ids = batch["input_ids"]
+        positions, _ = self.rope_positions(ids, batch["image_grid_thw"], batch["attention_mask"])
+        return self(embeds, positions, input_ids=ids, pixel_values=batch["pixel_values"],
+                    image_grid_thw=batch["image_grid_thw"], attention_mask=batch["attention_mask"])
+
+    def prefill(self, input_ids: torch.Tensor, pixel_values: torch.Tensor,
+                image_grid_thw: torch.Tensor) -> tuple[KVContext, torch.Tensor]:
+        """Vision encoder + [prompt; tail] (1, L) into a fresh cache -> (context, hidden (1, L, D))."""
+        positions, delta = self.rope_positions(input_ids, image_grid_thw)  # (3, 1, L), (1, 1)
+        cache = self.new_cache()
+        hidden = self(self.embed(input_ids), positions, input_ids=input_ids, pixel_values=pixel_values,
+                      image_grid_thw=image_grid_thw, cache=cache)  # (1, L, D)
+        return KVContext(cache, input_ids.shape[1], int(delta[0, 0])), hidden
+
+    def extend(self, ctx: KVContext, embeds: torch.Tensor) -> torch.Tensor:
+        """Feed embeds (1, T, D) after the cached tokens in one pass -> hidden (1, T, D);
+        the cache grows by T (text M-RoPE positions: sequence index + delta on all axes)."""
+        t = embeds.shape[1]
+        pos = torch.arange(ctx.next_index, ctx.next_index + t, device=embeds.device) + ctx.rope_delta
+        hidden = self(embeds, pos.view(1, 1, t).expand(3, 1, t), cache=ctx.cache)
+        ctx.next_index += t
+        return hidden
+
+    def save_pretrained(self, path: str, max_shard_size: str = "2GB") -> None:
+        self.hf.save_pretrained(str(path), max_shard_size=max_shard_size)
 
 
 def tiny_hf_config(config: BackboneConfig, tokenizer: PreTrainedTokenizerBase) -> Qwen2_5_VLConfig:
@@ -154,9 +207,9 @@ def load_hf_backbone(path: str, dtype: str = "float32", attn_implementation: str
     )
     problems = {k: v for k, v in info.items() if k in ("missing_keys", "mismatched_keys") and v}
     if problems:
-        raise ValueError(f"backbone weights in {path} do not match its config: {_summarize(problems)}")
+        raise ValueError(f"backbone weights in {path} do not match its config: {summarize_problems(problems)}")
     return QwenVLBackbone(hf.eval())
 
 
-def _summarize(problems: dict) -> str:
+def summarize_problems(problems: dict) -> str:
     return "; ".join(f"{k}: {sorted(map(str, v))[:5]}{' ...' if len(v) > 5 else ''}" for k, v in problems.items())

@@ -3,8 +3,9 @@
     CKPT/
       config.json          {"format_version", "policy_type", "policy": PolicyConfig, "extra": {...}, "versions"}
       model.safetensors    learnable queries + action expert (connector, DiT, state token), fp32
-      backbone/            Qwen2.5-VL via save_pretrained: config.json + model.safetensors
-                           (sharded with model.safetensors.index.json when large)
+      backbone/            the backbone's save_pretrained: Qwen2.5-VL config.json + model.safetensors
+                           (sharded with model.safetensors.index.json when large); the composite
+                           config.json + lm/ + vision.safetensors (model.composite)
       tokenizer.json, tokenizer_config.json, processor_config.json
       normalization.json   action / state statistics (see normalization.Normalizer)
       train_state/         optional, written by the trainer through `write_extra`
@@ -87,7 +88,7 @@ def save_policy(
         }
         (tmp / CONFIG_FILE).write_text(json.dumps(config, indent=2))
         save_file(action_expert_state(policy), str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})
-        policy.backbone.hf.save_pretrained(str(tmp / BACKBONE_DIR), max_shard_size=max_shard_size)
+        policy.backbone.save_pretrained(str(tmp / BACKBONE_DIR), max_shard_size=max_shard_size)
         policy.processor.save_pretrained(str(tmp))
         normalizer.save(tmp / NORMALIZATION_FILE)
         if write_extra is not None:
@@ -170,8 +171,10 @@ def load_policy(
         config.backbone.dtype = _dtype_name(dtype)
 
     try:
-        backbone = load_hf_backbone(str(path / BACKBONE_DIR), config.backbone.dtype,
-                                    config.backbone.attn_implementation, device)
+        load = load_hf_backbone
+        if config.backbone.family == "composite":
+            from .composite import load_composite_backbone as load
+        backbone = load(str(path / BACKBONE_DIR), config.backbone.dtype, config.backbone.attn_implementation, device)
     except (RuntimeError, OSError, SafetensorError) as exc:  # size mismatch, missing/corrupt/truncated files
         raise ValueError(f"cannot load backbone weights from {path / BACKBONE_DIR}: {exc}") from exc
     processor = build_processor(config.backbone, load_tokenizer(path))

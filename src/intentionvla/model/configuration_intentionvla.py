@@ -12,7 +12,7 @@ from typing import Any
 from .action_space import ACTION_SPACES
 
 POLICY_TYPES = ("intentionvla", "ecot", "action-only")
-PRESETS = ("tiny", "qwen2.5-vl")
+PRESETS = ("tiny", "small", "qwen2.5-vl")
 DTYPES = ("float32", "bfloat16", "float16")
 NORMALIZATION_MODES = ("min_max", "mean_std")
 
@@ -40,10 +40,27 @@ class TinyBackboneSpec:
 
 
 @dataclass
-class BackboneConfig:
-    """Which Qwen2.5-VL to use and how to feed it images.
+class SmallBackboneSpec:
+    """The `small` composite backbone (model.composite): pretrained MobileNetV2 +
+    SmolLM2-135M-Instruct from their wheels, or (pretrained=False, tests) a random Llama of
+    the sizes below with the project's tokenizer and a random MobileNetV2."""
 
-    preset "tiny": built from `tiny` with random weights and the project's own tokenizer.
+    pretrained: bool = True
+    image_size: int = 224  # the CNN's input side (px)
+    image_grid: int = 7  # image tokens per side (the stride-32 map average-pooled to this)
+    hidden_size: int = 64  # random LM only (SmolLM2-135M: 576, 30 layers, 9 heads, 3 KV heads)
+    intermediate_size: int = 128
+    num_layers: int = 2
+    num_heads: int = 4
+    num_kv_heads: int = 2
+
+
+@dataclass
+class BackboneConfig:
+    """Which vision-language backbone to use and how to feed it images.
+
+    preset "tiny": a Qwen2.5-VL built from `tiny` with random weights and the project's own tokenizer.
+    preset "small": the composite CNN + SmolLM2 of `small` (pretrained weights from PyPI wheels).
     preset "qwen2.5-vl": `path` is a local Hugging Face checkpoint directory (3B/7B).
     """
 
@@ -54,6 +71,12 @@ class BackboneConfig:
     image_min_pixels: int = 56 * 56
     image_max_pixels: int = 168 * 168  # 224x224 -> 168x168 -> 6x6 = 36 vision tokens
     tiny: TinyBackboneSpec = field(default_factory=TinyBackboneSpec)
+    small: SmallBackboneSpec = field(default_factory=SmallBackboneSpec)
+
+    @property
+    def family(self) -> str:
+        """The backbone family: "composite" (small) or "qwen2.5-vl" (tiny, qwen2.5-vl)."""
+        return "composite" if self.preset == "small" else "qwen2.5-vl"
 
     def validate(self) -> None:
         _check_choice("backbone.preset", self.preset, PRESETS)
@@ -65,6 +88,10 @@ class BackboneConfig:
                 f"need 0 < backbone.image_min_pixels <= image_max_pixels, got "
                 f"{self.image_min_pixels}, {self.image_max_pixels}"
             )
+        small = self.small
+        if small.image_size < 32 or not 1 <= small.image_grid <= small.image_size // 32:
+            raise ValueError(f"backbone.small needs image_size >= 32 and 1 <= image_grid <= image_size/32, got "
+                             f"{small.image_size}, {small.image_grid}")
         spec = self.tiny
         head_dim = spec.hidden_size // spec.num_heads
         if sum(spec.mrope_section) * 2 != head_dim:
@@ -159,8 +186,9 @@ class PolicyConfig:
         data = dict(data)
         backbone = dict(data.pop("backbone", {}))
         tiny = TinyBackboneSpec(**_known(TinyBackboneSpec, backbone.pop("tiny", {}), "backbone.tiny"))
+        small = SmallBackboneSpec(**_known(SmallBackboneSpec, backbone.pop("small", {}), "backbone.small"))
         config = cls(
-            backbone=BackboneConfig(tiny=tiny, **_known(BackboneConfig, backbone, "backbone")),
+            backbone=BackboneConfig(tiny=tiny, small=small, **_known(BackboneConfig, backbone, "backbone")),
             **_known(cls, data, "policy"),
         )
         config.validate()

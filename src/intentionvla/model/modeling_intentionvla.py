@@ -1,4 +1,5 @@
-"""IntentionVLA policy: Qwen2.5-VL backbone + learnable queries + connector + DiT.
+"""IntentionVLA policy: a VLM backbone (model.backbone's interface: Qwen2.5-VL or the
+composite CNN + Llama) + learnable queries + connector + DiT.
 
     [image; user text; reasoning; Q_1..Q_N] --VLM--> query states z (B, N, D)
     z --connector--> c (B, N, D_diff) --DiT (DDIM, K steps)--> action chunk (B, H, 7)
@@ -13,6 +14,10 @@ Trainer-facing API:
     query_features(batch, grad=False) -> (B, N, D) fp32
     action_loss(query_feats, actions (B, H, A), n_noise_samples, state) -> scalar
     sample_actions(query_feats, steps, state, generator) -> (B, H, A) normalized
+
+Inference-facing API (one KV cache from the image to the queries; infer.engine drives it):
+    prefill(prompt, tail_ids) -> (ctx, next-token logits (V,))
+    feed(ctx, ids) -> next-token logits (V,);  query_pass(ctx, pending_ids) -> (1, N, D) fp32
 """
 from __future__ import annotations
 
@@ -22,13 +27,14 @@ from torch import nn
 
 from . import inputs
 from .action_head import ActionExpert
-from .backbone import QwenVLBackbone
+from .backbone import KVContext, QwenVLBackbone
 from .configuration_intentionvla import PolicyConfig
 from .processor import ImageOnlyQwenProcessor
 
 
 class IntentionVLAPolicy(nn.Module):
-    def __init__(self, config: PolicyConfig, backbone: QwenVLBackbone, processor: ImageOnlyQwenProcessor):
+    def __init__(self, config: PolicyConfig, backbone: QwenVLBackbone | nn.Module,
+                 processor: ImageOnlyQwenProcessor):
         super().__init__()
         config.validate()
         self.config = config
@@ -81,11 +87,30 @@ class IntentionVLAPolicy(nn.Module):
             qmask = batch["query_mask"]  # (B, L)
             queries = self.queries.to(embeds.dtype).expand(ids.shape[0], -1, -1)  # (B, N, D)
             embeds = embeds.masked_scatter(qmask[..., None], queries)
-        positions, _ = self.backbone.rope_positions(ids, batch["image_grid_thw"], batch["attention_mask"])
-        return self.backbone(
-            embeds, positions, input_ids=ids, pixel_values=batch["pixel_values"],
-            image_grid_thw=batch["image_grid_thw"], attention_mask=batch["attention_mask"],
-        )
+        return self.backbone.batch_hidden(embeds, batch)
+
+    # ------------------------------------------------ KV-cached inference passes
+    def prefill(self, prompt: inputs.PromptInputs, tail_ids: list[int]) -> tuple[KVContext, torch.Tensor]:
+        """Vision + [prompt; tail] into a fresh cache -> (context, logits (V,) of the next token)."""
+        ids = torch.cat([prompt.input_ids, torch.tensor(tail_ids, dtype=torch.long)])[None].to(self.device)
+        ctx, hidden = self.backbone.prefill(ids, prompt.pixel_values.to(self.device, self.backbone.dtype),
+                                            prompt.image_grid_thw.to(self.device))  # hidden (1, L, D)
+        return ctx, self.backbone.logits(hidden[0, -1])
+
+    def embed_ids(self, ids: list[int]) -> torch.Tensor:
+        """Token ids -> input embeddings (1, T, D) (T may be 0)."""
+        return self.backbone.embed(torch.tensor([ids], dtype=torch.long, device=self.device))
+
+    def feed(self, ctx: KVContext, ids: list[int]) -> torch.Tensor:
+        """Extend the cache by `ids` in one pass -> next-token logits (V,) after the last."""
+        return self.backbone.logits(self.backbone.extend(ctx, self.embed_ids(ids))[0, -1])
+
+    def query_pass(self, ctx: KVContext, pending_ids: list[int]) -> torch.Tensor:
+        """The reasoning tokens not yet in the cache + the N queries in one pass -> query
+        states (1, N, D) fp32 (equal to a full forward over the whole sequence)."""
+        queries = self.queries[None].to(self.backbone.dtype)  # (1, N, D)
+        tail = torch.cat([self.embed_ids(pending_ids), queries], dim=1)  # (1, P + N, D)
+        return self.backbone.extend(ctx, tail)[:, -queries.shape[1]:].float()
 
     def lm_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """Next-token cross-entropy on the labelled (target) tokens of a stage-1 batch."""

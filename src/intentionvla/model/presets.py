@@ -1,4 +1,4 @@
-"""Presets: build a fresh policy from a config ("tiny" or a local "qwen2.5-vl" dir).
+"""Presets: build a fresh policy from a config ("tiny", "small" or a local "qwen2.5-vl" dir).
 
     build_policy(config, tokenizer=None) -> IntentionVLAPolicy
     build_tiny_policy(policy_type, texts, vocab_size=1024, seed=0, **overrides)
@@ -19,7 +19,12 @@ from .processor import ImageOnlyQwenProcessor, build_image_processor
 from .tokenizer import train_tokenizer
 
 
-def build_processor(config: BackboneConfig, tokenizer: PreTrainedTokenizerBase) -> ImageOnlyQwenProcessor:
+def build_processor(config: BackboneConfig, tokenizer: PreTrainedTokenizerBase):
+    """The backbone family's processor (tokenizer + image preprocessing)."""
+    if config.family == "composite":
+        from .composite import CompositeProcessor, add_vision_tokens
+
+        return CompositeProcessor(add_vision_tokens(tokenizer), config.small.image_size, config.small.image_grid)
     return ImageOnlyQwenProcessor(build_image_processor(config.image_min_pixels, config.image_max_pixels), tokenizer)
 
 
@@ -32,12 +37,17 @@ def load_tokenizer(path: str | Path) -> PreTrainedTokenizerBase:
 
 def build_policy(config: PolicyConfig, tokenizer: PreTrainedTokenizerBase | None = None,
                  device: str | torch.device = "cpu") -> IntentionVLAPolicy:
-    """A new policy: random tiny backbone (needs `tokenizer`) or pretrained Qwen2.5-VL weights
-    from `config.backbone.path` (tokenizer read from there unless given). The queries and
-    the action expert are freshly initialized."""
+    """A new policy: random tiny backbone (needs `tokenizer`), the small composite
+    (pretrained parts from their wheels; a random one of `backbone.small`'s size needs
+    `tokenizer`) or pretrained Qwen2.5-VL weights from `config.backbone.path` (tokenizer
+    read from there unless given). The queries and the action expert are freshly initialized."""
     config.validate()
     bcfg = config.backbone
-    if bcfg.preset == "tiny":
+    if bcfg.preset == "small":
+        from .composite import build_composite_backbone
+
+        backbone, tokenizer = build_composite_backbone(bcfg, tokenizer)
+    elif bcfg.preset == "tiny":
         if tokenizer is None:
             raise ValueError("the tiny preset needs a tokenizer: use train_tokenizer(texts) or build_tiny_policy")
         backbone = build_tiny_backbone(bcfg, tokenizer)

@@ -112,7 +112,9 @@ def register(subparsers) -> None:
 
     s1 = stages.add_parser("stage1", help="embodied intention reasoning: cross-entropy on the VLM")
     _add_loop_args(s1, lr=1e-4)
-    s1.add_argument("--preset", choices=("tiny", "qwen2.5-vl"), default="tiny")
+    s1.add_argument("--preset", choices=("tiny", "small", "qwen2.5-vl"), default="tiny",
+                    help="tiny: random Qwen2.5-VL (tests); small: pretrained MobileNetV2 + SmolLM2-135M from their "
+                         "wheels; qwen2.5-vl: a local checkpoint (--model-path)")
     s1.add_argument("--model-path", help="local Hugging Face Qwen2.5-VL dir (preset qwen2.5-vl)")
     s1.add_argument("--policy-type", choices=("intentionvla", "ecot", "action-only"), default="intentionvla")
     s1.add_argument("--drop", type=_csv, default=[], help="drop formats: intention,spatial,compact (ablation)")

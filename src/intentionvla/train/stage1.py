@@ -21,6 +21,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from intentionvla.model import IGNORE_INDEX, BackboneConfig, PolicyConfig, build_policy, load_policy, save_policy
+from intentionvla.model.configuration_intentionvla import PRESETS
 from intentionvla.model.inputs import check_free_text
 from intentionvla.model.presets import load_tokenizer
 from intentionvla.model.tokenizer import train_tokenizer
@@ -39,7 +40,7 @@ REASONING_PROMPT_KIND = {"intentionvla": "compact", "ecot": "ecot", "action-only
 @dataclass
 class Stage1Config(LoopConfig):
     dataset: str = ""
-    preset: str = "tiny"  # tiny | qwen2.5-vl
+    preset: str = "tiny"  # tiny | small | qwen2.5-vl
     model_path: str | None = None  # local HF Qwen2.5-VL dir (preset qwen2.5-vl)
     policy_type: str = "intentionvla"
     drop: list[str] = field(default_factory=list)  # ablations: intention, spatial, compact
@@ -76,6 +77,10 @@ def policy_config(cfg: Stage1Config) -> PolicyConfig:
         from intentionvla.model import TinyBackboneSpec
 
         backbone.tiny = TinyBackboneSpec(**backbone.tiny)
+    if isinstance(backbone.small, dict):
+        from intentionvla.model import SmallBackboneSpec
+
+        backbone.small = SmallBackboneSpec(**backbone.small)
     overrides.setdefault("prompt_template", reasoning_prompt_template(cfg.policy_type))
     try:
         config = PolicyConfig(policy_type=cfg.policy_type, backbone=backbone, **overrides)
@@ -85,11 +90,17 @@ def policy_config(cfg: Stage1Config) -> PolicyConfig:
     return config
 
 
+def needs_own_tokenizer(config: PolicyConfig) -> bool:
+    """A random-init backbone reads the project's tokenizer (trained on the data's text)."""
+    b = config.backbone
+    return b.preset == "tiny" or (b.preset == "small" and not b.small.pretrained)
+
+
 def build_initial_policy(cfg: Stage1Config, texts: list[str], tokenizer=None):
     """The stage-0 policy: tiny (seeded random init, tokenizer trained on `texts`) or the
     pretrained Qwen2.5-VL at `cfg.model_path`."""
     config = policy_config(cfg)
-    if cfg.preset == "tiny" and tokenizer is None:
+    if tokenizer is None and needs_own_tokenizer(config):
         tokenizer = train_tokenizer(texts, cfg.vocab_size)
     torch.manual_seed(cfg.seed)
     return build_policy(config, tokenizer)
@@ -102,7 +113,7 @@ def add_lora(policy, rank: int, alpha: int) -> None:
     """Inject LoRA adapters into the language model's linear layers (in place)."""
     from peft import LoraConfig, inject_adapter_in_model
 
-    lm = policy.backbone.hf.model.language_model
+    lm = policy.backbone.language_model
     inject_adapter_in_model(LoraConfig(r=rank, lora_alpha=alpha, target_modules=list(LORA_TARGETS)), lm)
 
 
@@ -141,10 +152,14 @@ class LMObjective(nn.Module):
 
 
 def trainable_params(policy, lora: bool) -> list[tuple[str, nn.Parameter]]:
-    """Freeze everything, then unfreeze the backbone (or only its LoRA adapters)."""
+    """Freeze everything, then unfreeze the backbone (or only its LoRA adapters and the
+    modules trained beside them, e.g. the composite's projector); frozen parts stay frozen."""
     policy.requires_grad_(False)
-    for name, p in policy.backbone.named_parameters():
-        p.requires_grad_(("lora_" in name) if lora else True)
+    backbone = policy.backbone
+    for name, p in backbone.named_parameters():
+        if name.startswith(backbone.frozen_prefixes):
+            continue
+        p.requires_grad_(("lora_" in name or name.startswith(backbone.adapter_prefixes)) if lora else True)
     return [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
 
 
@@ -164,8 +179,8 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
     `cfg.dataset` (tests, in-memory data)."""
     if cfg.policy_type not in REASONING_PROMPT_KIND:
         raise ValueError(f"--policy-type must be one of {list(REASONING_PROMPT_KIND)}, got {cfg.policy_type!r}")
-    if cfg.preset not in ("tiny", "qwen2.5-vl"):
-        raise ValueError(f"--preset must be tiny or qwen2.5-vl, got {cfg.preset!r}")
+    if cfg.preset not in PRESETS:
+        raise ValueError(f"--preset must be one of {', '.join(PRESETS)}, got {cfg.preset!r}")
     if cfg.preset == "qwen2.5-vl" and not cfg.model_path:
         raise ValueError("--preset qwen2.5-vl needs --model-path (a local Hugging Face checkpoint dir)")
     weights = parse_format_weights(cfg.format_weights)
@@ -185,7 +200,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
         policy = load_policy(out, device=accelerator.device).policy
         normalizer = load_policy_normalizer(out)
     else:
-        tokenizer = load_tokenizer(out) if resuming and cfg.preset == "tiny" else None
+        tokenizer = load_tokenizer(out) if resuming and needs_own_tokenizer(policy_config(cfg)) else None
         policy = build_initial_policy(cfg, dataset.texts(), tokenizer).to(accelerator.device)
         normalizer = dataset_normalizer(cfg.dataset, policy.config) if cfg.dataset else None
         if normalizer is None:

@@ -85,7 +85,9 @@ def select_trainable(policy, train_vlm: bool, train_queries: bool) -> list[tuple
     policy.action_expert.requires_grad_(True)
     policy.queries.requires_grad_(train_vlm or train_queries)
     if train_vlm:
-        policy.backbone.requires_grad_(True)
+        backbone = policy.backbone
+        for name, p in backbone.named_parameters():  # frozen parts (the composite's CNN) stay frozen
+            p.requires_grad_(not name.startswith(backbone.frozen_prefixes))
     else:
         policy.backbone.eval()
     return [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
