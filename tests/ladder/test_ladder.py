@@ -191,3 +191,22 @@ def test_the_vision_rung_reads_cached_frozen_features_and_acts(camera_dataset, t
         policy.infer({**obs, "images": {}}, info, info["instruction"])
     env.close()
     assert chunk.world_positions and chunk.actions.shape == (16, 7) and np.isfinite(chunk.actions).all()
+
+
+def test_the_full_rung_runs_the_real_pipeline(camera_dataset, tmp_path):
+    """Rung 2 annotates the dataset, trains stages 1 and 2 of the real policy, and is
+    evaluated by the same harness; a re-run only re-reads it."""
+    import shutil
+
+    dataset = tmp_path / "dataset"
+    shutil.copytree(camera_dataset, dataset)  # annotation writes into the dataset
+    cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(dataset), rungs=["full"], preset="tiny",
+                       stage1_steps=2, stage1_batch_size=2, steps=2, batch_size=4, warmup_steps=0, trials=1,
+                       suites=["id-direct"], workers=1, progress=False)
+    report = run_ladder(cfg)
+    rung = report["rungs"]["full"]
+    assert rung["trials"] == len(TASKS) and rung["train_steps"] == 2
+    assert (dataset / "annotations" / "reasoning.parquet").is_file()
+    assert (tmp_path / "ladder" / "full-stage1" / "config.json").is_file()
+    assert rung["train_s"] > 0
+    assert run_ladder(cfg)["rungs"]["full"]["success_rate"] == rung["success_rate"]

@@ -23,7 +23,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="demonstrations per in-distribution task when recording")
     p.add_argument("--action-noise", type=float, default=d.action_noise,
                    help="when recording: std (m) of noise injected into executed actions (DART)")
-    p.add_argument("--rungs", default=",".join(d.rungs), help="comma separated: privileged (rung 0), vision (rung 1)")
+    p.add_argument("--rungs", default=",".join(d.rungs),
+                   help="comma separated: privileged (rung 0), vision (rung 1), full (rung 2)")
     p.add_argument("--trials", type=positive_int, default=d.trials, help="rollouts per task and suite")
     p.add_argument("--suites", default=",".join(d.suites), help="evaluation suites, comma separated")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of recording, training and evaluation")
@@ -46,6 +47,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--curve-trials", type=positive_int, default=d.curve_trials, help="rollouts per task for curves")
     p.add_argument("--workers", type=positive_int, default=d.workers, help="evaluation processes")
     p.add_argument("--record-workers", type=positive_int, default=d.record_workers)
+    p.add_argument("--preset", choices=("tiny", "small"), default=d.preset, help="rung 2's VLM backbone")
+    p.add_argument("--stage1-steps", type=positive_int, default=d.stage1_steps, help="rung 2: stage-1 steps")
+    p.add_argument("--stage1-batch-size", type=positive_int, default=d.stage1_batch_size)
+    p.add_argument("--stage1-lr", type=float, default=d.stage1_lr)
+    p.add_argument("--lora", action="store_true", help="rung 2: stage 1 trains LoRA adapters, not the whole LM")
+    p.add_argument("--mixed-precision", choices=("no", "bf16"), default=d.mixed_precision,
+                   help="rung 2's training: bf16 autocast (fast on CPUs with AMX)")
+    p.add_argument("--no-state", dest="use_state", action="store_false",
+                   help="rung 2: no robot-state token to the DiT (rungs 0 and 1 always read the state)")
     p.add_argument("--json", help="write the ladder report here")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)

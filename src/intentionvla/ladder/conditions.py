@@ -15,7 +15,8 @@ normalization, chunk execution and evaluation harness read it.
         knows without a model of the scene: its end-effector state (7,) and the task one-hot,
         laid out as `vision_names(tasks)`. No object poses, no language model.
 
-Rung 2 (the full policy) plugs in as a further condition.
+    full (rung 2): the whole IntentionVLA policy on a backbone preset (ladder.full): its
+        condition is what the VLM makes of the image, the instruction and its reasoning.
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ import numpy as np
 
 from intentionvla.sim.env import ENVIRONMENT_STATE_NAMES
 
-RUNGS = ("privileged", "vision")
+RUNGS = ("privileged", "vision", "full")
 ENV_STATE_KEY = "observation.environment_state"
 STATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
 # The environment-state layout rung 0 expects (the simulator's; a user's dataset must match).

@@ -59,6 +59,14 @@ class LadderConfig:
     workers: int = 2
     record_workers: int = 2
     progress: bool = True
+    # rung 2 (full): the backbone preset and its stage 1 (stage 2 uses the fields above)
+    preset: str = "small"
+    stage1_steps: int = 600
+    stage1_batch_size: int = 8
+    stage1_lr: float = 1e-4
+    lora: bool = False
+    mixed_precision: str = "no"  # "bf16": autocast on CPUs with AMX
+    use_state: bool = True  # the robot state to the DiT, as rungs 0 and 1 get it
 
 
 # ------------------------------------------------------------------------------ data
@@ -123,6 +131,14 @@ def train_rung(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path,
     """Train one rung into `out` (resumable); returns {"train_s", "final_loss", "steps"}."""
     from intentionvla.train.data import dataset_fingerprint
     from intentionvla.train.loop import LoopConfig, finished_run, read_log
+
+    if rung == "full":
+        from .full import train_full
+
+        times = train_full(cfg, Path(dataset), out)
+        logged = [r["loss"] for r in read_log(out)][-10:]
+        return {**times, "steps": trained_steps(out),
+                "final_loss": round(float(np.mean(logged)), 5) if logged else None}
 
     loop = LoopConfig(out=str(out), steps=cfg.steps, batch_size=cfg.batch_size, lr=cfg.lr,
                       warmup_steps=cfg.warmup_steps, seed=cfg.seed, resume=True,
@@ -205,8 +221,12 @@ def evaluate_rung(cfg: LadderConfig, rung: str, checkpoint: Path, steps_per_chun
     spc = steps_per_chunk or cfg.steps_per_chunk
     trials = trials or cfg.trials
     log = checkpoint.parent / f"{checkpoint.name}-eval-step{trained_steps(checkpoint)}-spc{spc}-t{trials}.jsonl"
-    env_kwargs = rung_env_kwargs(load_rung(checkpoint)[0].config)
-    results = evaluate(functools.partial(RungPolicy, str(checkpoint)), cfg.suites, trials, seed=cfg.seed,
+    if is_rung_checkpoint(checkpoint):
+        spec = functools.partial(RungPolicy, str(checkpoint))
+        env_kwargs = rung_env_kwargs(load_rung(checkpoint)[0].config)
+    else:  # rung 2: a policy checkpoint, evaluated exactly as `intentionvla eval` does
+        spec, env_kwargs = str(checkpoint), None
+    results = evaluate(spec, cfg.suites, trials, seed=cfg.seed,
                        workers=cfg.workers, steps_per_chunk=spc, label=f"ladder-{rung}",
                        env_kwargs=env_kwargs, resume_log=log, progress=cfg.progress)
     records = results["trials"]

@@ -254,7 +254,8 @@ def load_composite_backbone(path: str | Path, dtype: str = "float32", attn_imple
                                                 output_loading_info=True)
     problems = {k: v for k, v in info.items() if k in ("missing_keys", "mismatched_keys") and v}
     if problems:
-        raise ValueError(f"language-model weights in {path / LM_DIR} do not match its config: {summarize_problems(problems)}")
+        raise ValueError(f"language-model weights in {path / LM_DIR} do not match its config: "
+                         f"{summarize_problems(problems)}")
     backbone = CompositeVLBackbone(lm, MobileNetV2Features(), int(meta["image_token_id"]), int(meta["grid"]))
     state = load_file(str(path / VISION_FILE))
     missing, unexpected = backbone.load_state_dict(state, strict=False)

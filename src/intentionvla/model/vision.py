@@ -57,7 +57,9 @@ class MobileNetV2Features(nn.Module):
                 cin = cout
         layers.append(_conv_bn_relu(cin, FEATURE_DIM, kernel=1))
         self.features = nn.Sequential(*layers)
-        for m in self.modules():  # variance-preserving (BatchNorm is the identity untrained): a random trunk tells images apart
+        # variance-preserving init (BatchNorm is the identity until trained): a random trunk
+        # still tells images apart (the default init lets activations vanish over 50 layers)
+        for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_in")
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)

@@ -1,0 +1,60 @@
+"""Rung 2: the full IntentionVLA policy on a backbone preset, made by the real pipeline
+(annotate -> stage 1 -> stage 2) from the ladder's dataset and evaluated by the same
+harness, seeds and chunk execution as the rungs below it.
+
+    <out>/full-stage1/   stage-1 checkpoint (the VLM trained on the reasoning data)
+    <out>/full/          the policy (stage 2: queries + connector + DiT on the frozen VLM)
+    <out>/full-train.json  wall seconds of each stage (kept across resumes)
+
+Every step resumes: annotation skips annotated episodes, each stage continues from its
+train state, and a finished stage is only re-read.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from intentionvla.data.atomic import read_json, write_json
+
+TIMES_FILE = "full-train.json"
+
+
+def annotate(dataset: Path, progress: bool = True) -> None:
+    """Annotate the dataset (template reasoner, simulator detector) unless it is done."""
+    from intentionvla.annotate.grounding import make_detector
+    from intentionvla.annotate.intention import make_reasoner
+    from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
+
+    AnnotationPipeline(dataset, open_dataset(dataset), make_reasoner("template"), make_detector("sim", None),
+                       workers=1, progress=progress).run()
+
+
+def _timed(times: dict[str, float], key: str, run) -> None:
+    start = time.perf_counter()
+    result = run()
+    if result.losses:  # trained now (not only re-read): add this run's time
+        times[key] = round(times.get(key, 0.0) + time.perf_counter() - start, 1)
+
+
+def train_full(cfg: Any, dataset: Path, out: Path) -> dict[str, Any]:
+    """Train rung 2 into `out` (resumable) -> {"train_s", "stage1_s", "stage2_s", "steps"}."""
+    from intentionvla.train.stage1 import Stage1Config, run_stage1
+    from intentionvla.train.stage2 import Stage2Config, run_stage2
+
+    annotate(dataset, cfg.progress)
+    stage1 = out.parent / f"{out.name}-stage1"
+    times_file = out.parent / TIMES_FILE
+    times = read_json(times_file, "rung-2 train times") if times_file.is_file() else {}
+    overrides = {"action_space": cfg.action_space, "ddim_init_noise": cfg.ddim_init_noise, "use_state": cfg.use_state}
+    loop = dict(seed=cfg.seed, resume=True, progress=cfg.progress, log_every=50)
+    _timed(times, "stage1_s", lambda: run_stage1(Stage1Config(
+        out=str(stage1), dataset=str(dataset), preset=cfg.preset, steps=cfg.stage1_steps,
+        batch_size=cfg.stage1_batch_size, lr=cfg.stage1_lr, lora=cfg.lora, mixed_precision=cfg.mixed_precision,
+        model_overrides=overrides, **loop)))
+    write_json(times_file, times)
+    _timed(times, "stage2_s", lambda: run_stage2(Stage2Config(
+        out=str(out), dataset=str(dataset), init=str(stage1), steps=cfg.steps, batch_size=cfg.batch_size,
+        lr=cfg.lr, warmup_steps=cfg.warmup_steps, n_noise_samples=cfg.n_noise_samples, **loop)))
+    write_json(times_file, times)
+    return {"train_s": round(sum(times.values()), 1), **times}
