@@ -210,3 +210,28 @@ def test_the_full_rung_runs_the_real_pipeline(camera_dataset, tmp_path):
     assert (tmp_path / "ladder" / "full-stage1" / "config.json").is_file()
     assert rung["train_s"] > 0
     assert run_ladder(cfg)["rungs"]["full"]["success_rate"] == rung["success_rate"]
+
+
+def test_a_keypoint_head_on_an_early_block_reads_its_own_cache(camera_dataset, tmp_path):
+    """--vision-layer 6 --vision-head keypoints: the stride-8 map (8 x 8 x 32 at 64 px) is
+    cached apart from the final block's, a trained conv head turns it into keypoints, and
+    the policy reads the same block at inference."""
+    from intentionvla.ladder.run import image_cache_name
+    from intentionvla.sim.env import IntentionSimEnv
+
+    cfg = LadderConfig(out=str(tmp_path / "kp"), dataset=str(camera_dataset), rungs=["vision"], steps=2,
+                       batch_size=8, warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False,
+                       vision_layer=6, vision_head="keypoints")
+    run_ladder(cfg)
+    assert (tmp_path / "kp" / image_cache_name(6)).is_file() and not (tmp_path / "kp" / IMAGE_CACHE).exists()
+    policy = RungPolicy(tmp_path / "kp" / "vision")
+    config = policy.model.config
+    assert (config.image_tokens, config.image_dim, config.vision_head) == (64, 32, "keypoints")
+    env = IntentionSimEnv(cameras=("front",), image_size=64)
+    obs, info = env.reset(seed=1, options={"task": TASKS[1]})
+    policy.reset(env, 1)
+    chunk = policy.infer(obs, info, info["instruction"])
+    env.close()
+    assert chunk.actions.shape == (16, 7) and np.isfinite(chunk.actions).all()
+    with pytest.raises(ValueError, match="different settings"):  # the head is part of the run's identity
+        run_ladder(LadderConfig(**{**cfg.__dict__, "vision_head": "attention", "steps": 3}))

@@ -31,6 +31,11 @@ from .rung import (RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_r
                    save_rung)
 
 IMAGE_CACHE = "vision-features.safetensors"  # beside the rungs: frozen image tokens of the dataset
+
+
+def image_cache_name(layer: int) -> str:
+    """The cache file of one trunk block's tokens (the final block keeps the plain name)."""
+    return IMAGE_CACHE if layer == 18 else IMAGE_CACHE.replace(".safetensors", f"-layer{layer}.safetensors")
 CONDITION_MIN_SCALE = 0.05  # floor of a condition dimension's half range (m, rad, one-hot units)
 CONDITION_CLIP = 3.0
 
@@ -67,6 +72,9 @@ class LadderConfig:
     lora: bool = False
     mixed_precision: str = "no"  # "bf16": autocast on CPUs with AMX
     use_state: bool = True  # the robot state to the DiT, as rungs 0 and 1 get it
+    # rung 1 (vision): which block of the frozen trunk, and how its map is read
+    vision_layer: int = 18  # 18: the 1280-channel stride-32 map; 6: 32 channels at stride 8
+    vision_head: str = "attention"  # or "keypoints": a trained conv head + spatial softmax
 
 
 # ------------------------------------------------------------------------------ data
@@ -81,7 +89,8 @@ class RungData:
 
 
 def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str = "delta",
-                   image_cache: str | Path | None = None, progress: bool = True) -> RungData:
+                   image_cache: str | Path | None = None, progress: bool = True,
+                   vision_layer: int = 18) -> RungData:
     """Every frame of a LeRobot v3.0 dataset -> (the rung's condition, action chunk in
     `action_space`, model.action_space) [+ frozen image tokens, cached at `image_cache`]."""
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
@@ -109,7 +118,7 @@ def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str 
 
         if image_cache is None:
             raise ValueError("the vision rung needs a path for its image-feature cache")
-        data.images = cached_image_tokens(root, image_cache, progress=progress)
+        data.images = cached_image_tokens(root, image_cache, progress=progress, layer=vision_layer)
         data.image_size = int(ds.features[f"observation.images.{CAMERA}"]["shape"][0])
     return data
 
@@ -145,6 +154,7 @@ def train_rung(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path,
                       save_every=math.gcd(*cfg.curve_steps) if cfg.curve_steps else 1000,
                       progress=cfg.progress, log_every=50)
     run_config = {"stage": f"ladder-{rung}", "batch_size": cfg.batch_size, "seed": cfg.seed,
+                  **({"vision_layer": cfg.vision_layer, "vision_head": cfg.vision_head} if rung == "vision" else {}),
                   "n_noise_samples": cfg.n_noise_samples, "action_space": cfg.action_space,
                   "ddim_init_noise": cfg.ddim_init_noise,
                   "dataset_fingerprint": dataset_fingerprint(dataset)}
@@ -171,12 +181,14 @@ def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, r
     from intentionvla.train.loop import make_accelerator, run_training
 
     data = load_rung_data(rung, dataset, expert.chunk_size, expert.action_space,
-                          image_cache=out.parent / IMAGE_CACHE, progress=cfg.progress)
+                          image_cache=out.parent / image_cache_name(cfg.vision_layer), progress=cfg.progress,
+                          vision_layer=cfg.vision_layer)
     normalizer = rung_normalizer(data, dataset, expert)
     images = data.images
     config = RungConfig(rung=rung, condition_names=data.names, tasks=data.tasks, expert=expert,
                         image_tokens=0 if images is None else int(images.shape[1]),
-                        image_dim=0 if images is None else int(images.shape[2]), image_size=data.image_size)
+                        image_dim=0 if images is None else int(images.shape[2]), image_size=data.image_size,
+                        vision_layer=cfg.vision_layer, vision_head=cfg.vision_head)
     resuming = is_rung_checkpoint(out)
     model = load_rung(out)[0] if resuming else RungModel(config)
     conditions = torch.from_numpy(np.asarray(normalizer.normalize("condition", data.conditions), np.float32))

@@ -2,7 +2,8 @@
 action expert (connector + DiT + diffusion), its checkpoint, and its eval-harness policy.
 
     privileged: condition (B, F) --normalize--> --encoder MLP--> tokens (B, N, D)
-    vision:     image tokens (B, T, C) + condition (B, F) --ImageQueryEncoder--> tokens (B, N, D)
+    vision:     image tokens (B, T, C) + condition (B, F) --ImageQueryEncoder (cross-attention)
+                or KeypointEncoder (trained conv + spatial softmax)--> tokens (B, N, D)
     tokens --ActionExpert (connector, DiT, DDIM)--> normalized chunk (B, H, A) --unnormalize--> (B, H, A)
 
 The action expert is built from the same `PolicyConfig` fields as IntentionVLA's, so a
@@ -32,6 +33,7 @@ from intentionvla.model.normalization import Normalizer
 from .conditions import RUNGS, privileged_condition, vision_condition
 
 RUNG_FORMAT = 1
+VISION_HEADS = ("attention", "keypoints")
 CONFIG_FILE, WEIGHTS_FILE, NORMALIZATION_FILE = "rung.json", "model.safetensors", "normalization.json"
 
 
@@ -47,6 +49,9 @@ class RungConfig:
     camera: str = "front"
     image_size: int = 224
     encoder_layers: int = 2  # vision rung: cross-attention blocks of the queries over the image
+    vision_layer: int = 18  # the frozen trunk's block whose map is read (ladder.vision)
+    vision_head: str = "attention"  # "attention" (queries over tokens) or "keypoints" (trained conv + spatial softmax)
+    keypoints: int = 32
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "expert": self.expert.to_dict(), "format": RUNG_FORMAT}
@@ -55,6 +60,8 @@ class RungConfig:
     def from_dict(cls, data: dict[str, Any]) -> RungConfig:
         if data.get("format") != RUNG_FORMAT:
             raise ValueError(f"rung checkpoint format {data.get('format')!r} is not {RUNG_FORMAT}")
+        if data.get("vision_head", "attention") not in VISION_HEADS:
+            raise ValueError(f"unknown vision head {data.get('vision_head')!r}; known: {', '.join(VISION_HEADS)}")
         if data.get("rung") not in RUNGS:
             raise ValueError(f"unknown rung {data.get('rung')!r}; known: {', '.join(RUNGS)}")
         data = {k: v for k, v in data.items() if k != "format"}
@@ -82,6 +89,36 @@ class ImageQueryEncoder(nn.Module):
         return self.blocks(queries, memory)
 
 
+class KeypointEncoder(nn.Module):
+    """A trained conv head on a frozen feature map -> spatial-softmax keypoints (the
+    expected x, y of each of K heat maps, the classic visuomotor bottleneck: positions
+    as numbers) + the condition -> N tokens."""
+
+    def __init__(self, condition_dim: int, image_tokens: int, image_dim: int, num_queries: int, width: int,
+                 keypoints: int, hidden: int):
+        super().__init__()
+        self.grid = int(round(image_tokens ** 0.5))
+        if self.grid * self.grid != image_tokens:
+            raise ValueError(f"keypoints need a square map of tokens, got {image_tokens}")
+        self.num_queries, self.width = num_queries, width
+        self.conv = nn.Sequential(nn.Conv2d(image_dim, 64, 3, padding=1), nn.GELU(),
+                                  nn.Conv2d(64, 64, 3, padding=1), nn.GELU(), nn.Conv2d(64, keypoints, 1))
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+        self.register_buffer("coords", torch.linspace(-1.0, 1.0, self.grid), persistent=False)
+        self.out = nn.Sequential(nn.Linear(2 * keypoints + condition_dim, hidden), nn.GELU(),
+                                 nn.Linear(hidden, num_queries * width))
+
+    def forward(self, condition: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+        """condition (B, F), image tokens (B, g*g, C) -> (B, N, D)."""
+        b, _, c = image.shape
+        fmap = image.float().transpose(1, 2).reshape(b, c, self.grid, self.grid)  # (B, C, g, g)
+        heat = self.conv(fmap) / self.log_temperature.exp()  # (B, K, g, g)
+        heat = heat.flatten(2).softmax(-1).view_as(heat)
+        x = (heat.sum(2) * self.coords).sum(-1)  # (B, K): expected column
+        y = (heat.sum(3) * self.coords).sum(-1)  # (B, K): expected row
+        return self.out(torch.cat([x, y, condition], dim=-1)).view(b, self.num_queries, self.width)
+
+
 class RungModel(nn.Module):
     def __init__(self, config: RungConfig):
         super().__init__()
@@ -89,7 +126,10 @@ class RungModel(nn.Module):
         e = config.expert
         n, d = e.num_queries, e.diffusion_hidden
         self.num_tokens, self.token_dim = n, d
-        if config.image_tokens:
+        if config.image_tokens and config.vision_head == "keypoints":
+            self.encoder = KeypointEncoder(len(config.condition_names), config.image_tokens, config.image_dim,
+                                           n, d, config.keypoints, config.encoder_hidden)
+        elif config.image_tokens:
             self.encoder = ImageQueryEncoder(len(config.condition_names), config.image_tokens, config.image_dim,
                                              n, d, config.encoder_layers, e.num_heads)
         else:
@@ -202,7 +242,8 @@ class RungPolicy(Policy):
             if camera not in obs.get("images", {}):
                 raise ValueError(f"the {self.model.config.rung} rung reads camera {camera!r}; the observation has "
                                  f"{sorted(obs.get('images', {}))}")
-            image = image_tokens(self.image_encoder, obs["images"][camera][None])  # (1, T, C)
+            image = image_tokens(self.image_encoder, obs["images"][camera][None],
+                                 self.model.config.vision_layer)  # (1, T, C)
         normalized = self.model.sample(torch.from_numpy(np.asarray(cond, dtype=np.float32))[None], image, generator)
         actions = np.asarray(self.normalizer.unnormalize("action", normalized[0].numpy()), dtype=np.float32)
         if self.model.config.expert.binary_gripper:
