@@ -98,9 +98,10 @@ def test_cache_hits_persist_and_survive_torn_line(tmp_path):
 
 
 def test_in_flight_bound_and_rate_limit():
-    # 0.3 s a reply: six requests overlap even on a loaded machine, so the bound is what limits them
-    with FakeOpenAI(latency=0.3) as server:
-        r = reasoner(server, max_in_flight=2)
+    # 0.2 s a reply (and a client timeout far above it): six requests overlap even on a
+    # loaded machine, so the bound is what limits them, and none times out waiting its turn
+    with FakeOpenAI(latency=0.2) as server:
+        r = reasoner(server, max_in_flight=2, timeout=10.0)
         ctxs = [TaskContext(f"instruction {i}", "phone", "hand", image=IMAGE) for i in range(6)]
         threads = [threading.Thread(target=r.reason, args=(c,)) for c in ctxs]
         for t in threads:
