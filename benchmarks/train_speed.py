@@ -135,7 +135,8 @@ def main() -> None:
     rows.append(("stage 2 uncached (VLM fwd each step)", median_step_s(tmp / "uncached"),
                  2 * vlm_params * act_tokens + cnn_flops + expert_flops))
 
-    print(f"model: {args.preset}, VLM {vlm_params / 1e6:.2f} M params (without a frozen CNN), action expert {expert_params / 1e6:.2f} M; "
+    print(f"model: {args.preset}, VLM {vlm_params / 1e6:.2f} M params (without a frozen CNN), "
+          f"action expert {expert_params / 1e6:.2f} M; "
           f"image {size}px; stage-1 seq {lm_tokens} tokens, stage-2 seq {act_tokens} tokens; "
           f"global batch {args.batch_size}; mixed precision {args.mixed_precision}")
     print(f"{'run':40s} {'step s':>8s} {'samples/s':>10s} {'GFLOP/s':>9s} {'MFU fp32':>9s}")

@@ -29,13 +29,16 @@ from .conditions import (ENV_STATE_KEY, check_env_state_names, check_rungs, priv
                          vision_condition, vision_names)
 from .rung import (RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, rung_env_kwargs, rung_extra,
                    save_rung)
+from .vision import FINAL_LAYER
 
 IMAGE_CACHE = "vision-features.safetensors"  # beside the rungs: frozen image tokens of the dataset
 
 
 def image_cache_name(layer: int) -> str:
     """The cache file of one trunk block's tokens (the final block keeps the plain name)."""
-    return IMAGE_CACHE if layer == 18 else IMAGE_CACHE.replace(".safetensors", f"-layer{layer}.safetensors")
+    return IMAGE_CACHE if layer == FINAL_LAYER else IMAGE_CACHE.replace(".safetensors", f"-layer{layer}.safetensors")
+
+
 CONDITION_MIN_SCALE = 0.05  # floor of a condition dimension's half range (m, rad, one-hot units)
 CONDITION_CLIP = 3.0
 
@@ -73,7 +76,7 @@ class LadderConfig:
     mixed_precision: str = "no"  # "bf16": autocast on CPUs with AMX
     use_state: bool = True  # the robot state to the DiT, as rungs 0 and 1 get it
     # rung 1 (vision): which block of the frozen trunk, and how its map is read
-    vision_layer: int = 18  # 18: the 1280-channel stride-32 map; 6: 32 channels at stride 8
+    vision_layer: int = FINAL_LAYER  # 18: the 1280-channel stride-32 map; 6: 32 channels at stride 8
     vision_head: str = "attention"  # or "keypoints": a trained conv head + spatial softmax
 
 
@@ -90,7 +93,7 @@ class RungData:
 
 def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str = "delta",
                    image_cache: str | Path | None = None, progress: bool = True,
-                   vision_layer: int = 18) -> RungData:
+                   vision_layer: int = FINAL_LAYER) -> RungData:
     """Every frame of a LeRobot v3.0 dataset -> (the rung's condition, action chunk in
     `action_space`, model.action_space) [+ frozen image tokens, cached at `image_cache`]."""
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset

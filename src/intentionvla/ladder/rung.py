@@ -31,6 +31,7 @@ from intentionvla.model.configuration_intentionvla import PolicyConfig
 from intentionvla.model.normalization import Normalizer
 
 from .conditions import RUNGS, privileged_condition, vision_condition
+from .vision import FINAL_LAYER, image_tokens
 
 RUNG_FORMAT = 1
 VISION_HEADS = ("attention", "keypoints")
@@ -49,7 +50,7 @@ class RungConfig:
     camera: str = "front"
     image_size: int = 224
     encoder_layers: int = 2  # vision rung: cross-attention blocks of the queries over the image
-    vision_layer: int = 18  # the frozen trunk's block whose map is read (ladder.vision)
+    vision_layer: int = FINAL_LAYER  # the frozen trunk's block whose map is read (ladder.vision)
     vision_head: str = "attention"  # "attention" (queries over tokens) or "keypoints" (trained conv + spatial softmax)
     keypoints: int = 32
 
@@ -236,8 +237,6 @@ class RungPolicy(Policy):
         cond = self.normalizer.normalize("condition", self.condition(obs, info))
         image = None
         if self.image_encoder is not None:
-            from .vision import image_tokens
-
             camera = self.model.config.camera
             if camera not in obs.get("images", {}):
                 raise ValueError(f"the {self.model.config.rung} rung reads camera {camera!r}; the observation has "

@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -82,7 +81,3 @@ def cached_image_tokens(dataset_root: str | Path, cache: str | Path, camera: str
         save_file({"features": features.contiguous(), "episode": torch.cat(episodes)}, str(tmp),
                   metadata={"fingerprint": fingerprint})
     return features
-
-
-def describe(features: torch.Tensor) -> dict[str, Any]:
-    return {"image_tokens": int(features.shape[1]), "image_dim": int(features.shape[2])}
