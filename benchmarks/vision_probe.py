@@ -1,0 +1,81 @@
+"""Do frozen MobileNetV2 features locate the target? Held-out ridge probes (one per task)
+of the target's position relative to the gripper, from each depth of the trunk.
+
+    .venv/bin/python benchmarks/vision_probe.py [--dataset outputs/ladder/dataset] [--every 4] [--threads 2]
+
+Every `--every`-th frame of every episode; every 6th episode is held out. Prints, per
+block (stride 8, 16, 32), the held-out RMSE (cm, x / y / z) of a probe on the flattened map
+(random projection to 2,048) and on spatial-softmax keypoints, beside the spread of the
+target (predicting the mean scores the spread). Rung 1 of the ladder needs about 1 cm.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
+from intentionvla.model.vision import pretrained_mobilenet_v2
+
+BLOCKS = {6: "stride 8, 32 ch", 13: "stride 16, 96 ch", 16: "stride 32, 160 ch", 18: "stride 32, 1280 ch"}
+
+
+def per_task_ridge(x: np.ndarray, y: np.ndarray, tasks: np.ndarray, test: np.ndarray, lam: float) -> np.ndarray:
+    """Held-out RMSE (cm) of one ridge regression per task (the target is the task's)."""
+    x = (x - x[~test].mean(0)) / (x[~test].std(0) + 1e-6)
+    pred = np.zeros_like(y)
+    for task in np.unique(tasks):
+        rows, train = tasks == task, (tasks == task) & ~test
+        a = x[train]
+        w = np.linalg.solve(a.T @ a + lam * np.eye(a.shape[1]), a.T @ (y[train] - y[train].mean(0)))
+        pred[rows] = x[rows] @ w + y[train].mean(0)
+    return np.sqrt(((pred[test] - y[test]) ** 2).mean(0)) * 100
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", default="outputs/ladder/dataset", help="a recording with a front camera and "
+                    "observation.environment_state (what `intentionvla ladder` records)")
+    ap.add_argument("--every", type=int, default=4)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--lam", type=float, default=100.0)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    if not (Path(args.dataset) / "meta" / "info.json").is_file():
+        print(f"no dataset at {args.dataset}: record one (`intentionvla ladder --out outputs/ladder`) or pass --dataset")
+        return
+    ds, encoder = LeRobotV3Dataset(args.dataset), pretrained_mobilenet_v2()
+    maps: dict[int, list[torch.Tensor]] = {b: [] for b in BLOCKS}
+    targets, episodes, tasks = [], [], []
+    for e in range(ds.num_episodes):
+        frames = ds.episode_frames(e)
+        video = ds.episode_video(e, "front")[::args.every]
+        env, state = frames["observation.environment_state"][::args.every], frames["observation.state"][::args.every]
+        x = (torch.from_numpy(video).permute(0, 3, 1, 2).float() / 255 - encoder.mean) / encoder.std
+        with torch.no_grad():
+            for i, block in enumerate(encoder.features[:max(BLOCKS) + 1]):
+                x = block(x)
+                if i in maps:
+                    maps[i].append(x)
+        targets.append(env[:, :3] - state[:, :3])
+        episodes += [e] * len(video)
+        tasks += [ds.episode_meta(e)["task_id"]] * len(video)
+    y, tasks = np.concatenate(targets), np.array(tasks)
+    test = np.array(episodes) % 6 == 0
+    print(f"{len(y)} frames, {int(test.sum())} held out; target spread (cm, x/y/z): {np.round(y[test].std(0) * 100, 2)}")
+    for block, name in BLOCKS.items():
+        f = torch.cat(maps[block])  # (S, C, h, w)
+        s, c, h, w = f.shape
+        projection = torch.randn(c * h * w, 2048, generator=torch.Generator().manual_seed(0)) / np.sqrt(c * h * w)
+        flat = (f.flatten(1) @ projection).numpy()
+        heat = torch.softmax(f.flatten(2), -1).view(s, c, h, w)
+        keypoints = torch.cat([(heat.sum(2) * torch.linspace(-1, 1, w)).sum(-1),
+                               (heat.sum(3) * torch.linspace(-1, 1, h)).sum(-1)], 1).numpy()
+        print(f"block {block:2d} ({name}, {h}x{w}): flat {np.round(per_task_ridge(flat, y, tasks, test, args.lam), 2)} "
+              f"keypoints {np.round(per_task_ridge(keypoints, y, tasks, test, args.lam), 2)} cm")
+
+
+if __name__ == "__main__":
+    main()
