@@ -27,8 +27,8 @@ from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON
 
 from .conditions import (ENV_STATE_KEY, check_env_state_names, check_rungs, privileged_condition, privileged_names,
                          vision_condition, vision_names)
-from .rung import (RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, rung_env_kwargs, rung_extra,
-                   save_rung)
+from .rung import (RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, read_rung_config,
+                   rung_env_kwargs, rung_extra, save_rung)
 from .vision import FINAL_LAYER
 
 IMAGE_CACHE = "vision-features.safetensors"  # beside the rungs: frozen image tokens of the dataset
@@ -238,7 +238,7 @@ def evaluate_rung(cfg: LadderConfig, rung: str, checkpoint: Path, steps_per_chun
     log = checkpoint.parent / f"{checkpoint.name}-eval-step{trained_steps(checkpoint)}-spc{spc}-t{trials}.jsonl"
     if is_rung_checkpoint(checkpoint):
         spec = functools.partial(RungPolicy, str(checkpoint))
-        env_kwargs = rung_env_kwargs(load_rung(checkpoint)[0].config)
+        env_kwargs = rung_env_kwargs(read_rung_config(checkpoint)[0])  # the config only, no weights
     else:  # rung 2: a policy checkpoint, evaluated exactly as `intentionvla eval` does
         spec, env_kwargs = str(checkpoint), None
     results = evaluate(spec, cfg.suites, trials, seed=cfg.seed,

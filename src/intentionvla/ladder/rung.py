@@ -190,13 +190,20 @@ def rung_extra(path: str | os.PathLike) -> dict[str, Any]:
     return read_json(Path(path) / CONFIG_FILE, "rung config").get("extra", {})
 
 
-def load_rung(path: str | os.PathLike) -> tuple[RungModel, Normalizer, dict[str, Any]]:
+def read_rung_config(path: str | os.PathLike) -> tuple[RungConfig, dict[str, Any]]:
+    """A rung checkpoint's config and `extra`, without building the model."""
     path = Path(path)
     if not is_rung_checkpoint(path):
         raise FileNotFoundError(f"not a ladder rung checkpoint: {path / CONFIG_FILE} is missing")
     data = read_json(path / CONFIG_FILE, "rung config")
     extra = data.pop("extra", {})
-    model = RungModel(RungConfig.from_dict(data))
+    return RungConfig.from_dict(data), extra
+
+
+def load_rung(path: str | os.PathLike) -> tuple[RungModel, Normalizer, dict[str, Any]]:
+    path = Path(path)
+    config, extra = read_rung_config(path)
+    model = RungModel(config)
     model.load_state_dict(load_file(str(path / WEIGHTS_FILE)))
     model.eval()
     return model, Normalizer.load(path / NORMALIZATION_FILE), extra
