@@ -1,12 +1,16 @@
 """Do frozen MobileNetV2 features locate the target? Held-out ridge probes (one per task)
-of the target's position relative to the gripper, from each depth of the trunk.
+of the target's position relative to the gripper, from each depth of the trunk, and the
+ladder's trained object localizer (ladder.localizer) on the stride-8 block.
 
     .venv/bin/python benchmarks/vision_probe.py [--dataset outputs/ladder/dataset] [--every 4] [--threads 2]
+        [--localizer-steps 1500]
 
 Every `--every`-th frame of every episode; every 6th episode is held out. Prints, per
 block (stride 8, 16, 32), the held-out RMSE (cm, x / y / z) of a probe on the flattened map
 (random projection to 2,048) and on spatial-softmax keypoints, beside the spread of the
-target (predicting the mean scores the spread). Rung 1 of the ladder needs about 1 cm.
+target (predicting the mean scores the spread); then the localizer's held-out errors
+(image position in pixels, target and placement position in cm, target yaw in degrees).
+Rung 1 of the ladder needs about 1 cm.
 """
 from __future__ import annotations
 
@@ -17,6 +21,7 @@ import numpy as np
 import torch
 
 from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
+from intentionvla.ladder.localizer import ObjectLocalizer, image_positions
 from intentionvla.model.vision import pretrained_mobilenet_v2
 
 BLOCKS = {6: "stride 8, 32 ch", 13: "stride 16, 96 ch", 16: "stride 32, 160 ch", 18: "stride 32, 1280 ch"}
@@ -41,6 +46,7 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=4)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--lam", type=float, default=100.0)
+    ap.add_argument("--localizer-steps", type=int, default=1500, help="0: skip the localizer")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     if not (Path(args.dataset) / "meta" / "info.json").is_file():
@@ -48,11 +54,13 @@ def main() -> None:
         return
     ds, encoder = LeRobotV3Dataset(args.dataset), pretrained_mobilenet_v2()
     maps: dict[int, list[torch.Tensor]] = {b: [] for b in BLOCKS}
-    targets, episodes, tasks = [], [], []
+    targets, episodes, tasks, envs, states, pixels = [], [], [], [], [], []
     for e in range(ds.num_episodes):
         frames = ds.episode_frames(e)
         video = ds.episode_video(e, "front")[::args.every]
         env, state = frames["observation.environment_state"][::args.every], frames["observation.state"][::args.every]
+        envs.append(env), states.append(state)
+        pixels.append(image_positions(np.stack([env[:, 0:3], env[:, 5:8]], 1), ds.episode_meta(e)["calibration"]["front"]))
         x = (torch.from_numpy(video).permute(0, 3, 1, 2).float() / 255 - encoder.mean) / encoder.std
         with torch.no_grad():
             for i, block in enumerate(encoder.features[:max(BLOCKS) + 1]):
@@ -75,6 +83,45 @@ def main() -> None:
                                (heat.sum(3) * torch.linspace(-1, 1, h)).sum(-1)], 1).numpy()
         print(f"block {block:2d} ({name}, {h}x{w}): flat {np.round(per_task_ridge(flat, y, tasks, test, args.lam), 2)} "
               f"keypoints {np.round(per_task_ridge(keypoints, y, tasks, test, args.lam), 2)} cm")
+    if args.localizer_steps:
+        localizer_probe(torch.cat(maps[6]).flatten(2).transpose(1, 2), np.concatenate(states), tasks,
+                        np.concatenate(envs), np.concatenate(pixels), ds.episode_meta(0)["calibration"]["front"],
+                        test, args.localizer_steps)
+
+
+def localizer_probe(image: torch.Tensor, state: np.ndarray, tasks: np.ndarray, env: np.ndarray, pixels: np.ndarray,
+                    calibration: dict, test: np.ndarray, steps: int, batch: int = 128) -> None:
+    """Train the ladder's localizer on the kept episodes; print its held-out errors."""
+    names = sorted(set(tasks))
+    task = torch.tensor([names.index(t) for t in tasks])
+    state_t, env_t, pixels_t = (torch.from_numpy(np.asarray(a, np.float32)) for a in (state, env, pixels))
+    train, held = torch.from_numpy(np.flatnonzero(~test)), torch.from_numpy(np.flatnonzero(test))
+    torch.manual_seed(0)
+    localizer = ObjectLocalizer(image.shape[1], image.shape[2], len(names))
+    localizer.set_statistics(state[~test], env[~test])
+    localizer.set_camera(calibration)
+    opt = torch.optim.AdamW(localizer.parameters(), 1e-3, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, 1e-3, total_steps=steps, pct_start=0.05)
+    for _ in range(steps):
+        j = train[torch.randint(len(train), (batch,))]
+        loss = localizer.loss(image[j], state_t[j], task[j], env_t[j], pixels_t[j])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+    localizer.eval()
+    with torch.no_grad():
+        _, keypoints, _ = localizer(image[held], state_t[held], task[held])
+        pred = localizer.predict(image[held], state_t[held], task[held])
+    px = ((keypoints - pixels_t[held]) * localizer.image_size / 2).norm(dim=-1).median(0).values
+    rmse = ((pred - env_t[held]) ** 2).mean(0).sqrt() * 100
+    yaw = torch.atan2(pred[:, 4], pred[:, 3]) - torch.atan2(env_t[held, 4], env_t[held, 3])
+    yaw = np.degrees(float(torch.atan2(torch.sin(yaw), torch.cos(yaw)).abs().median()) / 2)
+    spread = env_t[held].std(0) * 100
+    print(f"localizer ({steps} steps, stride-8 block): held-out median image error target {px[0]:.1f} px, placement "
+          f"{px[1]:.1f} px; RMSE cm target x/y/z {rmse[0:3].numpy().round(2)} (spread {spread[0:3].numpy().round(2)}), "
+          f"placement {rmse[5:8].numpy().round(2)} (spread {spread[5:8].numpy().round(2)}); target yaw median "
+          f"{yaw:.1f} deg")
 
 
 if __name__ == "__main__":

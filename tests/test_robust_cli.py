@@ -31,7 +31,19 @@ def test_an_offscreen_gl_backend_is_picked_when_none_is_set():
     assert backend in ("egl", "osmesa") and shape.strip() == "(16, 16, 3)"
 
 
-def test_ctrl_c_is_one_error_line(capsys):
+@pytest.fixture
+def ctrl_c_reaches_python():
+    """SIGINT as a terminal delivers it. A suite started in the background (`cmd &`, nohup)
+    inherits SIGINT ignored, and then Python never sees a Ctrl-C (nor `interrupt_main`):
+    correct for the commands, but these tests are about the Ctrl-C a user sends."""
+    before = signal.getsignal(signal.SIGINT)
+    if before is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def test_ctrl_c_is_one_error_line(capsys, ctrl_c_reaches_python):
     import intentionvla.sim.env  # noqa: F401  (imports done: the interrupt lands in the command)
     from intentionvla.cli import build_parser
 
@@ -62,7 +74,7 @@ def _command_that_collects_garbage() -> None:
         time.sleep(0.01)
 
 
-def test_a_ctrl_c_landing_in_a_finalizer_still_stops_the_command():
+def test_a_ctrl_c_landing_in_a_finalizer_still_stops_the_command(ctrl_c_reaches_python):
     from intentionvla.cli import ctrl_c_is_never_lost
 
     with pytest.raises(KeyboardInterrupt):

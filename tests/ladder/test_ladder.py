@@ -160,12 +160,13 @@ def camera_dataset(tmp_path_factory):
 
 def test_the_vision_rung_reads_cached_frozen_features_and_acts(camera_dataset, tmp_path):
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
-    from intentionvla.ladder.vision import cached_image_tokens, image_tokens
+    from intentionvla.ladder.vision import FINAL_LAYER, cached_image_tokens, image_tokens
     from intentionvla.model.vision import pretrained_mobilenet_v2
     from intentionvla.sim.env import IntentionSimEnv
 
     cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(camera_dataset), rungs=["vision"], steps=2,
-                       batch_size=8, warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False)
+                       batch_size=8, warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False,
+                       vision_layer=FINAL_LAYER, vision_head="attention")
     report = run_ladder(cfg)
     assert report["rungs"]["vision"]["trials"] == len(TASKS)
     # the cache holds the frozen encoder's tokens of every frame, in dataset order
@@ -235,3 +236,81 @@ def test_a_keypoint_head_on_an_early_block_reads_its_own_cache(camera_dataset, t
     assert chunk.actions.shape == (16, 7) and np.isfinite(chunk.actions).all()
     with pytest.raises(ValueError, match="different settings"):  # the head is part of the run's identity
         run_ladder(LadderConfig(**{**cfg.__dict__, "vision_head": "attention", "steps": 3}))
+
+
+def test_the_localizer_learns_where_objects_are_from_a_feature_map():
+    """On synthetic 8 x 8 maps where one channel marks the target's cell and another the
+    placement's, the localizer's keypoints find held-out positions (and an untrained one does
+    not), and their rays put the objects where they are on the table (a camera 1 m above
+    it looking down: x = u, y = -v in [-1, 1] units)."""
+    from intentionvla.ladder.localizer import ObjectLocalizer
+
+    torch.manual_seed(0)
+    grid, tasks = 8, 2
+
+    def batch(n):
+        cells = torch.randint(grid * grid, (n, 2))  # target, placement
+        image = torch.zeros(n, grid * grid, 4)
+        image[torch.arange(n), cells[:, 0], 0] = 1.0
+        image[torch.arange(n), cells[:, 1], 1] = 1.0
+        centers = (torch.stack([cells % grid, cells // grid], -1).float() + 0.5) / grid * 2 - 1  # (n, 2, 2) u, v
+        env = torch.zeros(n, len(ENV_STATE_NAMES))  # heights 0
+        env[:, 0:2], env[:, 5:7] = centers[:, 0] * torch.tensor([1.0, -1.0]), centers[:, 1] * torch.tensor([1.0, -1.0])
+        return image, torch.zeros(n, 7), torch.randint(tasks, (n,)), env, centers
+
+    localizer = ObjectLocalizer(grid * grid, 4, tasks, width=16, hidden=32)
+    image, state, task, env, centers = batch(512)
+    localizer.set_statistics(state.numpy(), env.numpy())
+    localizer.set_camera({"K": [[4.0, 0, 4], [0, 4.0, 4], [0, 0, 1]], "R": np.diag([1.0, -1, -1]).tolist(),
+                          "t": [0.0, 0.0, 1.0], "width": grid, "height": grid})
+    test = batch(256)
+    untrained = (localizer(*test[:3])[1] - test[4]).abs().mean()
+    opt = torch.optim.Adam(localizer.parameters(), 3e-3)
+    for _ in range(150):
+        loss = localizer.loss(image, state, task, env, centers)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    error = (localizer(*test[:3])[1] - test[4]).abs().mean()
+    assert error < 0.1 < untrained  # within a fifth of a cell (2 / 8 wide), from about a third of the image
+    assert (localizer.predict(*test[:3])[:, [0, 1, 5, 6]] - test[3][:, [0, 1, 5, 6]]).abs().mean() < 0.15
+
+
+def test_the_localizers_labels_are_where_the_camera_sees_the_objects():
+    from intentionvla.ladder.localizer import image_positions
+    from intentionvla.sim.env import IntentionSimEnv
+
+    env = IntentionSimEnv(cameras=("front",), image_size=96)
+    obs, info = env.reset(seed=3, options={"task": TASKS[0]})
+    boxes, pose = env.gt_boxes(), info["environment_state"]
+    uv = image_positions(np.stack([pose[0:3], pose[5:8]])[None], env.calibration()["front"])[0]  # (2, 2)
+    env.close()
+    for (u, v), name in zip((uv + 1) / 2 * 96, (env.task.target, env.task.placement)):
+        x0, y0, x1, y1 = boxes[name]
+        assert x0 <= u <= x1 and y0 <= v <= y1, (name, u, v, boxes[name])
+
+
+def test_a_localizing_vision_rung_estimates_the_poses_rung_0_reads(camera_dataset, tmp_path):
+    """--vision-head localizer (the default): the expert reads rung 0's condition, built at test time from
+    the poses the localizer estimates from the image (the true poses are never read)."""
+    from intentionvla.sim.env import IntentionSimEnv
+
+    cfg = LadderConfig(out=str(tmp_path / "loc"), dataset=str(camera_dataset), rungs=["vision"], steps=2,
+                       batch_size=8, warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False)
+    assert (cfg.vision_layer, cfg.vision_head) == (6, "localizer")  # the defaults: the measured best
+    assert run_ladder(cfg)["rungs"]["vision"]["trials"] == len(TASKS)
+    policy = RungPolicy(tmp_path / "loc" / "vision")
+    config = policy.model.config
+    assert config.localizes and config.condition_names == privileged_names(config.tasks)
+    env = IntentionSimEnv(cameras=("front",), image_size=64)
+    obs, info = env.reset(seed=2, options={"task": TASKS[2]})
+    env.close()
+    policy.reset(env, 2)
+    blind_info = {k: v for k, v in info.items() if k != "environment_state"}
+    chunk = policy.infer(obs, blind_info, info["instruction"])
+    assert chunk.actions.shape == (16, 7) and np.isfinite(chunk.actions).all()
+    from intentionvla.ladder.vision import image_tokens
+
+    image = image_tokens(policy.image_encoder, obs["images"]["front"][None], 6)
+    estimated = policy.condition(obs, blind_info, image)[:len(ENV_STATE_NAMES)]
+    assert not np.allclose(estimated, info["environment_state"], atol=1e-4)  # an estimate, not the truth

@@ -11,6 +11,7 @@ from intentionvla.model.action_space import ACTION_SPACES
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from .rung import VISION_HEADS
     from .run import LadderConfig
 
     d = LadderConfig(out="")
@@ -58,9 +59,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="rung 2: no robot-state token to the DiT (rungs 0 and 1 always read the state)")
     p.add_argument("--vision-layer", type=int, default=d.vision_layer,
                    help="rung 1: the frozen MobileNetV2 block read (18: 1280 channels at stride 32; 6: 32 at stride 8)")
-    p.add_argument("--vision-head", choices=("attention", "keypoints"), default=d.vision_head,
-                   help="rung 1: queries attend to the image tokens, or a trained conv head gives spatial-softmax "
-                        "keypoints")
+    p.add_argument("--vision-head", choices=VISION_HEADS, default=d.vision_head,
+                   help="rung 1: queries attend to the image tokens; a conv head gives spatial-softmax keypoints "
+                        "(both trained by the action loss); or a localizer, trained on the true poses, estimates "
+                        "them for rung 0's condition")
     p.add_argument("--json", help="write the ladder report here")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)

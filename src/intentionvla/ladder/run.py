@@ -76,8 +76,10 @@ class LadderConfig:
     mixed_precision: str = "no"  # "bf16": autocast on CPUs with AMX
     use_state: bool = True  # the robot state to the DiT, as rungs 0 and 1 get it
     # rung 1 (vision): which block of the frozen trunk, and how its map is read
-    vision_layer: int = FINAL_LAYER  # 18: the 1280-channel stride-32 map; 6: 32 channels at stride 8
-    vision_head: str = "attention"  # or "keypoints": a trained conv head + spatial softmax
+    # (the defaults: the measured best, 64.2%; the final map read by attention scored 0%)
+    vision_layer: int = 6  # 6: 32 channels at stride 8; 18 (FINAL_LAYER): the 1280-channel stride-32 map
+    vision_head: str = "localizer"  # poses estimated by a head trained on the true poses (ladder.localizer),
+    # read as rung 0 reads them; "attention": queries over the tokens; "keypoints": conv + spatial softmax
 
 
 # ------------------------------------------------------------------------------ data
@@ -89,40 +91,68 @@ class RungData:
     names: list[str]
     images: torch.Tensor | None = None  # (S, T, C) fp16 frozen image tokens (vision rung)
     image_size: int = 0
+    # the localizer's inputs and labels: "state" (S, 7), "task" (S,) index, "env_state" (S, 10), "pixels" (S, 2, 2)
+    localizer: dict[str, np.ndarray] | None = None
+    calibration: dict | None = None  # the localizer's fixed camera (sim.calibration)
 
 
 def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str = "delta",
                    image_cache: str | Path | None = None, progress: bool = True,
-                   vision_layer: int = FINAL_LAYER) -> RungData:
+                   vision_layer: int = 6, vision_head: str = "localizer") -> RungData:
     """Every frame of a LeRobot v3.0 dataset -> (the rung's condition, action chunk in
-    `action_space`, model.action_space) [+ frozen image tokens, cached at `image_cache`]."""
+    `action_space`, model.action_space) [+ frozen image tokens, cached at `image_cache`;
+    + the localizer's labels when the vision rung localizes]."""
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
     from intentionvla.model.action_space import chunk_targets
 
+    from .localizer import image_positions
+    from .vision import CAMERA
+
     ds = LeRobotV3Dataset(root)
-    if rung == "privileged":
+    privileged = rung == "privileged" or (rung == "vision" and vision_head == "localizer")
+    if privileged:
         feature = ds.features.get(ENV_STATE_KEY)
         if feature is None:
-            raise ValueError(f"{root} has no {ENV_STATE_KEY} (true object poses): rung 0 needs it; record the "
-                             f"dataset with `intentionvla sim record` (sim version 2) or add that feature")
+            raise ValueError(f"{root} has no {ENV_STATE_KEY} (true object poses): rung 0 and the localizing rung 1 "
+                             f"need it; record the dataset with `intentionvla sim record` (sim version 2) or add "
+                             f"that feature")
         check_env_state_names(feature.get("names"), str(root))
-    episodes = [(ds.episode_meta(e)["task_id"], ds.episode_frames(e)) for e in range(ds.num_episodes)]
+    metas = [ds.episode_meta(e) for e in range(ds.num_episodes)]
+    episodes = [(meta["task_id"], ds.episode_frames(e)) for e, meta in enumerate(metas)]
     tasks = sorted({task for task, _ in episodes})
-    conditions, chunks = [], []
-    for task, frames in episodes:
+    conditions, chunks, pixels, calibration = [], [], [], None
+    for meta, (task, frames) in zip(metas, episodes):
         actions, state = frames["action"], frames["observation.state"]
         conditions.append(privileged_condition(state, frames[ENV_STATE_KEY], [task] * len(actions), tasks)
-                          if rung == "privileged" else vision_condition(state, [task] * len(actions), tasks))
+                          if privileged else vision_condition(state, [task] * len(actions), tasks))
         chunks.append(chunk_targets(actions, state[:, :3], horizon, action_space))
+        if rung == "vision" and privileged:
+            calib = (meta.get("calibration") or {}).get(CAMERA)
+            if calib is None:
+                raise ValueError(f"{root}: episode {meta['episode_index']} has no {CAMERA!r} camera calibration; the "
+                                 f"localizer's labels are the objects' image positions")
+            calibration = calibration or calib
+            if not all(np.allclose(calib[k], calibration[k], atol=1e-6) for k in ("K", "R", "t", "width", "height")):
+                raise ValueError(f"{root}: the {CAMERA!r} camera moves between episodes (episode "
+                                 f"{meta['episode_index']}); the localizer reads one fixed camera")
+            env = frames[ENV_STATE_KEY]
+            pixels.append(image_positions(np.stack([env[:, 0:3], env[:, 5:8]], 1), calibration))  # (T, 2, 2)
     data = RungData(np.concatenate(conditions), np.concatenate(chunks), tasks,
-                    privileged_names(tasks) if rung == "privileged" else vision_names(tasks))
+                    privileged_names(tasks) if privileged else vision_names(tasks))
     if rung == "vision":
-        from .vision import CAMERA, cached_image_tokens
+        from .vision import cached_image_tokens
 
         if image_cache is None:
             raise ValueError("the vision rung needs a path for its image-feature cache")
         data.images = cached_image_tokens(root, image_cache, progress=progress, layer=vision_layer)
         data.image_size = int(ds.features[f"observation.images.{CAMERA}"]["shape"][0])
+    if pixels:
+        data.localizer = {
+            "state": np.concatenate([f["observation.state"] for _, f in episodes]).astype(np.float32),
+            "task": np.concatenate([np.full(len(f["action"]), tasks.index(t)) for t, f in episodes]),
+            "env_state": np.concatenate([f[ENV_STATE_KEY] for _, f in episodes]).astype(np.float32),
+            "pixels": np.concatenate(pixels)}
+        data.calibration = calibration
     return data
 
 
@@ -185,7 +215,7 @@ def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, r
 
     data = load_rung_data(rung, dataset, expert.chunk_size, expert.action_space,
                           image_cache=out.parent / image_cache_name(cfg.vision_layer), progress=cfg.progress,
-                          vision_layer=cfg.vision_layer)
+                          vision_layer=cfg.vision_layer, vision_head=cfg.vision_head)
     normalizer = rung_normalizer(data, dataset, expert)
     images = data.images
     config = RungConfig(rung=rung, condition_names=data.names, tasks=data.tasks, expert=expert,
@@ -194,6 +224,10 @@ def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, r
                         vision_layer=cfg.vision_layer, vision_head=cfg.vision_head)
     resuming = is_rung_checkpoint(out)
     model = load_rung(out)[0] if resuming else RungModel(config)
+    localizer = {k: torch.from_numpy(v) for k, v in (data.localizer or {}).items()}
+    if model.localizer is not None and not resuming:
+        model.localizer.set_statistics(data.localizer["state"], data.localizer["env_state"])
+        model.localizer.set_camera(data.calibration)
     conditions = torch.from_numpy(np.asarray(normalizer.normalize("condition", data.conditions), np.float32))
     chunks = torch.from_numpy(np.asarray(normalizer.normalize("action", data.chunks), np.float32))
 
@@ -202,6 +236,7 @@ def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, r
         batch = {"condition": conditions[idx], "actions": chunks[idx], "n_noise_samples": cfg.n_noise_samples}
         if images is not None:
             batch["image"] = images[idx].float()  # (B, T, C)
+        batch.update({k: v[idx] for k, v in localizer.items()})  # the localizer's inputs and labels
         return batch
 
     previous_s = rung_extra(out)["train"]["train_s"] if resuming else 0.0

@@ -4,6 +4,8 @@ action expert (connector + DiT + diffusion), its checkpoint, and its eval-harnes
     privileged: condition (B, F) --normalize--> --encoder MLP--> tokens (B, N, D)
     vision:     image tokens (B, T, C) + condition (B, F) --ImageQueryEncoder (cross-attention)
                 or KeypointEncoder (trained conv + spatial softmax)--> tokens (B, N, D)
+                or (head "localizer") image tokens + state + task --ObjectLocalizer--> estimated
+                poses --> rung 0's condition (B, F) --encoder MLP--> tokens (B, N, D)
     tokens --ActionExpert (connector, DiT, DDIM)--> normalized chunk (B, H, A) --unnormalize--> (B, H, A)
 
 The action expert is built from the same `PolicyConfig` fields as IntentionVLA's, so a
@@ -30,11 +32,12 @@ from intentionvla.model.checkpoint import checkpoint_dir
 from intentionvla.model.configuration_intentionvla import PolicyConfig
 from intentionvla.model.normalization import Normalizer
 
-from .conditions import RUNGS, privileged_condition, vision_condition
+from .conditions import RUNGS, privileged_condition, task_onehot, vision_condition
+from .localizer import ObjectLocalizer
 from .vision import FINAL_LAYER, image_tokens
 
 RUNG_FORMAT = 1
-VISION_HEADS = ("attention", "keypoints")
+VISION_HEADS = ("attention", "keypoints", "localizer")
 CONFIG_FILE, WEIGHTS_FILE, NORMALIZATION_FILE = "rung.json", "model.safetensors", "normalization.json"
 
 
@@ -51,8 +54,14 @@ class RungConfig:
     image_size: int = 224
     encoder_layers: int = 2  # vision rung: cross-attention blocks of the queries over the image
     vision_layer: int = FINAL_LAYER  # the frozen trunk's block whose map is read (ladder.vision)
-    vision_head: str = "attention"  # "attention" (queries over tokens) or "keypoints" (trained conv + spatial softmax)
+    vision_head: str = "attention"  # "attention" (queries over tokens), "keypoints" (trained conv + spatial
+    # softmax) or "localizer" (poses estimated by a head trained on the true poses, read as rung 0 reads them)
     keypoints: int = 32
+
+    @property
+    def localizes(self) -> bool:
+        """A vision rung whose image is read only through its object localizer."""
+        return bool(self.image_tokens) and self.vision_head == "localizer"
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "expert": self.expert.to_dict(), "format": RUNG_FORMAT}
@@ -127,10 +136,12 @@ class RungModel(nn.Module):
         e = config.expert
         n, d = e.num_queries, e.diffusion_hidden
         self.num_tokens, self.token_dim = n, d
+        self.localizer = (ObjectLocalizer(config.image_tokens, config.image_dim, len(config.tasks))
+                          if config.localizes else None)
         if config.image_tokens and config.vision_head == "keypoints":
             self.encoder = KeypointEncoder(len(config.condition_names), config.image_tokens, config.image_dim,
                                            n, d, config.keypoints, config.encoder_hidden)
-        elif config.image_tokens:
+        elif config.image_tokens and not config.localizes:
             self.encoder = ImageQueryEncoder(len(config.condition_names), config.image_tokens, config.image_dim,
                                              n, d, config.encoder_layers, e.num_heads)
         else:
@@ -140,16 +151,21 @@ class RungModel(nn.Module):
 
     def tokens(self, condition: torch.Tensor, image: torch.Tensor | None = None) -> torch.Tensor:
         """(B, F) normalized condition [+ (B, T, C) image tokens] -> (B, N, D) condition tokens."""
-        if self.config.image_tokens:
+        if self.config.image_tokens and not self.config.localizes:
             if image is None:
                 raise ValueError(f"the {self.config.rung} rung reads image tokens: pass them")
             return self.encoder(condition, image)
         return self.encoder(condition).view(-1, self.num_tokens, self.token_dim)
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Diffusion MSE of batch {"condition" (B, F), ["image" (B, T, C),] "actions" (B, H, A)}."""
-        return self.action_expert.loss(self.tokens(batch["condition"], batch.get("image")), batch["actions"],
+        """Diffusion MSE of batch {"condition" (B, F), ["image" (B, T, C),] "actions" (B, H, A)}
+        [+ the localizer's loss on "image", "state" (B, 7), "task" (B,), "env_state" (B, 10), "pixels" (B, 2, 2)]."""
+        loss = self.action_expert.loss(self.tokens(batch["condition"], batch.get("image")), batch["actions"],
                                        int(batch.get("n_noise_samples", 1)))
+        if self.localizer is not None:
+            loss = loss + self.localizer.loss(batch["image"], batch["state"], batch["task"], batch["env_state"],
+                                              batch["pixels"])
+        return loss
 
     @staticmethod
     def loss_weight(batch: dict[str, Any]) -> int:
@@ -228,10 +244,16 @@ class RungPolicy(Policy):
     def reset(self, env: Any, seed: int) -> None:
         self.seed, self.calls = seed, 0
 
-    def condition(self, obs: dict[str, Any], info: dict[str, Any]) -> np.ndarray:
-        """(F,) raw condition of the current step."""
-        if self.model.config.rung == "vision":
-            return vision_condition(obs["state"], info["task"], self.model.config.tasks)
+    def condition(self, obs: dict[str, Any], info: dict[str, Any], image: torch.Tensor | None = None) -> np.ndarray:
+        """(F,) raw condition of the current step (a localizing rung estimates the poses from `image`)."""
+        config = self.model.config
+        if config.localizes:
+            task = torch.from_numpy(task_onehot(info["task"], config.tasks)).argmax()[None]
+            state = np.asarray(obs["state"], dtype=np.float32)
+            env_state = self.model.localizer.predict(image, torch.from_numpy(state)[None], task)[0].numpy()
+            return privileged_condition(state, env_state, info["task"], config.tasks)
+        if config.rung == "vision":
+            return vision_condition(obs["state"], info["task"], config.tasks)
         if "environment_state" not in info:
             raise ValueError("the privileged rung needs info['environment_state'] (IntentionSimEnv provides it)")
         return privileged_condition(obs["state"], info["environment_state"], info["task"], self.model.config.tasks)
@@ -241,7 +263,6 @@ class RungPolicy(Policy):
         # the diffusion noise of call n of a rollout depends only on (rollout seed, n)
         generator = torch.Generator().manual_seed((self.seed * 1_000_003 + self.calls) & 0x7FFFFFFF)
         self.calls += 1
-        cond = self.normalizer.normalize("condition", self.condition(obs, info))
         image = None
         if self.image_encoder is not None:
             camera = self.model.config.camera
@@ -250,6 +271,7 @@ class RungPolicy(Policy):
                                  f"{sorted(obs.get('images', {}))}")
             image = image_tokens(self.image_encoder, obs["images"][camera][None],
                                  self.model.config.vision_layer)  # (1, T, C)
+        cond = self.normalizer.normalize("condition", self.condition(obs, info, image))
         normalized = self.model.sample(torch.from_numpy(np.asarray(cond, dtype=np.float32))[None], image, generator)
         actions = np.asarray(self.normalizer.unnormalize("action", normalized[0].numpy()), dtype=np.float32)
         if self.model.config.expert.binary_gripper:
