@@ -60,7 +60,7 @@ def main() -> None:
         video = ds.episode_video(e, "front")[::args.every]
         env, state = frames["observation.environment_state"][::args.every], frames["observation.state"][::args.every]
         envs.append(env), states.append(state)
-        pixels.append(image_positions(np.stack([env[:, 0:3], env[:, 5:8]], 1), ds.episode_meta(e)["calibration"]["front"]))
+        pixels.append(image_positions(env, ds.episode_meta(e)["calibration"]["front"]))
         x = (torch.from_numpy(video).permute(0, 3, 1, 2).float() / 255 - encoder.mean) / encoder.std
         with torch.no_grad():
             for i, block in enumerate(encoder.features[:max(BLOCKS) + 1]):

@@ -283,7 +283,7 @@ def test_the_localizers_labels_are_where_the_camera_sees_the_objects():
     env = IntentionSimEnv(cameras=("front",), image_size=96)
     obs, info = env.reset(seed=3, options={"task": TASKS[0]})
     boxes, pose = env.gt_boxes(), info["environment_state"]
-    uv = image_positions(np.stack([pose[0:3], pose[5:8]])[None], env.calibration()["front"])[0]  # (2, 2)
+    uv = image_positions(pose[None], env.calibration()["front"])[0]  # (2, 2): target, placement
     env.close()
     for (u, v), name in zip((uv + 1) / 2 * 96, (env.task.target, env.task.placement)):
         x0, y0, x1, y1 = boxes[name]

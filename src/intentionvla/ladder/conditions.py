@@ -33,7 +33,7 @@ ENV_STATE_KEY = "observation.environment_state"
 STATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
 # The environment-state layout rung 0 expects (the simulator's; a user's dataset must match).
 ENV_STATE_NAMES = tuple(ENVIRONMENT_STATE_NAMES)
-_TARGET_XYZ, _PLACEMENT_XYZ = slice(0, 3), slice(5, 8)
+TARGET_XYZ, PLACEMENT_XYZ = slice(0, 3), slice(5, 8)
 _TARGET_2YAW, _PLACEMENT_2YAW = slice(3, 5), slice(8, 10)  # (cos 2yaw, sin 2yaw)
 
 
@@ -81,6 +81,12 @@ def vision_condition(state: np.ndarray, task: str | Sequence[str], tasks: Sequen
     return np.concatenate([_check_state(state), task_onehot(task, tasks)], axis=-1).astype(np.float32)
 
 
+def object_positions(env_state: np.ndarray) -> np.ndarray:
+    """Environment state (..., 10) -> the target's and the placement's x, y, z: (..., 2, 3)."""
+    env_state = np.asarray(env_state)
+    return np.stack([env_state[..., TARGET_XYZ], env_state[..., PLACEMENT_XYZ]], axis=-2)
+
+
 def _half_turn(double_angle: np.ndarray) -> np.ndarray:
     """A difference of doubled yaws (rad) -> the turn it asks for, in [-pi/2, pi/2]
     (a two-finger grasp and these objects' footprints are symmetric under a half turn)."""
@@ -96,8 +102,8 @@ def privileged_condition(state: np.ndarray, env_state: np.ndarray, task: str | S
         raise ValueError(f"privileged condition needs the environment state (..., {len(ENV_STATE_NAMES)}), "
                          f"got {env_state.shape}")
     onehot = task_onehot(task, tasks)
-    rel_target = env_state[..., _TARGET_XYZ] - state[..., :3]
-    rel_place = env_state[..., _PLACEMENT_XYZ] - state[..., :3]
+    rel_target = env_state[..., TARGET_XYZ] - state[..., :3]
+    rel_place = env_state[..., PLACEMENT_XYZ] - state[..., :3]
     target_2yaw = np.arctan2(env_state[..., 4], env_state[..., 3])
     placement_2yaw = np.arctan2(env_state[..., 9], env_state[..., 8])
     turns = np.stack([_half_turn(target_2yaw - 2 * state[..., 5]),  # gripper -> target

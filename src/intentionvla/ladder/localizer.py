@@ -27,10 +27,12 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from .conditions import ENV_STATE_NAMES, STATE_NAMES
+from .conditions import ENV_STATE_NAMES, PLACEMENT_XYZ, STATE_NAMES, TARGET_XYZ, object_positions
 
 KEYPOINT_WEIGHT = 100.0  # the keypoints' squared error is in [-1, 1] units: (1/112)^2 a pixel at 224 px
-_XY, _Z = [0, 1, 5, 6], [2, 7]  # environment-state columns: the two objects' x, y and their heights
+# environment-state columns: the two objects' x, y and their heights
+_XY = [i for s in (TARGET_XYZ, PLACEMENT_XYZ) for i in range(s.start, s.start + 2)]
+_Z = [TARGET_XYZ.start + 2, PLACEMENT_XYZ.start + 2]
 
 
 class ObjectLocalizer(nn.Module):
@@ -116,10 +118,12 @@ class ObjectLocalizer(nn.Module):
         return self(image, state, task)[2]
 
 
-def image_positions(points: np.ndarray, calibration: dict) -> np.ndarray:
-    """World points (S, 2, 3) -> their image positions (S, 2, 2) in [-1, 1] (u, v)."""
+def image_positions(env_state: np.ndarray, calibration: dict) -> np.ndarray:
+    """Environment state (S, 10) -> the target's and the placement's image positions (S, 2, 2)
+    in [-1, 1] (u, v): the localizer's labels."""
     from intentionvla.sim.calibration import project_points
 
+    points = object_positions(env_state)  # (S, 2, 3)
     uv, _ = project_points(calibration, points.reshape(-1, 3))
     size = np.array([calibration["width"], calibration["height"]], dtype=np.float64)
     return (uv / size * 2 - 1).reshape(*points.shape[:-1], 2).astype(np.float32)

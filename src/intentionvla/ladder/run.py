@@ -109,7 +109,8 @@ def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str 
     from .vision import CAMERA
 
     ds = LeRobotV3Dataset(root)
-    privileged = rung == "privileged" or (rung == "vision" and vision_head == "localizer")
+    localizes = rung == "vision" and vision_head == "localizer"
+    privileged = rung == "privileged" or localizes  # both read rung 0's condition (true poses in training)
     if privileged:
         feature = ds.features.get(ENV_STATE_KEY)
         if feature is None:
@@ -120,13 +121,14 @@ def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str 
     metas = [ds.episode_meta(e) for e in range(ds.num_episodes)]
     episodes = [(meta["task_id"], ds.episode_frames(e)) for e, meta in enumerate(metas)]
     tasks = sorted({task for task, _ in episodes})
-    conditions, chunks, pixels, calibration = [], [], [], None
+    conditions, chunks, calibration = [], [], None
+    labels: dict[str, list[np.ndarray]] = {"state": [], "task": [], "env_state": [], "pixels": []}
     for meta, (task, frames) in zip(metas, episodes):
         actions, state = frames["action"], frames["observation.state"]
         conditions.append(privileged_condition(state, frames[ENV_STATE_KEY], [task] * len(actions), tasks)
                           if privileged else vision_condition(state, [task] * len(actions), tasks))
         chunks.append(chunk_targets(actions, state[:, :3], horizon, action_space))
-        if rung == "vision" and privileged:
+        if localizes:
             calib = (meta.get("calibration") or {}).get(CAMERA)
             if calib is None:
                 raise ValueError(f"{root}: episode {meta['episode_index']} has no {CAMERA!r} camera calibration; the "
@@ -135,8 +137,10 @@ def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str 
             if not all(np.allclose(calib[k], calibration[k], atol=1e-6) for k in ("K", "R", "t", "width", "height")):
                 raise ValueError(f"{root}: the {CAMERA!r} camera moves between episodes (episode "
                                  f"{meta['episode_index']}); the localizer reads one fixed camera")
-            env = frames[ENV_STATE_KEY]
-            pixels.append(image_positions(np.stack([env[:, 0:3], env[:, 5:8]], 1), calibration))  # (T, 2, 2)
+            labels["state"].append(state.astype(np.float32))
+            labels["task"].append(np.full(len(actions), tasks.index(task)))
+            labels["env_state"].append(frames[ENV_STATE_KEY].astype(np.float32))
+            labels["pixels"].append(image_positions(frames[ENV_STATE_KEY], calibration))  # (T, 2, 2)
     data = RungData(np.concatenate(conditions), np.concatenate(chunks), tasks,
                     privileged_names(tasks) if privileged else vision_names(tasks))
     if rung == "vision":
@@ -146,12 +150,8 @@ def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str 
             raise ValueError("the vision rung needs a path for its image-feature cache")
         data.images = cached_image_tokens(root, image_cache, progress=progress, layer=vision_layer)
         data.image_size = int(ds.features[f"observation.images.{CAMERA}"]["shape"][0])
-    if pixels:
-        data.localizer = {
-            "state": np.concatenate([f["observation.state"] for _, f in episodes]).astype(np.float32),
-            "task": np.concatenate([np.full(len(f["action"]), tasks.index(t)) for t, f in episodes]),
-            "env_state": np.concatenate([f[ENV_STATE_KEY] for _, f in episodes]).astype(np.float32),
-            "pixels": np.concatenate(pixels)}
+    if localizes:
+        data.localizer = {k: np.concatenate(v) for k, v in labels.items()}
         data.calibration = calibration
     return data
 
