@@ -1,6 +1,6 @@
 """Do frozen MobileNetV2 features locate the target? Held-out ridge probes (one per task)
 of the target's position relative to the gripper, from each depth of the trunk, and the
-ladder's trained object localizer (ladder.localizer) on the stride-8 block.
+ladder's trained object localizer (model.localizer) on the stride-8 block.
 
     .venv/bin/python benchmarks/vision_probe.py [--dataset outputs/ladder/dataset] [--every 4] [--threads 2]
         [--localizer-steps 1500]
@@ -21,7 +21,8 @@ import numpy as np
 import torch
 
 from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
-from intentionvla.ladder.localizer import ObjectLocalizer, image_positions
+from intentionvla.model.localizer import ObjectLocalizer
+from intentionvla.model.object_poses import image_positions
 from intentionvla.model.vision import pretrained_mobilenet_v2
 
 BLOCKS = {6: "stride 8, 32 ch", 13: "stride 16, 96 ch", 16: "stride 32, 160 ch", 18: "stride 32, 1280 ch"}
@@ -93,7 +94,7 @@ def localizer_probe(image: torch.Tensor, state: np.ndarray, tasks: np.ndarray, e
                     calibration: dict, test: np.ndarray, steps: int, batch: int = 128) -> None:
     """Train the ladder's localizer on the kept episodes; print its held-out errors."""
     names = sorted(set(tasks))
-    task = torch.tensor([names.index(t) for t in tasks])
+    task = torch.eye(len(names))[[names.index(t) for t in tasks]]  # the selector: the task one-hot
     state_t, env_t, pixels_t = (torch.from_numpy(np.asarray(a, np.float32)) for a in (state, env, pixels))
     train, held = torch.from_numpy(np.flatnonzero(~test)), torch.from_numpy(np.flatnonzero(test))
     torch.manual_seed(0)

@@ -243,7 +243,7 @@ def test_the_localizer_learns_where_objects_are_from_a_feature_map():
     placement's, the localizer's keypoints find held-out positions (and an untrained one does
     not), and their rays put the objects where they are on the table (a camera 1 m above
     it looking down: x = u, y = -v in [-1, 1] units)."""
-    from intentionvla.ladder.localizer import ObjectLocalizer
+    from intentionvla.model.localizer import ObjectLocalizer
 
     torch.manual_seed(0)
     grid, tasks = 8, 2
@@ -256,7 +256,7 @@ def test_the_localizer_learns_where_objects_are_from_a_feature_map():
         centers = (torch.stack([cells % grid, cells // grid], -1).float() + 0.5) / grid * 2 - 1  # (n, 2, 2) u, v
         env = torch.zeros(n, len(ENV_STATE_NAMES))  # heights 0
         env[:, 0:2], env[:, 5:7] = centers[:, 0] * torch.tensor([1.0, -1.0]), centers[:, 1] * torch.tensor([1.0, -1.0])
-        return image, torch.zeros(n, 7), torch.randint(tasks, (n,)), env, centers
+        return image, torch.zeros(n, 7), torch.eye(tasks)[torch.randint(tasks, (n,))], env, centers
 
     localizer = ObjectLocalizer(grid * grid, 4, tasks, width=16, hidden=32)
     image, state, task, env, centers = batch(512)
@@ -277,7 +277,7 @@ def test_the_localizer_learns_where_objects_are_from_a_feature_map():
 
 
 def test_the_localizers_labels_are_where_the_camera_sees_the_objects():
-    from intentionvla.ladder.localizer import image_positions
+    from intentionvla.model.object_poses import image_positions
     from intentionvla.sim.env import IntentionSimEnv
 
     env = IntentionSimEnv(cameras=("front",), image_size=96)
@@ -314,3 +314,42 @@ def test_a_localizing_vision_rung_estimates_the_poses_rung_0_reads(camera_datase
     image = image_tokens(policy.image_encoder, obs["images"]["front"][None], 6)
     estimated = policy.condition(obs, blind_info, image)[:len(ENV_STATE_NAMES)]
     assert not np.allclose(estimated, info["environment_state"], atol=1e-4)  # an estimate, not the truth
+
+
+def test_the_full_rung_with_object_poses_locates_what_its_queries_name(camera_dataset, tmp_path):
+    """--object-poses: rung 2's policy carries the grounded-pose head; stage 2 trains it on the
+    recorded poses (its statistics and the camera come from the dataset), the checkpoint
+    round-trips it, and at inference its pose tokens come from the image alone (a blank image
+    gives other tokens), with the engine asking for the robot state."""
+    import shutil
+
+    from intentionvla.infer.engine import InferenceEngine
+    from intentionvla.model import load_policy
+    from intentionvla.sim.env import IntentionSimEnv
+
+    dataset = tmp_path / "dataset"
+    shutil.copytree(camera_dataset, dataset)
+    cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(dataset), rungs=["full"], preset="tiny",
+                       stage1_steps=2, stage1_batch_size=2, steps=3, batch_size=4, warmup_steps=0, trials=1,
+                       suites=["id-direct"], workers=1, progress=False, object_poses=True)
+    assert run_ladder(cfg)["rungs"]["full"]["trials"] == len(TASKS)
+    loaded = load_policy(tmp_path / "ladder" / "full")
+    head = loaded.policy.object_poses
+    assert loaded.policy.config.object_poses and head is not None
+    assert float(head.condition_std[0]) != 1.0  # set from the recorded poses
+    assert not torch.equal(head.localizer.ray_basis, torch.eye(3))  # the dataset's camera
+    assert (tmp_path / "ladder" / "full" / "feature_cache" / "pose-maps.safetensors").is_file()
+
+    env = IntentionSimEnv(cameras=("front",), image_size=64)
+    obs, info = env.reset(seed=4, options={"task": TASKS[0]})
+    env.close()
+    engine = InferenceEngine.from_checkpoint(tmp_path / "ladder" / "full")
+    with pytest.raises(ValueError, match="uses the robot state"):
+        engine.infer(obs["images"]["front"], info["instruction"])
+    result = engine.infer(obs["images"]["front"], info["instruction"], obs["state"], seed=0)
+    assert result.actions.shape == (16, 7) and np.isfinite(result.actions).all()
+    feats = engine.query_states(obs["images"]["front"], info["instruction"])[0]
+    seen = loaded.policy.pose_tokens(obs["images"]["front"][None], feats, obs["state"][None])
+    blank = loaded.policy.pose_tokens(np.zeros_like(obs["images"]["front"])[None], feats, obs["state"][None])
+    assert seen.shape == (1, loaded.policy.config.num_queries, loaded.policy.config.diffusion_hidden)
+    assert not torch.allclose(seen, blank)

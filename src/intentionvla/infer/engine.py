@@ -177,7 +177,11 @@ class InferenceEngine:
             start = time.perf_counter()
             feats, text, ids, stop, steps = self._query_states(image, instruction, reasoning, timing)
             t0 = time.perf_counter()
-            normalized = self.policy.sample_actions(feats, self.num_inference_steps, state_t, generator)
+            poses = None
+            if self.config.object_poses:  # the objects the queries point at, located in the image
+                pixels = np.asarray(image.convert("RGB") if hasattr(image, "convert") else image, dtype=np.uint8)
+                poses = self.policy.pose_tokens(pixels[None], feats, state[None])
+            normalized = self.policy.sample_actions(feats, self.num_inference_steps, state_t, generator, poses)
             actions = self.normalizer.unnormalize("action", normalized[0].float().cpu().numpy())
             if self.config.binary_gripper:
                 actions = snap_gripper(actions)
@@ -250,16 +254,17 @@ class InferenceEngine:
     # ----------------------------------------------------------------- helpers
     @property
     def needs_state(self) -> bool:
-        """The robot state is required: as a DiT token (use_state), or to place a relative
-        chunk's targets in the world."""
-        return self.config.use_state or self.config.action_space == "relative"
+        """The robot state is required: as a DiT token (use_state), to place a relative
+        chunk's targets in the world, or for the object poses relative to the gripper."""
+        return self.config.use_state or self.config.action_space == "relative" or self.config.object_poses
 
     def _check_state(self, state: np.ndarray | None) -> np.ndarray | None:
         """The state (7,) float32, validated (None where the policy needs none)."""
         if not self.needs_state:
             return None
         if state is None:
-            why = "uses the robot state" if self.config.use_state else "predicts targets relative to the gripper"
+            why = ("uses the robot state" if self.config.use_state or self.config.object_poses
+                   else "predicts targets relative to the gripper")
             raise ValueError(f"this policy {why}: pass state (7,) float32")
         state = np.asarray(state, dtype=np.float32)
         if state.shape != (self.config.state_dim,):

@@ -13,7 +13,7 @@ normalization, chunk execution and evaluation harness read it.
 
     vision (rung 1): frozen pretrained image features (ladder.vision) + what a real robot
         knows without a model of the scene: its end-effector state (7,) and the task one-hot,
-        laid out as `vision_names(tasks)`; or, with the localizer head (ladder.localizer),
+        laid out as `vision_names(tasks)`; or, with the localizer head (model.localizer),
         rung 0's layout with the poses estimated from the image. No true poses at test
         time, no language model.
 
@@ -26,15 +26,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from intentionvla.sim.env import ENVIRONMENT_STATE_NAMES
+from intentionvla.model.object_poses import (ENV_STATE_KEY, ENV_STATE_NAMES, POSE_CONDITION_NAMES, STATE_NAMES,
+                                             check_env_state_names, check_state, pose_condition)
+
+__all__ = ["RUNGS", "ENV_STATE_KEY", "ENV_STATE_NAMES", "STATE_NAMES", "check_env_state_names", "check_rungs",
+           "privileged_names", "vision_names", "task_onehot", "vision_condition", "privileged_condition"]
 
 RUNGS = ("privileged", "vision", "full")
-ENV_STATE_KEY = "observation.environment_state"
-STATE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
-# The environment-state layout rung 0 expects (the simulator's; a user's dataset must match).
-ENV_STATE_NAMES = tuple(ENVIRONMENT_STATE_NAMES)
-TARGET_XYZ, PLACEMENT_XYZ = slice(0, 3), slice(5, 8)
-_TARGET_2YAW, _PLACEMENT_2YAW = slice(3, 5), slice(8, 10)  # (cos 2yaw, sin 2yaw)
 
 
 def check_rungs(rungs: str | Sequence[str]) -> list[str]:
@@ -48,9 +46,7 @@ def check_rungs(rungs: str | Sequence[str]) -> list[str]:
 
 def privileged_names(tasks: Sequence[str]) -> list[str]:
     """Names of the privileged condition's dimensions."""
-    return [*(f"env.{n}" for n in ENV_STATE_NAMES), *(f"state.{n}" for n in STATE_NAMES),
-            *(f"target_rel.{a}" for a in "xyz"), *(f"placement_rel.{a}" for a in "xyz"),
-            "target_rel.yaw", "placement_to_target.yaw", *(f"task.{t}" for t in tasks)]
+    return [*POSE_CONDITION_NAMES, *(f"task.{t}" for t in tasks)]
 
 
 def vision_names(tasks: Sequence[str]) -> list[str]:
@@ -68,51 +64,13 @@ def task_onehot(task: str | Sequence[str], tasks: Sequence[str]) -> np.ndarray:
     return onehot[0] if isinstance(task, str) else onehot
 
 
-def _check_state(state: np.ndarray) -> np.ndarray:
-    state = np.asarray(state, dtype=np.float32)
-    if state.shape[-1] != len(STATE_NAMES):
-        raise ValueError(f"the rung's condition needs the end-effector state (..., {len(STATE_NAMES)}), "
-                         f"got {state.shape}")
-    return state
-
-
 def vision_condition(state: np.ndarray, task: str | Sequence[str], tasks: Sequence[str]) -> np.ndarray:
     """state (..., 7), task id(s) -> (..., 7 + T) float32 raw vector condition of rung 1."""
-    return np.concatenate([_check_state(state), task_onehot(task, tasks)], axis=-1).astype(np.float32)
-
-
-def object_positions(env_state: np.ndarray) -> np.ndarray:
-    """Environment state (..., 10) -> the target's and the placement's x, y, z: (..., 2, 3)."""
-    env_state = np.asarray(env_state)
-    return np.stack([env_state[..., TARGET_XYZ], env_state[..., PLACEMENT_XYZ]], axis=-2)
-
-
-def _half_turn(double_angle: np.ndarray) -> np.ndarray:
-    """A difference of doubled yaws (rad) -> the turn it asks for, in [-pi/2, pi/2]
-    (a two-finger grasp and these objects' footprints are symmetric under a half turn)."""
-    return np.arctan2(np.sin(double_angle), np.cos(double_angle)) / 2
+    return np.concatenate([check_state(state), task_onehot(task, tasks)], axis=-1).astype(np.float32)
 
 
 def privileged_condition(state: np.ndarray, env_state: np.ndarray, task: str | Sequence[str],
                          tasks: Sequence[str]) -> np.ndarray:
-    """state (..., 7), env_state (..., 10), task id(s) -> (..., F) float32 raw condition."""
-    state = _check_state(state)
-    env_state = np.asarray(env_state, dtype=np.float32)
-    if env_state.shape[-1] != len(ENV_STATE_NAMES):
-        raise ValueError(f"privileged condition needs the environment state (..., {len(ENV_STATE_NAMES)}), "
-                         f"got {env_state.shape}")
-    onehot = task_onehot(task, tasks)
-    rel_target = env_state[..., TARGET_XYZ] - state[..., :3]
-    rel_place = env_state[..., PLACEMENT_XYZ] - state[..., :3]
-    target_2yaw = np.arctan2(env_state[..., 4], env_state[..., 3])
-    placement_2yaw = np.arctan2(env_state[..., 9], env_state[..., 8])
-    turns = np.stack([_half_turn(target_2yaw - 2 * state[..., 5]),  # gripper -> target
-                      _half_turn(placement_2yaw - target_2yaw)], axis=-1)  # held target -> placement
-    return np.concatenate([env_state, state, rel_target, rel_place, turns, onehot], axis=-1).astype(np.float32)
-
-
-def check_env_state_names(names: Sequence[str] | None, where: str) -> None:
-    """A dataset's environment-state names must be rung 0's layout."""
-    if names is None or tuple(names) != ENV_STATE_NAMES:
-        raise ValueError(f"{where}: {ENV_STATE_KEY} must list {list(ENV_STATE_NAMES)} (the target and placement "
-                         f"poses), got {names}; record the dataset with `intentionvla sim record` (sim version 2)")
+    """state (..., 7), env_state (..., 10), task id(s) -> (..., F) float32 raw condition:
+    the pose condition (model.object_poses) + the task one-hot."""
+    return np.concatenate([pose_condition(state, env_state), task_onehot(task, tasks)], axis=-1).astype(np.float32)

@@ -75,10 +75,11 @@ class LadderConfig:
     lora: bool = False
     mixed_precision: str = "no"  # "bf16": autocast on CPUs with AMX
     use_state: bool = True  # the robot state to the DiT, as rungs 0 and 1 get it
+    object_poses: bool = False  # rung 2: PolicyConfig.object_poses (rung 1's localizer, selected by the VLM)
     # rung 1 (vision): which block of the frozen trunk, and how its map is read
     # (the defaults: the measured best, 64.2%; the final map read by attention scored 0%)
     vision_layer: int = 6  # 6: 32 channels at stride 8; 18 (FINAL_LAYER): the 1280-channel stride-32 map
-    vision_head: str = "localizer"  # poses estimated by a head trained on the true poses (ladder.localizer),
+    vision_head: str = "localizer"  # poses estimated by a head trained on the true poses (model.localizer),
     # read as rung 0 reads them; "attention": queries over the tokens; "keypoints": conv + spatial softmax
 
 
@@ -105,7 +106,8 @@ def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str 
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
     from intentionvla.model.action_space import chunk_targets
 
-    from .localizer import image_positions
+    from intentionvla.model.object_poses import fixed_calibration, image_positions
+
     from .vision import CAMERA
 
     ds = LeRobotV3Dataset(root)
@@ -121,22 +123,15 @@ def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str 
     metas = [ds.episode_meta(e) for e in range(ds.num_episodes)]
     episodes = [(meta["task_id"], ds.episode_frames(e)) for e, meta in enumerate(metas)]
     tasks = sorted({task for task, _ in episodes})
-    conditions, chunks, calibration = [], [], None
+    calibration = fixed_calibration(metas, CAMERA, str(root)) if localizes else None
+    conditions, chunks = [], []
     labels: dict[str, list[np.ndarray]] = {"state": [], "task": [], "env_state": [], "pixels": []}
-    for meta, (task, frames) in zip(metas, episodes):
+    for task, frames in episodes:
         actions, state = frames["action"], frames["observation.state"]
         conditions.append(privileged_condition(state, frames[ENV_STATE_KEY], [task] * len(actions), tasks)
                           if privileged else vision_condition(state, [task] * len(actions), tasks))
         chunks.append(chunk_targets(actions, state[:, :3], horizon, action_space))
         if localizes:
-            calib = (meta.get("calibration") or {}).get(CAMERA)
-            if calib is None:
-                raise ValueError(f"{root}: episode {meta['episode_index']} has no {CAMERA!r} camera calibration; the "
-                                 f"localizer's labels are the objects' image positions")
-            calibration = calibration or calib
-            if not all(np.allclose(calib[k], calibration[k], atol=1e-6) for k in ("K", "R", "t", "width", "height")):
-                raise ValueError(f"{root}: the {CAMERA!r} camera moves between episodes (episode "
-                                 f"{meta['episode_index']}); the localizer reads one fixed camera")
             labels["state"].append(state.astype(np.float32))
             labels["task"].append(np.full(len(actions), tasks.index(task)))
             labels["env_state"].append(frames[ENV_STATE_KEY].astype(np.float32))

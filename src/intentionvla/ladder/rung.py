@@ -30,10 +30,10 @@ from intentionvla.model.action_head import ActionExpert, snap_gripper
 from intentionvla.model.action_space import world_targets
 from intentionvla.model.checkpoint import checkpoint_dir
 from intentionvla.model.configuration_intentionvla import PolicyConfig
+from intentionvla.model.localizer import ObjectLocalizer
 from intentionvla.model.normalization import Normalizer
 
 from .conditions import RUNGS, privileged_condition, task_onehot, vision_condition
-from .localizer import ObjectLocalizer
 from .vision import FINAL_LAYER, image_tokens
 
 RUNG_FORMAT = 1
@@ -163,7 +163,8 @@ class RungModel(nn.Module):
         loss = self.action_expert.loss(self.tokens(batch["condition"], batch.get("image")), batch["actions"],
                                        int(batch.get("n_noise_samples", 1)))
         if self.localizer is not None:
-            loss = loss + self.localizer.loss(batch["image"], batch["state"], batch["task"], batch["env_state"],
+            onehot = nn.functional.one_hot(batch["task"], len(self.config.tasks)).float()  # the selector
+            loss = loss + self.localizer.loss(batch["image"], batch["state"], onehot, batch["env_state"],
                                               batch["pixels"])
         return loss
 
@@ -248,9 +249,9 @@ class RungPolicy(Policy):
         """(F,) raw condition of the current step (a localizing rung estimates the poses from `image`)."""
         config = self.model.config
         if config.localizes:
-            task = torch.from_numpy(task_onehot(info["task"], config.tasks)).argmax()[None]
+            onehot = torch.from_numpy(task_onehot(info["task"], config.tasks))[None]  # the selector
             state = np.asarray(obs["state"], dtype=np.float32)
-            env_state = self.model.localizer.predict(image, torch.from_numpy(state)[None], task)[0].numpy()
+            env_state = self.model.localizer.predict(image, torch.from_numpy(state)[None], onehot)[0].numpy()
             return privileged_condition(state, env_state, info["task"], config.tasks)
         if config.rung == "vision":
             return vision_condition(obs["state"], info["task"], config.tasks)

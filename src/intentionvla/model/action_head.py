@@ -116,9 +116,13 @@ class ActionExpert(nn.Module):
             num_inference_steps=config.num_inference_steps, init_noise=config.ddim_init_noise,
         )
 
-    def condition(self, query_feats: torch.Tensor, state: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, N, D) query states [+ (B, S) normalized state] -> (B, N[+1], D_diff)."""
+    def condition(self, query_feats: torch.Tensor, state: torch.Tensor | None = None,
+                  extra: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, N, D) query states [+ (B, M, D_diff) extra condition tokens, e.g. the policy's
+        pose tokens] [+ (B, S) normalized state] -> (B, N[+M][+1], D_diff)."""
         cond = self.connector(query_feats)
+        if extra is not None:
+            cond = torch.cat([cond, extra.float()], dim=1)
         if self.state_proj is not None:
             if state is None:
                 raise ValueError("this policy was built with use_state=True: pass the robot state")
@@ -130,14 +134,15 @@ class ActionExpert(nn.Module):
         return self.dit(noisy, t, cond)
 
     def loss(self, feats: torch.Tensor, actions: torch.Tensor, n_noise_samples: int = 1,
-             state: torch.Tensor | None = None, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Diffusion MSE: feats (B, N, D), normalized actions (B, H, A) [, state (B, S)];
-        `n_noise_samples` noise draws per condition (CogACT style)."""
+             state: torch.Tensor | None = None, generator: torch.Generator | None = None,
+             extra: torch.Tensor | None = None) -> torch.Tensor:
+        """Diffusion MSE: feats (B, N, D), normalized actions (B, H, A) [, state (B, S)]
+        [, extra tokens (B, M, D_diff)]; `n_noise_samples` noise draws per condition (CogACT style)."""
         want = (feats.shape[0], self.chunk_size, self.action_dim)
         if tuple(actions.shape) != want:
             raise ValueError(f"actions must have shape (B, H, A) = {want}, got {tuple(actions.shape)}")
         k = n_noise_samples
-        cond = self.condition(feats.float(), state).repeat_interleave(k, dim=0)  # (B*k, C, D_diff)
+        cond = self.condition(feats.float(), state, extra).repeat_interleave(k, dim=0)  # (B*k, C, D_diff)
         clean = actions.float().repeat_interleave(k, dim=0)  # (B*k, H, A)
         noise = torch.randn(clean.shape, generator=generator, device=clean.device)
         t = torch.randint(0, self.train_scheduler.config.num_train_timesteps, (clean.shape[0],),
@@ -147,9 +152,9 @@ class ActionExpert(nn.Module):
 
     @torch.no_grad()
     def sample(self, feats: torch.Tensor, steps: int | None = None, state: torch.Tensor | None = None,
-               generator: torch.Generator | None = None) -> torch.Tensor:
-        """DDIM from Gaussian noise: feats (B, N, D) -> (B, H, A) normalized actions."""
-        cond = self.condition(feats.float(), state)
+               generator: torch.Generator | None = None, extra: torch.Tensor | None = None) -> torch.Tensor:
+        """DDIM from Gaussian noise: feats (B, N, D) [+ extra tokens] -> (B, H, A) normalized actions."""
+        cond = self.condition(feats.float(), state, extra)
         b = feats.shape[0]
         x = torch.randn((b, self.chunk_size, self.action_dim), generator=generator, device=cond.device) * self.init_noise
         scheduler = self.sample_scheduler

@@ -116,6 +116,11 @@ class PolicyConfig:
     action_space: str = "delta"
     state_dim: int = 7
     use_state: bool = False  # add a proprioceptive state token to the DiT condition
+    # Not in the paper (docs/training.md): the objects the query states point at, located in
+    # a frozen early CNN map by a head trained on the recorded poses (model.localizer.
+    # GroundedPoses), go to the DiT as pose tokens beside the connector's. Needs the robot
+    # state at inference and observation.environment_state + camera calibration in training.
+    object_poses: bool = False
     # Connector (D -> D_diff, 4 transformer layers) and DiT denoiser. The default width
     # keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M parameters),
     # as the paper's is next to its 7B VLM; at paper scale use a DiT-B-sized expert, e.g.
@@ -174,6 +179,10 @@ class PolicyConfig:
             raise ValueError("num_inference_steps must be <= num_train_timesteps")
         if "{instruction}" not in self.prompt_template:
             raise ValueError(f"prompt_template must contain '{{instruction}}', got {self.prompt_template!r}")
+        if self.object_poses and (self.state_dim != 7 or self.image_shape[0] != self.image_shape[1]
+                                  or self.image_shape[0] % 8):
+            raise ValueError(f"object_poses needs state_dim 7 (the end-effector pose) and a square image_shape whose "
+                             f"side is a multiple of 8, got state_dim {self.state_dim}, image_shape {self.image_shape}")
         if self.max_reasoning_tokens is not None and self.max_reasoning_tokens < 0:
             raise ValueError("max_reasoning_tokens must be >= 0")
         self.backbone.validate()

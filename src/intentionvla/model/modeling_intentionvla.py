@@ -12,8 +12,10 @@ Trainer-facing API:
     build_lm_batch(images, prompts, targets) -> batch;   lm_loss(batch) -> scalar
     build_action_batch(images, instructions, reasonings) -> batch
     query_features(batch, grad=False) -> (B, N, D) fp32
-    action_loss(query_feats, actions (B, H, A), n_noise_samples, state) -> scalar
-    sample_actions(query_feats, steps, state, generator) -> (B, H, A) normalized
+    action_loss(query_feats, actions (B, H, A), n_noise_samples, state, pose_tokens) -> scalar
+    sample_actions(query_feats, steps, state, generator, pose_tokens) -> (B, H, A) normalized
+    object_poses (config.object_poses): the GroundedPoses head, None otherwise;
+    pose_tokens(images, query_feats, raw_state) -> (B, N, D_diff) from the estimated poses
 
 Inference-facing API (one KV cache from the image to the queries; infer.engine drives it):
     prefill(prompt, tail_ids) -> (ctx, next-token logits (V,))
@@ -29,6 +31,7 @@ from . import inputs
 from .action_head import ActionExpert
 from .backbone import KVContext, QwenVLBackbone
 from .configuration_intentionvla import PolicyConfig
+from .localizer import GroundedPoses
 from .processor import ImageOnlyQwenProcessor
 
 
@@ -43,6 +46,8 @@ class IntentionVLAPolicy(nn.Module):
         d = backbone.hidden_size
         self.queries = nn.Parameter(torch.randn(config.num_queries, d) * 0.02)  # (N, D)
         self.action_expert = ActionExpert.from_config(config, vlm_dim=d)
+        self.object_poses = (GroundedPoses(d, config.num_queries, config.diffusion_hidden, config.image_shape[0])
+                             if config.object_poses else None)
 
     @property
     def tokenizer(self):
@@ -139,9 +144,11 @@ class IntentionVLAPolicy(nn.Module):
         n_noise_samples: int = 1,
         state: torch.Tensor | None = None,  # (B, S), normalized; only with use_state
         generator: torch.Generator | None = None,
+        pose_tokens: torch.Tensor | None = None,  # (B, N, D_diff); only with object_poses
     ) -> torch.Tensor:
         """Diffusion MSE; `n_noise_samples` noise draws per VLM feature (CogACT style)."""
-        return self.action_expert.loss(query_feats, actions, n_noise_samples, state, generator)
+        return self.action_expert.loss(query_feats, actions, n_noise_samples, state, generator,
+                                       self._checked_pose_tokens(pose_tokens))
 
     def sample_actions(
         self,
@@ -149,9 +156,34 @@ class IntentionVLAPolicy(nn.Module):
         steps: int | None = None,
         state: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
+        pose_tokens: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """DDIM from Gaussian noise: (B, H, A) normalized actions."""
-        return self.action_expert.sample(query_feats, steps, state, generator)
+        return self.action_expert.sample(query_feats, steps, state, generator, self._checked_pose_tokens(pose_tokens))
+
+    def _checked_pose_tokens(self, pose_tokens: torch.Tensor | None) -> torch.Tensor | None:
+        if (pose_tokens is None) != (self.object_poses is None):
+            raise ValueError("this policy was built with object_poses=True: pass pose_tokens" if pose_tokens is None
+                             else "pose_tokens given to a policy built without object_poses")
+        return pose_tokens
+
+    @torch.no_grad()
+    def pose_tokens(self, images, query_feats: torch.Tensor, state) -> torch.Tensor:
+        """object_poses: images (B, H, W, 3) uint8, query states (B, N, D), raw end-effector
+        state (B, 7) -> the DiT's pose tokens (B, N, D_diff) from the poses estimated in the image."""
+        import numpy as np
+
+        from .object_poses import check_state, pose_condition
+
+        if self.object_poses is None:
+            raise ValueError("this policy was built without object_poses")
+        state = check_state(state)
+        maps = self.object_poses.maps(images)  # (B, T, 32)
+        poses = self.object_poses.estimate(maps, query_feats, torch.from_numpy(state).to(maps.device))  # (B, 10)
+        condition = torch.from_numpy(pose_condition(state, poses.cpu().numpy()))  # (B, 25)
+        if not np.isfinite(condition.numpy()).all():
+            raise FloatingPointError("the object localizer produced non-finite poses")
+        return self.object_poses.tokens(condition.to(maps.device))
 
     def freeze_backbone(self) -> None:
         """Stage-2 default: VLM weights frozen (queries and action expert stay trainable)."""

@@ -58,6 +58,10 @@ def build_policy(config: PolicyConfig, tokenizer: PreTrainedTokenizerBase | None
         tokenizer = tokenizer or load_tokenizer(path)
         backbone = load_hf_backbone(str(path), bcfg.dtype, bcfg.attn_implementation, device)
     policy = IntentionVLAPolicy(config, backbone, build_processor(bcfg, tokenizer))
+    if policy.object_poses is not None:  # its frozen trunk is ImageNet's (the MobileNetV2 wheel)
+        from .vision import pretrained_mobilenet_v2
+
+        policy.object_poses.load_trunk(pretrained_mobilenet_v2())
     return policy.to(device)
 
 

@@ -182,6 +182,24 @@ class LeRobotFrames:
     def states(self, episode: int) -> np.ndarray:
         return np.asarray(self._episode_frames(episode)["observation.state"], dtype=np.float32)
 
+    def environment_states(self, episode: int) -> np.ndarray:
+        """(T, 10) float32 true object poses (model.object_poses layout), a clear error without them."""
+        from intentionvla.model.object_poses import ENV_STATE_KEY, check_env_state_names
+
+        feature = self.dataset.features.get(ENV_STATE_KEY)
+        if feature is None:
+            raise ValueError(f"{self.dataset.root} has no {ENV_STATE_KEY} (true object poses), which object_poses "
+                             f"learns from; record the dataset with `intentionvla sim record`")
+        check_env_state_names(feature.get("names"), str(self.dataset.root))
+        return np.asarray(self._episode_frames(episode)[ENV_STATE_KEY], dtype=np.float32)
+
+    def calibration(self) -> dict:
+        """The camera's calibration, the same in every episode (model.object_poses.fixed_calibration)."""
+        from intentionvla.model.object_poses import fixed_calibration
+
+        name = self.camera.removeprefix("observation.images.")
+        return fixed_calibration((self._episode_meta(e) for e in self.episodes()), name, str(self.dataset.root))
+
 
 # ------------------------------------------------------------------------ stage 1
 

@@ -19,6 +19,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 from tqdm.auto import tqdm
@@ -109,3 +110,32 @@ def load_features(directory: Path, num_samples: int) -> torch.Tensor:
 
 def _shard_path(directory: Path, k: int) -> Path:
     return directory / f"shard-{k:05d}.safetensors"
+
+
+POSE_MAPS_FILE = "pose-maps.safetensors"
+
+
+def build_or_load_pose_maps(directory: Path, fingerprint: dict[str, Any], head, dataset: Stage2Dataset,
+                            batch_size: int = 64, progress: bool = True) -> torch.Tensor:
+    """object_poses: the frozen CNN maps (model.localizer.GroundedPoses.maps) of every
+    sample's image, (num_samples, T, 32) fp16 on CPU, cached in `directory` (rebuilt when
+    the fingerprint differs; written atomically)."""
+    from safetensors import safe_open
+
+    path = directory / POSE_MAPS_FILE
+    key = json.dumps({**fingerprint, "image_size": head.image_size}, sort_keys=True, default=str)
+    if path.is_file():
+        with safe_open(str(path), framework="pt") as f:
+            if (f.metadata() or {}).get("fingerprint") == key:
+                return f.get_tensor("maps")
+    directory.mkdir(parents=True, exist_ok=True)
+    maps = []
+    for start in tqdm(range(0, len(dataset), batch_size), desc="caching pose maps", disable=not progress,
+                      dynamic_ncols=True):
+        keys = dataset.keys[start:start + batch_size]
+        images = np.stack([dataset.frames.image(e, i) for e, i in keys])  # (b, H, W, 3) uint8
+        maps.append(head.maps(images).to(torch.float16).cpu())
+    maps = torch.cat(maps)
+    with atomic_path(path) as tmp:
+        save_file({"maps": maps.contiguous()}, str(tmp), metadata={"fingerprint": key})
+    return maps

@@ -26,7 +26,8 @@ from intentionvla.model.inputs import check_free_text
 
 from .checkpointing import has_train_state
 from .data import SampleOrder, Stage2Dataset, dataset_fingerprint
-from .feature_cache import CACHE_DIR, build_or_load, checkpoint_fingerprint, samples_fingerprint
+from .feature_cache import (CACHE_DIR, build_or_load, build_or_load_pose_maps, checkpoint_fingerprint,
+                            samples_fingerprint)
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
 from .normalization import dataset_normalizer
 
@@ -55,7 +56,8 @@ class Stage2Config(LoopConfig):
 
 class DiffusionObjective(nn.Module):
     """forward(batch) -> diffusion MSE. `batch` holds "actions" (B, H, A), optional
-    "state" (B, S), and either cached "features" (B, N, D) or "vlm" (action inputs)."""
+    "state" (B, S), and either cached "features" (B, N, D) or "vlm" (action inputs);
+    with object_poses also POSE_KEYS, and the localizer's loss is added."""
 
     def __init__(self, policy, n_noise_samples: int = 1, backbone_frozen: bool = True):
         super().__init__()
@@ -76,13 +78,47 @@ class DiffusionObjective(nn.Module):
         feats = batch.get("features")
         if feats is None:
             feats = self.policy.query_features(batch["vlm"], grad=True)  # (B, N, D)
-        return self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"))
+        head = self.policy.object_poses
+        if head is None:
+            return self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"))
+        # the DiT reads the true poses' tokens (teacher forcing), the localizer learns to estimate them
+        tokens = head.tokens(batch["pose_condition"])
+        loss = self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"),
+                                       pose_tokens=tokens)
+        return loss + head.loss(batch["pose_maps"].float(), feats, batch["raw_state"], batch["env_state"],
+                                batch["pixels"])
+
+
+POSE_KEYS = ("pose_maps", "raw_state", "env_state", "pixels", "pose_condition")
+
+
+def object_pose_labels(dataset: Stage2Dataset) -> tuple[dict[str, torch.Tensor], dict]:
+    """object_poses: per sample the raw state (S, 7), the true poses (S, 10), their image
+    positions (S, 2, 2) and the pose condition (S, 25), and the camera calibration."""
+    from intentionvla.model.object_poses import image_positions, pose_condition
+
+    frames = dataset.frames
+    if not hasattr(frames, "environment_states"):
+        raise ValueError("object_poses trains on a recorded LeRobot dataset (true object poses + camera "
+                         "calibration); these frames have neither")
+    calibration = frames.calibration()
+    per_episode = {}
+    for e in sorted({e for e, _ in dataset.keys}):
+        state, env = frames.states(e), frames.environment_states(e)
+        per_episode[e] = (state, env, image_positions(env, calibration), pose_condition(state, env))
+    rows = [[per_episode[e][k][i] for e, i in dataset.keys] for k in range(4)]
+    labels = {name: torch.from_numpy(np.stack(r).astype(np.float32))
+              for name, r in zip(("raw_state", "env_state", "pixels", "pose_condition"), rows)}
+    return labels, calibration
 
 
 def select_trainable(policy, train_vlm: bool, train_queries: bool) -> list[tuple[str, nn.Parameter]]:
     """Freeze the policy, then unfreeze the action expert (+ queries, + backbone)."""
     policy.requires_grad_(False)
     policy.action_expert.requires_grad_(True)
+    if policy.object_poses is not None:
+        policy.object_poses.requires_grad_(True)
+        policy.object_poses.trunk.requires_grad_(False)  # ImageNet's, frozen
     policy.queries.requires_grad_(train_vlm or train_queries)
     if train_vlm:
         backbone = policy.backbone
@@ -139,11 +175,21 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
         features = build_or_load(out / CACHE_DIR, fingerprint, policy, dataset, cfg.cache_batch_size,
                                  accelerator, progress=cfg.progress)
 
+    poses: dict[str, torch.Tensor] = {}
+    if pcfg.object_poses:
+        poses, calibration = object_pose_labels(dataset)
+        poses["pose_maps"] = build_or_load_pose_maps(out / CACHE_DIR, fingerprint, policy.object_poses, dataset,
+                                                     progress=cfg.progress)
+        if not resuming:  # a resumed run has them in its weights
+            policy.object_poses.set_statistics(poses["raw_state"].numpy(), poses["env_state"].numpy(),
+                                               poses["pose_condition"].numpy())
+            policy.object_poses.localizer.set_camera(calibration)
+
     device = accelerator.device
 
     def make_batch(indices: np.ndarray) -> dict[str, Any]:
         idx = torch.from_numpy(indices)
-        batch: dict[str, Any] = {"actions": actions[idx].to(device)}
+        batch: dict[str, Any] = {"actions": actions[idx].to(device), **{k: v[idx].to(device) for k, v in poses.items()}}
         if states is not None:
             batch["state"] = states[idx].to(device)
         if features is not None:

@@ -1,0 +1,213 @@
+"""The object localizer: where the target and the placement are, read from a frozen image
+feature map, supervised with the recorded true poses; and `GroundedPoses`, the policy's
+`object_poses` head built on it.
+
+Trained through the action loss alone, heads on frozen generic features do not localize
+(docs/results.md, rung 1). Given the poses as labels (as the paper's annotation gives the
+VLM object boxes to learn from), a small head does; at test time it sees only the image,
+the end-effector state and the task, and its estimate takes the place of the true poses
+in rung 0's condition, so the action expert reads exactly what rung 0 reads.
+
+Which objects: a selector vector says it, the task one-hot in rung 1, the VLM's pooled
+query states in the policy (what the instruction and the reasoning name):
+
+    image tokens (B, g*g, C) --conv--> features (B, W, g, g)
+    selector (B, S) --linear--> per object a probe (B, 2, W) and a bias (B, 2)
+    heat (B, 2, g*g) = probe . features + bias --softmax-->
+    keypoints (B, 2, 2) in [-1, 1] (u right, v down) and features pooled under them (B, 2, W)
+    [keypoints, pooled, state, selector] --MLP--> heights and doubled-yaw cos/sin
+    each keypoint's camera ray meets the plane at its object's height --> x, y
+    --> environment state (B, 10), raw units (sim.env.ENVIRONMENT_STATE_NAMES)
+
+x, y come from the camera's geometry, not from the MLP: measured on the 180-demonstration
+set, an MLP that maps keypoints to positions memorizes the 150 training scenes (4.7 cm
+held-out error across the table for keypoints 2.8 px off), while the ray gives 1.1-2 cm.
+Losses: the heat maps' cross-entropy at the grid cell the object projects to, the
+keypoints' squared pixel error, and the environment state's squared error (normalized).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from .object_poses import ENV_STATE_NAMES, PLACEMENT_XYZ, STATE_NAMES, TARGET_XYZ
+
+KEYPOINT_WEIGHT = 100.0  # the keypoints' squared error is in [-1, 1] units: (1/112)^2 a pixel at 224 px
+# environment-state columns: the two objects' x, y and their heights
+_XY = [i for s in (TARGET_XYZ, PLACEMENT_XYZ) for i in range(s.start, s.start + 2)]
+_Z = [TARGET_XYZ.start + 2, PLACEMENT_XYZ.start + 2]
+
+
+class ObjectLocalizer(nn.Module):
+    """Frozen image tokens + state + selector -> the selected target's and placement's poses."""
+
+    def __init__(self, image_tokens: int, image_dim: int, selector_dim: int, width: int = 64, hidden: int = 256):
+        super().__init__()
+        self.grid = int(round(image_tokens ** 0.5))
+        if self.grid * self.grid != image_tokens:
+            raise ValueError(f"the localizer needs a square map of tokens, got {image_tokens}")
+        self.width = width
+        self.conv = nn.Sequential(nn.Conv2d(image_dim, width, 3, padding=1), nn.GELU(),
+                                  nn.Conv2d(width, width, 3, padding=1), nn.GELU())
+        self.select = nn.Linear(selector_dim, 2 * (width + 1))  # per object: a probe (W) and a bias
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+        self.register_buffer("coords", torch.linspace(-1.0, 1.0, self.grid), persistent=False)
+        self.mlp = nn.Sequential(nn.Linear(2 * (2 + width) + len(STATE_NAMES) + selector_dim, hidden), nn.GELU(),
+                                 nn.Linear(hidden, hidden), nn.GELU(), nn.Linear(hidden, len(ENV_STATE_NAMES)))
+        # raw <-> normalized units of the state it reads and the poses it writes (set from the training frames)
+        for name, size in (("state", len(STATE_NAMES)), ("env", len(ENV_STATE_NAMES))):
+            self.register_buffer(f"{name}_mean", torch.zeros(size))
+            self.register_buffer(f"{name}_std", torch.ones(size))
+        # the camera (set_camera): pixel (u, v, 1) @ ray_basis = a world ray from camera_center
+        self.register_buffer("ray_basis", torch.eye(3))
+        self.register_buffer("camera_center", torch.zeros(3))
+        self.register_buffer("image_size", torch.ones(2))
+
+    def set_camera(self, calibration: dict) -> None:
+        """The fixed camera the maps come from (sim.calibration: K, R, t, width, height)."""
+        K, R, t = (torch.as_tensor(calibration[k], dtype=torch.float64) for k in ("K", "R", "t"))
+        self.ray_basis.copy_((torch.linalg.inv(K).T @ R).float())  # (K^-1 p)^T R = (R^T K^-1 p)^T
+        self.camera_center.copy_((-R.T @ t).float())
+        self.image_size.copy_(torch.tensor([calibration["width"], calibration["height"]], dtype=torch.float32))
+
+    def on_planes(self, keypoints: torch.Tensor, heights: torch.Tensor) -> torch.Tensor:
+        """keypoints (B, K, 2) in [-1, 1], heights (B, K) m -> where their rays meet z = height: (B, K, 2) x, y."""
+        pixels = (keypoints + 1) / 2 * self.image_size
+        rays = torch.cat([pixels, torch.ones_like(pixels[..., :1])], -1) @ self.ray_basis  # (B, K, 3)
+        scale = (heights - self.camera_center[2]) / rays[..., 2]
+        return self.camera_center[:2] + scale[..., None] * rays[..., :2]
+
+    def set_statistics(self, state: np.ndarray, env_state: np.ndarray) -> None:
+        """Normalization of state (S, 7) and environment state (S, 10) from the training frames."""
+        for name, values in (("state", state), ("env", env_state)):
+            values = torch.as_tensor(np.asarray(values), dtype=torch.float32)
+            getattr(self, f"{name}_mean").copy_(values.mean(0))
+            getattr(self, f"{name}_std").copy_(values.std(0).clamp_min(1e-3))
+
+    def forward(self, image: torch.Tensor, state: torch.Tensor, selector: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """image (B, g*g, C), raw state (B, 7), selector (B, S) ->
+        (heat logits (B, 2, g*g), keypoints (B, 2, 2), raw environment state (B, 10))."""
+        b, n, c = image.shape
+        features = self.conv(image.float().transpose(1, 2).reshape(b, c, self.grid, self.grid))  # (B, W, g, g)
+        selector = selector.float()
+        select = self.select(selector).view(b, 2, self.width + 1)  # (B, 2, W + 1)
+        heat = torch.einsum("bkw,bwn->bkn", select[..., :-1], features.flatten(2)) + select[..., -1:]  # (B, 2, g*g)
+        heat = heat / self.log_temperature.exp()
+        weights = heat.softmax(-1).view(b, 2, self.grid, self.grid)
+        keypoints = torch.stack([(weights.sum(2) * self.coords).sum(-1),  # expected column (u)
+                                 (weights.sum(3) * self.coords).sum(-1)], -1)  # expected row (v): (B, 2, 2)
+        pooled = torch.einsum("bkn,bwn->bkw", weights.flatten(2), features.flatten(2))  # (B, 2, W)
+        state = (state - self.state_mean) / self.state_std
+        env = self.mlp(torch.cat([keypoints.flatten(1), pooled.flatten(1), state, selector], -1))
+        env = env * self.env_std + self.env_mean  # heights and yaws (its x, y are replaced below)
+        xy = self.on_planes(keypoints, env[:, _Z])  # (B, 2, 2)
+        env = env.index_put((torch.arange(b)[:, None], torch.tensor(_XY)), xy.flatten(1))
+        return heat, keypoints, env
+
+    def loss(self, image: torch.Tensor, state: torch.Tensor, selector: torch.Tensor, env_state: torch.Tensor,
+             pixels: torch.Tensor) -> torch.Tensor:
+        """+ true raw environment state (B, 10) and the objects' image positions (B, 2, 2) in
+        [-1, 1] -> heat-map cross-entropy + keypoint error + pose error."""
+        heat, keypoints, env = self(image, state, selector)
+        cell = ((pixels + 1) / 2 * self.grid).clamp(0, self.grid - 1e-3).long()  # (B, 2, 2) column, row
+        ce = F.cross_entropy(heat.reshape(-1, heat.shape[-1]), (cell[..., 1] * self.grid + cell[..., 0]).reshape(-1))
+        keypoint = ((keypoints - pixels) ** 2).sum(-1).mean()
+        pose = (((env - env_state) / self.env_std) ** 2).mean()
+        return ce + KEYPOINT_WEIGHT * keypoint + pose
+
+    @torch.no_grad()
+    def predict(self, image: torch.Tensor, state: torch.Tensor, selector: torch.Tensor) -> torch.Tensor:
+        """-> raw environment state (B, 10): the estimate the pose condition is built from."""
+        return self(image, state, selector)[2]
+
+
+POSE_MAP_LAYER = 6  # the MobileNetV2 block the localizer reads: 32 channels at stride 8 (measured best, rung 1)
+POSE_MAP_STRIDE, POSE_MAP_CHANNELS = 8, 32
+CONDITION_MIN_STD, CONDITION_CLIP = 0.02, 3.0
+
+
+class GroundedPoses(nn.Module):
+    """The policy's `object_poses` head: the objects the VLM's query states point at,
+    located in a frozen early CNN map and handed to the DiT as pose tokens.
+
+        image (B, S, S, 3) uint8 --MobileNetV2 blocks 0-6 (ImageNet, frozen)--> maps (B, (S/8)^2, 32)
+        query states (B, N, D) --mean, LayerNorm--> selector (B, D)
+        maps + end-effector state + selector --ObjectLocalizer--> poses (B, 10)
+        pose_condition(state, poses) (B, 25) --normalize, MLP--> pose tokens (B, N, D_diff)
+
+    The VLM says what (the instruction and its reasoning name the objects), the localizer
+    where: a frozen VLM's image tokens do not carry positions precisely enough to act
+    (docs/results.md, the ladder). Trained with the recorded poses as labels; the DiT reads
+    the true poses' tokens in training (teacher forcing) and the estimate's at inference.
+    """
+
+    def __init__(self, selector_dim: int, num_tokens: int, token_dim: int, image_size: int = 224,
+                 hidden: int = 256):
+        super().__init__()
+        from .object_poses import POSE_CONDITION_NAMES
+        from .vision import MobileNetV2Features
+
+        if image_size % POSE_MAP_STRIDE:
+            raise ValueError(f"object_poses needs an image side divisible by {POSE_MAP_STRIDE}, got {image_size}")
+        self.image_size, self.num_tokens, self.token_dim = image_size, num_tokens, token_dim
+        trunk = MobileNetV2Features()
+        trunk.features = trunk.features[:POSE_MAP_LAYER + 1]
+        self.trunk = trunk.requires_grad_(False).eval()
+        grid = image_size // POSE_MAP_STRIDE
+        self.selector_norm = nn.LayerNorm(selector_dim)
+        self.localizer = ObjectLocalizer(grid * grid, POSE_MAP_CHANNELS, selector_dim)
+        width = len(POSE_CONDITION_NAMES)
+        self.encoder = nn.Sequential(nn.Linear(width, hidden), nn.GELU(), nn.Linear(hidden, num_tokens * token_dim))
+        self.register_buffer("condition_mean", torch.zeros(width))
+        self.register_buffer("condition_std", torch.ones(width))
+
+    def train(self, mode: bool = True) -> GroundedPoses:
+        super().train(mode)
+        self.trunk.eval()  # frozen BatchNorm statistics, always
+        return self
+
+    def load_trunk(self, pretrained: nn.Module) -> None:
+        """Take blocks 0-6 of a pretrained MobileNetV2Features (model.vision)."""
+        self.trunk.features.load_state_dict(pretrained.features[:POSE_MAP_LAYER + 1].state_dict())
+
+    def set_statistics(self, state: np.ndarray, env_state: np.ndarray, condition: np.ndarray) -> None:
+        """Normalization from the training frames: raw state (S, 7), poses (S, 10), pose condition (S, 25)."""
+        self.localizer.set_statistics(state, env_state)
+        condition = torch.as_tensor(np.asarray(condition), dtype=torch.float32)
+        self.condition_mean.copy_(condition.mean(0))
+        self.condition_std.copy_(condition.std(0).clamp_min(CONDITION_MIN_STD))
+
+    @torch.no_grad()
+    def maps(self, images: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """(B, H, W, 3) uint8 RGB -> (B, (S/8)^2, 32) float32 frozen maps (resized to S = image_size)."""
+        x = torch.as_tensor(np.asarray(images) if not isinstance(images, torch.Tensor) else images)
+        if x.ndim != 4 or x.shape[-1] != 3 or x.dtype != torch.uint8:
+            raise ValueError(f"images must be (B, H, W, 3) uint8 RGB, got {tuple(x.shape)} {x.dtype}")
+        if tuple(x.shape[1:3]) != (self.image_size, self.image_size):
+            x = F.interpolate(x.permute(0, 3, 1, 2).float(), size=(self.image_size, self.image_size),
+                              mode="bilinear", antialias=True, align_corners=False)
+            x = x.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1)
+        fmap = self.trunk(x.to(self.condition_mean.device))  # (B, 32, S/8, S/8)
+        return fmap.flatten(2).transpose(1, 2)  # (B, (S/8)^2, 32)
+
+    def selector(self, query_feats: torch.Tensor) -> torch.Tensor:
+        """(B, N, D) query states -> (B, D)."""
+        return self.selector_norm(query_feats.float().mean(1))
+
+    def estimate(self, maps: torch.Tensor, query_feats: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """maps (B, T, 32), query states (B, N, D), raw state (B, 7) -> estimated raw poses (B, 10)."""
+        with torch.no_grad():
+            return self.localizer(maps, state, self.selector(query_feats))[2]
+
+    def tokens(self, condition: torch.Tensor) -> torch.Tensor:
+        """Raw pose condition (B, 25) (model.object_poses.pose_condition) -> pose tokens (B, N, D_diff)."""
+        z = ((condition.float() - self.condition_mean) / self.condition_std).clamp(-CONDITION_CLIP, CONDITION_CLIP)
+        return self.encoder(z).view(-1, self.num_tokens, self.token_dim)
+
+    def loss(self, maps: torch.Tensor, query_feats: torch.Tensor, state: torch.Tensor, env_state: torch.Tensor,
+             pixels: torch.Tensor) -> torch.Tensor:
+        """The localizer's loss: + true raw poses (B, 10) and image positions (B, 2, 2) in [-1, 1]."""
+        return self.localizer.loss(maps, state, self.selector(query_feats), env_state, pixels)
