@@ -49,6 +49,17 @@ def test_privileged_condition_layout():
         privileged_condition(state, env, "c", tasks)
     with pytest.raises(ValueError, match="unknown rung"):
         check_rungs("privileged,telepathy")
+    with pytest.raises(ValueError, match="needs the environment state"):
+        privileged_condition(state, env[:9], "a", tasks)
+
+
+def test_the_simulator_records_the_pose_layout_the_policy_reads():
+    """sim.env writes observation.environment_state; model.object_poses reads it (two modules
+    that must not import each other until the shared schema package exists: issue 13)."""
+    from intentionvla.model.object_poses import ENV_STATE_NAMES as read
+    from intentionvla.sim.env import ENVIRONMENT_STATE_NAMES as written
+
+    assert tuple(written) == read == ENV_STATE_NAMES
 
 
 def test_recording_stores_true_poses_and_its_versions(blind_dataset):

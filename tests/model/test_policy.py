@@ -104,3 +104,27 @@ def test_bad_inputs_raise(policy, image):
         policy.build_action_batch([image.astype(np.float32)], ["go"], ["x"])
     with pytest.raises(ValueError, match="same length"):
         policy.build_lm_batch([image], ["a", "b"], ["c"])
+
+
+def test_object_poses_tokens_are_required_exactly_when_the_head_exists(image):
+    """object_poses: the DiT reads pose tokens beside the connector's; a policy built with the
+    head refuses to act without them, one built without refuses them, and a bad state width
+    is named."""
+    plain = build_tiny_policy("intentionvla", TEXTS)
+    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True)
+    feats = posed.query_features(_batch(posed, image))  # (B, N, D)
+    actions = torch.zeros(B, posed.config.chunk_size, posed.config.action_dim)
+    state = np.zeros((B, 7), np.float32)
+    tokens = posed.pose_tokens(np.stack([image, image[::-1].copy()]), feats, state)
+    assert tokens.shape == (B, posed.config.num_queries, posed.config.diffusion_hidden)
+    assert torch.isfinite(posed.action_loss(feats, actions, pose_tokens=tokens))
+    with pytest.raises(ValueError, match="object_poses=True: pass pose_tokens"):
+        posed.sample_actions(feats)
+    with pytest.raises(ValueError, match="without object_poses"):
+        plain.action_loss(plain.query_features(_batch(plain, image)), actions, pose_tokens=tokens)
+    with pytest.raises(ValueError, match="end-effector state"):
+        posed.pose_tokens(image[None], feats[:1], np.zeros((1, 6), np.float32))
+    # the trunk is ImageNet's and stays frozen in training mode
+    posed.train()
+    assert not posed.object_poses.trunk.training
+    assert not any(p.requires_grad for p in posed.object_poses.trunk.parameters())

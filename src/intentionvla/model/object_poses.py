@@ -32,21 +32,21 @@ POSE_CONDITION_NAMES = (*(f"env.{n}" for n in ENV_STATE_NAMES), *(f"state.{n}" f
                         "target_rel.yaw", "placement_to_target.yaw")
 
 
+def _checked(values: np.ndarray, names: Sequence[str], what: str) -> np.ndarray:
+    values = np.asarray(values, dtype=np.float32)
+    if values.shape[-1] != len(names):
+        raise ValueError(f"the pose condition needs the {what} (..., {len(names)}) {list(names)}, got {values.shape}")
+    return values
+
+
 def check_state(state: np.ndarray) -> np.ndarray:
     """The end-effector state (..., 7) as float32 (a clear error for another width)."""
-    state = np.asarray(state, dtype=np.float32)
-    if state.shape[-1] != len(STATE_NAMES):
-        raise ValueError(f"the pose condition needs the end-effector state (..., {len(STATE_NAMES)}) "
-                         f"{list(STATE_NAMES)}, got {state.shape}")
-    return state
+    return _checked(state, STATE_NAMES, "end-effector state")
 
 
 def check_env_state(env_state: np.ndarray) -> np.ndarray:
-    env_state = np.asarray(env_state, dtype=np.float32)
-    if env_state.shape[-1] != len(ENV_STATE_NAMES):
-        raise ValueError(f"the pose condition needs the environment state (..., {len(ENV_STATE_NAMES)}) "
-                         f"{list(ENV_STATE_NAMES)}, got {env_state.shape}")
-    return env_state
+    """The objects' poses (..., 10) as float32 (a clear error for another width)."""
+    return _checked(env_state, ENV_STATE_NAMES, "environment state")
 
 
 def check_env_state_names(names: Sequence[str] | None, where: str) -> None:

@@ -37,6 +37,7 @@ ACTION_LOW = np.array([-robot.MAX_DPOS] * 3 + [-robot.MAX_DROT] * 3 + [0.0], dty
 # info["environment_state"]: the true poses of the task's two objects (privileged; what the
 # ladder's rung 0 conditions on, recorded as observation.environment_state). Yaw enters as
 # (cos 2yaw, sin 2yaw): continuous, and blind to the half turn a two-finger grasp ignores.
+# The layout model.object_poses reads (a test keeps the two equal).
 ENVIRONMENT_STATE_NAMES = [f"{obj}_{field}" for obj in ("target", "placement")
                            for field in ("x", "y", "z", "cos2yaw", "sin2yaw")]
 ACTION_HIGH = np.array([robot.MAX_DPOS] * 3 + [robot.MAX_DROT] * 3 + [1.0], dtype=np.float32)
