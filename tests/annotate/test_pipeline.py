@@ -56,10 +56,12 @@ def test_sidecar_rows_provenance_and_resume(synthetic):
     prov = json.loads(first.provenance.read_text())
     assert prov["reasoner"] == "template" and prov["detector"] == "sim" and "calibration" in prov["calibration"]
     # A second run reuses everything and writes the same sidecar.
-    before = first.sidecar.read_bytes()
+    before, written = first.sidecar.read_bytes(), first.sidecar.stat().st_mtime_ns
     second = AnnotationPipeline(synthetic, open_dataset(synthetic), progress=False).run()
     assert second.summary["resumed"] == 12 and second.summary["computed"] == 0
     assert second.sidecar.read_bytes() == before
+    # not even rewritten: the stage-2 caches' fingerprints read its mtime, so a rewrite recomputed them
+    assert second.sidecar.stat().st_mtime_ns == written
     # Changing one module's setting recomputes only that module.
     third = AnnotationPipeline(synthetic, open_dataset(synthetic), horizon=3, progress=False).run()
     assert third.summary["computed"] == 3 and third.summary["resumed"] == 9

@@ -369,7 +369,8 @@ class AnnotationPipeline:
             columns["grasped"] += res["motion"]["grasped"]
         table = pa.table(columns, schema=SIDECAR_SCHEMA)
         out = self.out_dir / SIDECAR
-        write_parquet(out, table)
+        # unchanged: the file is kept with its mtime, which the stage-2 caches' fingerprints read
+        write_parquet(out, table, only_if_changed=True)
         write_json(self.out_dir / PROVENANCE, self.provenance(modules))
         boxes = np.asarray(columns["target_box"], dtype=np.float64).reshape(-1, 4)
         return {

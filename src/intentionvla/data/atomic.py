@@ -83,11 +83,19 @@ def read_json(path: str | os.PathLike, what: str = "JSON file",
     return data
 
 
-def write_parquet(path: str | os.PathLike, table: pa.Table) -> None:
+def write_parquet(path: str | os.PathLike, table: pa.Table, only_if_changed: bool = False) -> bool:
     """Atomically write a pyarrow table as a snappy-compressed parquet file, with a CRC
-    checksum per page (`read_parquet` verifies them)."""
+    checksum per page (`read_parquet` verifies them). `only_if_changed`: a file that already
+    holds these exact bytes is left alone (its mtime too). -> whether it was written."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, compression="snappy", write_page_checksum=True)
+    data = sink.getvalue().to_pybytes()
+    path = Path(path)
+    if only_if_changed and path.is_file() and path.read_bytes() == data:
+        return False
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="snappy", write_page_checksum=True)
+        Path(tmp).write_bytes(data)
+    return True
 
 
 def read_parquet(path: str | os.PathLike, **kwargs: Any) -> pa.Table:

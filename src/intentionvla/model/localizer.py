@@ -34,6 +34,7 @@ from torch.nn import functional as F
 
 from .object_poses import ENV_STATE_NAMES, PLACEMENT_XYZ, STATE_NAMES, TARGET_XYZ
 
+LOGIT_FLOOR = 50.0  # heat-map logits are kept within this of their peak (no subnormal floats)
 KEYPOINT_WEIGHT = 100.0  # the keypoints' squared error is in [-1, 1] units: (1/112)^2 a pixel at 224 px
 # environment-state columns: the two objects' x, y and their heights
 _XY = [i for s in (TARGET_XYZ, PLACEMENT_XYZ) for i in range(s.start, s.start + 2)]
@@ -96,6 +97,10 @@ class ObjectLocalizer(nn.Module):
         select = self.select(selector).view(b, 2, self.width + 1)  # (B, 2, W + 1)
         heat = torch.einsum("bkw,bwn->bkn", select[..., :-1], features.flatten(2)) + select[..., -1:]  # (B, 2, g*g)
         heat = heat / self.log_temperature.exp()
+        # as training sharpens the maps, far cells' weights fall below float32's normal range
+        # (e^-87); subnormal arithmetic then slowed each training step 6x here. Cells more than
+        # LOGIT_FLOOR below the peak keep weight e^-LOGIT_FLOOR (1e-22), which changes nothing.
+        heat = torch.maximum(heat, heat.amax(-1, keepdim=True).detach() - LOGIT_FLOOR)
         weights = heat.softmax(-1).view(b, 2, self.grid, self.grid)
         keypoints = torch.stack([(weights.sum(2) * self.coords).sum(-1),  # expected column (u)
                                  (weights.sum(3) * self.coords).sum(-1)], -1)  # expected row (v): (B, 2, 2)
