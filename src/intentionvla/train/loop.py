@@ -148,9 +148,6 @@ def run_training(
 
     world, rank = accelerator.num_processes, accelerator.process_index
     config.validate(world)
-    # subnormal floats cost a CPU 10-100x per operation (flushed on this thread; the model
-    # must not make them either: model.localizer.LOGIT_FLOOR)
-    torch.set_flush_denormal(True)
     if not named_params:
         raise ValueError("nothing to train: no parameter requires grad")
     params = [p for _, p in named_params]
