@@ -8,7 +8,7 @@ import json
 import math
 import os
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -116,3 +116,22 @@ def remove_stale_tmp_files(root: Path) -> int:
     for p in stale:
         p.unlink(missing_ok=True)
     return len(stale)
+
+
+def cached_tensors(path: str | os.PathLike, fingerprint: str, compute: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    """The tensors of the safetensors file at `path` when its metadata holds `fingerprint`;
+    otherwise `compute()`'s, written there atomically with it (a cache of frozen features)."""
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    if path.is_file():
+        with safe_open(str(path), framework="pt") as f:
+            if (f.metadata() or {}).get("fingerprint") == fingerprint:
+                return {k: f.get_tensor(k) for k in f.keys()}
+    tensors = {k: v.contiguous() for k, v in compute().items()}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        save_file(tensors, str(tmp), metadata={"fingerprint": fingerprint})
+    return tensors
+

@@ -21,11 +21,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors import safe_open
-from safetensors.torch import save_file
 from tqdm.auto import tqdm
 
-from intentionvla.data.atomic import atomic_path
+from intentionvla.data.atomic import cached_tensors
 
 CAMERA = "front"
 BATCH = 64
@@ -61,23 +59,18 @@ def cached_image_tokens(dataset_root: str | Path, cache: str | Path, camera: str
     fingerprint = json.dumps({"dataset": dataset_fingerprint(dataset_root), "camera": camera,
                               "encoder": encoder_fingerprint(), "layer": layer},
                              sort_keys=True)
-    cache = Path(cache)
-    if cache.is_file():
-        with safe_open(str(cache), framework="pt") as f:
-            if (f.metadata() or {}).get("fingerprint") == fingerprint:
-                return f.get_tensor("features")
-    encoder = (encoder_factory or pretrained_mobilenet_v2)()
-    tokens, episodes = [], []
-    bar = tqdm(total=ds.num_frames, desc="frozen image features", unit="frame", disable=not progress)
-    for e in range(ds.num_episodes):
-        video = ds.episode_video(e, camera)  # (T, H, W, 3) uint8
-        for start in range(0, len(video), BATCH):
-            tokens.append(image_tokens(encoder, video[start:start + BATCH], layer).to(torch.float16))
-            bar.update(len(video[start:start + BATCH]))
-        episodes.append(torch.full((len(video),), e, dtype=torch.int64))
-    bar.close()
-    features = torch.cat(tokens)
-    with atomic_path(cache) as tmp:
-        save_file({"features": features.contiguous(), "episode": torch.cat(episodes)}, str(tmp),
-                  metadata={"fingerprint": fingerprint})
-    return features
+
+    def compute() -> dict[str, torch.Tensor]:
+        encoder = (encoder_factory or pretrained_mobilenet_v2)()
+        tokens, episodes = [], []
+        bar = tqdm(total=ds.num_frames, desc="frozen image features", unit="frame", disable=not progress)
+        for e in range(ds.num_episodes):
+            video = ds.episode_video(e, camera)  # (T, H, W, 3) uint8
+            for start in range(0, len(video), BATCH):
+                tokens.append(image_tokens(encoder, video[start:start + BATCH], layer).to(torch.float16))
+                bar.update(len(video[start:start + BATCH]))
+            episodes.append(torch.full((len(video),), e, dtype=torch.int64))
+        bar.close()
+        return {"features": torch.cat(tokens), "episode": torch.cat(episodes)}
+
+    return cached_tensors(cache, fingerprint, compute)["features"]

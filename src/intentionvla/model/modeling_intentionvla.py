@@ -171,8 +171,6 @@ class IntentionVLAPolicy(nn.Module):
     def pose_tokens(self, images, query_feats: torch.Tensor, state) -> torch.Tensor:
         """object_poses: images (B, H, W, 3) uint8, query states (B, N, D), raw end-effector
         state (B, 7) -> the DiT's pose tokens (B, N, D_diff) from the poses estimated in the image."""
-        import numpy as np
-
         from .object_poses import check_state, pose_condition
 
         if self.object_poses is None:
@@ -181,7 +179,7 @@ class IntentionVLAPolicy(nn.Module):
         maps = self.object_poses.maps(images)  # (B, T, 32)
         poses = self.object_poses.estimate(maps, query_feats, torch.from_numpy(state).to(maps.device))  # (B, 10)
         condition = torch.from_numpy(pose_condition(state, poses.cpu().numpy()))  # (B, 25)
-        if not np.isfinite(condition.numpy()).all():
+        if not torch.isfinite(condition).all():
             raise FloatingPointError("the object localizer produced non-finite poses")
         return self.object_poses.tokens(condition.to(maps.device))
 

@@ -24,7 +24,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from tqdm.auto import tqdm
 
-from intentionvla.data.atomic import atomic_path, write_json
+from intentionvla.data.atomic import atomic_path, cached_tensors, write_json
 
 from .data import Stage2Dataset
 
@@ -120,22 +120,15 @@ def build_or_load_pose_maps(directory: Path, fingerprint: dict[str, Any], head, 
     """object_poses: the frozen CNN maps (model.localizer.GroundedPoses.maps) of every
     sample's image, (num_samples, T, 32) fp16 on CPU, cached in `directory` (rebuilt when
     the fingerprint differs; written atomically)."""
-    from safetensors import safe_open
-
-    path = directory / POSE_MAPS_FILE
     key = json.dumps({**fingerprint, "image_size": head.image_size}, sort_keys=True, default=str)
-    if path.is_file():
-        with safe_open(str(path), framework="pt") as f:
-            if (f.metadata() or {}).get("fingerprint") == key:
-                return f.get_tensor("maps")
-    directory.mkdir(parents=True, exist_ok=True)
-    maps = []
-    for start in tqdm(range(0, len(dataset), batch_size), desc="caching pose maps", disable=not progress,
-                      dynamic_ncols=True):
-        keys = dataset.keys[start:start + batch_size]
-        images = np.stack([dataset.frames.image(e, i) for e, i in keys])  # (b, H, W, 3) uint8
-        maps.append(head.maps(images).to(torch.float16).cpu())
-    maps = torch.cat(maps)
-    with atomic_path(path) as tmp:
-        save_file({"maps": maps.contiguous()}, str(tmp), metadata={"fingerprint": key})
-    return maps
+
+    def compute() -> dict[str, torch.Tensor]:
+        maps = []
+        for start in tqdm(range(0, len(dataset), batch_size), desc="caching pose maps", disable=not progress,
+                          dynamic_ncols=True):
+            keys = dataset.keys[start:start + batch_size]
+            images = np.stack([dataset.frames.image(e, i) for e, i in keys])  # (b, H, W, 3) uint8
+            maps.append(head.maps(images).to(torch.float16).cpu())
+        return {"maps": torch.cat(maps)}
+
+    return cached_tensors(directory / POSE_MAPS_FILE, key, compute)["maps"]

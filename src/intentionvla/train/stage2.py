@@ -57,7 +57,8 @@ class Stage2Config(LoopConfig):
 class DiffusionObjective(nn.Module):
     """forward(batch) -> diffusion MSE. `batch` holds "actions" (B, H, A), optional
     "state" (B, S), and either cached "features" (B, N, D) or "vlm" (action inputs);
-    with object_poses also POSE_KEYS, and the localizer's loss is added."""
+    with object_poses also "pose_maps", "raw_state", "env_state", "pixels" and
+    "pose_condition" (object_pose_labels), and the localizer's loss is added."""
 
     def __init__(self, policy, n_noise_samples: int = 1, backbone_frozen: bool = True):
         super().__init__()
@@ -87,9 +88,6 @@ class DiffusionObjective(nn.Module):
                                        pose_tokens=tokens)
         return loss + head.loss(batch["pose_maps"].float(), feats, batch["raw_state"], batch["env_state"],
                                 batch["pixels"])
-
-
-POSE_KEYS = ("pose_maps", "raw_state", "env_state", "pixels", "pose_condition")
 
 
 def object_pose_labels(dataset: Stage2Dataset) -> tuple[dict[str, torch.Tensor], dict]:
