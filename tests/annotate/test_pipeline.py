@@ -171,3 +171,24 @@ def test_stage1_samples_and_ablation_switches(synthetic):
     assert sample.prompt == prompt_for(sample.kind, "I want to call my friend (0)")
     msgs = sample.chat_messages()
     assert msgs[0]["content"][0] == {"type": "image"} and msgs[1]["content"][0]["text"] == sample.target
+
+
+def test_episode_objects_are_the_first_and_last_object_the_reasoning_names(tmp_path):
+    """object_poses' labels: per episode the object it moves and where it goes, from the
+    order the compact reasoning names them; an episode naming one object is refused."""
+    import pyarrow as pa
+
+    from intentionvla.annotate.formats import episode_objects
+    from intentionvla.data.atomic import write_parquet
+
+    texts = {0: ["move left to phone", "stay at phone", "move up to charger"],
+             1: ["move forward to pencil box", "move right to hand", "stay at hand"]}
+    rows = [{"episode_index": e, "frame_index": i, "compact_reasoning": t}
+            for e, ts in texts.items() for i, t in enumerate(ts)]
+    (tmp_path / "annotations").mkdir()
+    write_parquet(tmp_path / "annotations" / "reasoning.parquet", pa.Table.from_pylist(rows[::-1]))
+    assert episode_objects(tmp_path) == {0: ("phone", "charger"), 1: ("pencil box", "hand")}
+    rows.append({"episode_index": 2, "frame_index": 0, "compact_reasoning": "move down to rag"})
+    write_parquet(tmp_path / "annotations" / "reasoning.parquet", pa.Table.from_pylist(rows))
+    with pytest.raises(ValueError, match=r"episode\(s\) \[2\] names one object only"):
+        episode_objects(tmp_path)

@@ -111,7 +111,9 @@ def test_object_poses_tokens_are_required_exactly_when_the_head_exists(image):
     head refuses to act without them, one built without refuses them, and a bad state width
     is named."""
     plain = build_tiny_policy("intentionvla", TEXTS)
-    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True)
+    with pytest.raises(ValueError, match="pose_objects"):
+        build_tiny_policy("intentionvla", TEXTS, object_poses=True)  # which objects it can be told to locate
+    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True, pose_objects=["phone", "hand", "charger"])
     feats = posed.query_features(_batch(posed, image))  # (B, N, D)
     actions = torch.zeros(B, posed.config.chunk_size, posed.config.action_dim)
     state = np.zeros((B, 7), np.float32)
@@ -124,6 +126,22 @@ def test_object_poses_tokens_are_required_exactly_when_the_head_exists(image):
         plain.action_loss(plain.query_features(_batch(plain, image)), actions, pose_tokens=tokens)
     with pytest.raises(ValueError, match="end-effector state"):
         posed.pose_tokens(image[None], feats[:1], np.zeros((1, 6), np.float32))
+    # which objects: a one-hot choice from the query states, trained by the named objects' cross-entropy
+    head = posed.object_poses
+    objects = head.object_index([("phone", "hand"), ("phone", "charger")])
+    assert objects.tolist() == [[0, 1], [0, 2]]  # indices into pose_objects
+    with pytest.raises(ValueError, match=r"\['cup'\] are not among"):
+        head.object_index([("cup", "hand")])
+    maps = head.maps(np.stack([image, image]))
+    env = torch.zeros(B, 10)
+    pixels = torch.zeros(B, 2, 2)
+    opt = torch.optim.Adam(head.classifier.parameters(), 0.05)
+    for _ in range(30):
+        loss = head.loss(maps, feats, torch.from_numpy(state), env, pixels, objects)
+        opt.zero_grad(), loss.backward(), opt.step()
+    assert head.named_objects(feats) == [("phone", "hand"), ("phone", "charger")]
+    told = head.localizer.predict(maps, torch.from_numpy(state), head.selector(objects))
+    assert torch.allclose(head.estimate(maps, feats, torch.from_numpy(state)), told)
     # the trunk is ImageNet's and stays frozen in training mode
     posed.train()
     assert not posed.object_poses.trunk.training

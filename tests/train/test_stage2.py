@@ -54,3 +54,35 @@ def test_stage2_uncached_modes_train_what_they_say(stage1_run, stage2_dataset, t
     assert not torch.equal(before.queries, after.queries)
     emb = lambda p: p.backbone.hf.model.language_model.embed_tokens.weight  # noqa: E731
     assert torch.equal(emb(before), emb(after)) == (mode == "train_queries")
+
+
+def test_estimated_poses_feed_the_dit_the_localizers_estimate(tmp_path):
+    """object_poses: by default the DiT reads the true poses (teacher forcing); with
+    estimated_poses=1 it reads the localizer's estimate for the true objects, and a share
+    outside [0, 1] is refused before any work."""
+    from intentionvla.model import build_tiny_policy
+    from intentionvla.model.object_poses import pose_condition
+    from intentionvla.train.stage2 import DiffusionObjective
+
+    torch.manual_seed(0)
+    policy = build_tiny_policy("intentionvla", object_poses=True, pose_objects=["phone", "hand"], use_state=True)
+    head = policy.object_poses
+    b, n, d = 3, policy.config.num_queries, policy.backbone.hidden_size
+    raw_state = torch.randn(b, 7) * 0.1
+    env_state = torch.randn(b, 10) * 0.1
+    batch = {"features": torch.randn(b, n, d), "actions": torch.zeros(b, policy.config.chunk_size, 7),
+             "state": torch.zeros(b, 7), "pose_maps": torch.randn(b, head.localizer.grid ** 2, 32),
+             "raw_state": raw_state, "env_state": env_state, "pixels": torch.zeros(b, 2, 2),
+             "pose_condition": torch.from_numpy(pose_condition(raw_state.numpy(), env_state.numpy())),
+             "objects": torch.tensor([[1, 0]] * b)}
+    read = []
+    tokens = head.tokens
+    head.tokens = lambda condition: read.append(condition) or tokens(condition)
+    for share in (0.0, 1.0):
+        assert torch.isfinite(DiffusionObjective(policy, estimated_poses=share)(batch))
+    estimate = head.localizer.predict(batch["pose_maps"], raw_state, head.selector(batch["objects"]))
+    assert torch.equal(read[0], batch["pose_condition"])
+    assert torch.allclose(read[1], torch.from_numpy(pose_condition(raw_state.numpy(), estimate.numpy())))
+    assert not torch.allclose(read[0], read[1])
+    with pytest.raises(ValueError, match=r"estimated-poses is a share of the samples, in \[0, 1\]"):
+        run_stage2(Stage2Config(init=str(tmp_path / "none"), out=str(tmp_path / "out"), estimated_poses=1.5))

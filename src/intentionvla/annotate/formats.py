@@ -107,6 +107,24 @@ def compact_reasoning_for(dataset_root: str | Path) -> dict[tuple[int, int], str
     return {(r["episode_index"], r["frame_index"]): r["compact_reasoning"] for r in load_reasoning(dataset_root)}
 
 
+def episode_objects(dataset_root: str | Path) -> dict[int, tuple[str, str]]:
+    """{episode_index: (object, destination)}: the first and the last object an episode's
+    compact reasoning names ("move ... to phone" then "move ... to hand")."""
+    from .motion import compact_object
+
+    named: dict[int, list[str]] = {}
+    for r in load_reasoning(dataset_root):
+        names = named.setdefault(int(r["episode_index"]), [])
+        name = compact_object(r["compact_reasoning"])
+        if not names or names[-1] != name:
+            names.append(name)
+    single = sorted(e for e, names in named.items() if len(set(names)) < 2)
+    if single:
+        raise ValueError(f"the compact reasoning of episode(s) {single[:5]} names one object only; an episode "
+                         f"must name the object it moves and then where it goes")
+    return {e: (names[0], names[-1]) for e, names in named.items()}
+
+
 def ecot_reasoning_for(dataset_root: str | Path) -> dict[tuple[int, int], str]:
     """{(episode_index, frame_index): ECoT chain} for the ecot baseline."""
     return {(r["episode_index"], r["frame_index"]): ecot_text(r) for r in load_reasoning(dataset_root)}

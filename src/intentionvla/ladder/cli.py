@@ -60,6 +60,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--object-poses", action="store_true",
                    help="rung 2: the policy's object_poses head (objects the VLM's queries name, located in the "
                         "stride-8 map by a head trained on the recorded poses; not in the paper)")
+    p.add_argument("--estimated-poses", type=float, default=d.estimated_poses,
+                   help="rung 2 with --object-poses: share of stage-2 samples whose DiT reads the localizer's "
+                        "estimate instead of the true poses")
     p.add_argument("--vision-layer", type=int, default=d.vision_layer,
                    help="rung 1: the frozen MobileNetV2 block read (18: 1280 channels at stride 32; 6: 32 at stride 8)")
     p.add_argument("--vision-head", choices=VISION_HEADS, default=d.vision_head,

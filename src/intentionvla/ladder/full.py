@@ -57,6 +57,7 @@ def train_full(cfg: Any, dataset: Path, out: Path) -> dict[str, Any]:
     write_json(times_file, times)
     _timed(times, "stage2_s", lambda: run_stage2(Stage2Config(
         out=str(out), dataset=str(dataset), init=str(stage1), steps=cfg.steps, batch_size=cfg.batch_size,
-        lr=cfg.lr, warmup_steps=cfg.warmup_steps, n_noise_samples=cfg.n_noise_samples, **loop)))
+        lr=cfg.lr, warmup_steps=cfg.warmup_steps, n_noise_samples=cfg.n_noise_samples,
+        estimated_poses=cfg.estimated_poses, **loop)))
     write_json(times_file, times)
     return {"train_s": round(sum(times.values()), 1), **times}

@@ -121,6 +121,9 @@ class PolicyConfig:
     # GroundedPoses), go to the DiT as pose tokens beside the connector's. Needs the robot
     # state at inference and observation.environment_state + camera calibration in training.
     object_poses: bool = False
+    # The objects the head can be told to locate (a target and a destination each); stage 1
+    # fills it from the dataset's annotation (annotate.formats.episode_objects).
+    pose_objects: list[str] = field(default_factory=list)
     # Connector (D -> D_diff, 4 transformer layers) and DiT denoiser. The default width
     # keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M parameters),
     # as the paper's is next to its 7B VLM; at paper scale use a DiT-B-sized expert, e.g.
@@ -183,6 +186,9 @@ class PolicyConfig:
                                   or self.image_shape[0] % 8):
             raise ValueError(f"object_poses needs state_dim 7 (the end-effector pose) and a square image_shape whose "
                              f"side is a multiple of 8, got state_dim {self.state_dim}, image_shape {self.image_shape}")
+        if self.object_poses and (len(set(self.pose_objects)) < 2 or len(set(self.pose_objects)) != len(self.pose_objects)):
+            raise ValueError(f"object_poses needs pose_objects: two or more distinct object names (stage 1 reads "
+                             f"them from the dataset's annotation), got {self.pose_objects!r}")
         if self.max_reasoning_tokens is not None and self.max_reasoning_tokens < 0:
             raise ValueError("max_reasoning_tokens must be >= 0")
         self.backbone.validate()

@@ -8,8 +8,8 @@ VLM object boxes to learn from), a small head does; at test time it sees only th
 the end-effector state and the task, and its estimate takes the place of the true poses
 in rung 0's condition, so the action expert reads exactly what rung 0 reads.
 
-Which objects: a selector vector says it, the task one-hot in rung 1, the VLM's pooled
-query states in the policy (what the instruction and the reasoning name):
+Which objects: a selector vector says it, the task one-hot in rung 1, in the policy the
+one-hots of the object and the destination the VLM's query states name:
 
     image tokens (B, g*g, C) --conv--> features (B, W, g, g)
     selector (B, S) --linear--> per object a probe (B, 2, W) and a bias (B, 2)
@@ -135,22 +135,27 @@ CONDITION_MIN_STD, CONDITION_CLIP = 0.02, 3.0
 
 
 class GroundedPoses(nn.Module):
-    """The policy's `object_poses` head: the objects the VLM's query states point at,
-    located in a frozen early CNN map and handed to the DiT as pose tokens.
+    """The policy's `object_poses` head: the objects the VLM's query states name, located
+    in a frozen early CNN map and handed to the DiT as pose tokens.
 
         image (B, S, S, 3) uint8 --MobileNetV2 blocks 0-6 (ImageNet, frozen)--> maps (B, (S/8)^2, 32)
-        query states (B, N, D) --mean, LayerNorm--> selector (B, D)
+        query states (B, N, D) --mean, LayerNorm, linear--> object logits (B, 2, V)
+            which object moves and where it goes, of the V `objects`; argmax, one-hot --> selector (B, 2V)
         maps + end-effector state + selector --ObjectLocalizer--> poses (B, 10)
         pose_condition(state, poses) (B, 25) --normalize, MLP--> pose tokens (B, N, D_diff)
 
     The VLM says what (the instruction and its reasoning name the objects), the localizer
     where: a frozen VLM's image tokens do not carry positions precisely enough to act
-    (docs/results.md, the ladder). Trained with the recorded poses as labels; the DiT reads
-    the true poses' tokens in training (teacher forcing) and the estimate's at inference.
+    (docs/results.md, the ladder). The choice is a one-hot, as rung 1's task one-hot: fed
+    the pooled states themselves, the localizer also read the scene from them and, when the
+    VLM's own reasoning differed from the annotation's, put its heat map on the wrong object
+    (docs/results.md, section 8). Trained with the recorded poses and the annotation's two
+    objects as labels; the localizer and the DiT read the true ones in training (teacher
+    forcing) and the estimates at inference.
     """
 
-    def __init__(self, selector_dim: int, num_tokens: int, token_dim: int, image_size: int = 224,
-                 hidden: int = 256):
+    def __init__(self, selector_dim: int, num_tokens: int, token_dim: int, objects: list[str] | tuple[str, ...],
+                 image_size: int = 224, hidden: int = 256):
         super().__init__()
         from .object_poses import POSE_CONDITION_NAMES
         from .vision import MobileNetV2Features
@@ -158,12 +163,14 @@ class GroundedPoses(nn.Module):
         if image_size % POSE_MAP_STRIDE:
             raise ValueError(f"object_poses needs an image side divisible by {POSE_MAP_STRIDE}, got {image_size}")
         self.image_size, self.num_tokens, self.token_dim = image_size, num_tokens, token_dim
+        self.objects = tuple(objects)
         trunk = MobileNetV2Features()
         trunk.features = trunk.features[:POSE_MAP_LAYER + 1]
         self.trunk = trunk.requires_grad_(False).eval()
         grid = image_size // POSE_MAP_STRIDE
         self.selector_norm = nn.LayerNorm(selector_dim)
-        self.localizer = ObjectLocalizer(grid * grid, POSE_MAP_CHANNELS, selector_dim)
+        self.classifier = nn.Linear(selector_dim, 2 * len(self.objects))  # (object, destination) logits
+        self.localizer = ObjectLocalizer(grid * grid, POSE_MAP_CHANNELS, 2 * len(self.objects))
         width = len(POSE_CONDITION_NAMES)
         self.encoder = nn.Sequential(nn.Linear(width, hidden), nn.GELU(), nn.Linear(hidden, num_tokens * token_dim))
         self.register_buffer("condition_mean", torch.zeros(width))
@@ -198,14 +205,31 @@ class GroundedPoses(nn.Module):
         fmap = self.trunk(x.to(self.condition_mean.device))  # (B, 32, S/8, S/8)
         return fmap.flatten(2).transpose(1, 2)  # (B, (S/8)^2, 32)
 
-    def selector(self, query_feats: torch.Tensor) -> torch.Tensor:
-        """(B, N, D) query states -> (B, D)."""
-        return self.selector_norm(query_feats.float().mean(1))
+    def object_index(self, pairs) -> torch.Tensor:
+        """[(object, destination) names] -> (B, 2) indices into `objects`; an unknown name is named."""
+        unknown = sorted({n for pair in pairs for n in pair} - set(self.objects))
+        if unknown:
+            raise ValueError(f"object(s) {unknown} are not among this head's objects {list(self.objects)}")
+        return torch.tensor([[self.objects.index(n) for n in pair] for pair in pairs], dtype=torch.long)
+
+    def object_logits(self, query_feats: torch.Tensor) -> torch.Tensor:
+        """(B, N, D) query states -> (B, 2, V) logits: which object moves, where it goes."""
+        return self.classifier(self.selector_norm(query_feats.float().mean(1))).view(-1, 2, len(self.objects))
+
+    def named_objects(self, query_feats: torch.Tensor) -> list[tuple[str, str]]:
+        """(B, N, D) -> the (object, destination) names the states point at, per sample."""
+        with torch.no_grad():
+            index = self.object_logits(query_feats).argmax(-1)  # (B, 2)
+        return [(self.objects[i], self.objects[j]) for i, j in index.tolist()]
+
+    def selector(self, index: torch.Tensor) -> torch.Tensor:
+        """(B, 2) object indices -> (B, 2V) the localizer's selector (two one-hots)."""
+        return F.one_hot(index, len(self.objects)).float().flatten(1)
 
     def estimate(self, maps: torch.Tensor, query_feats: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """maps (B, T, 32), query states (B, N, D), raw state (B, 7) -> estimated raw poses (B, 10)."""
         with torch.no_grad():
-            return self.localizer(maps, state, self.selector(query_feats))[2]
+            return self.localizer(maps, state, self.selector(self.object_logits(query_feats).argmax(-1)))[2]
 
     def tokens(self, condition: torch.Tensor) -> torch.Tensor:
         """Raw pose condition (B, 25) (model.object_poses.pose_condition) -> pose tokens (B, N, D_diff)."""
@@ -213,6 +237,10 @@ class GroundedPoses(nn.Module):
         return self.encoder(z).view(-1, self.num_tokens, self.token_dim)
 
     def loss(self, maps: torch.Tensor, query_feats: torch.Tensor, state: torch.Tensor, env_state: torch.Tensor,
-             pixels: torch.Tensor) -> torch.Tensor:
-        """The localizer's loss: + true raw poses (B, 10) and image positions (B, 2, 2) in [-1, 1]."""
-        return self.localizer.loss(maps, state, self.selector(query_feats), env_state, pixels)
+             pixels: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
+        """+ true raw poses (B, 10), their image positions (B, 2, 2) in [-1, 1] and the two
+        objects' indices (B, 2) -> the localizer's loss (told the true objects) + the
+        objects' cross-entropy from the query states."""
+        logits = self.object_logits(query_feats)  # (B, 2, V)
+        named = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), objects.reshape(-1))
+        return named + self.localizer.loss(maps, state, self.selector(objects), env_state, pixels)

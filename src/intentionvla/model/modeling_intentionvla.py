@@ -46,7 +46,8 @@ class IntentionVLAPolicy(nn.Module):
         d = backbone.hidden_size
         self.queries = nn.Parameter(torch.randn(config.num_queries, d) * 0.02)  # (N, D)
         self.action_expert = ActionExpert.from_config(config, vlm_dim=d)
-        self.object_poses = (GroundedPoses(d, config.num_queries, config.diffusion_hidden, config.image_shape[0])
+        self.object_poses = (GroundedPoses(d, config.num_queries, config.diffusion_hidden, config.pose_objects,
+                                           config.image_shape[0])
                              if config.object_poses else None)
 
     @property

@@ -98,7 +98,7 @@ def _stage2(args: argparse.Namespace) -> int:
 
     cfg = Stage2Config(**_loop_kwargs(args), init=args.init, train_vlm=args.train_vlm,
                        train_queries=args.train_queries, n_noise_samples=args.n_noise_samples,
-                       cache_batch_size=args.cache_batch_size)
+                       cache_batch_size=args.cache_batch_size, estimated_poses=args.estimated_poses)
     result = run_stage2(cfg)
     print(f"stage 2: {result.step} steps, final loss {result.losses[-1] if result.losses else float('nan'):.4f}, "
           f"{result.samples_per_s:.1f} samples/s -> {cfg.out}")
@@ -134,6 +134,8 @@ def register(subparsers) -> None:
                     help="train the queries through the frozen VLM (no feature cache)")
     s2.add_argument("--n-noise-samples", type=int, default=1, help="noise draws per sample per step")
     s2.add_argument("--cache-batch-size", type=int, default=16, help="batch size of the feature caching pass")
+    s2.add_argument("--estimated-poses", type=float, default=0.0,
+                    help="object_poses: share of samples whose DiT reads the localizer's estimate, not the true poses")
     s2.set_defaults(func=_stage2)
 
     probe = stages.add_parser(

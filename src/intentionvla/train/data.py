@@ -147,6 +147,10 @@ class LeRobotFrames:
         self._meta: dict[int, dict] = {}
         self.cache_bytes, self._cached_bytes = cache_bytes, 0
 
+    @property
+    def root(self) -> Path:
+        return Path(self.dataset.root)
+
     def episodes(self) -> list[int]:
         return list(range(self.dataset.num_episodes))
 

@@ -23,6 +23,7 @@ from torch import nn
 
 from intentionvla.model import load_policy, save_policy
 from intentionvla.model.inputs import check_free_text
+from intentionvla.model.object_poses import pose_condition
 
 from .checkpointing import has_train_state
 from .data import SampleOrder, Stage2Dataset, dataset_fingerprint
@@ -44,26 +45,30 @@ class Stage2Config(LoopConfig):
     n_noise_samples: int = 1  # noise draws per VLM feature per step (CogACT style)
     cache_batch_size: int = 16
     camera: str = "front"
+    # object_poses: the share of samples whose DiT pose tokens come from the localizer's own
+    # (detached) estimate instead of the true poses, so the DiT learns the estimates' errors
+    estimated_poses: float = 0.0
 
     @property
     def cached(self) -> bool:
         return not (self.train_vlm or self.train_queries)
 
     def run_config(self) -> dict[str, Any]:
-        keep = ("train_vlm", "train_queries", "n_noise_samples", "seed", "batch_size", "grad_accum")
+        keep = ("train_vlm", "train_queries", "n_noise_samples", "seed", "batch_size", "grad_accum",
+                "estimated_poses")
         return {"stage": 2, **{k: getattr(self, k) for k in keep}}
 
 
 class DiffusionObjective(nn.Module):
     """forward(batch) -> diffusion MSE. `batch` holds "actions" (B, H, A), optional
     "state" (B, S), and either cached "features" (B, N, D) or "vlm" (action inputs);
-    with object_poses also "pose_maps", "raw_state", "env_state", "pixels" and
-    "pose_condition" (object_pose_labels), and the localizer's loss is added."""
+    with object_poses also "pose_maps", "raw_state", "env_state", "pixels",
+    "pose_condition" and "objects" (object_pose_labels), and the head's loss is added."""
 
-    def __init__(self, policy, n_noise_samples: int = 1, backbone_frozen: bool = True):
+    def __init__(self, policy, n_noise_samples: int = 1, backbone_frozen: bool = True, estimated_poses: float = 0.0):
         super().__init__()
         self.policy, self.n_noise_samples = policy, n_noise_samples
-        self.backbone_frozen = backbone_frozen
+        self.backbone_frozen, self.estimated_poses = backbone_frozen, estimated_poses
 
     def train(self, mode: bool = True) -> "DiffusionObjective":
         super().train(mode)
@@ -82,31 +87,45 @@ class DiffusionObjective(nn.Module):
         head = self.policy.object_poses
         if head is None:
             return self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"))
-        # the DiT reads the true poses' tokens (teacher forcing), the localizer learns to estimate them
-        tokens = head.tokens(batch["pose_condition"])
+        # the DiT reads the true poses' tokens (teacher forcing), or for a share of the samples
+        # the localizer's estimate (told the true objects); the localizer learns to estimate them
+        condition = batch["pose_condition"]  # (B, 25)
+        if self.estimated_poses > 0:
+            estimate = head.localizer.predict(batch["pose_maps"].float(), batch["raw_state"],
+                                              head.selector(batch["objects"]))  # (B, 10), no gradient
+            estimated = torch.from_numpy(pose_condition(batch["raw_state"].cpu().numpy(), estimate.cpu().numpy()))
+            use = torch.rand(condition.shape[0], 1, device=condition.device) < self.estimated_poses
+            condition = torch.where(use, estimated.to(condition.device), condition)
+        tokens = head.tokens(condition)
         loss = self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"),
                                        pose_tokens=tokens)
         return loss + head.loss(batch["pose_maps"].float(), feats, batch["raw_state"], batch["env_state"],
-                                batch["pixels"])
+                                batch["pixels"], batch["objects"])
 
 
-def object_pose_labels(dataset: Stage2Dataset) -> tuple[dict[str, torch.Tensor], dict]:
+def object_pose_labels(dataset: Stage2Dataset, head) -> tuple[dict[str, torch.Tensor], dict]:
     """object_poses: per sample the raw state (S, 7), the true poses (S, 10), their image
-    positions (S, 2, 2) and the pose condition (S, 25), and the camera calibration."""
-    from intentionvla.model.object_poses import image_positions, pose_condition
+    positions (S, 2, 2), the pose condition (S, 25) and the indices of the object and its
+    destination among the head's objects (S, 2) (the annotation's); and the camera calibration."""
+    from intentionvla.annotate.formats import episode_objects
+    from intentionvla.model.object_poses import image_positions
 
     frames = dataset.frames
     if not hasattr(frames, "environment_states"):
         raise ValueError("object_poses trains on a recorded LeRobot dataset (true object poses + camera "
                          "calibration); these frames have neither")
     calibration = frames.calibration()
+    episodes = sorted({e for e, _ in dataset.keys})
+    named = episode_objects(frames.root)
+    objects = dict(zip(episodes, head.object_index([named[e] for e in episodes])))  # e -> (2,)
     per_episode = {}
-    for e in sorted({e for e, _ in dataset.keys}):
+    for e in episodes:
         state, env = frames.states(e), frames.environment_states(e)
         per_episode[e] = (state, env, image_positions(env, calibration), pose_condition(state, env))
     rows = [[per_episode[e][k][i] for e, i in dataset.keys] for k in range(4)]
     labels = {name: torch.from_numpy(np.stack(r).astype(np.float32))
               for name, r in zip(("raw_state", "env_state", "pixels", "pose_condition"), rows)}
+    labels["objects"] = torch.stack([objects[e] for e, _ in dataset.keys])
     return labels, calibration
 
 
@@ -135,6 +154,8 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
         raise ValueError("--init (a stage-1 checkpoint) is required")
     if cfg.n_noise_samples < 1 or cfg.cache_batch_size < 1:
         raise ValueError("--n-noise-samples and --cache-batch-size must be >= 1")
+    if not 0.0 <= cfg.estimated_poses <= 1.0:
+        raise ValueError(f"--estimated-poses is a share of the samples, in [0, 1]; got {cfg.estimated_poses}")
     check_out(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
     done = finished_run(cfg, cfg.run_config())
     if done is not None:
@@ -175,7 +196,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
 
     poses: dict[str, torch.Tensor] = {}
     if pcfg.object_poses:
-        poses, calibration = object_pose_labels(dataset)
+        poses, calibration = object_pose_labels(dataset, policy.object_poses)
         poses["pose_maps"] = build_or_load_pose_maps(out / CACHE_DIR, fingerprint, policy.object_poses, dataset,
                                                      progress=cfg.progress)
         if not resuming:  # a resumed run has them in its weights
@@ -208,7 +229,8 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
 
     policy.action_expert.train()
     return run_training(
-        config=cfg, objective=DiffusionObjective(policy, cfg.n_noise_samples, not cfg.train_vlm), named_params=named,
+        config=cfg, objective=DiffusionObjective(policy, cfg.n_noise_samples, not cfg.train_vlm,
+                                                          cfg.estimated_poses), named_params=named,
         order=SampleOrder(len(dataset), cfg.seed), make_batch=make_batch,
         save_checkpoint=save_checkpoint, run_config={**cfg.run_config(), "cache": fingerprint["samples"]},
         accelerator=accelerator, carry=(CACHE_DIR,),
