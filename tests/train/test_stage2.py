@@ -86,3 +86,14 @@ def test_estimated_poses_feed_the_dit_the_localizers_estimate(tmp_path):
     assert not torch.allclose(read[0], read[1])
     with pytest.raises(ValueError, match=r"estimated-poses is a share of the samples, in \[0, 1\]"):
         run_stage2(Stage2Config(init=str(tmp_path / "none"), out=str(tmp_path / "out"), estimated_poses=1.5))
+
+
+def test_estimated_poses_needs_the_head_and_a_resume_keeps_its_share(stage1_run, stage2_dataset, tmp_path):
+    """--estimated-poses on a policy without object_poses is refused by name, and resuming a
+    run with another share than its checkpoint's is refused too (it would change the run)."""
+    init, _ = stage1_run
+    with pytest.raises(ValueError, match="built without object_poses"):
+        run_stage2(_config(init, tmp_path / "a", steps=2, estimated_poses=0.5), dataset=stage2_dataset)
+    run_stage2(_config(init, tmp_path / "b", steps=2), dataset=stage2_dataset)
+    with pytest.raises(ValueError, match="estimated_poses: 0.0 -> 0.5"):
+        run_stage2(_config(init, tmp_path / "b", steps=2, resume=True, estimated_poses=0.5), dataset=stage2_dataset)

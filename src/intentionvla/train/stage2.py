@@ -166,6 +166,9 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     loaded = load_policy(out if resuming else cfg.init, device=accelerator.device)
     policy = loaded.policy
     pcfg = policy.config
+    if cfg.estimated_poses and not pcfg.object_poses:
+        raise ValueError(f"--estimated-poses feeds the DiT the object_poses head's estimates; {cfg.init} "
+                         f"was built without object_poses")
     if dataset is None:
         if not cfg.dataset:
             raise ValueError("--dataset is required")
