@@ -350,6 +350,7 @@ def test_the_full_rung_with_object_poses_locates_what_its_queries_name(camera_da
     from intentionvla.annotate.formats import episode_objects  # what stage 1 read its objects from
 
     assert list(head.objects) == sorted({n for pair in episode_objects(dataset).values() for n in pair})
+    assert loaded.policy.config.pose_objects == list(head.objects)
     assert float(head.condition_std[0]) != 1.0  # set from the recorded poses
     assert not torch.equal(head.localizer.ray_basis, torch.eye(3))  # the dataset's camera
     assert (tmp_path / "ladder" / "full" / "feature_cache" / "pose-maps.safetensors").is_file()

@@ -125,6 +125,11 @@ def episode_objects(dataset_root: str | Path) -> dict[int, tuple[str, str]]:
     return {e: (names[0], names[-1]) for e, names in named.items()}
 
 
+def pose_objects(dataset_root: str | Path) -> list[str]:
+    """Sorted names of every object an episode moves or moves to (PolicyConfig.pose_objects)."""
+    return sorted({name for pair in episode_objects(dataset_root).values() for name in pair})
+
+
 def ecot_reasoning_for(dataset_root: str | Path) -> dict[tuple[int, int], str]:
     """{(episode_index, frame_index): ECoT chain} for the ecot baseline."""
     return {(r["episode_index"], r["frame_index"]): ecot_text(r) for r in load_reasoning(dataset_root)}

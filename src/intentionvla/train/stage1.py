@@ -83,9 +83,9 @@ def policy_config(cfg: Stage1Config) -> PolicyConfig:
         backbone.small = SmallBackboneSpec(**backbone.small)
     overrides.setdefault("prompt_template", reasoning_prompt_template(cfg.policy_type))
     if overrides.get("object_poses") and not overrides.get("pose_objects") and cfg.dataset:
-        from intentionvla.annotate.formats import episode_objects
+        from intentionvla.annotate.formats import pose_objects
 
-        overrides["pose_objects"] = sorted({n for pair in episode_objects(cfg.dataset).values() for n in pair})
+        overrides["pose_objects"] = pose_objects(cfg.dataset)
     try:
         config = PolicyConfig(policy_type=cfg.policy_type, backbone=backbone, **overrides)
     except TypeError as exc:
