@@ -2,10 +2,11 @@
 websocket server, with the breakdown (vision+prefill, decode, query pass, denoising,
 serialization).
 
-    python benchmarks/latency.py [--policy CKPT ...] [--json OUT] [--requests 20]
+    python benchmarks/latency.py [--policy CKPT ...] [--json OUT] [--requests 20] [--preset small --lm-layers 8]
 
 Without --policy it builds three random-init tiny checkpoints of the same size (same
-backbone, queries, DiT; only policy_type differs) and measures all three. One request =
+backbone, queries, DiT; only policy_type differs) and measures all three; `--preset small`
+builds them on the pretrained small backbone (random projector, queries and DiT). One request =
 one control step that re-plans with fresh reasoning (the worst case of the refresh
 policy); `reuse` rows measure a request that reuses the previous reasoning.
 
@@ -35,8 +36,9 @@ POLICY_TYPES = ("intentionvla", "ecot", "action-only")
 STAGES = ("vision_prefill_s", "decode_s", "query_s", "denoise_s")
 
 
-def build_tiny_checkpoints(out_dir: Path, seed: int = 0) -> dict[str, Path]:
-    """Three random-init tiny checkpoints that differ only in policy_type."""
+def build_tiny_checkpoints(out_dir: Path, seed: int = 0, preset: str = "tiny", lm_layers: int = 0) -> dict[str, Path]:
+    """Three checkpoints that differ only in policy_type: random-init tiny, or (preset
+    "small") the pretrained composite with a random projector, queries and DiT."""
     from intentionvla.model.checkpoint import save_policy
     from intentionvla.model.normalization import FeatureStats, Normalizer
     from intentionvla.model.presets import build_tiny_policy
@@ -46,8 +48,13 @@ def build_tiny_checkpoints(out_dir: Path, seed: int = 0) -> dict[str, Path]:
     state = FeatureStats(min=np.array([-0.6, -0.6, 0.0, -3.2, -3.2, -3.2, 0.0]),
                          max=np.array([0.6, 0.6, 0.6, 3.2, 3.2, 3.2, 1.0]), mean=np.zeros(7), std=np.ones(7))
     paths = {}
+    overrides = {}
+    if preset == "small":
+        from intentionvla.model import BackboneConfig, SmallBackboneSpec
+
+        overrides = {"backbone": BackboneConfig(preset="small", small=SmallBackboneSpec(lm_layers=lm_layers))}
     for policy_type in POLICY_TYPES:
-        policy = build_tiny_policy(policy_type, seed=seed)
+        policy = build_tiny_policy(policy_type, seed=seed, **overrides)
         paths[policy_type] = save_policy(policy, out_dir / policy_type,
                                          Normalizer({"action": action, "state": state}))
     return paths
@@ -215,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warmup", type=int, default=2)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (1 = steady on shared CPUs)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--preset", choices=("tiny", "small"), default="tiny",
+                        help="backbone of the built checkpoints (without --policy)")
+    parser.add_argument("--lm-layers", type=int, default=0, help="small preset: the LM's first N layers (0: all)")
     parser.add_argument("--refresh-sweep", metavar="TASK", default=None,
                         help="also run closed-loop sim rollouts of the intentionvla policy for each "
                         "reasoning-refresh setting (latency and success)")
@@ -229,8 +239,8 @@ def main(argv: list[str] | None = None) -> int:
 
             paths = {read_config(p)[0].policy_type: p for p in args.policy}
         else:
-            print("building tiny random-init checkpoints (intentionvla, ecot, action-only) ...", flush=True)
-            paths = build_tiny_checkpoints(Path(tmp), args.seed)
+            print(f"building {args.preset} checkpoints (intentionvla, ecot, action-only) ...", flush=True)
+            paths = build_tiny_checkpoints(Path(tmp), args.seed, args.preset, args.lm_layers)
         results = benchmark(paths, args.requests, args.warmup, args.seed)
         ratios = report_ratios(results)
         if args.refresh_sweep and "intentionvla" in paths:

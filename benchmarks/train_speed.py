@@ -1,7 +1,7 @@
 """Training throughput of both stages and model FLOP utilization (MFU) on this machine.
 
     .venv/bin/python benchmarks/train_speed.py [--threads 2] [--steps 8] [--batch-size 8]
-        [--image-size 224] [--small] [--preset tiny|small] [--lora] [--mixed-precision no|bf16]
+        [--image-size 224] [--small] [--preset tiny|small] [--lm-layers N] [--lora] [--mixed-precision no|bf16]
 
 Prints the measured matmul roofline (fp32 and bf16, at --threads), then samples/s and
 MFU (against the fp32 roofline) of: stage 1 (full fine-tune), stage 2 on cached query
@@ -62,6 +62,7 @@ def main() -> None:
     ap.add_argument("--image-size", type=int, default=224)
     ap.add_argument("--small", action="store_true", help="the test-suite model sizes (56 px)")
     ap.add_argument("--preset", choices=("tiny", "small"), default="tiny")
+    ap.add_argument("--lm-layers", type=int, default=0, help="small preset: the LM's first N layers (0: all 30)")
     ap.add_argument("--lora", action="store_true", help="stage 1 trains LoRA adapters (+ the small preset's projector)")
     ap.add_argument("--mixed-precision", choices=("no", "bf16"), default="no")
     args = ap.parse_args()
@@ -72,6 +73,8 @@ def main() -> None:
           f"bf16 {bf16 * 1e3:.0f} GFLOP/s")
 
     overrides = TINY_OVERRIDES if args.small and args.preset == "tiny" else {}
+    if args.preset == "small" and args.lm_layers:
+        overrides = {**overrides, "backbone": {"small": {"lm_layers": args.lm_layers}}}
     size = 56 if args.small else args.image_size
     frames = make_frames(episodes=4, length=8, size=size)
     s1_data = Stage1Dataset(make_stage1_samples(frames), frames)

@@ -25,3 +25,12 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, capsys):
     capsys.readouterr()
     assert main(args) == 0  # everything is done: the re-run only resumes / skips
     assert "results exist, skipping" in capsys.readouterr().out
+
+
+def test_the_demo_flags_reach_the_stage1_model_config():
+    from intentionvla.demo import _model_config, _parse
+
+    paper = _model_config(_parse([]))
+    assert paper["object_poses"] is False and "backbone" not in paper  # tiny, the paper's setting
+    small = _model_config(_parse(["--preset", "small", "--lm-layers", "6", "--object-poses"]))
+    assert small["object_poses"] is True and small["backbone"] == {"small": {"lm_layers": 6}}

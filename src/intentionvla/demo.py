@@ -2,8 +2,9 @@
 would type (each is printed before it runs, so the demo doubles as a recipe).
 
 record (sim, scripted expert) -> annotate (template reasoner, sim detector)
--> train stage 1 (tiny Qwen2.5-VL) -> train stage 2 (queries + connector + DiT)
--> eval on every suite -> report (the paper's tables).
+-> train stage 1 (tiny Qwen2.5-VL; --preset small: pretrained MobileNetV2 + SmolLM2-135M,
+its first --lm-layers layers) -> train stage 2 (queries + connector + DiT; --object-poses
+adds the object_poses head) -> eval on every suite -> report (the paper's tables).
 
 Every step resumes: re-running after an interruption continues where it stopped.
 Flags scale it up (more episodes, steps, trials, baselines).
@@ -20,6 +21,7 @@ from pathlib import Path
 from intentionvla.cli import main as cli_main
 from intentionvla.model.action_space import ACTION_SPACES
 
+DEMO_LM_LAYERS = 8
 EVAL_SUITES = "id-direct,id-intention,unseen-instruction,novel-object,hri-static,hri-moving"
 
 
@@ -32,6 +34,14 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--preset", choices=("tiny", "small"), default="tiny",
                    help="VLM backbone: tiny (random Qwen2.5-VL, fast) or small (pretrained MobileNetV2 + SmolLM2-135M)")
+    p.add_argument("--lm-layers", type=int, default=DEMO_LM_LAYERS,
+                   help="small preset: keep the pretrained LM's first N decoder layers (0: all 30)")
+    # Where the ladder's rung 2 acts, it departs from the paper (docs/results.md, sections
+    # 7-9): the action expert also reads the objects' poses, which the VLM's query states
+    # name and a localizer finds in a frozen CNN map. Off (the paper's setting) by default.
+    p.add_argument("--object-poses", action="store_true",
+                   help="the policy's object_poses head (off: the paper's setting)")
+    p.add_argument("--lora", action="store_true", help="stage 1 trains LoRA adapters, not the whole VLM")
     p.add_argument("--stage1-steps", type=int, default=600)
     # Stage 2's budget is what the ladder's rung 0 (the same action expert on true state)
     # needed to act (docs/results.md, section 5): less leaves the action expert under-fit.
@@ -82,7 +92,8 @@ ABLATIONS = {
 def _model_config(args) -> dict:
     """PolicyConfig overrides the demo's flags set at stage 1 (stage 2 inherits them)."""
     return {"action_space": args.action_space, "ddim_init_noise": args.ddim_init_noise,
-            **({"use_state": True} if args.use_state else {})}
+            "object_poses": args.object_poses, **({"use_state": True} if args.use_state else {}),
+            **({"backbone": {"small": {"lm_layers": args.lm_layers}}} if args.preset == "small" else {})}
 
 
 def _train_and_eval(args, dataset: Path, out: Path, label: str, policy_type: str, *,
@@ -96,7 +107,8 @@ def _train_and_eval(args, dataset: Path, out: Path, label: str, policy_type: str
     _run(["train", "stage1", "--dataset", str(dataset), "--preset", args.preset,
           "--policy-type", policy_type, "--out", str(stage1), *(["--drop", drop] if drop else []),
           "--model-config", json.dumps(_model_config(args)),
-          "--steps", str(args.stage1_steps), "--seed", str(args.seed), "--resume"])
+          "--steps", str(args.stage1_steps), *(["--lora"] if args.lora else []), "--seed", str(args.seed),
+          "--resume"])
     _run(["train", "stage2", "--dataset", str(dataset), "--init", str(stage1),
           "--out", str(policy), "--steps", str(args.stage2_steps), *stage2_flags,
           "--batch-size", str(args.stage2_batch_size), "--n-noise-samples", str(args.stage2_noise_samples),

@@ -96,9 +96,33 @@ def test_a_bad_image_grid_is_refused():
         BackboneConfig(preset="small", small=SmallBackboneSpec(image_size=64, image_grid=3)).validate()
 
 
+def test_a_truncated_language_model_keeps_its_lower_layers_and_saves_as_truncated(policy, tmp_path):
+    from intentionvla.model.composite import load_composite_backbone, truncate_layers
+
+    lm = policy.backbone.lm
+    first = lm.model.layers[0].self_attn.q_proj.weight.clone()
+    with pytest.raises(ValueError, match="lm_layers must be in 1..2"):
+        truncate_layers(lm, 3)
+    truncate_layers(lm, 1)
+    assert len(lm.model.layers) == 1 and lm.config.num_hidden_layers == 1
+    torch.testing.assert_close(lm.model.layers[0].self_attn.q_proj.weight, first)
+    policy.backbone.save_pretrained(tmp_path / "backbone")
+    loaded = load_composite_backbone(tmp_path / "backbone")
+    assert len(loaded.lm.model.layers) == 1
+    ids = torch.tensor([[5, 6, 7]])
+    torch.testing.assert_close(loaded.lm(ids).logits, lm(ids).logits, atol=1e-5, rtol=0)
+
+
+def test_negative_lm_layers_are_refused():
+    from intentionvla.model import BackboneConfig, SmallBackboneSpec
+
+    with pytest.raises(ValueError, match="lm_layers"):
+        BackboneConfig(preset="small", small=SmallBackboneSpec(lm_layers=-1)).validate()
+
+
 @pytest.mark.slow
 def test_the_pretrained_small_backbone_loads_from_its_wheels():
-    from intentionvla.model import BackboneConfig, PolicyConfig, build_policy
+    from intentionvla.model import BackboneConfig, PolicyConfig, SmallBackboneSpec, build_policy
 
     policy = build_policy(PolicyConfig(backbone=BackboneConfig(preset="small")))
     backbone = policy.backbone
@@ -110,3 +134,7 @@ def test_the_pretrained_small_backbone_loads_from_its_wheels():
               add_special_tokens=False, return_tensors="pt")["input_ids"]
     out = backbone.lm.generate(ids, max_new_tokens=8, do_sample=False)
     assert "Paris" in tok.decode(out[0, ids.shape[1]:])
+    shallow = build_policy(PolicyConfig(backbone=BackboneConfig(preset="small", small=SmallBackboneSpec(lm_layers=8))))
+    assert len(shallow.backbone.lm.model.layers) == 8
+    torch.testing.assert_close(shallow.backbone.lm.model.layers[7].mlp.up_proj.weight,
+                               backbone.lm.model.layers[7].mlp.up_proj.weight)

@@ -209,6 +209,20 @@ class CompositeVLBackbone(nn.Module):
                                                     "image_token_id": self.image_token_id}, indent=2))
 
 
+def truncate_layers(lm: LlamaForCausalLM, n: int) -> LlamaForCausalLM:
+    """Keep the first `n` decoder layers (and the final norm and head): a shallower, cheaper
+    LM whose lower layers keep their pretrained weights. The config says `n`, so the saved
+    checkpoint loads as the truncated model."""
+    total = len(lm.model.layers)
+    if not 0 < n <= total:
+        raise ValueError(f"lm_layers must be in 1..{total} (the pretrained LM's decoder layers), got {n}")
+    lm.model.layers = lm.model.layers[:n]
+    lm.config.num_hidden_layers = n
+    if getattr(lm.config, "layer_types", None):
+        lm.config.layer_types = lm.config.layer_types[:n]
+    return lm
+
+
 def random_lm(spec: Any, vocab_size: int, pad_id: int) -> LlamaForCausalLM:
     """A random-init Llama of the spec's size (tests; seed torch beforehand)."""
     return LlamaForCausalLM(LlamaConfig(vocab_size=vocab_size, hidden_size=spec.hidden_size,
@@ -225,6 +239,8 @@ def build_composite_backbone(config: Any, tokenizer: PreTrainedTokenizerBase | N
     spec, dtype = config.small, TORCH_DTYPES[config.dtype]
     if spec.pretrained:
         lm, tokenizer = pretrained_lm_and_tokenizer(dtype)
+        if spec.lm_layers:
+            truncate_layers(lm, spec.lm_layers)
         vision = pretrained_mobilenet_v2()
     else:
         if tokenizer is None:

@@ -48,6 +48,7 @@ class SmallBackboneSpec:
     pretrained: bool = True
     image_size: int = 224  # the CNN's input side (px)
     image_grid: int = 7  # image tokens per side (the stride-32 map average-pooled to this)
+    lm_layers: int = 0  # pretrained LM only: keep its first N decoder layers (0: all of SmolLM2's 30)
     hidden_size: int = 64  # random LM only (SmolLM2-135M: 576, 30 layers, 9 heads, 3 KV heads)
     intermediate_size: int = 128
     num_layers: int = 2
@@ -92,6 +93,8 @@ class BackboneConfig:
         if small.image_size < 32 or not 1 <= small.image_grid <= small.image_size // 32:
             raise ValueError(f"backbone.small needs image_size >= 32 and 1 <= image_grid <= image_size/32, got "
                              f"{small.image_size}, {small.image_grid}")
+        if small.lm_layers < 0:
+            raise ValueError(f"backbone.small.lm_layers must be >= 0 (0: all layers), got {small.lm_layers}")
         spec = self.tiny
         head_dim = spec.hidden_size // spec.num_heads
         if sum(spec.mrope_section) * 2 != head_dim:
