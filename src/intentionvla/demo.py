@@ -21,7 +21,6 @@ from pathlib import Path
 from intentionvla.cli import main as cli_main
 from intentionvla.model.action_space import ACTION_SPACES
 
-DEMO_LM_LAYERS = 8
 EVAL_SUITES = "id-direct,id-intention,unseen-instruction,novel-object,hri-static,hri-moving"
 
 
@@ -34,7 +33,8 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--preset", choices=("tiny", "small"), default="tiny",
                    help="VLM backbone: tiny (random Qwen2.5-VL, fast) or small (pretrained MobileNetV2 + SmolLM2-135M)")
-    p.add_argument("--lm-layers", type=int, default=DEMO_LM_LAYERS,
+    # 8 of SmolLM2's 30 layers: a stage-1 step 2.9 s instead of 8.3 s (docs/results.md, section 9)
+    p.add_argument("--lm-layers", type=int, default=8,
                    help="small preset: keep the pretrained LM's first N decoder layers (0: all 30)")
     # Where the ladder's rung 2 acts, it departs from the paper (docs/results.md, sections
     # 7-9): the action expert also reads the objects' poses, which the VLM's query states
