@@ -36,7 +36,7 @@ POLICY_TYPES = ("intentionvla", "ecot", "action-only")
 STAGES = ("vision_prefill_s", "decode_s", "query_s", "denoise_s")
 
 
-def build_tiny_checkpoints(out_dir: Path, seed: int = 0, preset: str = "tiny", lm_layers: int = 0) -> dict[str, Path]:
+def build_checkpoints(out_dir: Path, seed: int = 0, preset: str = "tiny", lm_layers: int = 0) -> dict[str, Path]:
     """Three checkpoints that differ only in policy_type: random-init tiny, or (preset
     "small") the pretrained composite with a random projector, queries and DiT."""
     from intentionvla.model.checkpoint import save_policy
@@ -240,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
             paths = {read_config(p)[0].policy_type: p for p in args.policy}
         else:
             print(f"building {args.preset} checkpoints (intentionvla, ecot, action-only) ...", flush=True)
-            paths = build_tiny_checkpoints(Path(tmp), args.seed, args.preset, args.lm_layers)
+            paths = build_checkpoints(Path(tmp), args.seed, args.preset, args.lm_layers)
         results = benchmark(paths, args.requests, args.warmup, args.seed)
         ratios = report_ratios(results)
         if args.refresh_sweep and "intentionvla" in paths:

@@ -139,7 +139,8 @@ def test_object_poses_tokens_are_required_exactly_when_the_head_exists(image):
     for _ in range(30):
         loss = head.loss(maps, feats, torch.from_numpy(state), env, pixels, objects)
         opt.zero_grad(), loss.backward(), opt.step()
-    assert head.named_objects(feats) == [("phone", "hand"), ("phone", "charger")]
+    named = [tuple(head.objects[i] for i in pair) for pair in head.object_logits(feats).argmax(-1).tolist()]
+    assert named == [("phone", "hand"), ("phone", "charger")]
     told = head.localizer.predict(maps, torch.from_numpy(state), head.selector(objects))
     assert torch.allclose(head.estimate(maps, feats, torch.from_numpy(state)), told)
     # the trunk is ImageNet's and stays frozen in training mode

@@ -218,8 +218,6 @@ def truncate_layers(lm: LlamaForCausalLM, n: int) -> LlamaForCausalLM:
         raise ValueError(f"lm_layers must be in 1..{total} (the pretrained LM's decoder layers), got {n}")
     lm.model.layers = lm.model.layers[:n]
     lm.config.num_hidden_layers = n
-    if getattr(lm.config, "layer_types", None):
-        lm.config.layer_types = lm.config.layer_types[:n]
     return lm
 
 

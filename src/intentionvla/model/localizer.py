@@ -216,12 +216,6 @@ class GroundedPoses(nn.Module):
         """(B, N, D) query states -> (B, 2, V) logits: which object moves, where it goes."""
         return self.classifier(self.selector_norm(query_feats.float().mean(1))).view(-1, 2, len(self.objects))
 
-    def named_objects(self, query_feats: torch.Tensor) -> list[tuple[str, str]]:
-        """(B, N, D) -> the (object, destination) names the states point at, per sample."""
-        with torch.no_grad():
-            index = self.object_logits(query_feats).argmax(-1)  # (B, 2)
-        return [(self.objects[i], self.objects[j]) for i, j in index.tolist()]
-
     def selector(self, index: torch.Tensor) -> torch.Tensor:
         """(B, 2) object indices -> (B, 2V) the localizer's selector (two one-hots)."""
         return F.one_hot(index, len(self.objects)).float().flatten(1)
@@ -229,7 +223,8 @@ class GroundedPoses(nn.Module):
     def estimate(self, maps: torch.Tensor, query_feats: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """maps (B, T, 32), query states (B, N, D), raw state (B, 7) -> estimated raw poses (B, 10)."""
         with torch.no_grad():
-            return self.localizer(maps, state, self.selector(self.object_logits(query_feats).argmax(-1)))[2]
+            named = self.object_logits(query_feats).argmax(-1)  # (B, 2)
+        return self.localizer.predict(maps, state, self.selector(named))
 
     def tokens(self, condition: torch.Tensor) -> torch.Tensor:
         """Raw pose condition (B, 25) (model.object_poses.pose_condition) -> pose tokens (B, N, D_diff)."""
