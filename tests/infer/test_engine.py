@@ -5,7 +5,7 @@ import torch
 
 from intentionvla.infer import TIMING_KEYS, InferenceEngine
 from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
-from intentionvla.model.inputs import collate, encode_prompt
+from intentionvla.model.inputs import collate, encode_prompt, encode_text
 
 from tiny_fixtures import TEXTS, overfit_lm
 
@@ -17,21 +17,26 @@ def _full_forward_features(policy, image, reasoning_ids):
     prompt = encode_prompt(policy.processor, image, policy.user_text(INSTRUCTION))
     batch = policy.to_device(collate([prompt], [reasoning_ids], policy.tokenizer.pad_token_id,
                                       num_queries=policy.config.num_queries))
-    return policy.query_features(batch)
+    return policy.action_states(batch)
 
 
 @pytest.mark.parametrize("given", [None, "move left to phone"])
 def test_cached_query_pass_matches_full_forward(engine, image, given):
-    feats, text, ids = engine.query_states(image, INSTRUCTION, reasoning=given)
+    out = engine.query_states(image, INSTRUCTION, reasoning=given)
+    feats, text, ids = out.features, out.reasoning, out.reasoning_ids
     if engine.config.policy_type == "action-only":
         assert ids == [] and text == ""
     elif given is None:
         assert len(ids) == 12  # random weights: the token budget is what stops decoding
     else:
         assert text == given
-    full = _full_forward_features(engine.policy, image, ids)
+    full, prompt = _full_forward_features(engine.policy, image, ids)
     assert feats.shape == full.shape == (1, engine.config.num_queries, engine.policy.backbone.hidden_size)
     torch.testing.assert_close(feats, full, atol=1e-4, rtol=0)
+    # the prompt's state from the prefill is the full forward's, and precedes the reasoning
+    torch.testing.assert_close(out.prompt_state, prompt, atol=1e-4, rtol=0)
+    _, other = _full_forward_features(engine.policy, image, encode_text(engine.policy.processor, "move up to rag"))
+    torch.testing.assert_close(other, prompt, atol=1e-5, rtol=0)
 
 
 def test_result_shapes_timing_and_bounds(engine, image):
@@ -137,8 +142,8 @@ def test_constrained_decoding_yields_a_listed_phrase(image):
     for seed in range(3):
         result = engine.infer(np.roll(image, 40 * seed, axis=1), f"hand me the thing {seed}", seed=seed)
         assert result.reasoning in phrases and result.stop_reason == "end_token"
-    full = _full_forward_features(policy, image, engine.query_states(image, INSTRUCTION)[2])
-    torch.testing.assert_close(engine.query_states(image, INSTRUCTION)[0], full, atol=1e-4, rtol=0)
+    full, _ = _full_forward_features(policy, image, engine.query_states(image, INSTRUCTION).reasoning_ids)
+    torch.testing.assert_close(engine.query_states(image, INSTRUCTION).features, full, atol=1e-4, rtol=0)
 
 
 def test_relative_policy_returns_world_targets_and_needs_the_state(image):

@@ -363,8 +363,9 @@ def test_the_full_rung_with_object_poses_locates_what_its_queries_name(camera_da
         engine.infer(obs["images"]["front"], info["instruction"])
     result = engine.infer(obs["images"]["front"], info["instruction"], obs["state"], seed=0)
     assert result.actions.shape == (16, 7) and np.isfinite(result.actions).all()
-    feats = engine.query_states(obs["images"]["front"], info["instruction"])[0]
-    seen = loaded.policy.pose_tokens(obs["images"]["front"][None], feats, obs["state"][None])
-    blank = loaded.policy.pose_tokens(np.zeros_like(obs["images"]["front"])[None], feats, obs["state"][None])
+    vlm = engine.query_states(obs["images"]["front"], info["instruction"])
+    seen = loaded.policy.pose_tokens(obs["images"]["front"][None], vlm.features, obs["state"][None], vlm.prompt_state)
+    blank = loaded.policy.pose_tokens(np.zeros_like(obs["images"]["front"])[None], vlm.features, obs["state"][None],
+                                      vlm.prompt_state)
     assert seen.shape == (1, loaded.policy.config.num_queries, loaded.policy.config.diffusion_hidden)
     assert not torch.allclose(seen, blank)

@@ -21,6 +21,7 @@ def test_round_trip_through_dict():
         ({"normalization_mode": "quantile"}, "normalization_mode"),
         ({"num_inference_steps": 1000}, "num_inference_steps"),
         ({"bogus": 1}, "unknown policy config keys"),
+        ({"pose_selector": "reasoning"}, "pose_selector"),
         ({"backbone": {"preset": "qwen2.5-vl"}}, "backbone.path"),
         ({"backbone": {"dtype": "int8"}}, "backbone.dtype"),
         ({"backbone": {"tiny": {"mrope_section": [8, 8, 8]}}}, "mrope_section"),
@@ -39,3 +40,12 @@ def test_bad_config_is_rejected_with_the_field_named(change, message):
             data[key] = value
     with pytest.raises(ValueError, match=message.replace("{", r"\{").replace("}", r"\}")):
         PolicyConfig.from_dict(data)
+
+
+def test_an_object_poses_config_saved_before_pose_selector_reads_the_query_states():
+    """Checkpoints of the object_poses head from before the field named the objects from the
+    query states: loading one keeps that, a new config defaults to the prompt's state."""
+    data = PolicyConfig(object_poses=True, pose_objects=["phone", "hand"]).to_dict()
+    assert PolicyConfig.from_dict(data).pose_selector == "prompt"
+    del data["pose_selector"]
+    assert PolicyConfig.from_dict(data).pose_selector == "queries"

@@ -114,10 +114,12 @@ def test_object_poses_tokens_are_required_exactly_when_the_head_exists(image):
     with pytest.raises(ValueError, match="pose_objects"):
         build_tiny_policy("intentionvla", TEXTS, object_poses=True)  # which objects it can be told to locate
     posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True, pose_objects=["phone", "hand", "charger"])
-    feats = posed.query_features(_batch(posed, image))  # (B, N, D)
+    feats, prompt = posed.action_states(_batch(posed, image))  # (B, N, D), (B, D)
     actions = torch.zeros(B, posed.config.chunk_size, posed.config.action_dim)
     state = np.zeros((B, 7), np.float32)
-    tokens = posed.pose_tokens(np.stack([image, image[::-1].copy()]), feats, state)
+    with pytest.raises(ValueError, match="pass prompt_states"):  # the default selector reads the prompt
+        posed.pose_tokens(np.stack([image, image[::-1].copy()]), feats, state)
+    tokens = posed.pose_tokens(np.stack([image, image[::-1].copy()]), feats, state, prompt)
     assert tokens.shape == (B, posed.config.num_queries, posed.config.diffusion_hidden)
     assert torch.isfinite(posed.action_loss(feats, actions, pose_tokens=tokens))
     with pytest.raises(ValueError, match="object_poses=True: pass pose_tokens"):
@@ -125,9 +127,10 @@ def test_object_poses_tokens_are_required_exactly_when_the_head_exists(image):
     with pytest.raises(ValueError, match="without object_poses"):
         plain.action_loss(plain.query_features(_batch(plain, image)), actions, pose_tokens=tokens)
     with pytest.raises(ValueError, match="end-effector state"):
-        posed.pose_tokens(image[None], feats[:1], np.zeros((1, 6), np.float32))
-    # which objects: a one-hot choice from the query states, trained by the named objects' cross-entropy
+        posed.pose_tokens(image[None], feats[:1], np.zeros((1, 6), np.float32), prompt[:1])
+    # which objects: a one-hot choice from the prompt's state, trained by the named objects' cross-entropy
     head = posed.object_poses
+    states = posed.selector_states(feats, prompt)  # (B, 1, D)
     objects = head.object_index([("phone", "hand"), ("phone", "charger")])
     assert objects.tolist() == [[0, 1], [0, 2]]  # indices into pose_objects
     with pytest.raises(ValueError, match=r"\['cup'\] are not among"):
@@ -137,13 +140,26 @@ def test_object_poses_tokens_are_required_exactly_when_the_head_exists(image):
     pixels = torch.zeros(B, 2, 2)
     opt = torch.optim.Adam(head.classifier.parameters(), 0.05)
     for _ in range(30):
-        loss = head.loss(maps, feats, torch.from_numpy(state), env, pixels, objects)
+        loss = head.loss(maps, states, torch.from_numpy(state), env, pixels, objects)
         opt.zero_grad(), loss.backward(), opt.step()
-    named = [tuple(head.objects[i] for i in pair) for pair in head.object_logits(feats).argmax(-1).tolist()]
+    named = [tuple(head.objects[i] for i in pair) for pair in head.object_logits(states).argmax(-1).tolist()]
     assert named == [("phone", "hand"), ("phone", "charger")]
     told = head.localizer.predict(maps, torch.from_numpy(state), head.selector(objects))
-    assert torch.allclose(head.estimate(maps, feats, torch.from_numpy(state)), told)
+    assert torch.allclose(head.estimate(maps, states, torch.from_numpy(state)), told)
     # the trunk is ImageNet's and stays frozen in training mode
     posed.train()
     assert not posed.object_poses.trunk.training
     assert not any(p.requires_grad for p in posed.object_poses.trunk.parameters())
+
+
+def test_the_prompt_selector_does_not_read_the_reasoning(image):
+    """pose_selector "prompt" (the default): the object classifier reads the prompt's last
+    state, so another reasoning (the VLM's own at inference, the annotation's in training)
+    leaves it unchanged; "queries" reads the query states, which follow the reasoning."""
+    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True, pose_objects=["phone", "hand", "marker"])
+    a = posed.action_states(posed.build_action_batch([image], ["give me the phone"], ["move left to phone"]))
+    b = posed.action_states(posed.build_action_batch([image], ["give me the phone"], ["move down to marker"]))
+    torch.testing.assert_close(posed.selector_states(*a), posed.selector_states(*b), atol=1e-5, rtol=0)
+    assert not torch.allclose(a[0], b[0], atol=1e-3)  # the query states do follow it
+    posed.config.pose_selector = "queries"
+    assert torch.equal(posed.selector_states(*a), a[0])

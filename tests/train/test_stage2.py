@@ -70,7 +70,8 @@ def test_estimated_poses_feed_the_dit_the_localizers_estimate(tmp_path):
     b, n, d = 3, policy.config.num_queries, policy.backbone.hidden_size
     raw_state = torch.randn(b, 7) * 0.1
     env_state = torch.randn(b, 10) * 0.1
-    batch = {"features": torch.randn(b, n, d), "actions": torch.zeros(b, policy.config.chunk_size, 7),
+    batch = {"features": torch.randn(b, n, d), "prompt_states": torch.randn(b, d),
+             "actions": torch.zeros(b, policy.config.chunk_size, 7),
              "state": torch.zeros(b, 7), "pose_maps": torch.randn(b, head.localizer.grid ** 2, 32),
              "raw_state": raw_state, "env_state": env_state, "pixels": torch.zeros(b, 2, 2),
              "pose_condition": torch.from_numpy(pose_condition(raw_state.numpy(), env_state.numpy())),

@@ -45,6 +45,18 @@ TIMING_KEYS = ("vision_prefill_s", "decode_s", "query_s", "denoise_s", "total_s"
 
 
 @dataclass
+class QueryStates:
+    """Steps 1-3 of one inference: what the action expert and the object_poses head read."""
+
+    features: torch.Tensor  # (1, N, D) fp32 query states
+    prompt_state: torch.Tensor  # (1, D) fp32: the prompt's last hidden state (before the reasoning)
+    reasoning: str  # decoded (or given) text; "" for action-only
+    reasoning_ids: list[int]  # tokens fed before the queries
+    stop_reason: str
+    decode_steps: int
+
+
+@dataclass
 class InferenceResult:
     actions: np.ndarray  # (H, 7) float32, unnormalized (dataset action convention; see world_positions)
     reasoning: str  # decoded (or given) reasoning text; "" for action-only
@@ -175,13 +187,13 @@ class InferenceEngine:
             generator = self._generator if seed is None else self._new_generator(seed)
             timing = dict.fromkeys(TIMING_KEYS, 0.0)
             start = time.perf_counter()
-            feats, text, ids, stop, steps = self._query_states(image, instruction, reasoning, timing)
+            vlm = self._query_states(image, instruction, reasoning, timing)
             t0 = time.perf_counter()
             poses = None
-            if self.config.object_poses:  # the objects the queries point at, located in the image
+            if self.config.object_poses:  # the objects the VLM names, located in the image
                 pixels = np.asarray(image.convert("RGB") if hasattr(image, "convert") else image, dtype=np.uint8)
-                poses = self.policy.pose_tokens(pixels[None], feats, state[None])
-            normalized = self.policy.sample_actions(feats, self.num_inference_steps, state_t, generator, poses)
+                poses = self.policy.pose_tokens(pixels[None], vlm.features, state[None], vlm.prompt_state)
+            normalized = self.policy.sample_actions(vlm.features, self.num_inference_steps, state_t, generator, poses)
             actions = self.normalizer.unnormalize("action", normalized[0].float().cpu().numpy())
             if self.config.binary_gripper:
                 actions = snap_gripper(actions)
@@ -190,7 +202,8 @@ class InferenceEngine:
                 actions = world_targets(actions, state[:3])
             timing["denoise_s"] = self._elapsed(t0)
             timing["total_s"] = self._elapsed(start)
-        return InferenceResult(actions.astype(np.float32), text, timing, ids, stop, steps, relative)
+        return InferenceResult(actions.astype(np.float32), vlm.reasoning, timing, vlm.reasoning_ids,
+                               vlm.stop_reason, vlm.decode_steps, relative)
 
     def warmup(self, runs: int = 1) -> None:
         """Run `runs` throw-away inferences on a blank image (first calls are slow)."""
@@ -199,19 +212,15 @@ class InferenceEngine:
         for _ in range(runs):
             self.infer(np.zeros((h, w, 3), np.uint8), "warm up", state, seed=0)
 
-    def query_states(self, image: np.ndarray, instruction: str,
-                     reasoning: str | None = None) -> tuple[torch.Tensor, str, list[int]]:
-        """Steps 1-3 only: (query states (1, N, D) fp32, reasoning text, reasoning ids)."""
+    def query_states(self, image: np.ndarray, instruction: str, reasoning: str | None = None) -> QueryStates:
+        """Steps 1-3 only."""
         _check_image_size(image)
         with torch.inference_mode(), self._lock:
-            feats, text, ids, _, _ = self._query_states(image, instruction, reasoning,
-                                                        dict.fromkeys(TIMING_KEYS, 0.0))
-        return feats, text, ids
+            return self._query_states(image, instruction, reasoning, dict.fromkeys(TIMING_KEYS, 0.0))
 
     # ---------------------------------------------------------------- pipeline
-    def _query_states(self, image, instruction, reasoning, timing):
-        """Steps 1-3 -> (query states (1, N, D) fp32, reasoning text, its ids, stop reason,
-        decode steps)."""
+    def _query_states(self, image, instruction, reasoning, timing) -> QueryStates:
+        """Steps 1-3, timed into `timing`."""
         policy = self.policy
         t0 = time.perf_counter()
         prompt = encode_prompt(policy.processor, image, policy.user_text(instruction))
@@ -233,7 +242,7 @@ class InferenceEngine:
         t0 = time.perf_counter()
         feats = policy.query_pass(ctx, decoded.pending)  # (1, N, D)
         timing["query_s"] = self._elapsed(t0)
-        return feats, text, decoded.ids, decoded.stop_reason, decoded.steps
+        return QueryStates(feats, ctx.prompt_state, text, decoded.ids, decoded.stop_reason, decoded.steps)
 
     def _decode(self, ctx: KVContext, logits: torch.Tensor) -> Decoded:
         """The reasoning after the prefill; `logits` (V,) predict its first token. Kept

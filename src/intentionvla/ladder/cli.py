@@ -8,6 +8,7 @@ from dataclasses import fields
 
 from intentionvla.eval.cli import positive_int
 from intentionvla.model.action_space import ACTION_SPACES
+from intentionvla.model.configuration_intentionvla import POSE_SELECTORS
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -49,6 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=positive_int, default=d.workers, help="evaluation processes")
     p.add_argument("--record-workers", type=positive_int, default=d.record_workers)
     p.add_argument("--preset", choices=("tiny", "small"), default=d.preset, help="rung 2's VLM backbone")
+    p.add_argument("--lm-layers", type=int, default=d.lm_layers,
+                   help="rung 2, small preset: keep the pretrained LM's first N decoder layers (0: all)")
     p.add_argument("--stage1-steps", type=positive_int, default=d.stage1_steps, help="rung 2: stage-1 steps")
     p.add_argument("--stage1-batch-size", type=positive_int, default=d.stage1_batch_size)
     p.add_argument("--stage1-lr", type=float, default=d.stage1_lr)
@@ -63,6 +66,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--estimated-poses", type=float, default=d.estimated_poses,
                    help="rung 2 with --object-poses: share of stage-2 samples whose DiT reads the localizer's "
                         "estimate instead of the true poses")
+    p.add_argument("--pose-selector", choices=POSE_SELECTORS, default=d.pose_selector,
+                   help="rung 2 with --object-poses: what names the objects, the prompt's last hidden state "
+                        "or the query states (docs/training.md)")
     p.add_argument("--vision-layer", type=int, default=d.vision_layer,
                    help="rung 1: the frozen MobileNetV2 block read (18: 1280 channels at stride 32; 6: 32 at stride 8)")
     p.add_argument("--vision-head", choices=VISION_HEADS, default=d.vision_head,

@@ -48,7 +48,8 @@ def train_full(cfg: Any, dataset: Path, out: Path) -> dict[str, Any]:
     times_file = out.parent / TIMES_FILE
     times = read_json(times_file, "rung-2 train times") if times_file.is_file() else {}
     overrides = {"action_space": cfg.action_space, "ddim_init_noise": cfg.ddim_init_noise, "use_state": cfg.use_state,
-                 "object_poses": cfg.object_poses}
+                 "object_poses": cfg.object_poses, "pose_selector": cfg.pose_selector,
+                 **({"backbone": {"small": {"lm_layers": cfg.lm_layers}}} if cfg.preset == "small" else {})}
     loop = dict(seed=cfg.seed, resume=True, progress=cfg.progress, log_every=50, save_every=SAVE_EVERY)
     _timed(times, "stage1_s", lambda: run_stage1(Stage1Config(
         out=str(stage1), dataset=str(dataset), preset=cfg.preset, steps=cfg.stage1_steps,

@@ -15,6 +15,10 @@ POLICY_TYPES = ("intentionvla", "ecot", "action-only")
 PRESETS = ("tiny", "small", "qwen2.5-vl")
 DTYPES = ("float32", "bfloat16", "float16")
 NORMALIZATION_MODES = ("min_max", "mean_std")
+# What the object_poses head's classifier reads to name the objects (model.localizer.GroundedPoses):
+# the prompt's last hidden state (image + instruction, the same in training and at inference)
+# or the query states (after the reasoning: at inference the VLM's own, in training the annotation's).
+POSE_SELECTORS = ("prompt", "queries")
 
 # Greedy reasoning budget per policy type (tokens): compact "move <dir> to <obj>" text,
 # the long embodied chain of thought, or no reasoning at all.
@@ -127,6 +131,8 @@ class PolicyConfig:
     # The objects the head can be told to locate (a target and a destination each); stage 1
     # fills it from the dataset's annotation (annotate.formats.episode_objects).
     pose_objects: list[str] = field(default_factory=list)
+    # What names them (POSE_SELECTORS); checkpoints saved before this field existed read "queries".
+    pose_selector: str = "prompt"
     # Connector (D -> D_diff, 4 transformer layers) and DiT denoiser. The default width
     # keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M parameters),
     # as the paper's is next to its 7B VLM; at paper scale use a DiT-B-sized expert, e.g.
@@ -170,6 +176,7 @@ class PolicyConfig:
         _check_choice("policy_type", self.policy_type, POLICY_TYPES)
         _check_choice("normalization_mode", self.normalization_mode, NORMALIZATION_MODES)
         _check_choice("action_space", self.action_space, ACTION_SPACES)
+        _check_choice("pose_selector", self.pose_selector, POSE_SELECTORS)
         for name in ("num_queries", "chunk_size", "action_dim", "state_dim", "diffusion_hidden",
                      "connector_layers", "dit_layers", "num_heads", "num_train_timesteps",
                      "num_inference_steps"):
@@ -202,6 +209,8 @@ class PolicyConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PolicyConfig:
         data = dict(data)
+        if data.get("object_poses") and "pose_selector" not in data:
+            data["pose_selector"] = "queries"  # the only selector before the field existed
         backbone = dict(data.pop("backbone", {}))
         tiny = TinyBackboneSpec(**_known(TinyBackboneSpec, backbone.pop("tiny", {}), "backbone.tiny"))
         small = SmallBackboneSpec(**_known(SmallBackboneSpec, backbone.pop("small", {}), "backbone.small"))

@@ -79,8 +79,8 @@ def collate(
     """Right-padded batch: prefix + tail (+ num_queries slots filled with pad_id).
 
     Returns input_ids (B, L), attention_mask (B, L), pixel_values (P, 1176),
-    image_grid_thw (B, 3), and labels (B, L) when label_tail, query_mask (B, L) bool when
-    num_queries > 0.
+    image_grid_thw (B, 3), prompt_end (B,) the index of each row's last prompt token, and
+    labels (B, L) when label_tail, query_mask (B, L) bool when num_queries > 0.
     """
     if len(prompts) != len(tails) or not prompts:
         raise ValueError(f"need as many tails as prompts (>0), got {len(prompts)} and {len(tails)}")
@@ -102,6 +102,7 @@ def collate(
         "attention_mask": attention_mask,
         "pixel_values": torch.cat([p.pixel_values for p in prompts]),
         "image_grid_thw": torch.cat([p.image_grid_thw for p in prompts]),
+        "prompt_end": torch.tensor([len(p.input_ids) - 1 for p in prompts], dtype=torch.long),
     }
     if label_tail:
         out["labels"] = labels

@@ -9,7 +9,7 @@ the end-effector state and the task, and its estimate takes the place of the tru
 in rung 0's condition, so the action expert reads exactly what rung 0 reads.
 
 Which objects: a selector vector says it, the task one-hot in rung 1, in the policy the
-one-hots of the object and the destination the VLM's query states name:
+one-hots of the object and the destination the VLM names (GroundedPoses):
 
     image tokens (B, g*g, C) --conv--> features (B, W, g, g)
     selector (B, S) --linear--> per object a probe (B, 2, W) and a bias (B, 2)
@@ -135,11 +135,11 @@ CONDITION_MIN_STD, CONDITION_CLIP = 0.02, 3.0
 
 
 class GroundedPoses(nn.Module):
-    """The policy's `object_poses` head: the objects the VLM's query states name, located
-    in a frozen early CNN map and handed to the DiT as pose tokens.
+    """The policy's `object_poses` head: the objects the VLM names, located in a frozen
+    early CNN map and handed to the DiT as pose tokens.
 
         image (B, S, S, 3) uint8 --MobileNetV2 blocks 0-6 (ImageNet, frozen)--> maps (B, (S/8)^2, 32)
-        query states (B, N, D) --mean, LayerNorm, linear--> object logits (B, 2, V)
+        selector states (B, K, D) --mean, LayerNorm, linear--> object logits (B, 2, V)
             which object moves and where it goes, of the V `objects`; argmax, one-hot --> selector (B, 2V)
         maps + end-effector state + selector --ObjectLocalizer--> poses (B, 10)
         pose_condition(state, poses) (B, 25) --normalize, MLP--> pose tokens (B, N, D_diff)
@@ -149,9 +149,12 @@ class GroundedPoses(nn.Module):
     (docs/results.md, the ladder). The choice is a one-hot, as rung 1's task one-hot: fed
     the pooled states themselves, the localizer also read the scene from them and, when the
     VLM's own reasoning differed from the annotation's, put its heat map on the wrong object
-    (docs/results.md, section 8). Trained with the recorded poses and the annotation's two
-    objects as labels; the localizer and the DiT read the true ones in training (teacher
-    forcing) and the estimates at inference.
+    (docs/results.md, section 8). The selector states are the policy's choice
+    (PolicyConfig.pose_selector): the prompt's last hidden state (K = 1; it precedes the
+    reasoning, so training and inference see the same) or the N query states (which follow
+    the annotation's reasoning in training and the VLM's own at inference). Trained with the
+    recorded poses and the annotation's two objects as labels; the localizer and the DiT
+    read the true ones in training (teacher forcing) and the estimates at inference.
     """
 
     def __init__(self, selector_dim: int, num_tokens: int, token_dim: int, objects: list[str] | tuple[str, ...],
@@ -212,18 +215,18 @@ class GroundedPoses(nn.Module):
             raise ValueError(f"object(s) {unknown} are not among this head's objects {list(self.objects)}")
         return torch.tensor([[self.objects.index(n) for n in pair] for pair in pairs], dtype=torch.long)
 
-    def object_logits(self, query_feats: torch.Tensor) -> torch.Tensor:
-        """(B, N, D) query states -> (B, 2, V) logits: which object moves, where it goes."""
-        return self.classifier(self.selector_norm(query_feats.float().mean(1))).view(-1, 2, len(self.objects))
+    def object_logits(self, states: torch.Tensor) -> torch.Tensor:
+        """(B, K, D) selector states -> (B, 2, V) logits: which object moves, where it goes."""
+        return self.classifier(self.selector_norm(states.float().mean(1))).view(-1, 2, len(self.objects))
 
     def selector(self, index: torch.Tensor) -> torch.Tensor:
         """(B, 2) object indices -> (B, 2V) the localizer's selector (two one-hots)."""
         return F.one_hot(index, len(self.objects)).float().flatten(1)
 
-    def estimate(self, maps: torch.Tensor, query_feats: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """maps (B, T, 32), query states (B, N, D), raw state (B, 7) -> estimated raw poses (B, 10)."""
+    def estimate(self, maps: torch.Tensor, states: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """maps (B, T, 32), selector states (B, K, D), raw state (B, 7) -> estimated raw poses (B, 10)."""
         with torch.no_grad():
-            named = self.object_logits(query_feats).argmax(-1)  # (B, 2)
+            named = self.object_logits(states).argmax(-1)  # (B, 2)
         return self.localizer.predict(maps, state, self.selector(named))
 
     def tokens(self, condition: torch.Tensor) -> torch.Tensor:
@@ -231,11 +234,11 @@ class GroundedPoses(nn.Module):
         z = ((condition.float() - self.condition_mean) / self.condition_std).clamp(-CONDITION_CLIP, CONDITION_CLIP)
         return self.encoder(z).view(-1, self.num_tokens, self.token_dim)
 
-    def loss(self, maps: torch.Tensor, query_feats: torch.Tensor, state: torch.Tensor, env_state: torch.Tensor,
+    def loss(self, maps: torch.Tensor, states: torch.Tensor, state: torch.Tensor, env_state: torch.Tensor,
              pixels: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
-        """+ true raw poses (B, 10), their image positions (B, 2, 2) in [-1, 1] and the two
-        objects' indices (B, 2) -> the localizer's loss (told the true objects) + the
-        objects' cross-entropy from the query states."""
-        logits = self.object_logits(query_feats)  # (B, 2, V)
+        """maps, selector states (B, K, D), raw state + true raw poses (B, 10), their image
+        positions (B, 2, 2) in [-1, 1] and the two objects' indices (B, 2) -> the localizer's
+        loss (told the true objects) + the objects' cross-entropy from the selector states."""
+        logits = self.object_logits(states)  # (B, 2, V)
         named = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), objects.reshape(-1))
         return named + self.localizer.loss(maps, state, self.selector(objects), env_state, pixels)

@@ -12,13 +12,15 @@ Trainer-facing API:
     build_lm_batch(images, prompts, targets) -> batch;   lm_loss(batch) -> scalar
     build_action_batch(images, instructions, reasonings) -> batch
     query_features(batch, grad=False) -> (B, N, D) fp32
+    action_states(batch, grad=False) -> (query states (B, N, D), prompt states (B, D)) fp32, one forward
     action_loss(query_feats, actions (B, H, A), n_noise_samples, state, pose_tokens) -> scalar
     sample_actions(query_feats, steps, state, generator, pose_tokens) -> (B, H, A) normalized
     object_poses (config.object_poses): the GroundedPoses head, None otherwise;
-    pose_tokens(images, query_feats, raw_state) -> (B, N, D_diff) from the estimated poses
+    selector_states(query_feats, prompt_states) -> (B, K, D) what its classifier reads (config.pose_selector)
+    pose_tokens(images, query_feats, raw_state, prompt_states) -> (B, N, D_diff) from the estimated poses
 
 Inference-facing API (one KV cache from the image to the queries; infer.engine drives it):
-    prefill(prompt, tail_ids) -> (ctx, next-token logits (V,))
+    prefill(prompt, tail_ids) -> (ctx, next-token logits (V,)); ctx.prompt_state (1, D)
     feed(ctx, ids) -> next-token logits (V,);  query_pass(ctx, pending_ids) -> (1, N, D) fp32
 """
 from __future__ import annotations
@@ -101,6 +103,7 @@ class IntentionVLAPolicy(nn.Module):
         ids = torch.cat([prompt.input_ids, torch.tensor(tail_ids, dtype=torch.long)])[None].to(self.device)
         ctx, hidden = self.backbone.prefill(ids, prompt.pixel_values.to(self.device, self.backbone.dtype),
                                             prompt.image_grid_thw.to(self.device))  # hidden (1, L, D)
+        ctx.prompt_state = hidden[:, len(prompt.input_ids) - 1].float()  # (1, D), as action_states gives it
         return ctx, self.backbone.logits(hidden[0, -1])
 
     def embed_ids(self, ids: list[int]) -> torch.Tensor:
@@ -132,10 +135,17 @@ class IntentionVLAPolicy(nn.Module):
         grad=False: no graph at all (frozen VLM, detached queries: features can be cached).
         grad=True: gradients reach the queries (and any backbone weights that require grad).
         """
+        return self.action_states(batch, grad)[0]
+
+    def action_states(self, batch: dict[str, torch.Tensor], grad: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """One forward -> (query states (B, N, D), prompt states (B, D)) fp32: the final hidden
+        states at the N query slots and at the last prompt token (before any reasoning, so
+        the prompt state does not depend on it; `grad` as in query_features)."""
         with torch.set_grad_enabled(grad and torch.is_grad_enabled()):
-            hidden = self._backbone_hidden(batch, with_queries=True)
+            hidden = self._backbone_hidden(batch, with_queries=True)  # (B, L, D)
             b = hidden.shape[0]
-            return hidden[batch["query_mask"]].view(b, self.config.num_queries, -1).float()
+            queries = hidden[batch["query_mask"]].view(b, self.config.num_queries, -1).float()
+            return queries, hidden[torch.arange(b, device=hidden.device), batch["prompt_end"]].float()
 
     # ---------------------------------------------------------- action expert
     def action_loss(
@@ -168,17 +178,30 @@ class IntentionVLAPolicy(nn.Module):
                              else "pose_tokens given to a policy built without object_poses")
         return pose_tokens
 
+    def selector_states(self, query_feats: torch.Tensor, prompt_states: torch.Tensor | None) -> torch.Tensor:
+        """What the object_poses classifier reads (config.pose_selector): the prompt states
+        (B, D) as (B, 1, D), or the query states (B, N, D)."""
+        if self.config.pose_selector == "queries":
+            return query_feats
+        if prompt_states is None:
+            raise ValueError("this policy names the objects from the prompt's state (pose_selector 'prompt'): "
+                             "pass prompt_states (B, D)")
+        return prompt_states[:, None]
+
     @torch.no_grad()
-    def pose_tokens(self, images, query_feats: torch.Tensor, state) -> torch.Tensor:
+    def pose_tokens(self, images, query_feats: torch.Tensor, state, prompt_states: torch.Tensor | None = None
+                    ) -> torch.Tensor:
         """object_poses: images (B, H, W, 3) uint8, query states (B, N, D), raw end-effector
-        state (B, 7) -> the DiT's pose tokens (B, N, D_diff) from the poses estimated in the image."""
+        state (B, 7), prompt states (B, D) (pose_selector "prompt") -> the DiT's pose tokens
+        (B, N, D_diff) from the poses estimated in the image."""
         from .object_poses import check_state, pose_condition
 
         if self.object_poses is None:
             raise ValueError("this policy was built without object_poses")
         state = check_state(state)
+        selector = self.selector_states(query_feats, prompt_states)
         maps = self.object_poses.maps(images)  # (B, T, 32)
-        poses = self.object_poses.estimate(maps, query_feats, torch.from_numpy(state).to(maps.device))  # (B, 10)
+        poses = self.object_poses.estimate(maps, selector, torch.from_numpy(state).to(maps.device))  # (B, 10)
         condition = torch.from_numpy(pose_condition(state, poses.cpu().numpy()))  # (B, 25)
         if not torch.isfinite(condition).all():
             raise FloatingPointError("the object localizer produced non-finite poses")

@@ -3,7 +3,8 @@ paper's default), the VLM output for a sample never changes during stage 2, so i
 computed once and the connector + DiT train on the cache.
 
     <out>/feature_cache/cache.json              fingerprint, sizes, shard layout
-    <out>/feature_cache/shard-00000.safetensors "features" (n, N, D) fp32, "index" (n,) int64
+    <out>/feature_cache/shard-00000.safetensors "features" (n, N, D) fp32 query states,
+                                                "prompt_states" (n, D) fp32, "index" (n,) int64
 
 Shards are written atomically one by one (a crash loses at most the shard in progress;
 the next run computes only missing shards); with several processes rank r computes the
@@ -30,6 +31,7 @@ from .data import Stage2Dataset
 
 CACHE_DIR = "feature_cache"
 META_FILE = "cache.json"
+LAYOUT = 2  # 2: shards hold the prompt states too (a cache of another layout is rebuilt)
 
 
 def checkpoint_fingerprint(path: str | os.PathLike) -> dict[str, Any]:
@@ -54,10 +56,12 @@ def samples_fingerprint(dataset: Stage2Dataset) -> str:
 
 
 def build_or_load(directory: Path, fingerprint: dict[str, Any], policy, dataset: Stage2Dataset,
-                  batch_size: int, accelerator, shard_size: int = 256, progress: bool = True) -> torch.Tensor:
-    """Query features of every sample of `dataset`: (num_samples, N, D) fp32 on CPU."""
+                  batch_size: int, accelerator, shard_size: int = 256, progress: bool = True
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Query and prompt states of every sample of `dataset` (policy.action_states):
+    ((num_samples, N, D), (num_samples, D)) fp32 on CPU."""
     n = len(dataset)
-    meta = {"fingerprint": fingerprint, "num_samples": n, "shard_size": shard_size,
+    meta = {"layout": LAYOUT, "fingerprint": fingerprint, "num_samples": n, "shard_size": shard_size,
             "num_queries": policy.config.num_queries, "hidden_size": policy.backbone.hidden_size}
     meta_path = directory / META_FILE
     if accelerator.is_main_process:
@@ -77,35 +81,39 @@ def build_or_load(directory: Path, fingerprint: dict[str, Any], policy, dataset:
     policy.eval()
     for k in mine:
         rows = list(range(k * shard_size, min(n, (k + 1) * shard_size)))
-        feats = []
+        feats, prompts = [], []
         for start in range(0, len(rows), batch_size):
             examples = [dataset[i] for i in rows[start : start + batch_size]]
             batch = policy.build_action_batch([x.image for x in examples], [x.instruction for x in examples],
                                               [x.reasoning for x in examples] if dataset.reasoning else None)
             with torch.no_grad(), accelerator.autocast():
-                feats.append(policy.query_features(batch, grad=False).float().cpu())
+                queries, prompt = policy.action_states(batch, grad=False)
+            feats.append(queries.cpu())
+            prompts.append(prompt.cpu())
             bar.update(len(examples))
         path = _shard_path(directory, k)
         with atomic_path(path) as tmp:
-            save_file({"features": torch.cat(feats).contiguous(), "index": torch.tensor(rows)}, str(tmp))
+            save_file({"features": torch.cat(feats).contiguous(), "prompt_states": torch.cat(prompts).contiguous(),
+                       "index": torch.tensor(rows)}, str(tmp))
     bar.close()
     policy.train(was_training)
     accelerator.wait_for_everyone()
     return load_features(directory, n)
 
 
-def load_features(directory: Path, num_samples: int) -> torch.Tensor:
-    """Concatenate the cache shards in sample order: (num_samples, N, D)."""
-    parts, seen = [], 0
+def load_features(directory: Path, num_samples: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Concatenate the cache shards in sample order: ((num_samples, N, D), (num_samples, D))."""
+    parts, prompts, seen = [], [], 0
     for path in sorted(directory.glob("shard-*.safetensors")):
         shard = load_file(str(path))
         if int(shard["index"][0]) != seen:
             raise ValueError(f"feature cache {directory} has a gap before {path.name}; delete the folder")
         parts.append(shard["features"])
+        prompts.append(shard["prompt_states"])
         seen += len(shard["index"])
     if seen != num_samples:
         raise ValueError(f"feature cache {directory} holds {seen} samples, expected {num_samples}")
-    return torch.cat(parts)
+    return torch.cat(parts), torch.cat(prompts)
 
 
 def _shard_path(directory: Path, k: int) -> Path:

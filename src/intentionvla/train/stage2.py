@@ -61,7 +61,8 @@ class Stage2Config(LoopConfig):
 
 class DiffusionObjective(nn.Module):
     """forward(batch) -> diffusion MSE. `batch` holds "actions" (B, H, A), optional
-    "state" (B, S), and either cached "features" (B, N, D) or "vlm" (action inputs);
+    "state" (B, S), and either cached "features" (B, N, D) + "prompt_states" (B, D) or
+    "vlm" (action inputs);
     with object_poses also "pose_maps", "raw_state", "env_state", "pixels",
     "pose_condition" and "objects" (object_pose_labels), and the head's loss is added."""
 
@@ -81,9 +82,9 @@ class DiffusionObjective(nn.Module):
         return int(batch["actions"].shape[0])
 
     def forward(self, batch: dict[str, Any]) -> torch.Tensor:
-        feats = batch.get("features")
+        feats, prompt = batch.get("features"), batch.get("prompt_states")
         if feats is None:
-            feats = self.policy.query_features(batch["vlm"], grad=True)  # (B, N, D)
+            feats, prompt = self.policy.action_states(batch["vlm"], grad=True)  # (B, N, D), (B, D)
         head = self.policy.object_poses
         if head is None:
             return self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"))
@@ -99,8 +100,8 @@ class DiffusionObjective(nn.Module):
         tokens = head.tokens(condition)
         loss = self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"),
                                        pose_tokens=tokens)
-        return loss + head.loss(batch["pose_maps"].float(), feats, batch["raw_state"], batch["env_state"],
-                                batch["pixels"], batch["objects"])
+        return loss + head.loss(batch["pose_maps"].float(), self.policy.selector_states(feats, prompt),
+                                batch["raw_state"], batch["env_state"], batch["pixels"], batch["objects"])
 
 
 def object_pose_labels(dataset: Stage2Dataset, head) -> tuple[dict[str, torch.Tensor], dict]:
@@ -190,11 +191,11 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     actions = torch.from_numpy(np.stack([dataset.chunk(i) for i in range(len(dataset))]))  # (S, H, A)
     states = (torch.from_numpy(np.stack([dataset.state(i) for i in range(len(dataset))]))
               if pcfg.use_state else None)  # (S, 7)
-    features = None
+    features = prompt_states = None
     fingerprint = {"init": checkpoint_fingerprint(cfg.init), "samples": samples_fingerprint(dataset),
                    "dataset": dataset_fingerprint(cfg.dataset) if cfg.dataset else None}
     if cfg.cached:
-        features = build_or_load(out / CACHE_DIR, fingerprint, policy, dataset, cfg.cache_batch_size,
+        features, prompt_states = build_or_load(out / CACHE_DIR, fingerprint, policy, dataset, cfg.cache_batch_size,
                                  accelerator, progress=cfg.progress)
 
     poses: dict[str, torch.Tensor] = {}
@@ -216,6 +217,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
             batch["state"] = states[idx].to(device)
         if features is not None:
             batch["features"] = features[idx].to(device)
+            batch["prompt_states"] = prompt_states[idx].to(device)
         else:
             examples = [dataset[int(i)] for i in indices]
             batch["vlm"] = policy.build_action_batch(
