@@ -120,13 +120,14 @@ def main() -> None:
     import intentionvla.train.stage2 as s2
 
     original = s2.build_or_load
-    s2.build_or_load = lambda *a, **k: None  # no cache: features computed per step below
+    s2.build_or_load = lambda *a, **k: (None, None)  # no cache: states computed per step below
     forward_only = s2.DiffusionObjective.forward
 
     def uncached_forward(self, batch):
         if batch.get("features") is None:
             with torch.no_grad():
-                batch = {**batch, "features": self.policy.query_features(batch["vlm"], grad=False)}
+                features, prompt_states = self.policy.action_states(batch["vlm"], grad=False)
+            batch = {**batch, "features": features, "prompt_states": prompt_states}
         return forward_only(self, batch)
 
     s2.DiffusionObjective.forward = uncached_forward
