@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT / "tests" / "train"))
 
 from train_synthetic import TINY_OVERRIDES, compact_reasoning, make_frames, make_stage1_samples  # noqa: E402
 
+from intentionvla.model.configuration_intentionvla import lm_layers_override  # noqa: E402
 from intentionvla.train.data import Stage1Dataset, Stage2Dataset  # noqa: E402
 from intentionvla.train.loop import make_accelerator, read_log  # noqa: E402
 from intentionvla.train.normalization import normalizer_from_arrays  # noqa: E402
@@ -73,8 +74,7 @@ def main() -> None:
           f"bf16 {bf16 * 1e3:.0f} GFLOP/s")
 
     overrides = TINY_OVERRIDES if args.small and args.preset == "tiny" else {}
-    if args.preset == "small" and args.lm_layers:
-        overrides = {**overrides, "backbone": {"small": {"lm_layers": args.lm_layers}}}
+    overrides = {**overrides, **lm_layers_override(args.preset, args.lm_layers)}
     size = 56 if args.small else args.image_size
     frames = make_frames(episodes=4, length=8, size=size)
     s1_data = Stage1Dataset(make_stage1_samples(frames), frames)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from intentionvla.cli import main as cli_main
 from intentionvla.model.action_space import ACTION_SPACES
+from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS, lm_layers_override
 
 EVAL_SUITES = "id-direct,id-intention,unseen-instruction,novel-object,hri-static,hri-moving"
 
@@ -33,8 +34,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--preset", choices=("tiny", "small"), default="tiny",
                    help="VLM backbone: tiny (random Qwen2.5-VL, fast) or small (pretrained MobileNetV2 + SmolLM2-135M)")
-    # 8 of SmolLM2's 30 layers: a stage-1 step 2.9 s instead of 8.3 s (docs/results.md, section 9)
-    p.add_argument("--lm-layers", type=int, default=8,
+    p.add_argument("--lm-layers", type=int, default=CPU_LM_LAYERS,
                    help="small preset: keep the pretrained LM's first N decoder layers (0: all 30)")
     # Where the ladder's rung 2 acts, it departs from the paper (docs/results.md, sections
     # 7-9): the action expert also reads the objects' poses, which the VLM's query states
@@ -93,7 +93,7 @@ def _model_config(args) -> dict:
     """PolicyConfig overrides the demo's flags set at stage 1 (stage 2 inherits them)."""
     return {"action_space": args.action_space, "ddim_init_noise": args.ddim_init_noise,
             "object_poses": args.object_poses, **({"use_state": True} if args.use_state else {}),
-            **({"backbone": {"small": {"lm_layers": args.lm_layers}}} if args.preset == "small" else {})}
+            **lm_layers_override(args.preset, args.lm_layers)}
 
 
 def _train_and_eval(args, dataset: Path, out: Path, label: str, policy_type: str, *,

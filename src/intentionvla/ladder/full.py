@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from intentionvla.data.atomic import read_json, write_json
+from intentionvla.model.configuration_intentionvla import lm_layers_override
 
 TIMES_FILE = "full-train.json"
 SAVE_EVERY = 500  # steps between the stages' checkpoints (a crash resumes from the last)
@@ -49,7 +50,7 @@ def train_full(cfg: Any, dataset: Path, out: Path) -> dict[str, Any]:
     times = read_json(times_file, "rung-2 train times") if times_file.is_file() else {}
     overrides = {"action_space": cfg.action_space, "ddim_init_noise": cfg.ddim_init_noise, "use_state": cfg.use_state,
                  "object_poses": cfg.object_poses, "pose_selector": cfg.pose_selector,
-                 **({"backbone": {"small": {"lm_layers": cfg.lm_layers}}} if cfg.preset == "small" else {})}
+                 **lm_layers_override(cfg.preset, cfg.lm_layers)}
     loop = dict(seed=cfg.seed, resume=True, progress=cfg.progress, log_every=50, save_every=SAVE_EVERY)
     _timed(times, "stage1_s", lambda: run_stage1(Stage1Config(
         out=str(stage1), dataset=str(dataset), preset=cfg.preset, steps=cfg.stage1_steps,

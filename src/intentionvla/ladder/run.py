@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from intentionvla.data.atomic import read_json, write_json
-from intentionvla.model.configuration_intentionvla import PolicyConfig
+from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS, PolicyConfig
 from intentionvla.model.normalization import FeatureStats, Normalizer
 from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON
 
@@ -72,13 +72,13 @@ class LadderConfig:
     stage1_steps: int = 600
     stage1_batch_size: int = 8
     stage1_lr: float = 1e-4
-    lm_layers: int = 8  # small preset: the LM's first N decoder layers (0: all 30; 8 fits this CPU, results.md s. 9)
+    lm_layers: int = CPU_LM_LAYERS  # small preset: the LM's first N decoder layers (0: all 30)
     lora: bool = False
     mixed_precision: str = "no"  # "bf16": autocast on CPUs with AMX
     use_state: bool = True  # the robot state to the DiT, as rungs 0 and 1 get it
     object_poses: bool = False  # rung 2: PolicyConfig.object_poses (rung 1's localizer, selected by the VLM)
     estimated_poses: float = 0.0  # rung 2 with object_poses: Stage2Config.estimated_poses
-    pose_selector: str = "prompt"  # rung 2 with object_poses: PolicyConfig.pose_selector (what names the objects)
+    pose_selector: str = PolicyConfig.pose_selector  # rung 2 with object_poses: what names the objects
     # rung 1 (vision): which block of the frozen trunk, and how its map is read
     # (the defaults: the measured best, 64.2%; the final map read by attention scored 0%)
     vision_layer: int = 6  # 6: 32 channels at stride 8; 18 (FINAL_LAYER): the 1280-channel stride-32 map

@@ -60,6 +60,17 @@ class SmallBackboneSpec:
     num_kv_heads: int = 2
 
 
+# The small preset's LM depth on this 2-core CPU (the demo's and the ladder's default): SmolLM2's
+# first 8 of 30 layers, a stage-1 step 2.9 s instead of 8.3 s (docs/results.md, section 9).
+CPU_LM_LAYERS = 8
+
+
+def lm_layers_override(preset: str, lm_layers: int) -> dict[str, Any]:
+    """The PolicyConfig override (stage 1's model_overrides) keeping the small preset's first
+    `lm_layers` LM layers; other presets have no such choice, so none."""
+    return {"backbone": {"small": {"lm_layers": lm_layers}}} if preset == "small" else {}
+
+
 @dataclass
 class BackboneConfig:
     """Which vision-language backbone to use and how to feed it images.
