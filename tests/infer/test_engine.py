@@ -20,8 +20,10 @@ def _full_forward_features(policy, image, reasoning_ids):
     return policy.action_states(batch)
 
 
+@pytest.mark.parametrize("pooling", ["prompt", "prompt-mean"])
 @pytest.mark.parametrize("given", [None, "move left to phone"])
-def test_cached_query_pass_matches_full_forward(engine, image, given):
+def test_cached_query_pass_matches_full_forward(engine, image, given, pooling, monkeypatch):
+    monkeypatch.setattr(engine.policy.config, "pose_selector", pooling)  # how the prompt's state is pooled
     out = engine.query_states(image, INSTRUCTION, reasoning=given)
     feats, text, ids = out.features, out.reasoning, out.reasoning_ids
     if engine.config.policy_type == "action-only":

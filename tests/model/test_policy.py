@@ -163,3 +163,24 @@ def test_the_prompt_selector_does_not_read_the_reasoning(image):
     assert not torch.allclose(a[0], b[0], atol=1e-3)  # the query states do follow it
     posed.config.pose_selector = "queries"
     assert torch.equal(posed.selector_states(*a), a[0])
+
+
+def test_the_prompt_mean_selector_pools_the_prompt_text_only(image):
+    """pose_selector "prompt-mean": the mean of the final states over the prompt's text
+    tokens. It ignores the reasoning (as "prompt" does), differs from the last token's
+    state, and leaves out the image placeholders (an equal mean computed by hand)."""
+    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True, pose_objects=["phone", "hand", "marker"])
+    posed.config.pose_selector = "prompt-mean"
+    batch = posed.build_action_batch([image], ["give me the phone"], ["move left to phone"])
+    queries, mean = posed.action_states(batch)
+    other = posed.action_states(posed.build_action_batch([image], ["give me the phone"], ["move down to marker"]))
+    torch.testing.assert_close(mean, other[1], atol=1e-5, rtol=0)
+    hidden = posed._backbone_hidden(batch, with_queries=True)[0].float()  # (L, D)
+    ids, end = batch["input_ids"][0], int(batch["prompt_end"][0])
+    text = [i for i in range(end + 1) if ids[i] != posed.backbone.image_token_id]
+    assert 0 < len(text) < end + 1  # the prompt holds image placeholders, and they are left out
+    torch.testing.assert_close(mean[0], hidden[text].mean(0), atol=1e-5, rtol=0)
+    posed.config.pose_selector = "prompt"
+    last = posed.action_states(batch)[1]
+    assert not torch.allclose(last, mean, atol=1e-3)
+    assert posed.selector_states(queries, mean).shape == (1, 1, posed.backbone.hidden_size)

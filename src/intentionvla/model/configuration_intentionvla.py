@@ -16,9 +16,10 @@ PRESETS = ("tiny", "small", "qwen2.5-vl")
 DTYPES = ("float32", "bfloat16", "float16")
 NORMALIZATION_MODES = ("min_max", "mean_std")
 # What the object_poses head's classifier reads to name the objects (model.localizer.GroundedPoses):
-# the prompt's last hidden state (image + instruction, the same in training and at inference)
-# or the query states (after the reasoning: at inference the VLM's own, in training the annotation's).
-POSE_SELECTORS = ("prompt", "queries")
+# the prompt's last hidden state, the mean of its text tokens' states (both image + instruction
+# only, the same in training and at inference), or the query states (after the reasoning: at
+# inference the VLM's own, in training the annotation's).
+POSE_SELECTORS = ("prompt", "prompt-mean", "queries")
 
 # Greedy reasoning budget per policy type (tokens): compact "move <dir> to <obj>" text,
 # the long embodied chain of thought, or no reasoning at all.

@@ -13,6 +13,7 @@ Trainer-facing API:
     build_action_batch(images, instructions, reasonings) -> batch
     query_features(batch, grad=False) -> (B, N, D) fp32
     action_states(batch, grad=False) -> (query states (B, N, D), prompt states (B, D)) fp32, one forward
+        (the prompt state: its last token's, or the mean of its text tokens', config.pose_selector)
     action_loss(query_feats, actions (B, H, A), n_noise_samples, state, pose_tokens) -> scalar
     sample_actions(query_feats, steps, state, generator, pose_tokens) -> (B, H, A) normalized
     object_poses (config.object_poses): the GroundedPoses head, None otherwise;
@@ -103,7 +104,8 @@ class IntentionVLAPolicy(nn.Module):
         ids = torch.cat([prompt.input_ids, torch.tensor(tail_ids, dtype=torch.long)])[None].to(self.device)
         ctx, hidden = self.backbone.prefill(ids, prompt.pixel_values.to(self.device, self.backbone.dtype),
                                             prompt.image_grid_thw.to(self.device))  # hidden (1, L, D)
-        ctx.prompt_state = hidden[:, len(prompt.input_ids) - 1].float()  # (1, D), as action_states gives it
+        end = torch.tensor([len(prompt.input_ids) - 1], device=self.device)
+        ctx.prompt_state = self._prompt_states(hidden, ids, end)  # (1, D), as action_states gives it
         return ctx, self.backbone.logits(hidden[0, -1])
 
     def embed_ids(self, ids: list[int]) -> torch.Tensor:
@@ -145,7 +147,19 @@ class IntentionVLAPolicy(nn.Module):
             hidden = self._backbone_hidden(batch, with_queries=True)  # (B, L, D)
             b = hidden.shape[0]
             queries = hidden[batch["query_mask"]].view(b, self.config.num_queries, -1).float()
-            return queries, hidden[torch.arange(b, device=hidden.device), batch["prompt_end"]].float()
+            return queries, self._prompt_states(hidden, batch["input_ids"], batch["prompt_end"])
+
+    def _prompt_states(self, hidden: torch.Tensor, input_ids: torch.Tensor, prompt_end: torch.Tensor) -> torch.Tensor:
+        """Final hidden states (B, L, D), ids (B, L), index of each row's last prompt token
+        (B,) -> the prompt's state (B, D) fp32: its last token's, or with pose_selector
+        "prompt-mean" the mean over its text tokens (image placeholders left out). Either
+        depends on the image and the instruction only, never on the reasoning after them."""
+        if self.config.pose_selector != "prompt-mean":
+            return hidden[torch.arange(hidden.shape[0], device=hidden.device), prompt_end].float()
+        positions = torch.arange(input_ids.shape[1], device=input_ids.device)  # (L,)
+        text = (positions[None] <= prompt_end[:, None]) & (input_ids != self.backbone.image_token_id)  # (B, L)
+        weights = text.float() / text.sum(1, keepdim=True)  # (B, L)
+        return torch.einsum("bl,bld->bd", weights, hidden.float())
 
     # ---------------------------------------------------------- action expert
     def action_loss(
@@ -180,19 +194,19 @@ class IntentionVLAPolicy(nn.Module):
 
     def selector_states(self, query_feats: torch.Tensor, prompt_states: torch.Tensor | None) -> torch.Tensor:
         """What the object_poses classifier reads (config.pose_selector): the prompt states
-        (B, D) as (B, 1, D), or the query states (B, N, D)."""
+        (B, D) ("prompt", "prompt-mean") as (B, 1, D), or the query states (B, N, D)."""
         if self.config.pose_selector == "queries":
             return query_feats
         if prompt_states is None:
-            raise ValueError("this policy names the objects from the prompt's state (pose_selector 'prompt'): "
-                             "pass prompt_states (B, D)")
+            raise ValueError(f"this policy names the objects from the prompt's state (pose_selector "
+                             f"{self.config.pose_selector!r}): pass prompt_states (B, D)")
         return prompt_states[:, None]
 
     @torch.no_grad()
     def pose_tokens(self, images, query_feats: torch.Tensor, state, prompt_states: torch.Tensor | None = None
                     ) -> torch.Tensor:
         """object_poses: images (B, H, W, 3) uint8, query states (B, N, D), raw end-effector
-        state (B, 7), prompt states (B, D) (pose_selector "prompt") -> the DiT's pose tokens
+        state (B, 7), prompt states (B, D) (pose_selector "prompt*") -> the DiT's pose tokens
         (B, N, D_diff) from the poses estimated in the image."""
         from .object_poses import check_state, pose_condition
 

@@ -195,8 +195,9 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     fingerprint = {"init": checkpoint_fingerprint(cfg.init), "samples": samples_fingerprint(dataset),
                    "dataset": dataset_fingerprint(cfg.dataset) if cfg.dataset else None}
     if cfg.cached:
-        features, prompt_states = build_or_load(out / CACHE_DIR, fingerprint, policy, dataset, cfg.cache_batch_size,
-                                 accelerator, progress=cfg.progress)
+        pooling = "mean" if pcfg.pose_selector == "prompt-mean" else "last"  # what the prompt states hold
+        features, prompt_states = build_or_load(out / CACHE_DIR, {**fingerprint, "prompt_state": pooling}, policy,
+                                                dataset, cfg.cache_batch_size, accelerator, progress=cfg.progress)
 
     poses: dict[str, torch.Tensor] = {}
     if pcfg.object_poses:
