@@ -35,8 +35,9 @@ import numpy as np
 import torch
 
 from intentionvla.infer import TIMING_KEYS, InferenceEngine
-from intentionvla.infer.constrained import catalog_objects, compact_phrases
+from intentionvla.core.grammar import compact_phrases
 from intentionvla.model import POLICY_TYPES, save_tiny_checkpoint
+from intentionvla.sim.objects import catalog_names
 
 INSTRUCTIONS = ["I am thirsty, could you help me?", "I need to call my mom", "put the phone on the charger",
                 "hand me something to write with", "the user wants the cup, so grasp it and hand it over"]
@@ -47,7 +48,7 @@ def build_engines(tmp: str, policy: str | None, types: list[str], free_row: bool
                   **load: object) -> dict[str, InferenceEngine]:
     """name -> engine; random tiny checkpoints unless `policy` is given. `load`: device,
     dtype, num_inference_steps (the same for every policy)."""
-    objects = catalog_objects()
+    objects = catalog_names()
     if policy:
         engine = InferenceEngine.from_checkpoint(policy, **load)
         return {engine.config.policy_type: engine}
@@ -103,7 +104,7 @@ def ratios(results: dict[str, dict]) -> dict[str, float]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--policy", default=None, help="checkpoint dir (default: random tiny policies)")
-    parser.add_argument("--policy-types", nargs="+", default=list(POLICY_TYPES), choices=POLICY_TYPES)
+    parser.add_argument("--policy-types", nargs="+", default=list(POLICY_TYPES), choices=list(POLICY_TYPES))
     parser.add_argument("--no-free", action="store_true", help="skip the free-decoding intentionvla row")
     parser.add_argument("--iters", type=int, default=30)
     parser.add_argument("--warmup", type=int, default=3)

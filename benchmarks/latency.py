@@ -28,11 +28,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from intentionvla.core.policy_types import POLICY_TYPES
 from intentionvla.serve import protocol
 from intentionvla.serve.client import PolicyClient
 from intentionvla.serve.server import ServerConfig, ServerThread
 
-POLICY_TYPES = ("intentionvla", "ecot", "action-only")
 STAGES = ("vision_prefill_s", "decode_s", "query_s", "denoise_s")
 
 
@@ -247,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
             results["intentionvla"]["refresh_sweep"] = refresh_sweep(
                 paths["intentionvla"], args.refresh_sweep, args.episodes, args.max_steps)
     if args.json is not None:
-        from intentionvla.data.atomic import write_json
+        from intentionvla.core.atomic import write_json
 
         env = {"ratios": ratios, "machine": platform.processor() or platform.machine(),
                "cpu_count": os.cpu_count(), "torch_threads": args.threads, "torch": torch.__version__}

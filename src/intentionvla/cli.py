@@ -2,7 +2,9 @@
 
 Every package that offers commands has a `cli.py` with `register(subparsers)`; each
 registered parser sets `func` (a callable taking the parsed namespace and returning an
-exit code). Importing a package's CLI lazily keeps `intentionvla --help` fast.
+exit code). `register` may return the command groups it opens ({"sim": subparsers});
+a package adds commands to another's group with `extend(groups)`, so neither imports the
+other. Importing a package's CLI lazily keeps `intentionvla --help` fast.
 """
 from __future__ import annotations
 
@@ -38,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", dest="traceback", action="store_true",
                         help="show the traceback of a failure (also INTENTIONVLA_DEBUG=1)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    modules, groups = [], {}
     for name in _COMMAND_MODULES:
         try:
             module = importlib.import_module(name)
@@ -45,7 +48,11 @@ def build_parser() -> argparse.ArgumentParser:
             if exc.name and exc.name.startswith(name.rsplit(".", 1)[0]):
                 continue
             raise
-        module.register(sub)
+        groups.update(module.register(sub) or {})
+        modules.append(module)
+    for module in modules:
+        if hasattr(module, "extend"):
+            module.extend(groups)
     return parser
 
 

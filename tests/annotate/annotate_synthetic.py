@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from intentionvla.annotate.grounding import pinhole_project
+from intentionvla.core.projection import project_points
 
 H, W = 48, 64
 
@@ -38,7 +38,7 @@ def scripted_pick_place():
 
 def box_around(calib: dict, centre: np.ndarray, half: float = 0.03) -> np.ndarray:
     corners = centre + half * np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)])
-    uv, _ = pinhole_project(calib, corners)
+    uv, _ = project_points(calib, corners)
     box = np.array([*uv.min(0), *uv.max(0)])
     return np.clip(box, 0, [W, H, W, H])
 

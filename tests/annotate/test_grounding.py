@@ -7,9 +7,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from intentionvla.annotate.grounding import (
-    Florence2Detector, ground_end_effector, make_detector, parse_calibration, pinhole_project,
-    project_points, repair_boxes, valid_boxes)
+    Florence2Detector, ground_end_effector, make_detector, parse_calibration,
+    repair_boxes, valid_boxes)
 from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
+from intentionvla.core.projection import project_points
 
 from annotate_synthetic import look_at_calibration
 from tiny_florence import build_tiny_florence, expected_box
@@ -23,12 +24,9 @@ def test_projection_matches_constructed_pixels():
     depth = rng.uniform(0.3, 2.0, 50)
     cam = np.linalg.solve(K, np.c_[uv_true, np.ones(50)].T).T * depth[:, None]  # rays at depth
     world = (cam - t) @ R  # inverse of x_cam = R x + t
-    uv, in_view = pinhole_project(calib, world)
+    uv, in_view = project_points(calib, world)
     np.testing.assert_allclose(uv, uv_true, atol=1e-9)
     assert in_view.all()
-    uv2, in_view2 = project_points(calib, world)  # the simulator's, when present
-    np.testing.assert_allclose(uv2, uv_true, atol=1e-6)
-    assert in_view2.all()
 
 
 def test_out_of_view_is_marked_not_invented():

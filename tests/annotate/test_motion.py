@@ -4,7 +4,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from intentionvla.annotate.motion import (
-    COMPACT_GRAMMAR, DeltaBins, compact_reasoning, direction_phrase, episode_deltas, grasp_phases)
+    DeltaBins, compact_reasoning, direction_phrase, episode_deltas, grasp_phases)
+from intentionvla.core.grammar import is_compact
 
 RNG = np.random.default_rng(0)
 DELTAS = np.concatenate([RNG.normal(0, 0.01, (500, 3)), RNG.normal(0, 0.05, (500, 3))], axis=1)
@@ -97,7 +98,7 @@ def test_compact_reasoning_follows_motion_and_task_progress():
     assert texts[40] == "move right to hand"
     assert texts[-1] == "stay at hand"  # released: the goal stays the placement
     assert not grasped[:22].any() and grasped[22:].all()
-    assert all(COMPACT_GRAMMAR.match(t) for t in texts)
+    assert all(is_compact(t) for t in texts)
 
 
 def test_grasp_phases_and_base_rotation():

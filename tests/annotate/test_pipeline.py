@@ -14,9 +14,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from intentionvla.annotate.formats import (
-    KINDS, compact_reasoning_for, ecot_reasoning_for, prompt_for, render_stage1_samples)
+    reasoning_for, render_stage1_samples)
 from intentionvla.annotate.intention import OpenAIReasoner, ResponseCache
-from intentionvla.annotate.motion import COMPACT_GRAMMAR
+from intentionvla.core.grammar import is_compact
+from intentionvla.core.policy_types import STAGE1_FORMATS
+from intentionvla.core.prompts import prompt_for
 from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
 
 from fake_openai import GOOD_REPLY, FakeOpenAI
@@ -49,7 +51,7 @@ def test_sidecar_rows_provenance_and_resume(synthetic):
     rows = pq.read_table(first.sidecar).to_pylist()
     assert all(len(json.loads(r["intention_chain"])) == 4 for r in rows)
     assert all(r["reasoner"] == "template" and r["prompt_version"] == "template_v1" for r in rows)
-    assert all(COMPACT_GRAMMAR.match(r["compact_reasoning"]) for r in rows)
+    assert all(is_compact(r["compact_reasoning"]) for r in rows)
     assert all(0 <= t < 16 for r in rows for t in r["delta_tokens"])
     out = [r for r in rows if not r["ee_in_view"]]
     assert out and all(np.isnan(r["ee_uv"]).all() for r in out)
@@ -153,19 +155,21 @@ def test_cli_errors_are_clear(tmp_path, synthetic):
 def test_stage1_samples_and_ablation_switches(synthetic):
     AnnotationPipeline(synthetic, open_dataset(synthetic), progress=False).run()
     full = render_stage1_samples(synthetic)
-    assert len(full) == 165 * 3 and {s.kind for s in full} == set(KINDS)
-    for kind in KINDS:
+    assert len(full) == 165 * 3 and {s.kind for s in full} == set(STAGE1_FORMATS)
+    for kind in STAGE1_FORMATS:
         kept = render_stage1_samples(synthetic, drop=[kind])
         assert len(kept) == 165 * 2 and kind not in {s.kind for s in kept}
-    with pytest.raises(ValueError, match="unknown formats"):
+    with pytest.raises(ValueError, match="cannot drop formats"):
         render_stage1_samples(synthetic, drop=["actions"])
+    ecot_samples = render_stage1_samples(synthetic, formats=["ecot"])  # the ecot baseline's stage 1
+    assert len(ecot_samples) == 165 and ecot_samples[0].prompt == prompt_for("ecot", "I want to call my friend (0)")
     spatial = [s for s in full if s.kind == "spatial"]
     assert all(s.target.startswith("Put the phone in the hand.") and " actions " in s.target for s in spatial)
     assert any("gripper out of view." in s.target for s in spatial)
     assert any(s.target.count("(") == 1 and "phone [" in s.target for s in spatial)
-    compact = compact_reasoning_for(synthetic)
+    compact = reasoning_for(synthetic, "compact")
     assert len(compact) == 165 and compact[(0, 0)] == "move forward left down to phone"
-    ecot = ecot_reasoning_for(synthetic)
+    ecot = reasoning_for(synthetic, "ecot")
     assert ecot[(1, 3)].startswith('1. The user says: "I want to call my friend (1)"') and "actions" in ecot[(1, 3)]
     sample = full[0]
     assert sample.prompt == prompt_for(sample.kind, "I want to call my friend (0)")
@@ -179,7 +183,7 @@ def test_episode_objects_are_the_first_and_last_object_the_reasoning_names(tmp_p
     import pyarrow as pa
 
     from intentionvla.annotate.formats import episode_objects
-    from intentionvla.data.atomic import write_parquet
+    from intentionvla.core.atomic import write_parquet
 
     texts = {0: ["move left to phone", "stay at phone", "move up to charger"],
              1: ["move forward to pencil box", "move right to hand", "stay at hand"]}

@@ -6,8 +6,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from intentionvla.annotate.formats import compact_reasoning_for, render_stage1_samples
-from intentionvla.annotate.grounding import pinhole_project, project_points
+from intentionvla.annotate.formats import reasoning_for, render_stage1_samples
+from intentionvla.core.projection import project_points
 from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
 
 
@@ -24,7 +24,6 @@ def test_projected_objects_fall_in_their_segmentation_boxes():
                     continue
                 centre = info["object_poses"][name][None, :3]
                 uv, in_view = project_points(calib, centre)
-                np.testing.assert_allclose(uv, pinhole_project(calib, centre)[0], atol=1e-9)
                 assert in_view[0]
                 assert box[0] - 1 <= uv[0, 0] <= box[2] + 1 and box[1] - 1 <= uv[0, 1] <= box[3] + 1, (name, uv, box)
     finally:
@@ -55,4 +54,4 @@ def test_pipeline_on_a_recording(recorded):
             assert ep[-1]["compact_reasoning"].endswith(" hand")
     samples = render_stage1_samples(recorded, drop=["intention"])
     assert len(samples) == 2 * s["frames"]
-    assert len(compact_reasoning_for(recorded)) == s["frames"]
+    assert len(reasoning_for(recorded, "compact")) == s["frames"]

@@ -22,7 +22,7 @@ CRASHING_RECORDER = textwrap.dedent(
     spec = importlib.util.spec_from_file_location("data_conftest", sys.argv[1])
     helpers = importlib.util.module_from_spec(spec); spec.loader.exec_module(helpers)
     import intentionvla.data.lerobot_v3 as lv3
-    from intentionvla.data.atomic import tmp_path_for
+    from intentionvla.core.atomic import tmp_path_for
 
     real_encode = lv3.encode_video
     def encode_then_die(path, frames, fps):

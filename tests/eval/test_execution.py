@@ -51,15 +51,19 @@ def test_bad_settings_and_shapes_raise() -> None:
         ActionScheduler().add_chunk(0, np.zeros((4, 6)))
 
 
-def test_engine_policy_grammar_names_every_simulator_object(tmp_path):
-    """A checkpoint trained on in-distribution objects still names novel / HRI ones in eval."""
+def test_eval_decodes_under_the_vocabulary_the_server_does(tmp_path):
+    """The checkpoint's object vocabulary is what eval and the server both decode under
+    (eval once widened it to the simulator's catalog, so its numbers were not the server's)."""
+    from intentionvla.core.grammar import compact_phrases
     from intentionvla.eval.policy import EnginePolicy
-    from intentionvla.infer.constrained import catalog_objects, compact_phrases
+    from intentionvla.infer import InferenceEngine
     from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
 
     policy = build_tiny_policy("intentionvla", ["move left to phone", "stay at hand"], vocab_size=300)
     save_policy(policy, tmp_path / "ck", default_action_stats(), {"reasoning_objects": ["phone", "hand"]})
-    engine = EnginePolicy.from_checkpoint(tmp_path / "ck").engine
-    objects = {"phone", "hand", *catalog_objects()}
-    assert {"plate", "moving hand", "storage box"} <= objects
-    assert engine.constrained and engine.constraint.num_phrases == len(compact_phrases(objects))
+    evaluated = EnginePolicy.from_checkpoint(tmp_path / "ck")
+    served = InferenceEngine.from_checkpoint(tmp_path / "ck")  # what `intentionvla serve` loads
+    assert evaluated.engine.constrained and served.constrained
+    assert evaluated.engine.constraint.trie == served.constraint.trie
+    assert evaluated.engine.constraint.num_phrases == len(compact_phrases(["phone", "hand"]))
+    assert evaluated.camera == policy.config.camera == "front"  # the checkpoint's camera

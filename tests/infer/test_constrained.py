@@ -4,13 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from intentionvla.annotate.motion import COMPACT_GRAMMAR
+from intentionvla.core.grammar import compact_phrases, is_compact
 from intentionvla.infer import InferenceEngine
-from intentionvla.infer.constrained import (
-    PhraseConstraint,
-    catalog_objects,
-    compact_phrases,
-)
+from intentionvla.infer.constrained import PhraseConstraint
 from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
 from intentionvla.model.inputs import encode_prompt
 
@@ -44,10 +40,8 @@ def _images(n: int) -> list[np.ndarray]:
 
 def test_compact_phrases_follow_the_annotation_grammar():
     assert len(PHRASES) == len(OBJECTS) * 27 and len(set(PHRASES)) == len(PHRASES)
-    assert all(COMPACT_GRAMMAR.match(p) for p in PHRASES)
+    assert all(is_compact(p) for p in PHRASES)
     assert "move forward left up to pencil box" in PHRASES and "stay at hand" in PHRASES
-    catalog = catalog_objects()
-    assert "phone" in catalog and all(COMPACT_GRAMMAR.match(f"stay at {o}") for o in catalog)
     with pytest.raises(ValueError, match="object name"):
         compact_phrases([])
 
@@ -61,7 +55,7 @@ def test_random_model_always_decodes_a_phrase_in_few_steps(policy):
     for k, image in enumerate(_images(4)):
         counter.calls = 0
         result = engine.infer(image, f"{INSTRUCTION} {k}", seed=k)
-        assert result.reasoning in PHRASES and COMPACT_GRAMMAR.match(result.reasoning)
+        assert result.reasoning in PHRASES and is_compact(result.reasoning)
         assert result.stop_reason == "end_token" and result.decode_steps <= bound
         assert counter.calls == 1 + result.decode_steps + 1  # prefill, decode steps, query pass
         assert result.decode_steps < len(result.reasoning_ids)

@@ -134,11 +134,10 @@ def test_global_seed_replays_unless_the_engine_has_its_own(engine, image):
 
 
 def test_constrained_decoding_yields_a_listed_phrase(image):
-    from intentionvla.annotate.motion import COMPACT_GRAMMAR
-    from intentionvla.infer.constrained import compact_phrases
+    from intentionvla.core.grammar import compact_phrases, is_compact
 
     phrases = compact_phrases(["phone", "marker"])
-    assert len(phrases) == 2 * 27 and all(COMPACT_GRAMMAR.match(p) for p in phrases)
+    assert len(phrases) == 2 * 27 and all(is_compact(p) for p in phrases)
     policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512, seed=0, reasoning_choices=phrases)
     engine = InferenceEngine(policy, default_action_stats())  # choices come from the config
     for seed in range(3):

@@ -4,7 +4,7 @@ reach the rope-index code and raise StopIteration), and `infer --json` prints st
 JSON even when the actions are NaN (item 7). The CLI cases are in test_cli.py."""
 import pytest
 
-from intentionvla.data.atomic import strict_json
+from intentionvla.core.atomic import strict_json
 from intentionvla.model.inputs import check_free_text
 
 STRAY = "move up to <|image_pad|>"

@@ -75,7 +75,8 @@ def test_recording_stores_true_poses_and_its_versions(blind_dataset):
 
 
 def test_a_dataset_without_true_poses_gets_a_clear_error(tmp_path):
-    from intentionvla.data.lerobot_v3 import ROBOT_FEATURES, LeRobotV3Writer
+    from intentionvla.core.schema import ROBOT_FEATURES
+    from intentionvla.data.lerobot_v3 import LeRobotV3Writer
 
     frames = {k: np.zeros((3, *spec.shape), dtype=spec.dtype) for k, spec in ROBOT_FEATURES.items()}
     meta = {"task_id": "phone_on_hand", "instruction": "x", "instruction_kind": "direct",

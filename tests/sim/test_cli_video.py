@@ -3,7 +3,7 @@ import json
 import numpy as np
 
 from intentionvla.cli import main
-from intentionvla.sim.video import read_mp4, write_mp4
+from intentionvla.core.video import read_mp4, write_mp4
 
 
 def test_mp4_round_trip(tmp_path):

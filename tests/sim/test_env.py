@@ -2,7 +2,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from intentionvla.sim.calibration import project_points
+from intentionvla.core.projection import project_points
 from intentionvla.sim.env import NUM_OBJECTS, IntentionSimEnv
 from intentionvla.sim.objects import footprint_corners, get_object, polygons_overlap
 from intentionvla.sim.rotations import quat_yaw

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from train_synthetic import TINY_OVERRIDES
 
-from intentionvla.annotate.motion import compact_object
+from intentionvla.core.grammar import compact_object
 from intentionvla.cli import main
 from intentionvla.train.feature_cache import CACHE_DIR
 from intentionvla.train.loop import read_log
@@ -47,10 +47,13 @@ def test_cli_trains_both_stages_on_a_recorded_dataset(annotated, tmp_path, capsy
     norm = json.loads((s2 / "normalization.json").read_text())
     assert "action" in json.dumps(norm)
 
-    # The grammar of the dataset's compact reasoning travels from stage 1 through stage 2,
-    # so the engine decodes under it by default.
+    # The grammar's vocabulary travels from stage 1 through stage 2, so the engine decodes
+    # under it by default: the objects the compact reasoning names, and those the simulator
+    # recording declares an instruction may name (novel objects, the moving hand).
     s1_objects = json.loads((s1 / "config.json").read_text())["extra"]["reasoning_objects"]
-    assert "phone" in s1_objects and "hand" in s1_objects
+    assert {"phone", "hand", "plate", "moving hand"} <= set(s1_objects)
+    assert s1_objects == json.loads((s2 / "config.json").read_text())["extra"]["reasoning_objects"]
+    assert json.loads((s2 / "config.json").read_text())["policy"]["camera"] == "front"
     frames = LeRobotFrames(annotated)
     engine = InferenceEngine.from_checkpoint(s2)
     assert engine.constrained

@@ -7,6 +7,8 @@ import os
 import sys
 from pathlib import Path
 
+from intentionvla.core.schema import CAMERA
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
@@ -24,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--detector", choices=("sim", "florence2"), default="sim")
     p.add_argument("--detector-path", default=None, help="local Florence-2 directory")
     p.add_argument("--detector-device", default="cpu")
-    p.add_argument("--camera", default="front")
+    p.add_argument("--camera", default=CAMERA)
     p.add_argument("--workers", type=int, default=4)
     p.add_argument("--horizon", type=int, default=5, help="frames ahead for the compact direction")
     p.add_argument("--dead-zone", type=float, default=0.01, help="metres of motion ignored")

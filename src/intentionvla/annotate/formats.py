@@ -1,12 +1,13 @@
-"""The three reasoning formats rendered as stage-1 training samples, plus the ECoT chain
-and the compact reasoning for stage 2.
+"""The reasoning formats rendered as stage-1 training samples (IntentionVLA's three, or
+the ECoT chain), and the reasoning stage 2 puts before the queries. Prompts: core.prompts.
 
 Every sample is (image, prompt) -> target, the image being the frame's front camera
 (``dataset.frame(e, i)``). Texts are short and regular (the tiny model has a small vocab):
 
 - intention: ``1. <said>\\n2. <meant>\\n3. <object>\\n4. <goal>``
 - spatial:   ``<summary> gripper (u, v). <target> [x1, y1, x2, y2]. actions t t t t t t``
-- compact:   ``move <direction> to <object>`` / ``stay at <object>``
+- compact:   ``move <direction> to <object>`` / ``stay at <object>`` (core.grammar)
+- ecot:      the intention chain, then the spatial line
 """
 from __future__ import annotations
 
@@ -16,22 +17,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
-from intentionvla.data.atomic import read_parquet
+from intentionvla.core.atomic import read_parquet
+from intentionvla.core.grammar import compact_object
+from intentionvla.core.policy_types import STAGE1_FORMATS
+from intentionvla.core.prompts import prompt_for
 
-KINDS = ("intention", "spatial", "compact")
-PROMPTS = {
-    "intention": "{instruction}\nintention:",
-    "spatial": "{instruction}\nspatial:",
-    "compact": "{instruction}\nnext move:",
-    "ecot": "{instruction}\nreasoning:",
-}
 
 
 @dataclass(frozen=True)
 class Stage1Sample:
     episode_index: int
     frame_index: int
-    kind: str  # one of KINDS
+    kind: str  # a reasoning format (core.prompts.PROMPTS)
     prompt: str
     target: str
 
@@ -41,13 +38,6 @@ class Stage1Sample:
             {"role": "user", "content": [{"type": "image"}, {"type": "text", "text": self.prompt}]},
             {"role": "assistant", "content": [{"type": "text", "text": self.target}]},
         ]
-
-
-def prompt_for(kind: str, instruction: str) -> str:
-    """The prompt of a format (also what the inference engine must ask)."""
-    if kind not in PROMPTS:
-        raise ValueError(f"unknown reasoning format {kind!r} (one of {sorted(PROMPTS)})")
-    return PROMPTS[kind].format(instruction=" ".join(instruction.split()))
 
 
 def intention_text(row: dict) -> str:
@@ -75,7 +65,8 @@ def ecot_text(row: dict) -> str:
 
 
 _RENDER = {"intention": intention_text, "spatial": spatial_text,
-           "compact": lambda row: row["compact_reasoning"]}
+           "compact": lambda row: row["compact_reasoning"], "ecot": ecot_text}
+REASONING_FORMATS = tuple(_RENDER)  # the formats that render (core.prompts.PROMPTS has their prompts)
 
 
 def load_reasoning(dataset_root: str | Path) -> list[dict]:
@@ -87,14 +78,16 @@ def load_reasoning(dataset_root: str | Path) -> list[dict]:
     return sorted(rows, key=lambda r: (r["episode_index"], r["frame_index"]))
 
 
-def render_stage1_samples(dataset_root: str | Path, drop: Iterable[str] = ()) -> list[Stage1Sample]:
-    """All stage-1 samples: one per frame and kept format. ``drop`` removes formats (the
-    paper's ablations: ``("intention",)``, ``("spatial",)``, ``("compact",)``)."""
-    drop = set(drop)
-    unknown = drop - set(KINDS)
+def render_stage1_samples(dataset_root: str | Path, drop: Iterable[str] = (),
+                          formats: Iterable[str] = STAGE1_FORMATS) -> list[Stage1Sample]:
+    """All stage-1 samples: one per frame and kept format of `formats` (a policy type's
+    stage1_formats). ``drop`` removes some of them (the paper's ablations:
+    ``("intention",)``, ``("spatial",)``, ``("compact",)``)."""
+    formats, drop = tuple(formats), set(drop)
+    unknown = drop - set(formats)
     if unknown:
-        raise ValueError(f"cannot drop unknown formats {sorted(unknown)} (formats: {KINDS})")
-    kinds = [k for k in KINDS if k not in drop]
+        raise ValueError(f"cannot drop formats {sorted(unknown)}: this policy type trains {list(formats)}")
+    kinds = [k for k in formats if k not in drop]
     return [
         Stage1Sample(row["episode_index"], row["frame_index"], kind,
                      prompt_for(kind, row["instruction"]), _RENDER[kind](row))
@@ -102,16 +95,17 @@ def render_stage1_samples(dataset_root: str | Path, drop: Iterable[str] = ()) ->
     ]
 
 
-def compact_reasoning_for(dataset_root: str | Path) -> dict[tuple[int, int], str]:
-    """{(episode_index, frame_index): compact reasoning} for stage 2."""
-    return {(r["episode_index"], r["frame_index"]): r["compact_reasoning"] for r in load_reasoning(dataset_root)}
+def reasoning_for(dataset_root: str | Path, kind: str = "compact") -> dict[tuple[int, int], str]:
+    """{(episode_index, frame_index): the reasoning of format `kind`} (stage 2: a policy
+    type's `reasoning`, "compact" or "ecot")."""
+    if kind not in _RENDER:
+        raise ValueError(f"unknown reasoning format {kind!r} (one of {sorted(_RENDER)})")
+    return {(int(r["episode_index"]), int(r["frame_index"])): _RENDER[kind](r) for r in load_reasoning(dataset_root)}
 
 
 def episode_objects(dataset_root: str | Path) -> dict[int, tuple[str, str]]:
     """{episode_index: (object, destination)}: the first and the last object an episode's
     compact reasoning names ("move ... to phone" then "move ... to hand")."""
-    from .motion import compact_object
-
     named: dict[int, list[str]] = {}
     for r in load_reasoning(dataset_root):
         names = named.setdefault(int(r["episode_index"]), [])
@@ -129,7 +123,3 @@ def pose_objects(dataset_root: str | Path) -> list[str]:
     """Sorted names of every object an episode moves or moves to (PolicyConfig.pose_objects)."""
     return sorted({name for pair in episode_objects(dataset_root).values() for name in pair})
 
-
-def ecot_reasoning_for(dataset_root: str | Path) -> dict[tuple[int, int], str]:
-    """{(episode_index, frame_index): ECoT chain} for the ecot baseline."""
-    return {(r["episode_index"], r["frame_index"]): ecot_text(r) for r in load_reasoning(dataset_root)}

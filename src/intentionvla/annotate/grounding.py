@@ -17,43 +17,7 @@ from typing import Protocol, Sequence
 
 import numpy as np
 
-try:  # the simulator's projection, when available (same contract)
-    from intentionvla.sim.calibration import project_points as _sim_project_points
-except ImportError:  # pragma: no cover - annotate also works without the simulator
-    _sim_project_points = None
-
-
-def _check_calibration(calib: dict) -> None:
-    missing = [k for k in ("width", "height", "K", "R", "t") if k not in calib]
-    if missing:
-        raise ValueError(f"camera calibration lacks {missing} (needs width, height, K, R, t)")
-
-
-def pinhole_project(calib: dict, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World points (N, 3) -> pixels uv (N, 2) and in_view (N,) bool.
-    OpenCV convention: x_cam = R @ x + t, uv = (K @ x_cam / z)[:2]."""
-    _check_calibration(calib)
-    K = np.asarray(calib["K"], dtype=np.float64)
-    R = np.asarray(calib["R"], dtype=np.float64)
-    t = np.asarray(calib["t"], dtype=np.float64)
-    cam = np.asarray(points, dtype=np.float64) @ R.T + t  # (N, 3)
-    z = cam[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = (cam @ K.T)[:, :2] / z[:, None]
-    in_view = (
-        (z > 1e-6)
-        & (uv[:, 0] >= 0) & (uv[:, 0] < calib["width"])
-        & (uv[:, 1] >= 0) & (uv[:, 1] < calib["height"])
-    )
-    return uv, in_view
-
-
-def project_points(calib: dict, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The simulator's ``project_points`` if installed, else :func:`pinhole_project`."""
-    if _sim_project_points is not None:
-        uv, in_view = _sim_project_points(calib, np.asarray(points))
-        return np.asarray(uv, dtype=np.float64), np.asarray(in_view, dtype=bool)
-    return pinhole_project(calib, points)
+from intentionvla.core.projection import check_calibration, project_points
 
 
 def parse_calibration(meta_calibration: str | dict, camera: str) -> dict:
@@ -63,8 +27,7 @@ def parse_calibration(meta_calibration: str | dict, camera: str) -> dict:
         have = sorted(calibs) if isinstance(calibs, dict) else type(calibs).__name__
         raise ValueError(f"episode calibration has no camera {camera!r} (has {have})")
     calib = calibs[camera]
-    _check_calibration(calib)
-    return calib
+    return check_calibration(calib)
 
 
 def ground_end_effector(position: np.ndarray, calib: dict) -> tuple[np.ndarray, np.ndarray]:

@@ -27,16 +27,13 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from intentionvla.core.grammar import humanize
+
 STEP_NAMES = ("said", "meant", "object", "goal")
 DEFAULT_PROMPT_VERSION = "intention_v1"
 # Longest reply field accepted (where the prompt's schema sets no maxLength): the prompt
 # asks for under 20 words; a runaway reply must not become a 2 MB training target.
 MAX_FIELD_CHARS = 400
-
-
-def humanize(name: str) -> str:
-    """Object/task identifiers to words: "pencil_box" -> "pencil box"."""
-    return " ".join(str(name).replace("_", " ").replace("-", " ").split()).lower()
 
 
 @dataclass(frozen=True)

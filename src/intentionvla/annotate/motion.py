@@ -5,7 +5,7 @@ Delta-action tokens: each of the 6 end-effector pose-delta dimensions
 the dataset's deltas; a token decodes to its bin centre.
 
 Compact reasoning: ``move <direction> to <object>`` (or ``stay at <object>`` when the
-end effector does not move). Direction axes are those of the robot base frame
+end effector does not move; the grammar: `intentionvla.core.grammar`). Direction axes are those of the robot base frame
 (REP-103: +x forward, away from the base; +y left; +z up). The world frame of our
 simulator is the base frame; for another robot pass ``base_rotation`` (world -> base).
 The object follows task progress (:func:`gripper_signal`): before the first grasp the
@@ -15,28 +15,15 @@ from __future__ import annotations
 
 import hashlib
 import json
-import re
 from dataclasses import dataclass
 
 import numpy as np
 
+from intentionvla.core.grammar import AXIS_WORDS, compact_text
+
 N_BINS = 16
 DELTA_DIMS = 6  # dx, dy, dz, droll, dpitch, dyaw
 
-# Direction vocabulary, in the fixed order in which words are combined.
-AXIS_WORDS = (("forward", "backward"), ("left", "right"), ("up", "down"))
-COMPACT_GRAMMAR = re.compile(
-    r"^(move (?=\S)(forward|backward)?( ?(left|right))?( ?(up|down))? to [a-z0-9 ]+|stay at [a-z0-9 ]+)$"
-)
-
-
-
-def compact_object(text: str) -> str:
-    """The object a compact reasoning names: "move forward left to pencil box" -> "pencil box"."""
-    if not COMPACT_GRAMMAR.match(text):
-        raise ValueError(f"not a compact reasoning (expected 'move <direction> to <object>' or "
-                         f"'stay at <object>'): {text!r}")
-    return text.split(" to ", 1)[1] if text.startswith("move ") else text[len("stay at "):]
 
 @dataclass(frozen=True)
 class DeltaBins:
@@ -183,6 +170,5 @@ def compact_reasoning(
     texts = []
     for t in range(len(position)):
         obj = placement if grasped[t] else target
-        words = direction_phrase(displacement[t], dead_zone)
-        texts.append(f"move {words} to {obj}" if words else f"stay at {obj}")
+        texts.append(compact_text(direction_phrase(displacement[t], dead_zone), obj))
     return texts, grasped

@@ -25,10 +25,12 @@ from typing import Any, Protocol
 import numpy as np
 import pyarrow as pa
 
-from intentionvla.data.atomic import write_json, write_parquet
+from intentionvla.core.atomic import write_json, write_parquet
+from intentionvla.core.schema import CAMERA
+from intentionvla.core.grammar import humanize
 
 from .grounding import Detector, SimDetector, ground_end_effector, parse_calibration, repair_boxes
-from .intention import Reasoner, TaskContext, TemplateReasoner, humanize
+from .intention import Reasoner, TaskContext, TemplateReasoner
 from .motion import DeltaBins, compact_reasoning, episode_deltas, gripper_signal
 
 SIDECAR = "reasoning.parquet"
@@ -229,7 +231,7 @@ class AnnotationPipeline:
     dataset: Dataset
     reasoner: Reasoner = field(default_factory=TemplateReasoner)
     detector: Detector = field(default_factory=SimDetector)
-    camera: str = "front"
+    camera: str = CAMERA
     workers: int = 4
     horizon: int = 5
     dead_zone: float = 0.01

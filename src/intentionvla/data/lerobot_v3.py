@@ -23,16 +23,16 @@ import json
 import os
 import string
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
+from intentionvla.core.atomic import read_json, read_parquet, remove_stale_tmp_files, write_json, write_parquet
+from intentionvla.core.schema import CAMERA, CONTROL_FPS, IMAGE_SIZE, ROBOT_FEATURES, FeatureSpec
+from intentionvla.core.video import decode_video, encode_video, video_info
 from intentionvla.data import stats as st
-from intentionvla.data.atomic import read_json, read_parquet, remove_stale_tmp_files, write_json, write_parquet
-from intentionvla.data.video import decode_video, encode_video, video_info
 
 CODEBASE_VERSION = "v3.0"
 ROBOT_TYPE = "widowx250s"
@@ -50,31 +50,6 @@ VIDEO_PATH = "videos/{video_key}/" + _CHUNK_FILE + ".mp4"
 IMAGE_PREFIX = "observation.images."
 
 
-@dataclass(frozen=True)
-class FeatureSpec:
-    """One per-frame feature: dtype ("float32", "int64"), shape, axis names."""
-
-    dtype: str
-    shape: tuple[int, ...]
-    names: list | None = None
-    allow_nan: bool = False
-
-    def to_info(self) -> dict:
-        return {"dtype": self.dtype, "shape": list(self.shape), "names": self.names}
-
-
-# Per-frame features of a simulator recording (conventions: docs/architecture.md).
-ROBOT_FEATURES: dict[str, FeatureSpec] = {
-    "observation.state": FeatureSpec("float32", (7,), ["x", "y", "z", "roll", "pitch", "yaw", "gripper"]),
-    "observation.joints": FeatureSpec(
-        "float32", (8,),
-        ["waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate",
-         "left_finger", "right_finger"],
-    ),
-    "action": FeatureSpec("float32", (7,), ["dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper"]),
-    # rows follow the episode's object_names, NaN padded; columns are pixel x1 y1 x2 y2
-    "observation.gt_boxes": FeatureSpec("float32", (6, 4), ["object", "xyxy"], allow_nan=True),
-}
 # Bookkeeping columns every LeRobot dataset has (written by the writer, not the caller).
 INDEX_FEATURES: dict[str, FeatureSpec] = {
     "timestamp": FeatureSpec("float32", (1,)),
@@ -282,9 +257,9 @@ class LeRobotV3Writer:
     def __init__(
         self,
         root: str | os.PathLike,
-        fps: int = 10,
-        cameras: Sequence[str] = ("front",),
-        image_shape: tuple[int, int] = (224, 224),
+        fps: int = CONTROL_FPS,
+        cameras: Sequence[str] = (CAMERA,),
+        image_shape: tuple[int, int] = (IMAGE_SIZE, IMAGE_SIZE),
         features: Mapping[str, FeatureSpec] | None = None,
         robot_type: str = ROBOT_TYPE,
         source: Mapping[str, Any] | None = None,

@@ -47,24 +47,12 @@ class Policy(ABC):
 PolicySpec = str | os.PathLike | Callable[[], Policy]
 
 
-def simulator_grammar(path: str | os.PathLike) -> dict[str, Any]:
-    """Engine arguments that let a grammar-decoding checkpoint name every simulator object.
-
-    A checkpoint's compact-reasoning grammar holds the objects of its training data; the
-    novel-object and HRI suites need names it never saw ("plate", "moving hand"), so in
-    the simulator the grammar is widened to the whole object catalog."""
-    from intentionvla.infer.constrained import catalog_objects
-    from intentionvla.model.checkpoint import read_config
-
-    trained = read_config(path)[1].get("reasoning_objects")
-    return {"reasoning_objects": sorted({*trained, *catalog_objects()})} if trained else {}
-
-
 class EnginePolicy(Policy):
     """A trained checkpoint run through `intentionvla.infer.engine.InferenceEngine`."""
 
-    def __init__(self, engine: Any, name: str, policy_type: str, camera: str = "front") -> None:
-        self.engine, self.name, self.policy_type, self.camera = engine, name, policy_type, camera
+    def __init__(self, engine: Any, name: str, policy_type: str, camera: str | None = None) -> None:
+        self.engine, self.name, self.policy_type = engine, name, policy_type
+        self.camera = camera or engine.config.camera  # the checkpoint's, as on the server
         self.seed, self.calls = 0, 0
 
     @classmethod
@@ -74,7 +62,7 @@ class EnginePolicy(Policy):
         path = Path(path)
         if not path.is_dir():
             raise FileNotFoundError(f"policy checkpoint folder not found: {path}")
-        engine = InferenceEngine.from_checkpoint(path, device=device, **simulator_grammar(path))
+        engine = InferenceEngine.from_checkpoint(path, device=device)  # as the server loads it
         return cls(engine, name=path.name, policy_type=checkpoint_policy_type(path))
 
     def reset(self, env: Any, seed: int) -> None:

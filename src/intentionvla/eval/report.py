@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from intentionvla.data.atomic import atomic_path
+from intentionvla.core.atomic import atomic_path
 from intentionvla.eval.results import (
     EVAL_SUITES,
     FINETUNE_ABLATIONS,

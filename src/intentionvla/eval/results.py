@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from intentionvla.data.atomic import read_json, write_json
+from intentionvla.core.atomic import read_json, write_json
 
 # The evaluation suites of the paper's layout, in report order; `all` expands to them so
 # that results stay per suite.

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 from tqdm.auto import tqdm
 
-from intentionvla.data.atomic import atomic_path
+from intentionvla.core.atomic import atomic_path
+from intentionvla.core.schema import CAMERA, CONTROL_FPS
 from intentionvla.eval.execution import ActionScheduler
 from intentionvla.eval.policy import (
     EXPERT_NAMES,
@@ -36,8 +37,6 @@ from intentionvla.eval.policy import (
     load_policy,
 )
 from intentionvla.eval.results import EVAL_SUITES, parse_ablation_tags, summarize_trials
-
-CONTROL_FPS = 10
 
 
 @dataclass(frozen=True)
@@ -183,7 +182,7 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
                                                     "instruction_kind": spec.instruction_kind})
     policy.reset(env, spec.seed)
     scheduler = ActionScheduler(settings.steps_per_chunk, settings.temporal_ensemble, settings.ensemble_decay)
-    frames = [obs["images"]["front"]] if settings.video_dir else []
+    frames = [obs["images"][CAMERA]] if settings.video_dir else []
     infer_s: list[float] = []
     reasoning = ""
     success, steps = bool(info.get("success", False)), 0
@@ -202,11 +201,11 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
         success = bool(info.get("success", False))
         progress.update(obs, info)
         if settings.video_dir:
-            frames.append(obs["images"]["front"])
+            frames.append(obs["images"][CAMERA])
         if terminated or truncated:
             break
     if settings.video_dir:
-        from intentionvla.sim.video import write_mp4
+        from intentionvla.core.video import write_mp4
 
         write_mp4(Path(settings.video_dir) / video_name(spec.suite, spec.task, spec.seed, success),
                   np.stack(frames), fps=CONTROL_FPS)

@@ -1,7 +1,7 @@
 """`intentionvla infer`: run a checkpoint on one dataset frame and print what it does.
 
     intentionvla infer --policy CKPT --dataset DIR --episode E --frame F [--json]
-                       [--objects phone,cup | --objects sim] [--free-decoding]
+                       [--objects phone,cup] [--free-decoding]
 
 Only argparse is imported at registration: the engine (torch, transformers) loads when
 the command runs, so `intentionvla --help` stays fast.
@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from intentionvla.core.schema import CAMERA
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("infer", help="run a policy checkpoint on one dataset frame",
@@ -19,12 +21,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dataset", required=True, help="LeRobot v3.0 dataset directory")
     p.add_argument("--episode", type=int, default=0)
     p.add_argument("--frame", type=int, default=0)
-    p.add_argument("--camera", default="front", help="camera name (default: front)")
+    p.add_argument("--camera", default=CAMERA, help="camera name (default: %(default)s)")
     p.add_argument("--instruction", default=None, help="override the episode's instruction")
     p.add_argument("--reasoning", default=None, help="reuse this reasoning instead of decoding one")
     p.add_argument("--objects", default=None,
-                   help="object names (comma-separated) of the compact-reasoning grammar, or 'sim' for the "
-                        "simulator's catalog (default: the checkpoint's grammar, if it has one)")
+                   help="object names (comma-separated) of the compact-reasoning grammar (default: the "
+                        "checkpoint's vocabulary, if it has one)")
     p.add_argument("--free-decoding", action="store_true",
                    help="plain greedy decoding instead of decoding under the compact-reasoning grammar")
     p.add_argument("--device", default="cpu")
@@ -37,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from intentionvla.data.atomic import strict_json
+    from intentionvla.core.atomic import strict_json
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
     from intentionvla.model.action_space import open_loop_deltas
@@ -82,14 +84,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _objects(spec: str) -> list[str]:
-    """--objects: 'sim' (the simulator's catalog) or comma-separated names."""
-    if spec.strip() == "sim":
-        from .constrained import catalog_objects
-
-        return catalog_objects()
+    """--objects: comma-separated names."""
     names = [n.strip() for n in spec.split(",") if n.strip()]
     if not names:
-        raise ValueError(f"--objects needs comma-separated object names or 'sim', got {spec!r}")
+        raise ValueError(f"--objects needs comma-separated object names, got {spec!r}")
     return names
 
 

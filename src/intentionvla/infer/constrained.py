@@ -1,6 +1,6 @@
 """Grammar-constrained greedy decoding with jump-forward over forced tokens.
 
-The compact reasoning is one of a finite set of phrases (`compact_phrases(objects)`). Their
+The compact reasoning is one of a finite set of phrases (`core.grammar.compact_phrases`). Their
 token ids, each followed by the end token, form a trie. Decoding walks the trie:
 
     one child   -> the token is forced: appended WITHOUT a model step
@@ -14,15 +14,12 @@ queries, in the query pass.
 """
 from __future__ import annotations
 
-import itertools
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import torch
 from transformers import PreTrainedTokenizerBase
 
-from ..annotate.intention import humanize
-from ..annotate.motion import AXIS_WORDS
 
 Trie = dict[int, "Trie"]  # token id -> the subtree after it; the end token maps to {}
 
@@ -95,27 +92,3 @@ def _max_branch_points(node: Trie, is_root: bool = False) -> int:
     (its choice uses the prefill's logits)."""
     below = max((_max_branch_points(child) for child in node.values()), default=0)
     return below + (len(node) > 1 and not is_root)
-
-
-def compact_phrases(objects: Iterable[str]) -> list[str]:
-    """Every compact reasoning of the annotation grammar for these objects:
-    "move <[forward|backward] [left|right] [up|down]> to <object>" and "stay at <object>".
-    Object names are humanized as the annotator writes them ("pencil_box" -> "pencil box")."""
-    directions = [" ".join(w for w in words if w)
-                  for words in itertools.product(*[("", *pair) for pair in AXIS_WORDS])]
-    objects = list(objects)
-    names = list(dict.fromkeys(humanize(o) for o in objects))
-    if not names or not all(names):
-        raise ValueError(f"need at least one non-empty object name, got {objects!r}")
-    phrases = []
-    for obj in names:
-        phrases += [f"move {d} to {obj}" for d in directions if d] + [f"stay at {obj}"]
-    return phrases
-
-
-def catalog_objects() -> list[str]:
-    """Names of every object in the simulator's catalog (sim/objects.yaml), humanized:
-    the object vocabulary of IntentionSim checkpoints."""
-    from ..sim.objects import load_catalog  # reads YAML only (no MuJoCo)
-
-    return [humanize(name) for name in load_catalog()]

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..core.grammar import compact_phrases
 from ..model.action_head import snap_gripper
 from ..model.action_space import world_targets
 from ..model.backbone import KVContext
@@ -36,7 +37,7 @@ from ..model.modeling_intentionvla import IntentionVLAPolicy
 from ..model.normalization import Normalizer
 from ..model.processor import PATCH_SIZE
 from ..model.tokenizer import IM_END, PAD_TOKEN
-from .constrained import Decoded, PhraseConstraint, compact_phrases
+from .constrained import Decoded, PhraseConstraint
 
 MIN_IMAGE_SIDE = PATCH_SIZE  # pixels: at least one vision patch (smaller sides are ambiguous)
 MAX_ASPECT_RATIO = 200  # the Qwen2-VL image processor's limit
@@ -133,7 +134,7 @@ class InferenceEngine:
     @constrained.setter
     def constrained(self, value: bool | None) -> None:
         if value is None:
-            value = self.config.policy_type == "intentionvla" and self.constraint is not None
+            value = self.config.kind.grammar and self.constraint is not None
         if value and self.constraint is None:
             raise ValueError("constrained decoding needs a reasoning grammar: pass reasoning_choices= or "
                              "reasoning_objects= (or save PolicyConfig.reasoning_choices in the checkpoint)")

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from intentionvla.data.atomic import read_json, write_json
+from intentionvla.core.atomic import read_json, write_json
 from intentionvla.model.configuration_intentionvla import lm_layers_override
 
 TIMES_FILE = "full-train.json"

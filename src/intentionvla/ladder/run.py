@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from intentionvla.data.atomic import read_json, write_json
+from intentionvla.core.atomic import read_json, write_json
 from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS, PolicyConfig
 from intentionvla.model.normalization import FeatureStats, Normalizer
 from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON

@@ -24,7 +24,8 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from intentionvla.data.atomic import read_json
+from intentionvla.core.atomic import read_json
+from intentionvla.core.schema import CAMERA, IMAGE_SIZE
 from intentionvla.eval.policy import ActionChunk, Policy
 from intentionvla.model.action_head import ActionExpert, snap_gripper
 from intentionvla.model.action_space import world_targets
@@ -50,8 +51,8 @@ class RungConfig:
     encoder_hidden: int = 256
     image_tokens: int = 0  # vision rung: frozen image tokens per frame (0: no image)
     image_dim: int = 0  # their width (MobileNetV2: 1280)
-    camera: str = "front"
-    image_size: int = 224
+    camera: str = CAMERA
+    image_size: int = IMAGE_SIZE
     encoder_layers: int = 2  # vision rung: cross-attention blocks of the queries over the image
     vision_layer: int = FINAL_LAYER  # the frozen trunk's block whose map is read (ladder.vision)
     vision_head: str = "attention"  # "attention" (queries over tokens), "keypoints" (trained conv + spatial

@@ -23,9 +23,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from intentionvla.data.atomic import cached_tensors
+from intentionvla.core.atomic import cached_tensors
+from intentionvla.core.schema import CAMERA
 
-CAMERA = "front"
 BATCH = 64
 FINAL_LAYER = 18  # MobileNetV2Features.features[18]: the 1280-channel map
 

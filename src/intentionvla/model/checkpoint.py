@@ -31,7 +31,7 @@ import transformers
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from intentionvla.data.atomic import read_json
+from intentionvla.core.atomic import read_json
 
 from .backbone import TORCH_DTYPES, load_hf_backbone
 from .configuration_intentionvla import POLICY_TYPES, PolicyConfig

@@ -9,9 +9,11 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from .action_space import ACTION_SPACES
+from intentionvla.core.policy_types import POLICY_TYPES, PolicyType, get_policy_type
+from intentionvla.core.prompts import INSTRUCTION_ONLY, check_template
+from intentionvla.core.schema import ACTION_DIM, CAMERA, IMAGE_SIZE, STATE_DIM
 
-POLICY_TYPES = ("intentionvla", "ecot", "action-only")
+from .action_space import ACTION_SPACES
 PRESETS = ("tiny", "small", "qwen2.5-vl")
 DTYPES = ("float32", "bfloat16", "float16")
 NORMALIZATION_MODES = ("min_max", "mean_std")
@@ -20,10 +22,6 @@ NORMALIZATION_MODES = ("min_max", "mean_std")
 # only, the same in training and at inference), or the query states (after the reasoning: at
 # inference the VLM's own, in training the annotation's).
 POSE_SELECTORS = ("prompt", "prompt-mean", "queries")
-
-# Greedy reasoning budget per policy type (tokens): compact "move <dir> to <obj>" text,
-# the long embodied chain of thought, or no reasoning at all.
-DEFAULT_MAX_REASONING_TOKENS = {"intentionvla": 32, "ecot": 256, "action-only": 0}
 
 
 @dataclass
@@ -129,11 +127,11 @@ class PolicyConfig:
     num_queries: int = 8
     # Action chunk.
     chunk_size: int = 16
-    action_dim: int = 7
+    action_dim: int = ACTION_DIM
     # What a chunk step means (model.action_space): "delta", the paper's per-step pose
     # changes, or "relative", targets relative to the observation the chunk came from.
     action_space: str = "delta"
-    state_dim: int = 7
+    state_dim: int = STATE_DIM
     use_state: bool = False  # add a proprioceptive state token to the DiT condition
     # Not in the paper (docs/training.md): the objects the query states point at, located in
     # a frozen early CNN map by a head trained on the recorded poses (model.localizer.
@@ -164,25 +162,29 @@ class PolicyConfig:
     ddim_init_noise: float = 1.0
     beta_schedule: str = "squaredcos_cap_v2"
     # Prompting and reasoning.
-    prompt_template: str = "{instruction}"
-    max_reasoning_tokens: int | None = None  # None: DEFAULT_MAX_REASONING_TOKENS[policy_type]
+    prompt_template: str = INSTRUCTION_ONLY  # stage 1 sets the policy type's (core.policy_types)
+    max_reasoning_tokens: int | None = None  # None: the policy type's (core.policy_types)
     # Optional: decoding is constrained to these phrases (e.g. infer.constrained.compact_phrases).
     reasoning_choices: list[str] | None = None
     normalization_mode: str = "min_max"
     # The executed gripper command snapped to closed (0) / open (1), the demonstrations' two
     # values: a half-denoised 0.5 would leave the fingers half shut.
     binary_gripper: bool = True
-    image_shape: list[int] = field(default_factory=lambda: [224, 224, 3])  # nominal input
+    image_shape: list[int] = field(default_factory=lambda: [IMAGE_SIZE, IMAGE_SIZE, 3])  # nominal input
+    camera: str = CAMERA  # the camera it was trained on and reads (eval and serve alike)
+
+    @property
+    def kind(self) -> PolicyType:
+        """The policy type's registry entry (core.policy_types)."""
+        return get_policy_type(self.policy_type)
 
     @property
     def reasoning_budget(self) -> int:
-        if self.max_reasoning_tokens is not None:
-            return self.max_reasoning_tokens
-        return DEFAULT_MAX_REASONING_TOKENS[self.policy_type]
+        return self.kind.max_reasoning_tokens if self.max_reasoning_tokens is None else self.max_reasoning_tokens
 
     @property
     def uses_reasoning(self) -> bool:
-        return self.policy_type != "action-only"
+        return self.kind.uses_reasoning
 
     def validate(self) -> None:
         _check_choice("policy_type", self.policy_type, POLICY_TYPES)
@@ -202,11 +204,10 @@ class PolicyConfig:
             raise ValueError(f"ddim_init_noise must be in [0, 1], got {self.ddim_init_noise!r}")
         if self.num_inference_steps > self.num_train_timesteps:
             raise ValueError("num_inference_steps must be <= num_train_timesteps")
-        if "{instruction}" not in self.prompt_template:
-            raise ValueError(f"prompt_template must contain '{{instruction}}', got {self.prompt_template!r}")
-        if self.object_poses and (self.state_dim != 7 or self.image_shape[0] != self.image_shape[1]
+        check_template(self.prompt_template)
+        if self.object_poses and (self.state_dim != STATE_DIM or self.image_shape[0] != self.image_shape[1]
                                   or self.image_shape[0] % 8):
-            raise ValueError(f"object_poses needs state_dim 7 (the end-effector pose) and a square image_shape whose "
+            raise ValueError(f"object_poses needs state_dim {STATE_DIM} (the end-effector pose) and a square image_shape whose "
                              f"side is a multiple of 8, got state_dim {self.state_dim}, image_shape {self.image_shape}")
         if self.object_poses and (len(set(self.pose_objects)) < 2 or len(set(self.pose_objects)) != len(self.pose_objects)):
             raise ValueError(f"object_poses needs pose_objects: two or more distinct object names (stage 1 reads "

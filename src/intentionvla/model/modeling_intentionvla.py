@@ -30,6 +30,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from intentionvla.core.prompts import fill_prompt
+
 from . import inputs
 from .action_head import ActionExpert
 from .backbone import KVContext, QwenVLBackbone
@@ -62,8 +64,8 @@ class IntentionVLAPolicy(nn.Module):
         return self.queries.device
 
     def user_text(self, instruction: str) -> str:
-        """The user turn of the action path: `config.prompt_template` filled in."""
-        return self.config.prompt_template.format(instruction=instruction)
+        """The user turn of the action path: `config.prompt_template` filled in (core.prompts)."""
+        return fill_prompt(self.config.prompt_template, instruction)
 
     # ------------------------------------------------------------------ inputs
     def build_lm_batch(self, images: list, prompts: list[str], targets: list[str]) -> dict[str, torch.Tensor]:

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from intentionvla.data.atomic import read_json, write_json
+from intentionvla.core.atomic import read_json, write_json
 
 from .configuration_intentionvla import NORMALIZATION_MODES
 

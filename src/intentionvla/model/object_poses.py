@@ -22,6 +22,8 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from intentionvla.core.projection import project_points
+
 ENV_STATE_KEY = "observation.environment_state"
 ENV_STATE_NAMES = tuple(f"{obj}_{field}" for obj in ("target", "placement")
                         for field in ("x", "y", "z", "cos2yaw", "sin2yaw"))
@@ -82,8 +84,6 @@ def pose_condition(state: np.ndarray, env_state: np.ndarray) -> np.ndarray:
 def image_positions(env_state: np.ndarray, calibration: dict) -> np.ndarray:
     """Environment state (S, 10) -> the target's and the placement's image positions (S, 2, 2)
     in [-1, 1] (u right, v down): the localizer's labels."""
-    from intentionvla.sim.calibration import project_points
-
     points = object_positions(env_state)  # (S, 2, 3)
     uv, _ = project_points(calibration, points.reshape(-1, 3))
     size = np.array([calibration["width"], calibration["height"]], dtype=np.float64)

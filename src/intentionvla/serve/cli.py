@@ -32,6 +32,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_serve)
 
 
+def extend(groups: dict) -> None:
+    """`sim rollout`: one simulator episode driven by a policy server, through this client
+    (registered here, so the simulator package does not import the serving one)."""
+    from intentionvla.serve.rollout import add_arguments, main
+
+    p = groups["sim"].add_parser("rollout", help="closed-loop episode driven by a policy server")
+    add_arguments(p)
+    p.set_defaults(func=main)
+
+
 def _floats(n: int):
     def parse(text: str) -> tuple[float, ...]:
         values = tuple(float(v) for v in text.split(","))

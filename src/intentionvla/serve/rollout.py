@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from intentionvla.core.schema import CAMERA, CONTROL_FPS
 from intentionvla.serve.broker import ChunkBroker
 from intentionvla.serve.client import PolicyClient, ServerError
 
@@ -46,17 +47,17 @@ def run_episode(client: PolicyClient, task: str, seed: int = 0, steps_per_chunk:
         options = {"task": task} if instruction is None else {"task": task, "instruction": instruction}
         obs, info = env.reset(seed=seed, options=options)
         broker = ChunkBroker(client, steps_per_chunk, refresh_every)
-        frames = [obs["images"]["front"]] if record_video else None
+        frames = [obs["images"][CAMERA]] if record_video else None
         start, steps, success = time.perf_counter(), 0, bool(info.get("success", False))
         limit = max_steps if max_steps is not None else MAX_STEPS_CAP
         while steps < limit and not success:
-            action = broker.act({"image": obs["images"]["front"], "instruction": info["instruction"],
+            action = broker.act({"image": obs["images"][CAMERA], "instruction": info["instruction"],
                                  "state": np.asarray(obs["state"], np.float32)})
             obs, _, terminated, truncated, info = env.step(action)
             steps += 1
             success = bool(info.get("success", False))
             if frames is not None:
-                frames.append(obs["images"]["front"])
+                frames.append(obs["images"][CAMERA])
             if terminated or truncated:
                 break
     finally:
@@ -80,8 +81,8 @@ def run_episode(client: PolicyClient, task: str, seed: int = 0, steps_per_chunk:
 def main(args: argparse.Namespace) -> int:
     import os
 
-    from intentionvla.data.atomic import write_json
-    from intentionvla.sim.video import write_mp4
+    from intentionvla.core.atomic import write_json
+    from intentionvla.core.video import write_mp4
 
     api_key = args.api_key or os.environ.get("INTENTIONVLA_API_KEY")
     try:
@@ -97,7 +98,7 @@ def main(args: argparse.Namespace) -> int:
           f"({summary['fresh_reasonings']} fresh reasonings), request p50 "
           f"{summary['request_p50_s'] * 1e3:.1f} ms, p95 {summary['request_p95_s'] * 1e3:.1f} ms")
     if args.video is not None:
-        write_mp4(args.video, frames, fps=10)
+        write_mp4(args.video, frames, fps=CONTROL_FPS)
         print(f"video: {args.video}")
     if args.json is not None:
         write_json(args.json, summary)

@@ -6,6 +6,8 @@ import json
 import os
 from pathlib import Path
 
+from intentionvla.core.schema import CAMERA, CAMERAS, CONTROL_FPS, IMAGE_SIZE
+
 
 def _tasks(args) -> int:
     from intentionvla.sim.tasks import get_suite, get_task, list_suites, list_tasks
@@ -78,12 +80,12 @@ def _expert_eval(args) -> int:
 def _video(args) -> int:
     from intentionvla.sim.env import IntentionSimEnv
     from intentionvla.sim.expert import run_expert_episode
-    from intentionvla.sim.video import write_mp4
+    from intentionvla.core.video import write_mp4
 
     env = IntentionSimEnv(cameras=(args.camera,), image_size=args.image_size, shadows=args.shadows)
     rollout = run_expert_episode(env, args.task, args.instruction, seed=args.seed)
     env.close()
-    write_mp4(args.out, rollout.images[args.camera], fps=10)
+    write_mp4(args.out, rollout.images[args.camera], fps=CONTROL_FPS)
     print(f"{args.out}: {rollout.num_steps} steps, success={rollout.success}, instruction={rollout.instruction!r}")
     return 0
 
@@ -102,12 +104,6 @@ def _record(args) -> int:
     return 0
 
 
-def _rollout(args) -> int:
-    from intentionvla.serve.rollout import main
-
-    return main(args)
-
-
 def add_variation_argument(parser) -> None:
     from intentionvla.sim.expert import VARIATIONS
 
@@ -116,7 +112,7 @@ def add_variation_argument(parser) -> None:
                              "'random' = drawn per episode, hidden from the observation")
 
 
-def register(subparsers) -> None:
+def register(subparsers) -> dict:
     sim = subparsers.add_parser("sim", help="IntentionSim: tasks, scripted expert, videos, datasets, rollouts")
     sub = sim.add_subparsers(dest="sim_command", metavar="SIM_COMMAND")
     sim.set_defaults(func=lambda args: sim.print_help() or 2)
@@ -139,8 +135,8 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
     p.add_argument("--instruction")
-    p.add_argument("--camera", default="front", choices=("front", "wrist"))
-    p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--camera", default=CAMERA, choices=CAMERAS)
+    p.add_argument("--image-size", type=int, default=IMAGE_SIZE)
     p.add_argument("--shadows", action="store_true")
     p.set_defaults(func=_video)
 
@@ -151,17 +147,12 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--tasks", help="comma-separated subset of the suite's tasks")
-    p.add_argument("--image-size", type=int, default=224)
-    p.add_argument("--cameras", default="front", help="comma-separated: front[,wrist]")
+    p.add_argument("--image-size", type=int, default=IMAGE_SIZE)
+    p.add_argument("--cameras", default=CAMERA, help="comma-separated: front[,wrist]")
     p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
     add_variation_argument(p)
     p.add_argument("--action-noise", type=float, default=0.0,
                    help="std (m) of noise injected into the executed position deltas, labels stay the "
                         "expert's (DART: demonstrations that show how to recover; 0 = none)")
     p.set_defaults(func=_record)
-
-    p = sub.add_parser("rollout", help="closed-loop episode driven by a policy server")
-    from intentionvla.serve.rollout import add_arguments  # the client owns its flags
-
-    add_arguments(p)
-    p.set_defaults(func=_rollout)
+    return {"sim": sub}  # `sim rollout` is the policy client's (serve.cli.extend)

@@ -11,6 +11,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from intentionvla.core.schema import CAMERA, CAMERAS, IMAGE_SIZE
 from intentionvla.sim import robot, scene
 from intentionvla.sim.calibration import camera_calibration
 from intentionvla.sim.objects import (
@@ -90,13 +91,13 @@ class IntentionSimEnv(gym.Env):
 
     metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": robot.CONTROL_HZ}
 
-    def __init__(self, cameras: tuple[str, ...] = ("front",), image_size: int | tuple[int, int] = 224,
+    def __init__(self, cameras: tuple[str, ...] = (CAMERA,), image_size: int | tuple[int, int] = IMAGE_SIZE,
                  gt_boxes: bool = False, depth: bool = False, shadows: bool = False,
                  task: str | None = None, render_mode: str | None = "rgb_array",
                  success_config: SuccessConfig | None = None):
-        unknown = [c for c in cameras if c not in scene.CAMERAS]
+        unknown = [c for c in cameras if c not in CAMERAS]
         if unknown:  # cameras=() renders nothing (fast expert evaluation)
-            raise ValueError(f"unknown cameras {unknown}; valid: {', '.join(scene.CAMERAS)}")
+            raise ValueError(f"unknown cameras {unknown}; valid: {', '.join(CAMERAS)}")
         self.height, self.width = (image_size, image_size) if isinstance(image_size, int) else tuple(image_size)
         if self.height < 16 or self.width < 16:
             raise ValueError(f"image_size must be at least 16x16, got {self.height}x{self.width}")
@@ -160,7 +161,7 @@ class IntentionSimEnv(gym.Env):
         self.last_action[6] = self.controller.gripper_opening()
         mujoco.mj_forward(self.model, self.data)
         self._static_calib = {c: camera_calibration(self.model, self.data, c, self.width, self.height)
-                              for c in self.cameras if c == "front"}
+                              for c in self.cameras if c == CAMERA}
         state = self.success.update(self.data)
         return self._observation(), self._info(state)
 
@@ -258,7 +259,7 @@ class IntentionSimEnv(gym.Env):
             self.renderer.disable_depth_rendering()
         return obs
 
-    def gt_boxes(self, camera: str = "front") -> dict[str, np.ndarray]:
+    def gt_boxes(self, camera: str = CAMERA) -> dict[str, np.ndarray]:
         """Pixel xyxy float32 box per object from a segmentation render (NaN if unseen)."""
         self.renderer.enable_segmentation_rendering()
         self.renderer.update_scene(self.data, camera)
@@ -309,7 +310,7 @@ class IntentionSimEnv(gym.Env):
         }
 
     def render(self):
-        self.renderer.update_scene(self.data, self.cameras[0] if self.cameras else "front")
+        self.renderer.update_scene(self.data, self.cameras[0] if self.cameras else CAMERA)
         return self.renderer.render().copy()
 
     def close(self) -> None:

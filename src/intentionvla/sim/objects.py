@@ -11,6 +11,8 @@ import yaml
 
 from intentionvla.sim.rotations import euler_to_mat, euler_to_quat
 
+from intentionvla.core.grammar import humanize
+
 BODY_PREFIX = "obj/"
 _GEOM_TYPES = ("box", "cylinder", "capsule", "sphere", "ellipsoid")
 
@@ -86,6 +88,12 @@ def load_catalog() -> dict[str, ObjectSpec]:
     """All objects of objects.yaml, by name."""
     raw = yaml.safe_load(resources.files("intentionvla.sim").joinpath("objects.yaml").read_text())
     return {name: _parse(name, entry, raw) for name, entry in raw.items()}
+
+
+def catalog_names() -> list[str]:
+    """Every catalog object's name in words (core.grammar.humanize), sorted: what a
+    simulator recording declares it can ask about (its object vocabulary)."""
+    return sorted({humanize(name) for name in load_catalog()})
 
 
 def get_object(name: str) -> ObjectSpec:

@@ -27,13 +27,13 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from intentionvla.data.lerobot_v3 import ROBOT_FEATURES, FeatureSpec, LeRobotV3Writer
+from intentionvla.core.schema import CAMERA, CONTROL_FPS, IMAGE_SIZE, OBJECT_VOCABULARY, ROBOT_FEATURES, FeatureSpec
+from intentionvla.data.lerobot_v3 import LeRobotV3Writer
 from intentionvla.sim.tasks import SuiteEntry, get_suite, load_instruction_file
 
 MAX_ATTEMPTS = 5
 SIM_VERSION = 2  # 2: orientation deltas relative to the commanded orientation (sim/robot.py)
 MAX_OBJECTS = ROBOT_FEATURES["observation.gt_boxes"].shape[0]  # gt_boxes rows (6)
-FPS = 10  # robot.CONTROL_HZ; checked against the env at start-up
 
 
 def sim_features() -> dict[str, FeatureSpec]:
@@ -46,12 +46,16 @@ def sim_features() -> dict[str, FeatureSpec]:
 
 
 def sim_source(variation: str, action_noise: float = 0.0) -> dict:
-    """The dataset's `source` entry in info.json: which simulator and expert made it."""
+    """The dataset's `source` entry in info.json: which simulator and expert made it, and
+    the objects an instruction in it may name (every evaluation suite's: a policy trained
+    on it decodes its reasoning under this vocabulary, in eval and on the server alike)."""
     from intentionvla.sim.expert import EXPERT_VERSION
+    from intentionvla.sim.objects import catalog_names
 
     return {"simulator": "intentionvla-sim", "sim_version": SIM_VERSION,
             "expert": {"version": EXPERT_VERSION, "variation": variation,
-                       **({"action_noise": action_noise} if action_noise else {})}}  # absent: none
+                       **({"action_noise": action_noise} if action_noise else {})},  # absent: none
+            OBJECT_VOCABULARY: catalog_names()}
 
 
 def perturb(action: np.ndarray, noise: float, rng: np.random.Generator) -> np.ndarray:
@@ -197,9 +201,9 @@ def record_dataset(
     seed: int = 0,
     workers: int = 1,
     tasks: Sequence[str] | None = None,
-    image_size: int = 224,
+    image_size: int = IMAGE_SIZE,
     instructions: Mapping[str, list[str]] | str | os.PathLike | None = None,
-    cameras: Sequence[str] = ("front",),
+    cameras: Sequence[str] = (CAMERA,),
     variation: str = "none",
     action_noise: float = 0.0,
 ) -> dict:
@@ -228,17 +232,12 @@ def record_dataset(
         if unknown:
             raise ValueError(f"tasks {unknown} are not in suite '{suite}' (its tasks: {', '.join(sorted(suite_ids))})")
         entries = [e for e in entries if e.task_id in set(tasks)]
-    from intentionvla.sim.robot import CONTROL_HZ
-
-    if CONTROL_HZ != FPS:
-        raise ValueError(f"env control rate {CONTROL_HZ} Hz differs from the dataset fps {FPS}")
-
     start = time.perf_counter()
     jobs = plan_jobs(entries, episodes_per_task, seed)
     cameras = tuple(cameras)
     per_task: dict[str, dict[str, int]] = defaultdict(lambda: {"recorded": 0, "attempts": 0, "failed": 0})
     failed: list[str] = []
-    with LeRobotV3Writer(Path(out), fps=FPS, cameras=cameras, image_shape=(image_size, image_size),
+    with LeRobotV3Writer(Path(out), fps=CONTROL_FPS, cameras=cameras, image_shape=(image_size, image_size),
                          features=sim_features(), source=sim_source(variation, action_noise)) as writer:
         pending = [j for j in jobs if not writer.has_episode(j.key)]
         skipped = len(jobs) - len(pending)

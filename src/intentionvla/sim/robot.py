@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from intentionvla.core.schema import CONTROL_FPS
 from intentionvla.sim import assets, urdf
 from intentionvla.sim.rotations import (
     euler_to_mat,
@@ -24,7 +25,7 @@ PREFIX = "wx250s/"
 ARM_JOINTS = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
 FINGER_JOINTS = ("left_finger", "right_finger")
 SITE = "gripper"
-CONTROL_HZ = 10
+CONTROL_HZ = CONTROL_FPS
 TIMESTEP = 0.002
 SUBSTEPS = round(1.0 / (CONTROL_HZ * TIMESTEP))  # 50 physics steps per control step
 MAX_DPOS = 0.03  # m per control step, per axis

@@ -8,6 +8,7 @@ from functools import lru_cache
 import mujoco
 import numpy as np
 
+from intentionvla.core.schema import CAMERA, IMAGE_SIZE
 from intentionvla.sim import objects as objects_mod
 from intentionvla.sim import robot
 
@@ -15,7 +16,6 @@ TABLE_HALF = (0.45, 0.65)  # x, y half sizes of the desk top (m)
 TABLE_CENTER_X = 0.32
 TABLE_HEIGHT = 0.75  # the desk top is the world's z = 0; the floor is at -0.75
 FRONT_CAMERA = {"pos": (0.86, -0.36, 0.48), "target": (0.31, 0.0, 0.0), "fovy": 58.0}
-CAMERAS = ("front", "wrist")
 
 
 def look_at_xyaxes(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -52,7 +52,7 @@ def _room_xml() -> str:
     <geom name="monitor_stand" type="box" size="0.05 0.05 0.06" pos="{cx + hx - 0.08} 0.42 0.06" material="metal"/>
     <geom name="table" type="box" size="{hx} {hy} 0.015" pos="{cx} 0 -0.015" material="desk" class="table"/>
     {legs}
-    <camera name="front" pos="{_fmt(cam['pos'])}" xyaxes="{_fmt(look_at_xyaxes(cam['pos'], cam['target']))}" fovy="{cam['fovy']}"/>
+    <camera name="{CAMERA}" pos="{_fmt(cam['pos'])}" xyaxes="{_fmt(look_at_xyaxes(cam['pos'], cam['target']))}" fovy="{cam['fovy']}"/>
     """
 
 
@@ -67,7 +67,7 @@ _ASSETS = """
 """
 
 
-def scene_xml(object_names: tuple[str, ...], width: int = 224, height: int = 224, shadows: bool = False) -> str:
+def scene_xml(object_names: tuple[str, ...], width: int = IMAGE_SIZE, height: int = IMAGE_SIZE, shadows: bool = False) -> str:
     """Full MJCF text of the room, the robot and `object_names`."""
     parts = robot.robot_xml()
     specs = [objects_mod.get_object(n) for n in object_names]
@@ -103,7 +103,7 @@ def scene_xml(object_names: tuple[str, ...], width: int = 224, height: int = 224
 
 
 @lru_cache(maxsize=24)
-def build_model(object_names: tuple[str, ...], width: int = 224, height: int = 224,
+def build_model(object_names: tuple[str, ...], width: int = IMAGE_SIZE, height: int = IMAGE_SIZE,
                 shadows: bool = False) -> mujoco.MjModel:
     """Compiled model (cached per object set and image size); gravity compensation on."""
     spec = mujoco.MjSpec.from_string(scene_xml(object_names, width, height, shadows))

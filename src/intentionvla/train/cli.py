@@ -8,6 +8,9 @@ import argparse
 import json
 from typing import Any
 
+from intentionvla.core.policy_types import POLICY_TYPES
+from intentionvla.core.schema import CAMERA
+
 
 def _add_loop_args(p: argparse.ArgumentParser, lr: float) -> None:
     p.add_argument("--dataset", required=True, help="LeRobot v3.0 dataset dir (annotated)")
@@ -27,7 +30,8 @@ def _add_loop_args(p: argparse.ArgumentParser, lr: float) -> None:
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly")
     p.add_argument("--overwrite", action="store_true",
                    help="start over in an --out that holds a checkpoint (never replaces other folders)")
-    p.add_argument("--camera", default="front")
+    p.add_argument("--camera", default=None,
+                   help=f"dataset camera (stage 1 default: {CAMERA}; stage 2: the stage-1 checkpoint's)")
     p.add_argument("--tensorboard", action="store_true", help="also log to <out>/tensorboard")
     p.add_argument("--wandb", action="store_true", help="also log to Weights & Biases (if installed)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -41,7 +45,7 @@ def _loop_kwargs(args: argparse.Namespace) -> dict[str, Any]:
         mixed_precision="bf16" if args.bf16 else "no", log_every=args.log_every, save_every=args.save_every,
         resume=args.resume, overwrite=args.overwrite, tensorboard=args.tensorboard, wandb=args.wandb,
         progress=not args.no_progress,
-        dataset=args.dataset, camera=args.camera,
+        dataset=args.dataset, **({"camera": args.camera} if args.camera else {}),
     )
 
 
@@ -76,14 +80,15 @@ def _stage1(args: argparse.Namespace) -> int:
 
 
 def _probe_image(args: argparse.Namespace) -> int:
-    from intentionvla.data.atomic import write_json
+    from intentionvla.core.atomic import write_json
     from intentionvla.model.checkpoint import load_policy
 
     from .data import Stage1Dataset
     from .probe import IMAGE_VARIANTS, image_reliance
 
     policy = load_policy(args.policy).policy
-    dataset = Stage1Dataset.from_dataset(args.dataset, policy.config.policy_type, camera=args.camera)
+    dataset = Stage1Dataset.from_dataset(args.dataset, policy.config.policy_type,
+                                         camera=args.camera or policy.config.camera)
     result = image_reliance(policy, dataset, args.samples, args.seed, progress=not args.no_progress)
     print("cross-entropy per token | " + " | ".join(IMAGE_VARIANTS) + " | samples")
     for kind, row in result.items():
@@ -116,7 +121,7 @@ def register(subparsers) -> None:
                     help="tiny: random Qwen2.5-VL (tests); small: pretrained MobileNetV2 + SmolLM2-135M from their "
                          "wheels; qwen2.5-vl: a local checkpoint (--model-path)")
     s1.add_argument("--model-path", help="local Hugging Face Qwen2.5-VL dir (preset qwen2.5-vl)")
-    s1.add_argument("--policy-type", choices=("intentionvla", "ecot", "action-only"), default="intentionvla")
+    s1.add_argument("--policy-type", choices=list(POLICY_TYPES), default="intentionvla")
     s1.add_argument("--drop", type=_csv, default=[], help="drop formats: intention,spatial,compact (ablation)")
     s1.add_argument("--format-weights", default="", help="mixing weights, e.g. intention=1,spatial=1,compact=2")
     s1.add_argument("--lora", action="store_true", help="train LoRA adapters instead of the full VLM")
@@ -144,7 +149,7 @@ def register(subparsers) -> None:
     probe.add_argument("--dataset", required=True, help="annotated LeRobot v3.0 dataset")
     probe.add_argument("--samples", type=int, default=200, help="stage-1 samples to score (default 200)")
     probe.add_argument("--seed", type=int, default=0)
-    probe.add_argument("--camera", default="front")
+    probe.add_argument("--camera", default=None, help="default: the checkpoint's")
     probe.add_argument("--json", help="also write the numbers to this file")
     probe.add_argument("--no-progress", action="store_true")
     probe.set_defaults(func=_probe_image)

@@ -22,10 +22,12 @@ from typing import Protocol
 
 import numpy as np
 
+from intentionvla.core.policy_types import get_policy_type
+from intentionvla.core.prompts import PROMPTS
+from intentionvla.core.schema import CAMERA
 from intentionvla.model.action_space import check_action_space, chunk_targets
 
-STAGE1_KINDS = ("intention", "spatial", "compact", "ecot")  # ecot: the baseline's chain
-POLICY_TYPES = ("intentionvla", "ecot", "action-only")
+STAGE1_KINDS = tuple(PROMPTS)  # every reasoning format stage 1 can train (core.prompts)
 
 
 # ------------------------------------------------------------------- sample order
@@ -133,7 +135,7 @@ class LeRobotFrames:
     cheaper than seeking frame by frame; the default holds about 28,000 224x224 frames,
     so a dataset of that size is decoded once, not once per visit)."""
 
-    def __init__(self, root: str | Path, camera: str = "front", cache_bytes: int = 4 << 30):
+    def __init__(self, root: str | Path, camera: str = CAMERA, cache_bytes: int = 4 << 30):
         from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
         self.dataset = LeRobotV3Dataset(root)
@@ -258,22 +260,13 @@ class Stage1Dataset:
     @classmethod
     def from_dataset(cls, root: str | Path, policy_type: str = "intentionvla", drop: Sequence[str] = (),
                      format_weights: Mapping[str, float] | None = None,
-                     camera: str = "front") -> "Stage1Dataset":
-        """Read `<root>` (LeRobot v3.0) and its reasoning annotations: the three formats
-        (minus `drop`) for intentionvla / action-only, the full chain for ecot."""
-        from intentionvla.annotate import formats
+                     camera: str = CAMERA) -> "Stage1Dataset":
+        """Read `<root>` (LeRobot v3.0) and its reasoning annotations: the policy type's
+        stage-1 formats (core.policy_types; minus `drop`)."""
+        from intentionvla.annotate.formats import render_stage1_samples
 
-        if policy_type not in POLICY_TYPES:
-            raise ValueError(f"policy_type must be one of {POLICY_TYPES}, got {policy_type!r}")
-        if policy_type == "ecot":
-            if drop:
-                raise ValueError("--drop applies to the three IntentionVLA formats, not to ecot")
-            samples = [formats.Stage1Sample(r["episode_index"], r["frame_index"], "ecot",
-                                            formats.prompt_for("ecot", r["instruction"]),
-                                            formats.ecot_text(r))
-                       for r in formats.load_reasoning(root)]
-        else:
-            samples = formats.render_stage1_samples(root, drop=tuple(drop))
+        formats = get_policy_type(policy_type).stage1_formats
+        samples = render_stage1_samples(root, drop=tuple(drop), formats=formats)
         return cls(samples, LeRobotFrames(root, camera), format_weights)
 
     def __len__(self) -> int:
@@ -329,9 +322,7 @@ class Stage2Dataset:
         """`normalizer`: the policy's (`model.Normalizer`, features "action" [and "state"]);
         `reasoning` maps (episode, frame) -> text, None for action-only; `action_space` says
         what a chunk step means (model.action_space)."""
-        if policy_type not in POLICY_TYPES:
-            raise ValueError(f"policy_type must be one of {POLICY_TYPES}, got {policy_type!r}")
-        if (reasoning is None) != (policy_type == "action-only"):
+        if (reasoning is None) != (not get_policy_type(policy_type).uses_reasoning):
             raise ValueError(f"policy_type {policy_type!r} "
                              + ("needs reasoning text" if reasoning is None else "takes no reasoning"))
         if horizon < 1:
@@ -351,19 +342,12 @@ class Stage2Dataset:
 
     @classmethod
     def from_dataset(cls, root: str | Path, policy_type: str, horizon: int, normalizer,
-                     camera: str = "front", use_state: bool = False, action_space: str = "delta") -> "Stage2Dataset":
-        frames = LeRobotFrames(root, camera)
-        if policy_type == "intentionvla":
-            from intentionvla.annotate.formats import compact_reasoning_for
+                     camera: str = CAMERA, use_state: bool = False, action_space: str = "delta") -> "Stage2Dataset":
+        from intentionvla.annotate.formats import reasoning_for
 
-            reasoning = {(int(e), int(i)): t for (e, i), t in compact_reasoning_for(root).items()}
-        elif policy_type == "ecot":
-            from intentionvla.annotate.formats import ecot_reasoning_for
-
-            reasoning = {(int(e), int(i)): t for (e, i), t in ecot_reasoning_for(root).items()}
-        else:
-            reasoning = None
-        return cls(frames, reasoning, horizon, normalizer, policy_type, use_state, action_space)
+        kind = get_policy_type(policy_type).reasoning  # what precedes the queries
+        reasoning = reasoning_for(root, kind) if kind else None
+        return cls(LeRobotFrames(root, camera), reasoning, horizon, normalizer, policy_type, use_state, action_space)
 
     def __len__(self) -> int:
         return len(self.keys)

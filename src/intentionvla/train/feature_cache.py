@@ -25,7 +25,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from tqdm.auto import tqdm
 
-from intentionvla.data.atomic import atomic_path, cached_tensors, write_json
+from intentionvla.core.atomic import atomic_path, cached_tensors, write_json
 
 from .data import Stage2Dataset
 

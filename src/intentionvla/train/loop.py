@@ -31,7 +31,7 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
-from intentionvla.data.atomic import read_json
+from intentionvla.core.atomic import read_json
 from intentionvla.model.checkpoint import CONFIG_FILE
 
 from .checkpointing import (

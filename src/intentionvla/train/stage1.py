@@ -20,6 +20,8 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from intentionvla.core.policy_types import get_policy_type
+from intentionvla.core.schema import CAMERA
 from intentionvla.model import IGNORE_INDEX, BackboneConfig, PolicyConfig, build_policy, load_policy, save_policy
 from intentionvla.model.configuration_intentionvla import PRESETS
 from intentionvla.model.inputs import check_free_text
@@ -33,8 +35,6 @@ from .normalization import dataset_normalizer
 
 LORA_FILE = "lora.safetensors"
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
-# The prompt whose answer the policy decodes before acting (annotate.formats.PROMPTS).
-REASONING_PROMPT_KIND = {"intentionvla": "compact", "ecot": "ecot", "action-only": None}
 
 
 @dataclass
@@ -49,7 +49,7 @@ class Stage1Config(LoopConfig):
     lora_rank: int = 16
     lora_alpha: int = 32
     vocab_size: int = 4096  # tiny preset tokenizer
-    camera: str = "front"
+    camera: str = CAMERA
     dtype: str = "float32"  # backbone weights
     model_overrides: dict[str, Any] = field(default_factory=dict)  # PolicyConfig fields
 
@@ -57,14 +57,6 @@ class Stage1Config(LoopConfig):
         keep = ("preset", "policy_type", "drop", "format_weights", "lora", "lora_rank", "seed",
                 "batch_size", "grad_accum", "vocab_size", "model_overrides")
         return {"stage": 1, **{k: getattr(self, k) for k in keep}}
-
-
-def reasoning_prompt_template(policy_type: str) -> str:
-    """The `prompt_template` a policy of this type is trained and queried with."""
-    from intentionvla.annotate.formats import PROMPTS
-
-    kind = REASONING_PROMPT_KIND[policy_type]
-    return PROMPTS[kind] if kind else "{instruction}"
 
 
 def policy_config(cfg: Stage1Config) -> PolicyConfig:
@@ -81,7 +73,8 @@ def policy_config(cfg: Stage1Config) -> PolicyConfig:
         from intentionvla.model import SmallBackboneSpec
 
         backbone.small = SmallBackboneSpec(**backbone.small)
-    overrides.setdefault("prompt_template", reasoning_prompt_template(cfg.policy_type))
+    overrides.setdefault("prompt_template", get_policy_type(cfg.policy_type).prompt_template)
+    overrides.setdefault("camera", cfg.camera)
     if overrides.get("object_poses") and not overrides.get("pose_objects") and cfg.dataset:
         from intentionvla.annotate.formats import pose_objects
 
@@ -168,11 +161,18 @@ def trainable_params(policy, lora: bool) -> list[tuple[str, nn.Parameter]]:
 
 
 def reasoning_objects(dataset_root: str | Path) -> list[str]:
-    """Sorted names of the objects the dataset's compact reasoning refers to."""
-    from intentionvla.annotate.formats import compact_reasoning_for
-    from intentionvla.annotate.motion import compact_object
+    """The checkpoint's object vocabulary (sorted): the objects the dataset's compact
+    reasoning names and those its info.json declares an instruction may name (a simulator
+    recording declares its whole catalog, so novel objects and the hand can be named). The
+    engine decodes under it, in eval and on the server alike."""
+    from intentionvla.annotate.formats import reasoning_for
+    from intentionvla.core.atomic import read_json
+    from intentionvla.core.grammar import compact_object, humanize
+    from intentionvla.core.schema import declared_objects
 
-    return sorted({compact_object(text) for text in compact_reasoning_for(dataset_root).values()})
+    named = {compact_object(text) for text in reasoning_for(dataset_root, "compact").values()}
+    declared = declared_objects(read_json(Path(dataset_root) / "meta" / "info.json", "dataset info"))
+    return sorted(named | {humanize(name) for name in declared})
 
 
 # ----------------------------------------------------------------------------- run
@@ -181,8 +181,7 @@ def reasoning_objects(dataset_root: str | Path) -> list[str]:
 def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelerator=None) -> LoopResult:
     """Train stage 1 and write the checkpoint to `cfg.out`. `dataset` overrides reading
     `cfg.dataset` (tests, in-memory data)."""
-    if cfg.policy_type not in REASONING_PROMPT_KIND:
-        raise ValueError(f"--policy-type must be one of {list(REASONING_PROMPT_KIND)}, got {cfg.policy_type!r}")
+    get_policy_type(cfg.policy_type)  # a clear error for an unknown one
     if cfg.preset not in PRESETS:
         raise ValueError(f"--preset must be one of {', '.join(PRESETS)}, got {cfg.preset!r}")
     if cfg.preset == "qwen2.5-vl" and not cfg.model_path:
@@ -225,7 +224,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
 
     # The objects the compact reasoning names: the engine decodes under this grammar.
     grammar = ({"reasoning_objects": reasoning_objects(cfg.dataset)}
-               if cfg.dataset and cfg.policy_type == "intentionvla" else {})
+               if cfg.dataset and get_policy_type(cfg.policy_type).grammar else {})
 
     def save_checkpoint(path: Path, write_extra) -> None:
         to_save = merged_copy(policy) if cfg.lora else policy

@@ -44,7 +44,7 @@ class Stage2Config(LoopConfig):
     train_queries: bool = False
     n_noise_samples: int = 1  # noise draws per VLM feature per step (CogACT style)
     cache_batch_size: int = 16
-    camera: str = "front"
+    camera: str | None = None  # None: the stage-1 checkpoint's (PolicyConfig.camera); another one is an error
     # object_poses: the share of samples whose DiT pose tokens come from the localizer's own
     # (detached) estimate instead of the true poses, so the DiT learns the estimates' errors
     estimated_poses: float = 0.0
@@ -170,12 +170,14 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     if cfg.estimated_poses and not pcfg.object_poses:
         raise ValueError(f"--estimated-poses feeds the DiT the object_poses head's estimates; {cfg.init} "
                          f"was built without object_poses")
+    if cfg.camera not in (None, pcfg.camera):
+        raise ValueError(f"--camera {cfg.camera!r}: {cfg.init} was trained on camera {pcfg.camera!r} in stage 1")
     if dataset is None:
         if not cfg.dataset:
             raise ValueError("--dataset is required")
         normalizer = normalizer or dataset_normalizer(cfg.dataset, pcfg)
         dataset = Stage2Dataset.from_dataset(cfg.dataset, pcfg.policy_type, pcfg.chunk_size, normalizer,
-                                             cfg.camera, pcfg.use_state, pcfg.action_space)
+                                             pcfg.camera, pcfg.use_state, pcfg.action_space)
     elif normalizer is None:
         normalizer = dataset.normalizer
     if (dataset.horizon, dataset.policy_type, dataset.action_space) != (pcfg.chunk_size, pcfg.policy_type,

@@ -1,4 +1,5 @@
-"""MP4 encode/decode with PyAV: one camera's episode as (T, H, W, 3) uint8 RGB frames.
+"""MP4 encode/decode with PyAV: one camera's episode as (T, H, W, 3) uint8 RGB frames
+(datasets), and rollout videos of any size (`write_mp4`, `read_mp4`).
 
 Frames are stamped pts = i / fps exactly, which is what LeRobot's decoders check the
 parquet `timestamp` column against (tolerance 1e-4 s).
@@ -12,7 +13,7 @@ from pathlib import Path
 import av
 import numpy as np
 
-from intentionvla.data.atomic import atomic_path
+from intentionvla.core.atomic import atomic_path
 
 CODEC = "libx264"  # h264: decodes with PyAV, torchcodec and browsers; LeRobot accepts it
 PIX_FMT = "yuv420p"
@@ -88,3 +89,20 @@ def video_info(path: str | os.PathLike) -> dict:
             "video.channels": 3,
             "has_audio": False,
         }
+
+
+def write_mp4(path: str | Path, frames: np.ndarray | list[np.ndarray], fps: int = 10, crf: int = 23) -> Path:
+    """Write (T, H, W, 3) uint8 RGB frames to `path` atomically; odd sides are padded
+    (yuv420p needs even ones)."""
+    frames = np.asarray(frames)
+    if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8 or len(frames) == 0:
+        raise ValueError(f"frames must be a non-empty (T, H, W, 3) uint8 array, got {frames.shape} {frames.dtype}")
+    if frames.shape[1] % 2 or frames.shape[2] % 2:
+        frames = np.pad(frames, ((0, 0), (0, frames.shape[1] % 2), (0, frames.shape[2] % 2), (0, 0)), mode="edge")
+    encode_video(path, frames, fps, crf=crf)
+    return Path(path)
+
+
+def read_mp4(path: str | Path) -> np.ndarray:
+    """(T, H, W, 3) uint8 RGB frames of an MP4 file."""
+    return decode_video(path)[0]

@@ -1,0 +1,60 @@
+"""The compact reasoning's grammar, defined once: how a phrase is written (`compact_text`,
+the annotator's), read (`compact_object`, `is_compact`) and enumerated (`compact_phrases`,
+the constrained decoder's), so the three cannot drift apart.
+
+    move <direction> to <object>    <direction>: [forward|backward] [left|right] [up|down], >= 1 word
+    stay at <object>                 the end effector does not move
+
+Directions are in the robot base frame (REP-103: +x forward, +y left, +z up). Objects are
+named in words, lower case (`humanize`: "pencil_box" -> "pencil box").
+"""
+from __future__ import annotations
+
+import itertools
+import re
+from collections.abc import Iterable
+
+# Direction vocabulary: one (positive, negative) pair per base axis, in the order words combine.
+AXIS_WORDS = (("forward", "backward"), ("left", "right"), ("up", "down"))
+# Every non-empty direction: one optional word per axis, in AXIS_WORDS order (26 of them).
+DIRECTIONS = tuple(" ".join(w for w in words if w)
+                   for words in itertools.product(*[("", *pair) for pair in AXIS_WORDS]) if any(words))
+OBJECT_PATTERN = "[a-z0-9]+(?: [a-z0-9]+)*"
+_PHRASE = re.compile(rf"^(?:move (?:{'|'.join(sorted(DIRECTIONS, key=len, reverse=True))}) to "
+                     rf"(?P<moved>{OBJECT_PATTERN})|stay at (?P<stayed>{OBJECT_PATTERN}))$")
+
+
+def humanize(name: str) -> str:
+    """Object/task identifiers to words: "pencil_box" -> "pencil box"."""
+    return " ".join(str(name).replace("_", " ").replace("-", " ").split()).lower()
+
+
+def compact_text(direction: str, obj: str) -> str:
+    """The phrase for a direction ("" when the end effector does not move) and an object."""
+    if direction and direction not in DIRECTIONS:
+        raise ValueError(f"not a direction of the grammar: {direction!r} (e.g. 'forward left up')")
+    return f"move {direction} to {obj}" if direction else f"stay at {obj}"
+
+
+def is_compact(text: str) -> bool:
+    """Whether `text` is a compact reasoning of the grammar."""
+    return _PHRASE.match(text) is not None
+
+
+def compact_object(text: str) -> str:
+    """The object a compact reasoning names: "move forward left to pencil box" -> "pencil box"."""
+    match = _PHRASE.match(text)
+    if match is None:
+        raise ValueError(f"not a compact reasoning (expected 'move <direction> to <object>' or "
+                         f"'stay at <object>'): {text!r}")
+    return match["moved"] or match["stayed"]
+
+
+def compact_phrases(objects: Iterable[str]) -> list[str]:
+    """Every phrase of the grammar for these objects (humanized, duplicates dropped):
+    26 directions + "stay at" per object."""
+    objects = list(objects)
+    names = list(dict.fromkeys(humanize(o) for o in objects))
+    if not names or not all(re.fullmatch(OBJECT_PATTERN, n) for n in names):
+        raise ValueError(f"need one or more object names of letters, digits and spaces, got {objects!r}")
+    return [compact_text(d, obj) for obj in names for d in (*DIRECTIONS, "")]

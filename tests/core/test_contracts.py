@@ -1,0 +1,109 @@
+"""The ground floor's contracts: one grammar (write, read, enumerate), one prompt, one
+policy-type registry, and a package graph without upward imports."""
+import ast
+from pathlib import Path
+
+import pytest
+
+from intentionvla.core.grammar import (
+    DIRECTIONS, compact_object, compact_phrases, compact_text, humanize, is_compact)
+from intentionvla.core.policy_types import POLICY_TYPES, get_policy_type
+from intentionvla.core.prompts import PROMPTS, fill_prompt, prompt_for
+
+SRC = Path(__file__).resolve().parents[2] / "src" / "intentionvla"
+
+
+def test_the_grammar_writes_reads_and_enumerates_the_same_phrases():
+    phrases = compact_phrases(["phone", "pencil_box"])
+    assert len(phrases) == 2 * 27 == len(set(phrases))  # 26 directions + "stay at" per object
+    assert all(is_compact(p) for p in phrases)
+    assert {compact_object(p) for p in phrases} == {"phone", "pencil box"}
+    assert compact_text("forward left up", "pencil box") in phrases and compact_text("", "phone") == "stay at phone"
+    assert len(DIRECTIONS) == 26 and "forward left up" in DIRECTIONS
+    for bad in ("move to phone", "move up left to phone", "move left  to phone", "stay at ", "go left to phone"):
+        assert not is_compact(bad)
+        with pytest.raises(ValueError, match="not a compact reasoning"):
+            compact_object(bad)
+    with pytest.raises(ValueError, match="not a direction"):
+        compact_text("up left", "phone")
+    with pytest.raises(ValueError, match="object names"):
+        compact_phrases(["phone!"])
+    assert humanize("Moving_Hand") == "moving hand"
+
+
+def test_one_prompt_for_training_and_inference():
+    """Stage 1 and the policy's user turn collapse an instruction's whitespace the same way
+    (the policy's template did not, so a messy instruction asked something else)."""
+    from intentionvla.model import build_tiny_policy
+
+    messy, clean = "  Put the\n phone   on the hand ", "Put the phone on the hand"
+    assert prompt_for("compact", messy) == prompt_for("compact", clean) == f"{clean}\nnext move:"
+    policy = build_tiny_policy("intentionvla", ["move left to phone"], vocab_size=300)
+    policy.config.prompt_template = get_policy_type("intentionvla").prompt_template
+    assert policy.user_text(messy) == prompt_for("compact", clean)
+    with pytest.raises(ValueError, match="instruction"):
+        fill_prompt("no slot", clean)
+    with pytest.raises(ValueError, match="unknown reasoning format"):
+        prompt_for("summary", clean)
+
+
+def test_the_policy_type_registry_is_what_every_stage_reads():
+    from intentionvla.annotate.formats import REASONING_FORMATS
+    from intentionvla.model import PolicyConfig
+    from intentionvla.cli import build_parser
+
+    assert set(REASONING_FORMATS) == set(PROMPTS)  # every format has a prompt and a renderer
+    for kind in POLICY_TYPES.values():
+        assert kind.reasoning is None or kind.reasoning in PROMPTS
+        assert set(kind.stage1_formats) <= set(PROMPTS)
+        config = PolicyConfig(policy_type=kind.name)
+        assert config.reasoning_budget == kind.max_reasoning_tokens and config.uses_reasoning == kind.uses_reasoning
+    assert get_policy_type("intentionvla").grammar and not get_policy_type("ecot").grammar
+    with pytest.raises(ValueError, match="policy_type must be one of"):
+        get_policy_type("pi-zero")
+    parser = build_parser()
+    stage1 = parser._subparsers._group_actions[0].choices["train"]._subparsers._group_actions[0].choices["stage1"]
+    choices = next(a.choices for a in stage1._actions if a.dest == "policy_type")
+    assert list(choices) == list(POLICY_TYPES)
+
+
+# What each package may import (the ground floor first); top-level modules (cli, demo) may import anything.
+ALLOWED = {
+    "core": set(),
+    "data": {"core"},
+    "model": {"core", "data"},
+    "sim": {"core", "data"},
+    "annotate": {"core", "data"},
+    "infer": {"core", "data", "model"},
+    "train": {"core", "data", "model", "annotate"},
+    "eval": {"core", "data", "model", "infer", "sim"},
+    "serve": {"core", "data", "model", "infer", "sim"},
+    "ladder": {"core", "data", "model", "sim", "annotate", "infer", "train", "eval"},
+}
+
+
+def _imported_packages(path: Path) -> set[str]:
+    rel = path.relative_to(SRC)
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.level:
+            parts = list(rel.parts[:-1])[: len(rel.parts) - node.level] + ([node.module] if node.module else [])
+            found.add(".".join(parts))
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("intentionvla."):
+            found.add(node.module.split(".", 1)[1])
+        elif isinstance(node, ast.Import):
+            found |= {a.name.split(".", 1)[1] for a in node.names if a.name.startswith("intentionvla.")}
+    return {name.split(".")[0] for name in found if name}
+
+
+def test_no_package_imports_one_above_it():
+    upward = []
+    for path in sorted(SRC.rglob("*.py")):
+        package = path.relative_to(SRC).parts[0]
+        if package not in ALLOWED:
+            assert path.parent == SRC, f"{path}: a new package needs its place in ALLOWED"
+            continue
+        upward += [f"{path.relative_to(SRC)} imports {other}"
+                   for other in _imported_packages(path) - ALLOWED[package] - {package}]
+    assert not upward, upward
+    assert set(ALLOWED) == {p.name for p in SRC.iterdir() if (p / "__init__.py").is_file()}
