@@ -109,6 +109,7 @@ def benchmark(paths: dict[str, Path], requests: int, warmup: int, seed: int) -> 
     Requests are interleaved across policies and modes (request i of every policy runs
     before request i+1 of any), so load from other processes hits all of them alike."""
     from intentionvla.infer.engine import InferenceEngine
+    from intentionvla.infer.policy import CheckpointPolicy
 
     rng = np.random.default_rng(seed)
     obs_list = [observation(rng) for _ in range(requests)]
@@ -120,7 +121,7 @@ def benchmark(paths: dict[str, Path], requests: int, warmup: int, seed: int) -> 
     with contextlib.ExitStack() as stack:
         clients = {}
         for name, engine in engines.items():
-            server = stack.enter_context(ServerThread(engine, ServerConfig(port=0)))
+            server = stack.enter_context(ServerThread(CheckpointPolicy(engine), ServerConfig(port=0)))
             clients[name] = stack.enter_context(PolicyClient(server.url))
         for name, engine in engines.items():  # warm-up (allocator, caches)
             for obs in obs_list[:warmup]:
@@ -188,14 +189,15 @@ REFRESH_SETTINGS = ((1, None), (1, 8), (4, None), (4, 8), (4, 16))  # (steps_per
 def refresh_sweep(path: Path, task: str, episodes: int, max_steps: int) -> dict:
     """Closed-loop sim rollouts over the websocket for each refresh setting: request
     latency, server time per control step, reasoning refreshes and success rate."""
-    from intentionvla.infer.engine import InferenceEngine
-    from intentionvla.serve.rollout import run_episode
+    from intentionvla.eval.remote import RemotePolicy
+    from intentionvla.eval.rollout import run_episode
+    from intentionvla.infer.policy import CheckpointPolicy
 
-    engine = InferenceEngine.from_checkpoint(path, device="cpu")
     rows = {}
-    with ServerThread(engine, ServerConfig(port=0)) as server, PolicyClient(server.url) as client:
+    with ServerThread(CheckpointPolicy.from_checkpoint(path), ServerConfig(port=0)) as server, \
+            RemotePolicy(server.url) as remote:
         for steps_per_chunk, refresh_every in REFRESH_SETTINGS:
-            runs = [run_episode(client, task, seed, steps_per_chunk, refresh_every, max_steps)[0]
+            runs = [run_episode(remote, task, seed, steps_per_chunk, refresh_every, max_steps)
                     for seed in range(episodes)]
             key = f"chunk{steps_per_chunk}_refresh{refresh_every or 'each'}"
             rows[key] = {
@@ -203,7 +205,7 @@ def refresh_sweep(path: Path, task: str, episodes: int, max_steps: int) -> dict:
                 "request_p50_s": float(np.median([r["request_p50_s"] for r in runs])),
                 "mean_step_s": float(np.mean([r["mean_step_s"] for r in runs])),
                 "fresh_per_request": float(np.sum([r["fresh_reasonings"] for r in runs])
-                                           / np.sum([r["requests"] for r in runs])),
+                                           / np.sum([r["inference_calls"] for r in runs])),
                 "success_rate": float(np.mean([r["success"] for r in runs])), "episodes": episodes,
             }
             r = rows[key]

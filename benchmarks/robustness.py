@@ -35,6 +35,7 @@ import torch  # noqa: E402
 import websockets  # noqa: E402
 from websockets.sync.client import connect  # noqa: E402
 
+from intentionvla.infer.policy import CheckpointPolicy  # noqa: E402
 from intentionvla.serve.client import PolicyClient  # noqa: E402
 from intentionvla.serve.protocol import pack  # noqa: E402
 from intentionvla.serve.server import ServerConfig, ServerThread  # noqa: E402
@@ -114,7 +115,7 @@ def healthz(url: str) -> bool:
 def bench_hostile(engine) -> dict:
     kinds = hostile_inputs()
     clear, hangs, crashes, notes = 0, 0, 0, []
-    with ServerThread(engine, ServerConfig(port=0, max_message_bytes=2**20)) as server:
+    with ServerThread(CheckpointPolicy(engine), ServerConfig(port=0, max_message_bytes=2**20)) as server:
         ws = connect(server.url, compression=None, max_size=None, legacy=True)
         ws.recv(timeout=REPLY_TIMEOUT_S)  # metadata
         for name, message in kinds:
@@ -150,7 +151,7 @@ def bench_hostile(engine) -> dict:
 
 def bench_concurrency(engine, clients: int = 8, requests: int = 3) -> dict:
     config = ServerConfig(port=0, max_connections=clients, idle_timeout_s=1.0)
-    with ServerThread(engine, config) as server:
+    with ServerThread(CheckpointPolicy(engine), config) as server:
         opened = [PolicyClient(server.url, timeout_s=60) for _ in range(clients)]
         try:
             PolicyClient(server.url, timeout_s=10)

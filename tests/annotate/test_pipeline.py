@@ -173,8 +173,6 @@ def test_stage1_samples_and_ablation_switches(synthetic):
     assert ecot[(1, 3)].startswith('1. The user says: "I want to call my friend (1)"') and "actions" in ecot[(1, 3)]
     sample = full[0]
     assert sample.prompt == prompt_for(sample.kind, "I want to call my friend (0)")
-    msgs = sample.chat_messages()
-    assert msgs[0]["content"][0] == {"type": "image"} and msgs[1]["content"][0]["text"] == sample.target
 
 
 def test_episode_objects_are_the_first_and_last_object_the_reasoning_names(tmp_path):

@@ -76,8 +76,8 @@ ALLOWED = {
     "annotate": {"core", "data"},
     "infer": {"core", "data", "model"},
     "train": {"core", "data", "model", "annotate"},
-    "eval": {"core", "data", "model", "infer", "sim"},
-    "serve": {"core", "data", "model", "infer", "sim"},
+    "serve": {"core", "data", "model", "infer"},
+    "eval": {"core", "data", "model", "infer", "sim", "serve"},  # serve: its client, to evaluate a server
     "ladder": {"core", "data", "model", "sim", "annotate", "infer", "train", "eval"},
 }
 

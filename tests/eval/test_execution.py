@@ -55,13 +55,13 @@ def test_eval_decodes_under_the_vocabulary_the_server_does(tmp_path):
     """The checkpoint's object vocabulary is what eval and the server both decode under
     (eval once widened it to the simulator's catalog, so its numbers were not the server's)."""
     from intentionvla.core.grammar import compact_phrases
-    from intentionvla.eval.policy import EnginePolicy
+    from intentionvla.infer.policy import CheckpointPolicy
     from intentionvla.infer import InferenceEngine
     from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
 
     policy = build_tiny_policy("intentionvla", ["move left to phone", "stay at hand"], vocab_size=300)
     save_policy(policy, tmp_path / "ck", default_action_stats(), {"reasoning_objects": ["phone", "hand"]})
-    evaluated = EnginePolicy.from_checkpoint(tmp_path / "ck")
+    evaluated = CheckpointPolicy.from_checkpoint(tmp_path / "ck")
     served = InferenceEngine.from_checkpoint(tmp_path / "ck")  # what `intentionvla serve` loads
     assert evaluated.engine.constrained and served.constrained
     assert evaluated.engine.constraint.trie == served.constraint.trie

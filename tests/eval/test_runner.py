@@ -9,7 +9,6 @@ import av
 import numpy as np
 import pytest
 
-from intentionvla.eval.policy import ActionChunk, Policy
 from intentionvla.eval.results import EVAL_SUITES
 from intentionvla.eval.runner import evaluate, parse_suites, plan_trials, trial_seed
 from intentionvla.sim.tasks import list_suites
@@ -115,18 +114,22 @@ def test_plan_spreads_trials_over_instructions() -> None:
     assert len({s.seed for s in plan}) == len(plan)
 
 
-class _HoldStill(Policy):
+class _HoldStill:
     """A custom policy through the plug-in path: zero motion, gripper open; `width` wrong on purpose."""
 
     name = policy_type = "hold-still"
+    camera = None  # reads no image
 
     def __init__(self, width: int = 7) -> None:
         self.width = width
 
-    def infer(self, obs: dict, info: dict, instruction: str) -> ActionChunk:
+    def reset(self, seed: int) -> None:
+        pass
+
+    def infer(self, observation: dict) -> dict:
         actions = np.zeros((5, self.width), np.float32)
         actions[:, -1] = 1.0
-        return ActionChunk(actions, "stay")
+        return {"actions": actions, "reasoning": "stay"}
 
 
 def test_custom_policy_factory_and_failures_name_the_trial() -> None:

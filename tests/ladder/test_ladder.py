@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from intentionvla.eval.runner import observation_for
 from intentionvla.ladder.conditions import ENV_STATE_NAMES, check_rungs, privileged_condition, privileged_names
 from intentionvla.ladder.rung import RungPolicy, load_rung
 from intentionvla.ladder.run import IMAGE_CACHE, LadderConfig, load_rung_data, run_ladder
@@ -12,6 +13,7 @@ from intentionvla.sim.record import record_dataset
 from intentionvla.sim.tasks import suite_tasks
 
 TASKS = suite_tasks("id-direct")
+
 
 
 @pytest.fixture(scope="module")
@@ -113,10 +115,10 @@ def test_ladder_trains_evaluates_and_resumes(blind_dataset, tmp_path):
 
     env = IntentionSimEnv(cameras=())
     obs, info = env.reset(seed=0, options={"task": TASKS[0]})
-    policy.reset(env, 0)
-    chunk = policy.infer(obs, info, info["instruction"])
+    policy.reset(0)
+    chunk = policy.infer(observation_for(policy, obs, info, info["instruction"]))
     env.close()
-    assert chunk.actions.shape == (16, 7) and set(np.unique(chunk.actions[:, 6])) <= {0.0, 1.0}
+    assert chunk["actions"].shape == (16, 7) and set(np.unique(chunk["actions"][:, 6])) <= {0.0, 1.0}
 
 
 def test_noise_injected_demonstrations_keep_the_experts_labels(tmp_path):
@@ -155,11 +157,12 @@ def test_a_relative_action_space_rung_returns_world_targets(blind_dataset, tmp_p
 
     env = IntentionSimEnv(cameras=())
     obs, info = env.reset(seed=0, options={"task": TASKS[0]})
-    policy.reset(env, 0)
-    chunk = policy.infer(obs, info, info["instruction"])
+    policy.reset(0)
+    chunk = policy.infer(observation_for(policy, obs, info, info["instruction"]))
     env.close()
-    assert chunk.world_positions and chunk.actions.shape == (16, 7)
-    assert np.abs(chunk.actions[:, :3] - obs["state"][:3]).max() < 0.5  # targets, not deltas
+    assert chunk["actions"].shape == (16, 7) and chunk["targets"].shape == (16, 3)
+    reached = obs["state"][:3] + np.cumsum(chunk["actions"][:, :3], axis=0)  # the open-loop deltas reach them
+    np.testing.assert_allclose(reached, chunk["targets"], atol=1e-5)
 
 
 @pytest.fixture(scope="module")
@@ -198,12 +201,13 @@ def test_the_vision_rung_reads_cached_frozen_features_and_acts(camera_dataset, t
     assert not any(n.startswith(("env.", "target_rel")) for n in policy.model.config.condition_names)
     env = IntentionSimEnv(cameras=("front",), image_size=64)
     obs, info = env.reset(seed=0, options={"task": TASKS[0]})
-    policy.reset(env, 0)
-    chunk = policy.infer(obs, info, info["instruction"])
+    policy.reset(0)
+    assert policy.camera == "front"
+    chunk = policy.infer(observation_for(policy, obs, info, info["instruction"]))
     with pytest.raises(ValueError, match="reads camera 'front'"):
-        policy.infer({**obs, "images": {}}, info, info["instruction"])
+        policy.infer({**observation_for(policy, obs, info, info["instruction"]), "image": None})
     env.close()
-    assert chunk.world_positions and chunk.actions.shape == (16, 7) and np.isfinite(chunk.actions).all()
+    assert "targets" in chunk and chunk["actions"].shape == (16, 7) and np.isfinite(chunk["actions"]).all()
 
 
 def test_the_full_rung_runs_the_real_pipeline(camera_dataset, tmp_path):
@@ -242,10 +246,10 @@ def test_a_keypoint_head_on_an_early_block_reads_its_own_cache(camera_dataset, t
     assert (config.image_tokens, config.image_dim, config.vision_head) == (64, 32, "keypoints")
     env = IntentionSimEnv(cameras=("front",), image_size=64)
     obs, info = env.reset(seed=1, options={"task": TASKS[1]})
-    policy.reset(env, 1)
-    chunk = policy.infer(obs, info, info["instruction"])
+    policy.reset(1)
+    chunk = policy.infer(observation_for(policy, obs, info, info["instruction"]))
     env.close()
-    assert chunk.actions.shape == (16, 7) and np.isfinite(chunk.actions).all()
+    assert chunk["actions"].shape == (16, 7) and np.isfinite(chunk["actions"]).all()
     with pytest.raises(ValueError, match="different settings"):  # the head is part of the run's identity
         run_ladder(LadderConfig(**{**cfg.__dict__, "vision_head": "attention", "steps": 3}))
 
@@ -317,10 +321,10 @@ def test_a_localizing_vision_rung_estimates_the_poses_rung_0_reads(camera_datase
     env = IntentionSimEnv(cameras=("front",), image_size=64)
     obs, info = env.reset(seed=2, options={"task": TASKS[2]})
     env.close()
-    policy.reset(env, 2)
+    policy.reset(2)
     blind_info = {k: v for k, v in info.items() if k != "environment_state"}
-    chunk = policy.infer(obs, blind_info, info["instruction"])
-    assert chunk.actions.shape == (16, 7) and np.isfinite(chunk.actions).all()
+    chunk = policy.infer(observation_for(policy, obs, blind_info, info["instruction"]))
+    assert chunk["actions"].shape == (16, 7) and np.isfinite(chunk["actions"]).all()
     from intentionvla.ladder.vision import image_tokens
 
     image = image_tokens(policy.image_encoder, obs["images"]["front"][None], 6)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from intentionvla.eval.execution import ActionScheduler
-from intentionvla.model.action_space import chunk_targets, to_env_action, world_targets
+from intentionvla.model.action_space import chunk_targets, target_reply, world_targets
 
 
 def _noisy_reach(steps: int = 30, noise: float = 0.004, seed: int = 0):
@@ -39,8 +39,13 @@ def test_relative_chunks_replay_to_the_recorded_deltas():
     chunks = chunk_targets(actions, positions, 16, "relative")
     for t in (0, 7, 20):
         world = world_targets(chunks[t], positions[t])
-        replay = np.stack([to_env_action(world[k], positions[t + k]) for k in range(8)])
+        reply = target_reply(world, positions[t])  # what a relative policy replies
+        scheduler = ActionScheduler()  # executes the targets against the measured position
+        scheduler.add_reply(0, {**reply, "reasoning": ""})
+        replay = np.stack([scheduler.action(k, positions[t + k]) for k in range(8)])
         np.testing.assert_allclose(replay, actions[t:t + 8], atol=1e-6)
+        open_loop = np.cumsum(reply["actions"][:, :3], axis=0) + positions[t]  # tracked exactly, the same targets
+        np.testing.assert_allclose(open_loop, world[:, :3], atol=1e-5)
 
 
 def test_relative_position_targets_do_not_carry_the_injected_noise():
@@ -75,10 +80,9 @@ def test_unknown_action_space_and_bad_positions_raise():
 
 
 def test_scheduler_moves_to_world_targets_from_the_measured_position():
-    world = np.zeros((4, 7), np.float32)
-    world[:, :3] = [0.3, 0.1, 0.2]
+    targets = np.tile(np.float32([0.3, 0.1, 0.2]), (4, 1))
     scheduler = ActionScheduler(None)
-    scheduler.add_chunk(0, world, world_positions=True)
+    scheduler.add_chunk(0, np.zeros((4, 7), np.float32), targets)
     np.testing.assert_allclose(scheduler.action(0, np.array([0.29, 0.1, 0.25]))[:3], [0.01, 0.0, -0.05], atol=1e-7)
     with pytest.raises(ValueError, match="measured gripper position"):
         scheduler.action(1)

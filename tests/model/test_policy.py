@@ -60,7 +60,7 @@ def test_lm_batch_masks_the_prompt(policy, image):
 
 def test_query_features_with_grad_reaches_queries(image):
     policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512)
-    policy.freeze_backbone()
+    policy.backbone.requires_grad_(False)  # stage 2's frozen VLM
     batch = policy.build_action_batch([image], ["give me the phone"], ["move left to phone"])
     feats = policy.query_features(batch, grad=True)
     actions = torch.zeros(1, policy.config.chunk_size, policy.config.action_dim)

@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
+from intentionvla.infer.policy import CheckpointPolicy
 from intentionvla.serve.client import PolicyClient, ServerError
 from intentionvla.serve.server import ServerConfig, ServerThread
 
@@ -10,7 +11,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:connect\\(\\) must be used:Depre
 
 
 @pytest.fixture(scope="module")
-def engine(tmp_path_factory):
+def checkpoint_policy(tmp_path_factory):
     from intentionvla.infer.engine import InferenceEngine
     from intentionvla.model.checkpoint import save_policy
     from intentionvla.model.normalization import FeatureStats, Normalizer
@@ -19,7 +20,7 @@ def engine(tmp_path_factory):
     stats = FeatureStats(min=np.full(7, -0.1), max=np.full(7, 0.1), mean=np.zeros(7), std=np.ones(7))
     path = save_policy(build_tiny_policy("intentionvla", chunk_size=4, max_reasoning_tokens=4),
                        tmp_path_factory.mktemp("ckpt") / "tiny", Normalizer({"action": stats, "state": stats}))
-    return InferenceEngine.from_checkpoint(path)
+    return CheckpointPolicy(InferenceEngine.from_checkpoint(path))
 
 
 def obs(**extra):
@@ -30,8 +31,8 @@ def obs(**extra):
     return out
 
 
-def test_tiny_engine_round_trip_with_openpi_client(engine):
-    with ServerThread(engine, ServerConfig(port=0)) as server:
+def test_tiny_engine_round_trip_with_openpi_client(checkpoint_policy):
+    with ServerThread(checkpoint_policy, ServerConfig(port=0)) as server:
         client = WebsocketClientPolicy(server.url)
         meta = client.get_server_metadata()
         assert meta["policy"]["policy_type"] == "intentionvla" and meta["observation_schema"]["state"]["required"]
@@ -46,8 +47,8 @@ def test_tiny_engine_round_trip_with_openpi_client(engine):
         assert reused["timing"]["decode_s"] == 0.0 or reused["timing"]["decode_s"] < reply["timing"]["decode_s"]
 
 
-def test_engine_errors_reach_the_client_clearly(engine):
-    with ServerThread(engine, ServerConfig(port=0)) as server, PolicyClient(server.url) as client:
+def test_engine_errors_reach_the_client_clearly(checkpoint_policy):
+    with ServerThread(checkpoint_policy, ServerConfig(port=0)) as server, PolicyClient(server.url) as client:
         with pytest.raises(ServerError, match="policy rejected the observation: instruction must be a non-empty"):
             client.infer(obs(instruction="   "))
         with pytest.raises(ServerError, match="'image' has shape"):
@@ -72,10 +73,11 @@ def test_relative_policy_replies_with_deltas_that_reach_its_targets(tmp_path):
     sent = obs()
     direct = engine.infer(sent["image"], sent["instruction"], sent["state"])
     assert direct.world_positions
-    with ServerThread(engine, ServerConfig(port=0)) as server, PolicyClient(server.url) as client:
+    with ServerThread(CheckpointPolicy(engine), ServerConfig(port=0)) as server, PolicyClient(server.url) as client:
         assert client.metadata["observation_schema"]["state"]["required"]  # the policy needs it
         with pytest.raises(ServerError, match="missing required observation key 'state'"):
             client.infer({k: v for k, v in sent.items() if k != "state"})
         reply = client.infer(sent)  # deterministic sampling (ddim_init_noise 0): the same chunk
     reached = sent["state"][:3] + np.cumsum(reply["actions"][:, :3], axis=0)
     np.testing.assert_allclose(reached, direct.actions[:, :3], atol=1e-5)
+    np.testing.assert_allclose(reply["targets"], direct.actions[:, :3], atol=1e-6)  # for clients that track them

@@ -45,10 +45,10 @@ def test_the_gate_never_emits_nan():
 class StopIterationPolicy(ScriptedPolicy):
     """What transformers' rope-index code raised on a stray <|image_pad|> in the text."""
 
-    def infer(self, image, instruction, state, reasoning=None):
-        if reasoning is not None:
+    def infer(self, observation):
+        if observation.get("reasoning") is not None:
             raise StopIteration
-        return super().infer(image, instruction, state, reasoning)
+        return super().infer(observation)
 
 
 def test_stop_iteration_in_the_policy_is_answered_and_the_connection_survives():

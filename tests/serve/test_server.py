@@ -11,7 +11,7 @@ import websockets
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
 from websockets.sync.client import connect
 
-from serve_helpers import Result, ScriptedPolicy, observation
+from serve_helpers import ScriptedPolicy, observation
 from intentionvla.serve.client import PolicyClient, ServerError
 from intentionvla.serve.protocol import pack
 from intentionvla.serve.server import ServerConfig, ServerThread
@@ -128,12 +128,12 @@ def test_connections_over_the_limit_are_refused():
 
 
 class NaNPolicy(ScriptedPolicy):
-    def infer(self, image, instruction, state, reasoning=None):
-        return Result(np.full((4, 7), np.nan, np.float32), "move up to the cup")
+    def infer(self, observation):
+        return {"actions": np.full((4, 7), np.nan, np.float32), "reasoning": "move up to the cup"}
 
 
 class CrashingPolicy(ScriptedPolicy):
-    def infer(self, image, instruction, state, reasoning=None):
+    def infer(self, observation):
         raise RuntimeError("CUDA out of memory (pretend)")
 
 

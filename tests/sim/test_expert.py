@@ -51,13 +51,13 @@ def test_default_expert_has_no_hidden_per_episode_variation(blind_env):
     params = []
     for seed in (0, 1):
         expert = ScriptedExpert()
-        expert.reset(blind_env, np.random.default_rng(seed))
+        expert.reset(blind_env.task, np.random.default_rng(seed))
         params.append(expert.params)
     assert params[0] == params[1] == ExpertParams.nominal()
     drawn = []
     for seed in (0, 1):
         expert = ScriptedExpert(variation="random")
-        expert.reset(blind_env, np.random.default_rng(seed))
+        expert.reset(blind_env.task, np.random.default_rng(seed))
         drawn.append(expert.params)
     assert drawn[0] != drawn[1]
     with pytest.raises(ValueError, match="variation"):

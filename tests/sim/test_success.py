@@ -41,7 +41,7 @@ def test_object_on_the_table_elsewhere_is_not_success(small_env):
 def test_object_held_in_the_air_above_the_target_is_not_success(small_env):
     obs, info = small_env.reset(seed=6, options={"task": "marker_on_hand"})
     expert = ScriptedExpert()
-    expert.reset(small_env, np.random.default_rng(0))
+    expert.reset(small_env.task, np.random.default_rng(0))
     for _ in range(120):  # run the expert until it carries the marker
         obs, _, _, _, info = small_env.step(expert.act(obs, info))
         if expert.plan.phase == "lower":
@@ -57,7 +57,7 @@ def test_object_held_in_the_air_above_the_target_is_not_success(small_env):
 def test_object_still_gripped_on_the_target_is_not_success(small_env):
     obs, info = small_env.reset(seed=6, options={"task": "marker_on_hand"})
     expert = ScriptedExpert()
-    expert.reset(small_env, np.random.default_rng(0))
+    expert.reset(small_env.task, np.random.default_rng(0))
     for _ in range(160):
         obs, _, _, _, info = small_env.step(expert.act(obs, info))
         if expert.plan.phase == "release":  # lowered onto the hand, fingers still closed

@@ -32,13 +32,6 @@ class Stage1Sample:
     prompt: str
     target: str
 
-    def chat_messages(self) -> list[dict]:
-        """Qwen2.5-VL chat: the user turn holds the image and the prompt."""
-        return [
-            {"role": "user", "content": [{"type": "image"}, {"type": "text", "text": self.prompt}]},
-            {"role": "assistant", "content": [{"type": "text", "text": self.target}]},
-        ]
-
 
 def intention_text(row: dict) -> str:
     steps = json.loads(row["intention_chain"])

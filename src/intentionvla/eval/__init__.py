@@ -1,12 +1,14 @@
 """Closed-loop evaluation in the simulator and the paper-style report.
 
 - `runner.evaluate(policy, suites, trials, ...)`: rollouts -> results dict (schema in results.py)
-- `policy`: the `Policy` interface, `EnginePolicy` (a checkpoint), `ExpertPolicy` (scripted expert)
-- `execution.ActionScheduler`: steps per chunk and temporal ensembling
+- `policy`: what a policy spec names (a checkpoint, the scripted expert, a ws:// server, a factory)
+- `remote.RemotePolicy`: a policy server behind the one policy interface (core.policy)
+- `execution.ActionScheduler`: the one chunk executor (chunking, temporal ensembling, reasoning refresh)
+- `rollout`: `sim rollout`, one episode through a policy server
 - `report.build_report(paths, out_dir)`: Markdown + CSV tables and the unseen-instruction chart
 """
-from intentionvla.eval.policy import ActionChunk, EnginePolicy, ExpertPolicy, Policy
+from intentionvla.eval.policy import ExpertPolicy
 from intentionvla.eval.report import build_report
 from intentionvla.eval.runner import evaluate
 
-__all__ = ["ActionChunk", "EnginePolicy", "ExpertPolicy", "Policy", "build_report", "evaluate"]
+__all__ = ["ExpertPolicy", "build_report", "evaluate"]

@@ -18,7 +18,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "eval", help="run closed-loop rollouts of a policy on simulator suites",
         description="Roll a policy out in the simulator; write success rates per suite and task.")
     ev.add_argument("--policy", required=True,
-                    help="checkpoint folder, or 'expert' for the scripted expert (an upper bound)")
+                    help="checkpoint folder, 'expert' for the scripted expert (an upper bound), or a policy "
+                         "server's ws://HOST:PORT (key: $INTENTIONVLA_API_KEY)")
     ev.add_argument("--suite", required=True, help="suite name(s), comma separated (e.g. id-direct,id-intention)")
     ev.add_argument("--trials", type=positive_int, required=True, help="rollouts per task")
     ev.add_argument("--seed", type=int, default=0, help="base seed; each trial's seed derives from it")
@@ -30,6 +31,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--temporal-ensemble", action="store_true",
                     help="average overlapping chunks with exponential weights (ACT)")
     ev.add_argument("--ensemble-decay", type=float, default=0.01, help="weight decay of temporal ensembling")
+    ev.add_argument("--refresh-every", type=positive_int, default=None,
+                    help="decode fresh reasoning only every K control steps, reusing the last one in between "
+                         "(default: every chunk)")
     ev.add_argument("--max-steps", type=positive_int, default=None,
                     help="step limit per rollout (default and upper bound: the task's time limit)")
     ev.add_argument("--label", help="the model's name in reports (default: its policy type)")
@@ -53,7 +57,7 @@ def _command_line(args: argparse.Namespace) -> str:
     """The equivalent command, recorded in the results for reproduction."""
     parts = ["intentionvla", "eval"]
     for key in ("policy", "suite", "trials", "seed", "workers", "instructions", "video_dir",
-                "steps_per_chunk", "ensemble_decay", "max_steps", "label", "ablation", "json"):
+                "steps_per_chunk", "ensemble_decay", "refresh_every", "max_steps", "label", "ablation", "json"):
         value = getattr(args, key)
         if value is not None and not (key == "ensemble_decay" and not args.temporal_ensemble):
             parts += [f"--{key.replace('_', '-')}", str(value)]
@@ -72,7 +76,7 @@ def run_eval(args: argparse.Namespace) -> int:
         args.policy, args.suite, args.trials, seed=args.seed, workers=args.workers,
         instructions=args.instructions, video_dir=args.video_dir, steps_per_chunk=args.steps_per_chunk,
         temporal_ensemble=args.temporal_ensemble, max_steps=args.max_steps, ensemble_decay=args.ensemble_decay,
-        label=args.label, ablation=args.ablation, resume_log=resume_log, progress=not args.no_progress,
+        refresh_every=args.refresh_every, label=args.label, ablation=args.ablation, resume_log=resume_log, progress=not args.no_progress,
     )
     results["config"]["command"] = _command_line(args)
     write_results(out, results)
@@ -82,6 +86,16 @@ def run_eval(args: argparse.Namespace) -> int:
               f"{entry['mean_inference_s']:.3f} s per policy call")
     print(f"wrote {out}")
     return 0
+
+
+def extend(groups: dict) -> None:
+    """`sim rollout`: one simulator episode driven by a policy server, through eval's own
+    episode loop (registered here, so the simulator package imports neither)."""
+    from intentionvla.eval.rollout import add_arguments, main
+
+    p = groups["sim"].add_parser("rollout", help="closed-loop episode driven by a policy server")
+    add_arguments(p)
+    p.set_defaults(func=main)
 
 
 def run_report(args: argparse.Namespace) -> int:

@@ -1,9 +1,15 @@
-"""Turning action chunks into per-step actions: chunk execution and temporal ensembling."""
+"""The one chunk executor: when to ask the policy, which action to execute at each control
+step (chunking or ACT's temporal ensembling), and when to ask for fresh reasoning. eval's
+episodes run every policy through it, a policy server included (`sim rollout`)."""
 from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
-from intentionvla.model.action_space import to_env_action
+from intentionvla.core.policy import check_reply
+from intentionvla.model.action_space import POS
 
 
 class ActionScheduler:
@@ -15,25 +21,31 @@ class ActionScheduler:
       keep every chunk that still covers the current step and execute the weighted mean
       of their predictions for it, weights exp(-decay * i) with i = 0 for the oldest.
     A query also happens whenever no chunk covers the current step (short chunks).
-    A chunk of world-frame position targets (`world_positions`) becomes position deltas
-    from the measured position given to `action`.
+    A chunk with world-frame position `targets` (a relative policy) is executed against
+    the measured position given to `action`: position action = target - measured.
+    Reasoning refresh: with `refresh_every=k`, a query asks the policy to reuse its last
+    reasoning (`request`) until k control steps have passed since the last fresh one.
     """
 
     def __init__(self, steps_per_chunk: int | None = None, temporal_ensemble: bool = False,
-                 decay: float = 0.01) -> None:
+                 decay: float = 0.01, refresh_every: int | None = None) -> None:
         if steps_per_chunk is not None and steps_per_chunk < 1:
             raise ValueError(f"steps_per_chunk must be >= 1, got {steps_per_chunk}")
         if decay < 0:
             raise ValueError(f"ensemble decay must be >= 0, got {decay}")
+        if refresh_every is not None and refresh_every < 1:
+            raise ValueError(f"refresh_every must be >= 1 (or None: fresh reasoning every chunk), got {refresh_every}")
         self.period = steps_per_chunk or (1 if temporal_ensemble else None)
-        self.ensemble, self.decay = temporal_ensemble, decay
+        self.ensemble, self.decay, self.refresh_every = temporal_ensemble, decay, refresh_every
         self.reset()
 
     def reset(self) -> None:
-        self.chunks: list[tuple[int, np.ndarray, bool]] = []  # (start step, (H, 7), world positions), oldest first
+        self.chunks: list[tuple[int, np.ndarray, np.ndarray | None]] = []  # (start, (H, 7), (H, 3) targets | None)
         self.last_query: int | None = None
+        self.last_fresh: int | None = None  # the step of the last fresh reasoning
+        self.fresh_reasonings = 0
 
-    def _covering(self, t: int) -> list[tuple[int, np.ndarray, bool]]:
+    def _covering(self, t: int) -> list[tuple[int, np.ndarray, np.ndarray | None]]:
         return [c for c in self.chunks if c[0] <= t < c[0] + len(c[1])]
 
     def needs_query(self, t: int) -> bool:
@@ -41,11 +53,27 @@ class ActionScheduler:
             return True
         return self.period is not None and t - self.last_query >= self.period
 
-    def add_chunk(self, t: int, actions: np.ndarray, world_positions: bool = False) -> None:
+    def request(self, t: int) -> dict[str, Any]:
+        """Control fields of the query at step t: reuse the last reasoning while it is fresh."""
+        fresh = self.last_fresh is not None and self.refresh_every is not None and t - self.last_fresh < self.refresh_every
+        return {"reuse_reasoning": True} if fresh else {}
+
+    def add_reply(self, t: int, reply: Mapping[str, Any]) -> dict[str, Any]:
+        """A policy's reply (core.policy) to the query at step t -> the checked reply."""
+        reply = check_reply(reply)
+        if not reply.get("reasoning_reused", False):
+            self.last_fresh, self.fresh_reasonings = t, self.fresh_reasonings + 1
+        self.add_chunk(t, reply["actions"], reply.get("targets"))
+        return reply
+
+    def add_chunk(self, t: int, actions: np.ndarray, targets: np.ndarray | None = None) -> None:
         actions = np.asarray(actions, dtype=np.float32)
         if actions.ndim != 2 or actions.shape[0] < 1 or actions.shape[1] != 7:
             raise ValueError(f"policy returned actions of shape {actions.shape}, expected (H, 7)")
-        self.chunks = (self._covering(t) if self.ensemble else []) + [(t, actions, bool(world_positions))]
+        if targets is not None and np.shape(targets) != (len(actions), 3):
+            raise ValueError(f"policy returned targets of shape {np.shape(targets)}, expected ({len(actions)}, 3)")
+        targets = None if targets is None else np.asarray(targets, dtype=np.float32)
+        self.chunks = (self._covering(t) if self.ensemble else []) + [(t, actions, targets)]
         self.last_query = t
 
     def action(self, t: int, position: np.ndarray | None = None) -> np.ndarray:
@@ -54,11 +82,16 @@ class ActionScheduler:
         covering = self._covering(t)
         if not covering:
             raise RuntimeError(f"no action chunk covers step {t}; query the policy first")
-        if position is None and any(world for _, _, world in covering):
+        if position is None and any(targets is not None for _, _, targets in covering):
             raise ValueError("this chunk holds world-frame position targets: pass the measured gripper position")
         self.chunks = covering
-        preds = np.stack([to_env_action(a[t - s], position) if world else a[t - s]
-                          for s, a, world in covering])  # (N, 7), oldest first
+        preds = []
+        for start, actions, targets in covering:  # oldest first
+            step = actions[t - start].copy()
+            if targets is not None:
+                step[POS] = targets[t - start] - np.asarray(position, dtype=np.float32)
+            preds.append(step)
+        preds = np.stack(preds)  # (N, 7)
         if not self.ensemble:
             return preds[-1]
         weights = np.exp(-self.decay * np.arange(len(preds)))  # (N,)

@@ -34,6 +34,7 @@ from intentionvla.eval.policy import (
     checkpoint_config,
     checkpoint_policy_type,
     describe_policy,
+    is_remote,
     load_policy,
 )
 from intentionvla.eval.results import EVAL_SUITES, parse_ablation_tags, summarize_trials
@@ -57,6 +58,7 @@ class RolloutSettings:
     ensemble_decay: float = 0.01
     max_steps: int | None = None
     video_dir: str | None = None
+    refresh_every: int | None = None  # fresh reasoning every K control steps (None: every chunk)
 
 
 # ----------------------------------------------------------------------------- planning
@@ -167,6 +169,15 @@ def _step_limit(task: str, settings: RolloutSettings) -> int:
     return min(settings.max_steps, limit) if settings.max_steps else limit
 
 
+def observation_for(policy: Policy, obs: Mapping[str, Any], info: Mapping[str, Any], instruction: str) -> dict[str, Any]:
+    """What the episode loop hands a policy (core.policy): its camera's frame, the state,
+    the instruction and the simulator's info (which only privileged policies read)."""
+    if policy.camera is not None and policy.camera not in obs["images"]:
+        raise ValueError(f"the policy reads camera {policy.camera!r}; the simulator renders {sorted(obs['images'])}")
+    image = obs["images"][policy.camera] if policy.camera is not None else None
+    return {"image": image, "instruction": instruction, "state": obs["state"], "sim": info}
+
+
 def run_trial(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSettings) -> dict[str, Any]:
     """One closed-loop rollout -> its trial record (and a video when video_dir is set).
     A failure names the trial, so it can be replayed alone."""
@@ -180,8 +191,9 @@ def run_trial(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSettin
 def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSettings) -> dict[str, Any]:
     obs, info = env.reset(seed=spec.seed, options={"task": spec.task, "instruction": spec.instruction,
                                                     "instruction_kind": spec.instruction_kind})
-    policy.reset(env, spec.seed)
-    scheduler = ActionScheduler(settings.steps_per_chunk, settings.temporal_ensemble, settings.ensemble_decay)
+    policy.reset(spec.seed)
+    scheduler = ActionScheduler(settings.steps_per_chunk, settings.temporal_ensemble, settings.ensemble_decay,
+                                settings.refresh_every)
     frames = [obs["images"][CAMERA]] if settings.video_dir else []
     infer_s: list[float] = []
     reasoning = ""
@@ -191,11 +203,11 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
     limit = _step_limit(spec.task, settings)
     while not success and steps < limit:
         if scheduler.needs_query(steps):
+            observation = {**observation_for(policy, obs, info, spec.instruction), **scheduler.request(steps)}
             start = time.perf_counter()
-            chunk = policy.infer(obs, info, spec.instruction)
+            reply = scheduler.add_reply(steps, policy.infer(observation))
             infer_s.append(time.perf_counter() - start)
-            reasoning = reasoning or chunk.reasoning
-            scheduler.add_chunk(steps, chunk.actions, chunk.world_positions)
+            reasoning = reasoning or reply["reasoning"]
         obs, _, terminated, truncated, info = env.step(scheduler.action(steps, obs["state"][:3]))
         steps += 1
         success = bool(info.get("success", False))
@@ -214,6 +226,7 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
         "success": success,
         "steps": steps,
         "inference_calls": len(infer_s),
+        "fresh_reasonings": scheduler.fresh_reasonings,
         "mean_inference_s": float(np.mean(infer_s)) if infer_s else 0.0,
         "reasoning": reasoning,
         **progress.record(),
@@ -383,6 +396,7 @@ def evaluate(
     max_steps: int | None = None,
     *,
     ensemble_decay: float = 0.01,
+    refresh_every: int | None = None,
     label: str | None = None,
     ablation: str | Iterable[str] | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
@@ -391,12 +405,14 @@ def evaluate(
 ) -> dict[str, Any]:
     """Run `trials` rollouts per task of each suite; return the results dict (results.py).
 
-    policy: a checkpoint folder, "expert" (the scripted expert) or a picklable factory.
+    policy: a checkpoint folder, "expert" (the scripted expert), a policy server's ws://
+    address (the same episodes through the network) or a picklable factory.
     instructions: an instruction file (or {task_id: [instruction, ...]}) replacing the
     suites' instructions for the tasks it names.
     steps_per_chunk: actions executed per policy call (None: the whole chunk; with
     temporal_ensemble: 1). max_steps: step limit per rollout (None, and at most: the
-    task's time limit).
+    task's time limit). refresh_every: fresh reasoning every K control steps, the last
+    one reused in between (None: every chunk).
     ablation: report tags (results.ABLATION_TAGS); default: the checkpoint's
     config.json `extra.ablation` if the trainer wrote one.
     resume_log: a JSON-lines file of finished trials; an interrupted run restarts there.
@@ -405,17 +421,17 @@ def evaluate(
         raise ValueError(f"workers must be >= 1, got {workers}")
     if max_steps is not None and max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-    is_path = isinstance(policy, (str, os.PathLike))
+    is_path = isinstance(policy, (str, os.PathLike)) and not is_remote(policy)
     if is_path and str(policy) not in EXPERT_NAMES and not Path(policy).is_dir():
-        raise FileNotFoundError(f"policy checkpoint folder not found: {policy} (or use 'expert')")
-    ActionScheduler(steps_per_chunk, temporal_ensemble, ensemble_decay)  # validates the settings
+        raise FileNotFoundError(f"policy checkpoint folder not found: {policy} (or use 'expert' or a ws:// address)")
+    ActionScheduler(steps_per_chunk, temporal_ensemble, ensemble_decay, refresh_every)  # validates the settings
     suite_names = parse_suites(suites)
     ckpt = checkpoint_config(policy) if is_path else {}
     extra = ckpt.get("extra") if isinstance(ckpt.get("extra"), dict) else {}
     ablation_tags = parse_ablation_tags(ablation if ablation is not None else extra.get("ablation"))
     plan = plan_trials(suite_names, trials, seed, load_instructions(instructions) if instructions else None)
     settings = RolloutSettings(steps_per_chunk, temporal_ensemble, ensemble_decay, max_steps,
-                               str(video_dir) if video_dir else None)
+                               str(video_dir) if video_dir else None, refresh_every)
 
     identity = {"policy": describe_policy(policy), "checkpoint": _checkpoint_stamp(policy), **asdict(settings),
                 "env": dict(env_kwargs or {})}
@@ -438,6 +454,7 @@ def evaluate(
         "instructions": None if instructions is None else
         str(instructions) if isinstance(instructions, (str, os.PathLike)) else "inline",
         "steps_per_chunk": steps_per_chunk,
+        "refresh_every": refresh_every,
         "temporal_ensemble": temporal_ensemble,
         "ensemble_decay": ensemble_decay if temporal_ensemble else None,
         "max_steps": max_steps,
@@ -453,7 +470,7 @@ def evaluate(
 def _checkpoint_stamp(spec: PolicySpec) -> list[tuple[str, int, int]]:
     """(name, size, mtime) of a checkpoint's top-level files: a retrained policy at the same
     path does not reuse the resume log of the old one."""
-    if not isinstance(spec, (str, os.PathLike)) or not Path(spec).is_dir():
+    if not isinstance(spec, (str, os.PathLike)) or is_remote(spec) or not Path(spec).is_dir():
         return []
     return sorted((f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in Path(spec).iterdir() if f.is_file())
 
@@ -463,5 +480,7 @@ def _policy_identity(spec: PolicySpec) -> tuple[str, str]:
     if isinstance(spec, (str, os.PathLike)):
         if str(spec) in EXPERT_NAMES:
             return ExpertPolicy.name, ExpertPolicy.policy_type
+        if is_remote(spec):
+            return str(spec), "remote"
         return Path(spec).name, checkpoint_policy_type(spec)
     return getattr(spec, "__name__", "policy"), getattr(spec, "policy_type", "unknown")

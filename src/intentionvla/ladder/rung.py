@@ -26,9 +26,9 @@ from torch import nn
 
 from intentionvla.core.atomic import read_json
 from intentionvla.core.schema import CAMERA, IMAGE_SIZE
-from intentionvla.eval.policy import ActionChunk, Policy
+from intentionvla.core.policy import SeededPolicy
 from intentionvla.model.action_head import ActionExpert, snap_gripper
-from intentionvla.model.action_space import world_targets
+from intentionvla.model.action_space import target_reply, world_targets
 from intentionvla.model.checkpoint import checkpoint_dir
 from intentionvla.model.configuration_intentionvla import PolicyConfig
 from intentionvla.model.localizer import ObjectLocalizer
@@ -228,23 +228,22 @@ def load_rung(path: str | os.PathLike) -> tuple[RungModel, Normalizer, dict[str,
 
 
 # ------------------------------------------------------------------ eval-harness policy
-class RungPolicy(Policy):
-    """A trained rung behind the eval harness's Policy interface."""
+class RungPolicy(SeededPolicy):
+    """A trained rung behind the one policy interface (core.policy); it reads the
+    simulator's privileged observation["sim"] (the task, and rung 0's object poses)."""
 
     policy_type = "ladder"
 
     def __init__(self, path: str | os.PathLike):
         self.model, self.normalizer, _ = load_rung(path)
         self.name = f"ladder-{self.model.config.rung}"
-        self.seed = self.calls = 0
         self.image_encoder = None
         if self.model.config.image_tokens:
             from intentionvla.model.vision import pretrained_mobilenet_v2
 
             self.image_encoder = pretrained_mobilenet_v2()
-
-    def reset(self, env: Any, seed: int) -> None:
-        self.seed, self.calls = seed, 0
+        self.camera = self.model.config.camera if self.image_encoder is not None else None
+        self.reset(0)
 
     def condition(self, obs: dict[str, Any], info: dict[str, Any], image: torch.Tensor | None = None) -> np.ndarray:
         """(F,) raw condition of the current step (a localizing rung estimates the poses from `image`)."""
@@ -261,17 +260,18 @@ class RungPolicy(Policy):
         return privileged_condition(obs["state"], info["environment_state"], info["task"], self.model.config.tasks)
 
     @torch.no_grad()
-    def infer(self, obs: dict[str, Any], info: dict[str, Any], instruction: str) -> ActionChunk:
-        # the diffusion noise of call n of a rollout depends only on (rollout seed, n)
-        generator = torch.Generator().manual_seed((self.seed * 1_000_003 + self.calls) & 0x7FFFFFFF)
-        self.calls += 1
+    def infer(self, observation: dict[str, Any]) -> dict[str, Any]:
+        generator = torch.Generator().manual_seed(self.next_seed(observation))
+        info = observation.get("sim")
+        if info is None:
+            raise ValueError(f"the {self.model.config.rung} rung reads the simulator's info (observation['sim'])")
+        obs = {"state": np.asarray(observation["state"], dtype=np.float32)}
         image = None
         if self.image_encoder is not None:
-            camera = self.model.config.camera
-            if camera not in obs.get("images", {}):
-                raise ValueError(f"the {self.model.config.rung} rung reads camera {camera!r}; the observation has "
-                                 f"{sorted(obs.get('images', {}))}")
-            image = image_tokens(self.image_encoder, obs["images"][camera][None],
+            if observation.get("image") is None:
+                raise ValueError(f"the {self.model.config.rung} rung reads camera {self.camera!r}: pass its "
+                                 f"frame as observation['image']")
+            image = image_tokens(self.image_encoder, np.asarray(observation["image"])[None],
                                  self.model.config.vision_layer)  # (1, T, C)
         cond = self.normalizer.normalize("condition", self.condition(obs, info, image))
         normalized = self.model.sample(torch.from_numpy(np.asarray(cond, dtype=np.float32))[None], image, generator)
@@ -281,5 +281,5 @@ class RungPolicy(Policy):
         if not np.isfinite(actions).all():
             raise FloatingPointError("the rung produced non-finite actions")
         if self.model.config.expert.action_space == "relative":
-            return ActionChunk(world_targets(actions, obs["state"][:3]), world_positions=True)
-        return ActionChunk(actions)
+            return {**target_reply(world_targets(actions, obs["state"][:3]), obs["state"][:3]), "reasoning": ""}
+        return {"actions": actions, "reasoning": ""}

@@ -12,9 +12,10 @@
         into the next, and a demonstration's position targets do not inherit the noise that
         DART injected into the executed steps.
 
-Training chunks come from `chunk_targets`; a predicted chunk becomes environment actions
-through `world_targets` (at inference) and `to_env_action` (at each executed step), or,
-where no measured position comes back (the server's delta replies), `open_loop_deltas`.
+Training chunks come from `chunk_targets`; a predicted chunk becomes world-frame targets
+through `world_targets` (at inference), and a policy's reply (core.policy) carries both the
+open-loop deltas a robot without feedback executes and the targets the chunk executor
+tracks against the measured position (`target_reply`).
 """
 from __future__ import annotations
 
@@ -65,14 +66,6 @@ def world_targets(chunk: np.ndarray, position: np.ndarray) -> np.ndarray:
     return out
 
 
-def to_env_action(target: np.ndarray, position: np.ndarray) -> np.ndarray:
-    """One step of a `world_targets` chunk (7,) at the measured gripper position (3,) ->
-    the environment's delta action (7,)."""
-    action = np.asarray(target, dtype=np.float32).copy()
-    action[POS] = action[POS] - np.asarray(position, dtype=np.float32)
-    return action
-
-
 def open_loop_deltas(world: np.ndarray, position: np.ndarray) -> np.ndarray:
     """A `world_targets` chunk (H, 7) and the gripper position it was predicted at (3,) ->
     the environment's delta actions (H, 7) that reach each target if every step is tracked
@@ -81,3 +74,10 @@ def open_loop_deltas(world: np.ndarray, position: np.ndarray) -> np.ndarray:
     out = world.copy()
     out[:, POS] = np.diff(world[:, POS], axis=0, prepend=np.asarray(position, dtype=np.float32)[None])
     return out
+
+
+def target_reply(world: np.ndarray, position: np.ndarray) -> dict[str, np.ndarray]:
+    """A `world_targets` chunk (H, 7) predicted at gripper position (3,) -> the reply's
+    "actions" (H, 7) open-loop deltas and "targets" (H, 3) world-frame positions."""
+    world = np.asarray(world, dtype=np.float32)
+    return {"actions": open_loop_deltas(world, position), "targets": world[:, POS].copy()}

@@ -222,8 +222,3 @@ class IntentionVLAPolicy(nn.Module):
         if not torch.isfinite(condition).all():
             raise FloatingPointError("the object localizer produced non-finite poses")
         return self.object_poses.tokens(condition.to(maps.device))
-
-    def freeze_backbone(self) -> None:
-        """Stage-2 default: VLM weights frozen (queries and action expert stay trainable)."""
-        self.backbone.requires_grad_(False)
-        self.backbone.eval()

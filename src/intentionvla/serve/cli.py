@@ -32,16 +32,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_serve)
 
 
-def extend(groups: dict) -> None:
-    """`sim rollout`: one simulator episode driven by a policy server, through this client
-    (registered here, so the simulator package does not import the serving one)."""
-    from intentionvla.serve.rollout import add_arguments, main
-
-    p = groups["sim"].add_parser("rollout", help="closed-loop episode driven by a policy server")
-    add_arguments(p)
-    p.set_defaults(func=main)
-
-
 def _floats(n: int):
     def parse(text: str) -> tuple[float, ...]:
         values = tuple(float(v) for v in text.split(","))
@@ -65,15 +55,15 @@ def run_serve(args: argparse.Namespace) -> int:
                           max_message_bytes=args.max_message_bytes,
                           max_connections=args.max_connections, safety=safety_limits(args),
                           idle_timeout_s=args.idle_timeout or None)
-    from intentionvla.infer.engine import InferenceEngine
+    from intentionvla.infer.policy import CheckpointPolicy
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if args.host not in ("127.0.0.1", "localhost", "::1") and not args.api_key:
         print(f"warning: serving on {args.host} without --api-key: anyone who can reach it can "
               "command the robot", file=sys.stderr)
-    engine = InferenceEngine.from_checkpoint(args.policy, device=args.device)
+    policy = CheckpointPolicy.from_checkpoint(args.policy, device=args.device)  # as `eval` loads it
     try:
-        asyncio.run(PolicyServer(engine, config).run())
+        asyncio.run(PolicyServer(policy, config).run())
     except KeyboardInterrupt:
         pass
     return 0

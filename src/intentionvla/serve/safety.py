@@ -71,6 +71,15 @@ class SafetyReport:
         return {"clamped_values": self.clamped_values, "workspace_checked": self.workspace_checked}
 
 
+def clip_targets(targets: np.ndarray, limits: SafetyLimits) -> np.ndarray:
+    """World-frame position targets (H, 3) -> the same, inside the workspace box."""
+    targets = np.asarray(targets, dtype=np.float32)
+    if targets.ndim != 2 or targets.shape[1] != 3 or not np.isfinite(targets).all():
+        raise UnsafeActionError(f"policy returned position targets of shape {targets.shape} or non-finite ones")
+    low, high = np.asarray(limits.workspace_low, np.float32), np.asarray(limits.workspace_high, np.float32)
+    return np.clip(targets, low, high)
+
+
 def make_safe(actions: np.ndarray, state: np.ndarray | None,
               limits: SafetyLimits) -> tuple[np.ndarray, SafetyReport]:
     """Return a clamped copy of `actions` (H, 7) and what was changed.

@@ -28,7 +28,7 @@ class SchemaError(ValueError):
 class FieldSpec:
     """One observation field. `dtypes` empty with kind "array" means any numeric dtype."""
 
-    kind: str = "array"  # "array" | "str" | "bool"
+    kind: str = "array"  # "array" | "str" | "bool" | "int"
     dtypes: tuple[str, ...] = ()
     shape: tuple[int | None, ...] = ()
     low: Bound = None  # per element, or per index of the last axis
@@ -54,8 +54,8 @@ class FieldSpec:
         if dtype in ("str", "string"):
             return cls(kind="str", required=spec.get("required", True),
                        max_len=int(spec.get("max_len", 1024)))
-        if dtype == "bool":
-            return cls(kind="bool", required=spec.get("required", True))
+        if dtype in ("bool", "int"):
+            return cls(kind=dtype, required=spec.get("required", True))
         dtypes = (dtype,) if isinstance(dtype, str) else tuple(dtype)
         for d in dtypes:
             np.dtype(d)  # raises TypeError on a typo in the policy's declaration
@@ -133,6 +133,12 @@ def _check_field(name: str, spec: FieldSpec, value: Any) -> Any:
         if not isinstance(value, (bool, np.bool_)):
             raise SchemaError(f"'{name}' must be a boolean, got {type(value).__name__}")
         return bool(value)
+    if spec.kind == "int":
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+            raise SchemaError(f"'{name}' must be an integer, got {type(value).__name__}")
+        if not 0 <= int(value) < 2**31:
+            raise SchemaError(f"'{name}' = {int(value)} is outside [0, 2**31)")
+        return int(value)
     return _check_array(name, spec, value)
 
 
@@ -187,6 +193,8 @@ CONTROL_FIELDS: dict[str, FieldSpec] = {
                            description="compact reasoning to reuse (skips decoding)"),
     "reuse_reasoning": FieldSpec(kind="bool", required=False,
                                  description="reuse this connection's last reasoning"),
+    "seed": FieldSpec(kind="int", required=False,
+                      description="this request's diffusion noise seed (eval's episodes send it to replay exactly)"),
 }
 
 

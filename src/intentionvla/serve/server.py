@@ -3,7 +3,9 @@
 Per connection: the server sends one binary msgpack frame of metadata, then answers each
 binary msgpack observation frame with one binary reply frame
 `{"actions": (H, 7) f32, "reasoning": str, "reasoning_reused": bool, "timing": {..},
-"safety": {..}, "server_timing": {"infer_ms", ...}}`, or with one TEXT frame
+"safety": {..}, "server_timing": {"infer_ms", ...}}` (+ "targets" (H, 3) f32 world-frame
+position targets from a relative policy, for clients that feed back the measured
+position), or with one TEXT frame
 `"error: <what was wrong>"` (openpi's convention for a failed request); the connection
 stays open after an error. `GET /healthz` answers 200. See docs/serving.md.
 
@@ -30,20 +32,19 @@ from websockets.asyncio.server import ServerConnection, serve
 from websockets.http11 import Request, Response
 
 from intentionvla import __version__
-from intentionvla.model.action_space import open_loop_deltas
+from intentionvla.core.policy import check_reply
 from intentionvla.serve import protocol, safety, schema
 
 log = logging.getLogger(__name__)
 
 
 class Policy(Protocol):
-    """What the server needs: `intentionvla.infer.engine.InferenceEngine` satisfies it."""
+    """What the server needs: a core.policy.Policy that declares its observation_schema
+    (`intentionvla.infer.policy.CheckpointPolicy` does)."""
 
     observation_schema: Any
 
-    def infer(self, image: np.ndarray, instruction: str, state: np.ndarray | None,
-              reasoning: str | None = None) -> Any:  # -> result with .actions .reasoning .timing
-        ...
+    def infer(self, observation: dict[str, Any]) -> dict[str, Any]: ...
 
 
 @dataclass(frozen=True)
@@ -95,8 +96,6 @@ class PolicyServer:
         self.config = config
         declared, policy_info = schema.split_policy_schema(policy.observation_schema)
         self._schema = schema.with_state_field(declared, config.require_state).extended(schema.CONTROL_FIELDS)
-        # Observation fields handed to policy.infer as keyword arguments.
-        self._policy_inputs = [k for k in self._schema.fields if k not in schema.CONTROL_FIELDS]
         self._aliases = schema.aliases_for(self._schema)
         self._limits = config.decode_limits()
         self._worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="policy")
@@ -194,26 +193,22 @@ class PolicyServer:
         t1 = time.perf_counter()
         obs = self._schema.validate(schema.resolve_aliases(obs, self._aliases))
         t2 = time.perf_counter()
-        reasoning = obs.pop("reasoning", None)
-        if reasoning is None and obs.pop("reuse_reasoning", False):
-            reasoning = state.last_reasoning
+        # this connection's last reasoning, not the policy's (clients share the policy)
+        if obs.get("reasoning") is None and obs.pop("reuse_reasoning", False):
+            obs["reasoning"] = state.last_reasoning
         obs.pop("reuse_reasoning", None)
-        inputs = {name: obs.get(name) for name in self._policy_inputs}
         loop = asyncio.get_running_loop()
         result, queue_s, infer_s = await loop.run_in_executor(
-            self._worker, _timed_infer, self.policy, inputs, reasoning, time.perf_counter())
+            self._worker, _timed_infer, self.policy, obs, time.perf_counter())
         t3 = time.perf_counter()
-        actions = result.actions
-        if getattr(result, "world_positions", False):  # a relative policy: the reply is per-step deltas
-            actions = open_loop_deltas(actions, np.asarray(obs["state"], dtype=np.float32)[:3])
-        actions, report = safety.make_safe(actions, obs.get("state"), self.config.safety)
-        state.last_reasoning = str(result.reasoning)
+        actions, report = safety.make_safe(result["actions"], obs.get("state"), self.config.safety)
+        state.last_reasoning = result["reasoning"]
         state.requests += 1
         reply = {
             "actions": actions,
             "reasoning": state.last_reasoning,
-            "reasoning_reused": reasoning is not None,
-            "timing": {k: float(v) for k, v in dict(result.timing).items()},
+            "reasoning_reused": obs.get("reasoning") is not None,
+            "timing": {k: float(v) for k, v in dict(result.get("timing", {})).items()},
             "safety": report.to_json(),
             "server_timing": {
                 "unpack_ms": (t1 - t0) * 1e3, "validate_ms": (t2 - t1) * 1e3,
@@ -221,6 +216,8 @@ class PolicyServer:
                 "safety_ms": (time.perf_counter() - t3) * 1e3,
             },
         }
+        if result.get("targets") is not None:  # inside the workspace box, as the actions' targets are
+            reply["targets"] = safety.clip_targets(result["targets"], self.config.safety)
         if state.prev_total_ms is not None:
             reply["server_timing"]["prev_total_ms"] = state.prev_total_ms
             reply["server_timing"]["prev_pack_ms"] = state.prev_pack_ms
@@ -244,17 +241,20 @@ class PolicyServer:
         self._worker.shutdown(wait=False, cancel_futures=True)
 
 
-def _timed_infer(policy: Policy, inputs: dict, reasoning: str | None,
-                 submitted: float) -> tuple[Any, float, float]:
-    """Runs on the worker thread: (result, seconds queued, seconds inferring)."""
+def _timed_infer(policy: Policy, observation: dict, submitted: float) -> tuple[dict, float, float]:
+    """Runs on the worker thread: (checked reply, seconds queued, seconds inferring)."""
     start = time.perf_counter()
     try:
-        result = policy.infer(**inputs, reasoning=reasoning)
+        result = policy.infer(observation)
     except ValueError as exc:  # the policy's own input check (e.g. an empty instruction)
         raise PolicyRejected(str(exc)) from exc
     except (StopIteration, StopAsyncIteration) as exc:
         # An asyncio future cannot carry these: the request would never be answered.
         raise RuntimeError(f"{type(exc).__name__} {exc}".strip()) from exc
+    try:
+        result = check_reply(result)
+    except ValueError as exc:  # a NaN chunk or a bad shape: no command leaves the server
+        raise safety.UnsafeActionError(str(exc)) from exc
     return result, start - submitted, time.perf_counter() - start
 
 

@@ -107,11 +107,12 @@ class ScriptedExpert:
         self.rng = rng or np.random.default_rng(0)
         self.variation = variation
 
-    def reset(self, env, rng: np.random.Generator | None = None) -> None:
+    def reset(self, task, rng: np.random.Generator | None = None) -> None:
+        """A new episode of `task` (sim.tasks.Task; the env's `task` after its reset)."""
         if rng is not None:
             self.rng = rng
-        self.task = env.task
-        self.target, self.placement = get_object(env.task.target), get_object(env.task.placement)
+        self.task = task
+        self.target, self.placement = get_object(task.target), get_object(task.placement)
         self.params = ExpertParams.sample(self.rng) if self.variation == "random" else ExpertParams.nominal()
         self.plan = _Plan()
         self.last_dpos = np.zeros(3)
@@ -278,7 +279,7 @@ def run_expert_episode(env, task: str, instruction: str | None = None, seed: int
     options = {"task": task, "instruction": instruction, "instruction_kind": instruction_kind}
     obs, info = env.reset(seed=seed, options={k: v for k, v in options.items() if v is not None})
     expert = ScriptedExpert(variation=variation)
-    expert.reset(env, np.random.default_rng(seed))  # as the recorder does: same seed, same demo
+    expert.reset(env.task, np.random.default_rng(seed))  # as the recorder does: same seed, same demo
     names = info["object_names"]
     images = {cam: [] for cam in obs["images"]}
     states, joints, actions, boxes, poses, grasped = [], [], [], [], [], []

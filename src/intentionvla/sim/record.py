@@ -133,7 +133,7 @@ def _rollout(job: Job, seed: int) -> dict | None:
     env, expert = _WORKER["env"], _WORKER["expert"]
     obs, info = env.reset(seed=seed, options={"task": job.task_id, "instruction": job.instruction,
                                               "instruction_kind": job.instruction_kind})
-    expert.reset(env, np.random.default_rng(seed))
+    expert.reset(env.task, np.random.default_rng(seed))
     noise, noise_rng = _WORKER.get("action_noise", 0.0), np.random.default_rng([seed, 1])
     names = list(info["object_names"])
     if len(names) > MAX_OBJECTS:

@@ -375,10 +375,6 @@ class Stage2Dataset:
         return ActionExample(self.frames.image(e, i), self.frames.instruction(e), text,
                              self.chunk(index), (e, i), self.state(index))
 
-    def all_actions(self) -> np.ndarray:
-        """Raw actions of every episode stacked: (N, 7) (for normalization stats)."""
-        return np.concatenate([self.frames.actions(e) for e in self.frames.episodes()])
-
 
 def dataset_fingerprint(root: str | Path) -> dict:
     """Cheap identity of a dataset on disk (for cache validity): info.json totals and

@@ -1,0 +1,63 @@
+"""A trained checkpoint behind the one policy interface (core.policy): what `eval` runs in
+process and what `intentionvla serve` puts on the network, so both decode the same way
+(the checkpoint's prompt, camera and reasoning vocabulary) and reply the same chunk."""
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.policy import SeededPolicy
+from ..model.action_space import target_reply
+from .engine import InferenceEngine, InferenceResult
+
+
+def chunk_reply(result: InferenceResult, state: np.ndarray | None) -> dict[str, Any]:
+    """An engine result -> the reply of core.policy: per-step actions (a relative policy's
+    targets as the open-loop deltas that reach them, plus the targets themselves)."""
+    reply: dict[str, Any] = {"actions": result.actions, "reasoning": str(result.reasoning),
+                             "timing": {k: float(v) for k, v in result.timing.items()},
+                             "stop_reason": result.stop_reason}
+    if result.world_positions:
+        reply.update(target_reply(result.actions, np.asarray(state, dtype=np.float32)[:3]))
+    return reply
+
+
+class CheckpointPolicy(SeededPolicy):
+    """`InferenceEngine` + the episode bookkeeping: the diffusion noise of call n of an
+    episode is seeded by (episode seed, n) unless the observation names a "seed"."""
+
+    def __init__(self, engine: InferenceEngine, name: str = "policy") -> None:
+        self.engine, self.name = engine, name
+        self.policy_type = engine.config.policy_type
+        self.camera = engine.config.camera  # the checkpoint's
+        self.last_reasoning: str | None = None
+        self.reset(0)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, device: str = "cpu", **engine_kwargs: Any) -> CheckpointPolicy:
+        path = Path(path)
+        if not path.is_dir():
+            raise FileNotFoundError(f"policy checkpoint folder not found: {path}")
+        return cls(InferenceEngine.from_checkpoint(path, device=device, **engine_kwargs), name=path.name)
+
+    @property
+    def observation_schema(self) -> dict[str, Any]:
+        return {**self.engine.observation_schema, "camera": self.camera}
+
+    def reset(self, seed: int) -> None:
+        super().reset(seed)
+        self.last_reasoning = None
+
+    def infer(self, observation: Mapping[str, Any]) -> dict[str, Any]:
+        reasoning = observation.get("reasoning")
+        if reasoning is None and observation.get("reuse_reasoning"):
+            reasoning = self.last_reasoning
+        state = observation.get("state")
+        result = self.engine.infer(observation["image"], observation["instruction"], state, reasoning,
+                                   seed=self.next_seed(observation))
+        self.last_reasoning = str(result.reasoning)
+        return {**chunk_reply(result, state), "reasoning_reused": reasoning is not None}

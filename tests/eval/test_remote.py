@@ -1,0 +1,47 @@
+"""One policy interface for eval and serve: a checkpoint evaluated in process and the same
+checkpoint served over the websocket run the same episodes, seed for seed."""
+import numpy as np
+import pytest
+
+from intentionvla.eval.runner import evaluate
+from intentionvla.infer.policy import CheckpointPolicy
+from intentionvla.model.checkpoint import save_policy
+from intentionvla.model.normalization import FeatureStats, Normalizer
+from intentionvla.model.presets import build_tiny_policy
+from intentionvla.serve.safety import SafetyLimits
+from intentionvla.serve.server import ServerConfig, ServerThread
+
+
+@pytest.fixture(scope="module")
+def sampled_relative_checkpoint(tmp_path_factory):
+    """A tiny relative-action policy that samples its DDIM noise (so the seeds matter)."""
+    stats = FeatureStats(min=np.full(7, -0.02), max=np.full(7, 0.02), mean=np.zeros(7), std=np.ones(7))
+    policy = build_tiny_policy("intentionvla", ["move left to phone", "stay at hand"], vocab_size=300, chunk_size=8,
+                               action_space="relative", ddim_init_noise=1.0, max_reasoning_tokens=4)
+    path = tmp_path_factory.mktemp("ckpt") / "rel"
+    return save_policy(policy, path, Normalizer({"action": stats, "state": stats}),
+                       {"reasoning_objects": ["phone", "hand"]})
+
+
+def test_one_seed_through_eval_and_through_the_server_runs_the_same_episode(sampled_relative_checkpoint):
+    settings = dict(suites="id-direct", trials=1, seed=3, max_steps=10, steps_per_chunk=4, progress=False)
+    local = evaluate(str(sampled_relative_checkpoint), **settings)
+    # the gate's box wide open: what is compared is the policy path, not the clamp
+    wide = SafetyLimits(workspace_low=(-5.0, -5.0, -5.0), workspace_high=(5.0, 5.0, 5.0))
+    served = CheckpointPolicy.from_checkpoint(sampled_relative_checkpoint)
+    with ServerThread(served, ServerConfig(port=0, safety=wide)) as server:
+        remote = evaluate(server.url, **settings)
+    assert remote["config"]["policy"].startswith("ws://") and remote["config"]["policy_type"] == "remote"
+    for a, b in zip(local["trials"], remote["trials"], strict=True):
+        assert (a["task"], a["seed"], a["steps"], a["inference_calls"]) == (b["task"], b["seed"], b["steps"],
+                                                                            b["inference_calls"])
+        assert a["reasoning"] == b["reasoning"]  # the same vocabulary and prompt decode the same text
+        np.testing.assert_allclose(a["final_state"], b["final_state"], atol=1e-5)
+    moved = [np.linalg.norm(np.subtract(t["final_state"][:3], local["trials"][0]["final_state"][:3]))
+             for t in local["trials"][1:]]
+    assert max(moved) > 1e-3  # the episodes differ from each other: the comparison is not vacuous
+
+
+def test_a_missing_server_is_named(tmp_path):
+    with pytest.raises(ConnectionError, match="cannot reach a policy server"):
+        evaluate("ws://127.0.0.1:9", "id-direct", trials=1, max_steps=1, progress=False)
