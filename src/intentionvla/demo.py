@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from intentionvla.cli import main as cli_main
+from intentionvla.core.schema import IMAGE_SIZE
 from intentionvla.model.action_space import ACTION_SPACES
 from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS, lm_layers_override
 
@@ -30,7 +31,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="outputs/demo", help="output root")
     p.add_argument("--episodes-per-task", type=int, default=4)
-    p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--image-size", type=int, default=IMAGE_SIZE)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--preset", choices=("tiny", "small"), default="tiny",
                    help="VLM backbone: tiny (random Qwen2.5-VL, fast) or small (pretrained MobileNetV2 + SmolLM2-135M)")

@@ -32,6 +32,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from intentionvla.core.schema import IMAGE_SIZE
+
 from .object_poses import ENV_STATE_NAMES, PLACEMENT_XYZ, STATE_NAMES, TARGET_XYZ
 
 LOGIT_FLOOR = 50.0  # heat-map logits are kept within this of their peak (no subnormal floats)
@@ -159,7 +161,7 @@ class GroundedPoses(nn.Module):
     """
 
     def __init__(self, selector_dim: int, num_tokens: int, token_dim: int, objects: list[str] | tuple[str, ...],
-                 image_size: int = 224, hidden: int = 256):
+                 image_size: int = IMAGE_SIZE, hidden: int = 256):
         super().__init__()
         from .object_poses import POSE_CONDITION_NAMES
         from .vision import MobileNetV2Features
