@@ -16,7 +16,7 @@ def _run(scheduler: ActionScheduler, steps: int, horizon: int, offset=lambda q: 
     queries, executed = [], []
     for t in range(steps):
         if scheduler.needs_query(t):
-            scheduler.add_chunk(t, _chunk(t, horizon) + offset(len(queries)))
+            scheduler.add_reply(t, {"actions": _chunk(t, horizon) + offset(len(queries))})
             queries.append(t)
         executed.append(float(scheduler.action(t)[0]))
     return queries, executed
@@ -48,7 +48,7 @@ def test_bad_settings_and_shapes_raise() -> None:
     with pytest.raises(ValueError, match="steps_per_chunk"):
         ActionScheduler(0)
     with pytest.raises(ValueError, match=r"expected \(H, 7\)"):
-        ActionScheduler().add_chunk(0, np.zeros((4, 6)))
+        ActionScheduler().add_reply(0, {"actions": np.zeros((4, 6))})
 
 
 def test_eval_decodes_under_the_vocabulary_the_server_does(tmp_path):

@@ -26,12 +26,13 @@ def sampled_relative_checkpoint(tmp_path_factory):
 def test_one_seed_through_eval_and_through_the_server_runs_the_same_episode(sampled_relative_checkpoint):
     settings = dict(suites="id-direct", trials=1, seed=3, max_steps=10, steps_per_chunk=4, progress=False)
     local = evaluate(str(sampled_relative_checkpoint), **settings)
-    # the gate's box wide open: what is compared is the policy path, not the clamp
-    wide = SafetyLimits(workspace_low=(-5.0, -5.0, -5.0), workspace_high=(5.0, 5.0, 5.0))
+    # the gate wide open: what is compared is the policy path, not the clamp
+    wide = SafetyLimits(max_delta_pos=1.0, max_delta_rot=3.0, workspace_low=(-5.0, -5.0, -5.0),
+                        workspace_high=(5.0, 5.0, 5.0))
     served = CheckpointPolicy.from_checkpoint(sampled_relative_checkpoint)
     with ServerThread(served, ServerConfig(port=0, safety=wide)) as server:
         remote = evaluate(server.url, **settings)
-    assert remote["config"]["policy"].startswith("ws://") and remote["config"]["policy_type"] == "remote"
+    assert remote["config"]["policy"].startswith("ws://") and remote["config"]["policy_type"] == "intentionvla"
     for a, b in zip(local["trials"], remote["trials"], strict=True):
         assert (a["task"], a["seed"], a["steps"], a["inference_calls"]) == (b["task"], b["seed"], b["steps"],
                                                                             b["inference_calls"])

@@ -82,7 +82,7 @@ def test_unknown_action_space_and_bad_positions_raise():
 def test_scheduler_moves_to_world_targets_from_the_measured_position():
     targets = np.tile(np.float32([0.3, 0.1, 0.2]), (4, 1))
     scheduler = ActionScheduler(None)
-    scheduler.add_chunk(0, np.zeros((4, 7), np.float32), targets)
+    scheduler.add_reply(0, {"actions": np.zeros((4, 7), np.float32), "targets": targets})
     np.testing.assert_allclose(scheduler.action(0, np.array([0.29, 0.1, 0.25]))[:3], [0.01, 0.0, -0.05], atol=1e-7)
     with pytest.raises(ValueError, match="measured gripper position"):
         scheduler.action(1)

@@ -184,3 +184,9 @@ def test_the_prompt_mean_selector_pools_the_prompt_text_only(image):
     last = posed.action_states(batch)[1]
     assert not torch.allclose(last, mean, atol=1e-3)
     assert posed.selector_states(queries, mean).shape == (1, 1, posed.backbone.hidden_size)
+    # in a right-padded batch of prompts of different lengths each row pools its own prompt
+    posed.config.pose_selector = "prompt-mean"
+    texts = ["give me the phone", "I need something to write a note to my mother with"]
+    both = posed.action_states(posed.build_action_batch([image, image], texts, ["stay at phone"] * 2))[1]
+    alone = [posed.action_states(posed.build_action_batch([image], [t], ["stay at phone"]))[1][0] for t in texts]
+    torch.testing.assert_close(both, torch.stack(alone), atol=1e-4, rtol=0)

@@ -14,6 +14,7 @@ from websockets.sync.client import connect
 from serve_helpers import ScriptedPolicy, observation
 from intentionvla.serve.client import PolicyClient, ServerError
 from intentionvla.serve.protocol import pack
+from intentionvla.serve.safety import SafetyLimits
 from intentionvla.serve.server import ServerConfig, ServerThread
 
 # openpi-client 0.1.2 connects without a context manager; websockets 17 warns about it.
@@ -189,3 +190,28 @@ def test_bounded_load_zero_errors():
     p50, p95, p99 = np.percentile(times, [50, 95, 99]) * 1e3
     print(f"\nload: {clients} clients x {requests} requests, 0 errors, "
           f"round trip p50 {p50:.2f} ms, p95 {p95:.2f} ms, p99 {p99:.2f} ms")
+
+
+class FarTargetPolicy(ScriptedPolicy):
+    """A relative policy whose targets leap 10 cm a step and leave the workspace."""
+
+    def infer(self, observation):
+        state = observation["state"]
+        targets = state[:3] + np.outer(np.arange(1, 5), [0.1, 0.0, 0.2]).astype(np.float32)  # (4, 3)
+        deltas = np.diff(targets, axis=0, prepend=state[None, :3]).astype(np.float32)
+        actions = np.concatenate([deltas, np.zeros((4, 3), np.float32), np.ones((4, 1), np.float32)], axis=1)
+        return {"actions": actions, "targets": targets, "reasoning": "far"}
+
+
+def test_targets_obey_the_gate_as_the_deltas_do():
+    """A client that tracks the reply's targets gets the gated path: per-step limits and the
+    workspace box hold for the targets too (they are where the gated deltas lead)."""
+    limits = SafetyLimits()
+    with ServerThread(FarTargetPolicy(), ServerConfig(port=0, safety=limits)) as server, \
+            PolicyClient(server.url) as client:
+        sent = observation()
+        reply = client.infer(sent)
+    steps = np.diff(reply["targets"], axis=0, prepend=sent["state"][None, :3])
+    assert np.abs(steps).max() <= limits.max_delta_pos + 1e-6
+    assert (reply["targets"] <= np.asarray(limits.workspace_high) + 1e-6).all()
+    np.testing.assert_allclose(steps, reply["actions"][:, :3], atol=1e-6)

@@ -63,18 +63,9 @@ class ActionScheduler:
         reply = check_reply(reply)
         if not reply.get("reasoning_reused", False):
             self.last_fresh, self.fresh_reasonings = t, self.fresh_reasonings + 1
-        self.add_chunk(t, reply["actions"], reply.get("targets"))
-        return reply
-
-    def add_chunk(self, t: int, actions: np.ndarray, targets: np.ndarray | None = None) -> None:
-        actions = np.asarray(actions, dtype=np.float32)
-        if actions.ndim != 2 or actions.shape[0] < 1 or actions.shape[1] != 7:
-            raise ValueError(f"policy returned actions of shape {actions.shape}, expected (H, 7)")
-        if targets is not None and np.shape(targets) != (len(actions), 3):
-            raise ValueError(f"policy returned targets of shape {np.shape(targets)}, expected ({len(actions)}, 3)")
-        targets = None if targets is None else np.asarray(targets, dtype=np.float32)
-        self.chunks = (self._covering(t) if self.ensemble else []) + [(t, actions, targets)]
+        self.chunks = (self._covering(t) if self.ensemble else []) + [(t, reply["actions"], reply.get("targets"))]
         self.last_query = t
+        return reply
 
     def action(self, t: int, position: np.ndarray | None = None) -> np.ndarray:
         """The action (7,) to execute at step t; `position` (3,), the measured gripper

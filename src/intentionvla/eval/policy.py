@@ -74,6 +74,15 @@ def is_remote(spec: PolicySpec) -> bool:
     return isinstance(spec, str) and spec.startswith(REMOTE_PREFIXES)
 
 
+def remote_metadata(url: str) -> dict[str, Any]:
+    """What a policy server says it serves (its metadata's "policy": type, camera, schema),
+    read over one short connection (a ConnectionError names an unreachable server)."""
+    from intentionvla.serve.client import PolicyClient
+
+    with PolicyClient(url, api_key=os.environ.get("INTENTIONVLA_API_KEY")) as client:
+        return dict(client.metadata.get("policy", {}))
+
+
 def describe_policy(spec: PolicySpec) -> str:
     """A JSON-able description of the spec (for the results' config)."""
     if callable(spec) and not isinstance(spec, (str, os.PathLike)):

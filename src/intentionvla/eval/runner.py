@@ -36,6 +36,7 @@ from intentionvla.eval.policy import (
     describe_policy,
     is_remote,
     load_policy,
+    remote_metadata,
 )
 from intentionvla.eval.results import EVAL_SUITES, parse_ablation_tags, summarize_trials
 
@@ -267,6 +268,8 @@ def _run_in_process(policy_spec: PolicySpec, plan: list[TrialSpec], settings: Ro
                 yield spec.index, run_trial(policy, env, spec, settings)
         finally:
             env.close()
+            if hasattr(policy, "close"):  # a server's connection slot
+                policy.close()
     finally:
         torch.set_num_threads(threads)
 
@@ -433,13 +436,16 @@ def evaluate(
     settings = RolloutSettings(steps_per_chunk, temporal_ensemble, ensemble_decay, max_steps,
                                str(video_dir) if video_dir else None, refresh_every)
 
+    served = remote_metadata(policy) if is_remote(policy) else None  # what the server says it serves
     identity = {"policy": describe_policy(policy), "checkpoint": _checkpoint_stamp(policy), **asdict(settings),
-                "env": dict(env_kwargs or {})}
+                "env": dict(env_kwargs or {}), "served": served}
     identity.pop("video_dir")
     fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()
     records = run_plan(policy, plan, settings, workers, env_kwargs, TrialLog(resume_log, fingerprint), progress)
 
     name, policy_type = _policy_identity(policy)
+    if served is not None:
+        policy_type = str(served.get("policy_type", policy_type))
     config = {
         "label": label or (policy_type if policy_type != "unknown" else name),
         "policy": describe_policy(policy),

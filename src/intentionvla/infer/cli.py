@@ -42,9 +42,8 @@ def run(args: argparse.Namespace) -> int:
     from intentionvla.core.atomic import strict_json
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
-    from intentionvla.model.action_space import open_loop_deltas
-
     from .engine import InferenceEngine
+    from .policy import chunk_reply
 
     dataset = LeRobotV3Dataset(args.dataset)
     try:
@@ -75,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         "constrained": engine.constrained,
         "decode_steps": result.decode_steps,
         # in the recorded convention (a relative policy's targets as the deltas that reach them)
-        "actions": (open_loop_deltas(result.actions, state[:3]) if result.world_positions else result.actions).tolist(),
+        "actions": chunk_reply(result, state)["actions"].tolist(),
         "recorded_actions": recorded.tolist(),
         "timing": result.timing,
     }

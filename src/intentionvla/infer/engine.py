@@ -50,7 +50,7 @@ class QueryStates:
     """Steps 1-3 of one inference: what the action expert and the object_poses head read."""
 
     features: torch.Tensor  # (1, N, D) fp32 query states
-    prompt_state: torch.Tensor  # (1, D) fp32: the prompt's last hidden state (before the reasoning)
+    prompt_state: torch.Tensor  # (1, D) fp32: the prompt's state (before the reasoning; pooled per pose_selector)
     reasoning: str  # decoded (or given) text; "" for action-only
     reasoning_ids: list[int]  # tokens fed before the queries
     stop_reason: str

@@ -37,7 +37,7 @@ class KVContext:
     cache: DynamicCache
     next_index: int  # sequence index of the next token to feed
     rope_delta: int = 0  # Qwen2.5-VL: M-RoPE position = sequence index + rope_delta (text after the image)
-    prompt_state: torch.Tensor | None = None  # (1, D) fp32: the prompt's last final hidden state (policy.prefill)
+    prompt_state: torch.Tensor | None = None  # (1, D) fp32: the prompt's state (policy.prefill; pooled per pose_selector)
 
 
 class QwenVLBackbone(nn.Module):

@@ -143,8 +143,9 @@ class IntentionVLAPolicy(nn.Module):
 
     def action_states(self, batch: dict[str, torch.Tensor], grad: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """One forward -> (query states (B, N, D), prompt states (B, D)) fp32: the final hidden
-        states at the N query slots and at the last prompt token (before any reasoning, so
-        the prompt state does not depend on it; `grad` as in query_features)."""
+        states at the N query slots, and the prompt's (its last token's, or with pose_selector
+        "prompt-mean" the mean of its text tokens'; before any reasoning, so it does not
+        depend on it; `grad` as in query_features)."""
         with torch.set_grad_enabled(grad and torch.is_grad_enabled()):
             hidden = self._backbone_hidden(batch, with_queries=True)  # (B, L, D)
             b = hidden.shape[0]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ACTION_DIM = 7
+from intentionvla.core.schema import ACTION_DIM
 
 
 class UnsafeActionError(RuntimeError):
@@ -71,13 +71,12 @@ class SafetyReport:
         return {"clamped_values": self.clamped_values, "workspace_checked": self.workspace_checked}
 
 
-def clip_targets(targets: np.ndarray, limits: SafetyLimits) -> np.ndarray:
-    """World-frame position targets (H, 3) -> the same, inside the workspace box."""
-    targets = np.asarray(targets, dtype=np.float32)
-    if targets.ndim != 2 or targets.shape[1] != 3 or not np.isfinite(targets).all():
-        raise UnsafeActionError(f"policy returned position targets of shape {targets.shape} or non-finite ones")
-    low, high = np.asarray(limits.workspace_low, np.float32), np.asarray(limits.workspace_high, np.float32)
-    return np.clip(targets, low, high)
+def gated_targets(safe_actions: np.ndarray, state: np.ndarray) -> np.ndarray:
+    """The world-frame position targets (H, 3) a gated chunk (`make_safe`'s output) reaches
+    from `state` (7,): the waypoints a client that feeds back its measured position tracks,
+    so they obey the same per-step limits and workspace box as the deltas."""
+    position = np.asarray(state, dtype=np.float64)[:3]
+    return (position + np.cumsum(np.asarray(safe_actions, dtype=np.float64)[:, :3], axis=0)).astype(np.float32)
 
 
 def make_safe(actions: np.ndarray, state: np.ndarray | None,

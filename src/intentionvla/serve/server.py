@@ -3,9 +3,9 @@
 Per connection: the server sends one binary msgpack frame of metadata, then answers each
 binary msgpack observation frame with one binary reply frame
 `{"actions": (H, 7) f32, "reasoning": str, "reasoning_reused": bool, "timing": {..},
-"safety": {..}, "server_timing": {"infer_ms", ...}}` (+ "targets" (H, 3) f32 world-frame
-position targets from a relative policy, for clients that feed back the measured
-position), or with one TEXT frame
+"safety": {..}, "server_timing": {"infer_ms", ...}}` (+ "targets" (H, 3) f32 from a
+relative policy: the world-frame positions the gated deltas reach, for clients that feed
+back the measured position), or with one TEXT frame
 `"error: <what was wrong>"` (openpi's convention for a failed request); the connection
 stays open after an error. `GET /healthz` answers 200. See docs/serving.md.
 
@@ -32,7 +32,7 @@ from websockets.asyncio.server import ServerConnection, serve
 from websockets.http11 import Request, Response
 
 from intentionvla import __version__
-from intentionvla.core.policy import check_reply
+from intentionvla.core.policy import check_reply, noise_seed
 from intentionvla.serve import protocol, safety, schema
 
 log = logging.getLogger(__name__)
@@ -197,6 +197,8 @@ class PolicyServer:
         if obs.get("reasoning") is None and obs.pop("reuse_reasoning", False):
             obs["reasoning"] = state.last_reasoning
         obs.pop("reuse_reasoning", None)
+        if obs.get("seed") is None:  # this connection's n-th request, whatever other clients send
+            obs["seed"] = noise_seed(0, state.requests)
         loop = asyncio.get_running_loop()
         result, queue_s, infer_s = await loop.run_in_executor(
             self._worker, _timed_infer, self.policy, obs, time.perf_counter())
@@ -216,8 +218,10 @@ class PolicyServer:
                 "safety_ms": (time.perf_counter() - t3) * 1e3,
             },
         }
-        if result.get("targets") is not None:  # inside the workspace box, as the actions' targets are
-            reply["targets"] = safety.clip_targets(result["targets"], self.config.safety)
+        if result.get("targets") is not None:
+            if obs.get("state") is None:
+                raise RequestError("this policy predicts position targets: send the robot's 'state'")
+            reply["targets"] = safety.gated_targets(actions, obs["state"])  # where the gated deltas lead
         if state.prev_total_ms is not None:
             reply["server_timing"]["prev_total_ms"] = state.prev_total_ms
             reply["server_timing"]["prev_pack_ms"] = state.prev_pack_ms

@@ -155,4 +155,4 @@ def register(subparsers) -> dict:
                    help="std (m) of noise injected into the executed position deltas, labels stay the "
                         "expert's (DART: demonstrations that show how to recover; 0 = none)")
     p.set_defaults(func=_record)
-    return {"sim": sub}  # `sim rollout` is the policy client's (serve.cli.extend)
+    return {"sim": sub}  # `sim rollout` is eval's episode through a server (eval.cli.extend)

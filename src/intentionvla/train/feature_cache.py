@@ -9,7 +9,7 @@ computed once and the connector + DiT train on the cache.
 Shards are written atomically one by one (a crash loses at most the shard in progress;
 the next run computes only missing shards); with several processes rank r computes the
 shards k with k % world == r. A cache whose fingerprint (init checkpoint, dataset,
-reasoning, sample keys) differs from the run's is rebuilt.
+reasoning, sample keys, the prompt state's pooling) differs from the run's is rebuilt.
 """
 from __future__ import annotations
 
