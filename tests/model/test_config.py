@@ -46,6 +46,6 @@ def test_an_object_poses_config_saved_before_pose_selector_reads_the_query_state
     """Checkpoints of the object_poses head from before the field named the objects from the
     query states: loading one keeps that, a new config defaults to the prompt's state."""
     data = PolicyConfig(object_poses=True, pose_objects=["phone", "hand"]).to_dict()
-    assert PolicyConfig.from_dict(data).pose_selector == "prompt"
+    assert PolicyConfig.from_dict(data).pose_selector == "prompt-mean"
     del data["pose_selector"]
     assert PolicyConfig.from_dict(data).pose_selector == "queries"

@@ -152,11 +152,13 @@ def test_object_poses_tokens_are_required_exactly_when_the_head_exists(image):
     assert not any(p.requires_grad for p in posed.object_poses.trunk.parameters())
 
 
-def test_the_prompt_selector_does_not_read_the_reasoning(image):
-    """pose_selector "prompt" (the default): the object classifier reads the prompt's last
-    state, so another reasoning (the VLM's own at inference, the annotation's in training)
-    leaves it unchanged; "queries" reads the query states, which follow the reasoning."""
-    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True, pose_objects=["phone", "hand", "marker"])
+@pytest.mark.parametrize("selector", ["prompt", "prompt-mean"])
+def test_the_prompt_selectors_do_not_read_the_reasoning(image, selector):
+    """pose_selector "prompt" / "prompt-mean" (the default): the object classifier reads the
+    prompt's state, so another reasoning (the VLM's own at inference, the annotation's in
+    training) leaves it unchanged; "queries" reads the query states, which follow the reasoning."""
+    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True, pose_objects=["phone", "hand", "marker"],
+                              pose_selector=selector)
     a = posed.action_states(posed.build_action_batch([image], ["give me the phone"], ["move left to phone"]))
     b = posed.action_states(posed.build_action_batch([image], ["give me the phone"], ["move down to marker"]))
     torch.testing.assert_close(posed.selector_states(*a), posed.selector_states(*b), atol=1e-5, rtol=0)

@@ -141,8 +141,10 @@ class PolicyConfig:
     # The objects the head can be told to locate (a target and a destination each); stage 1
     # fills it from the dataset's annotation (annotate.formats.episode_objects).
     pose_objects: list[str] = field(default_factory=list)
-    # What names them (POSE_SELECTORS); checkpoints saved before this field existed read "queries".
-    pose_selector: str = "prompt"
+    # What names them (POSE_SELECTORS): the default names unseen wording right on 48 of 60
+    # first frames against the last token's 31 (docs/results.md, section 11); checkpoints
+    # saved before this field existed read "queries".
+    pose_selector: str = "prompt-mean"
     # Connector (D -> D_diff, 4 transformer layers) and DiT denoiser. The default width
     # keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M parameters),
     # as the paper's is next to its 7B VLM; at paper scale use a DiT-B-sized expert, e.g.
