@@ -1,4 +1,4 @@
-"""Which objects does a trained object_poses policy name, per suite? (rung 2's first check)
+"""Which objects does a trained object_poses policy name, and how well does it locate them?
 
 A policy built with `object_poses` names the object that moves and where it goes from the
 VLM's prompt state (PolicyConfig.pose_selector) before it locates them; when the naming is
@@ -6,20 +6,25 @@ wrong, nothing after it can succeed. This scores that choice on the first frame 
 trial eval would run (same plan, same seeds), without rolling out:
 
     python benchmarks/object_naming.py --policy CKPT [--suites id-direct,unseen-instruction]
-        [--trials 10] [--seed 0] [--json OUT]
+        [--trials 10] [--seed 0] [--along-expert 3] [--json OUT]
 
 Per suite: the share of trials whose (object, destination) pair is the task's, and the
-pairs named per instruction where it is not. A task whose objects are not among the
-policy's `pose_objects` (novel objects, the HRI hands) cannot be named right and counts as
-wrong (the report says how many).
+pairs named per instruction where it is not. Per task: the localizer's error told the true
+objects (median over the first frames: position in cm, the 180-degree-symmetric yaw in
+degrees, for the object that moves and its destination), the policy's other input. A task
+whose objects are not among the policy's `pose_objects` (novel objects, the HRI hands)
+cannot be named right and counts as wrong (the report says how many).
+`--along-expert N`: the localizer's error along N scripted-expert episodes per
+in-distribution task (every 4th step, unseen seeds), before and after the grasp (a held
+object is partly hidden).
 """
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from collections import Counter, defaultdict
 
+import numpy as np
 import torch
 
 from intentionvla.core.grammar import humanize
@@ -38,6 +43,7 @@ def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: in
     env = make_env({"cameras": (policy.camera,)})
     results: dict[str, dict] = defaultdict(lambda: {"right": 0, "trials": 0, "unnameable": 0,
                                                     "wrong": defaultdict(Counter)})
+    errors: dict[str, list[np.ndarray]] = defaultdict(list)  # task -> [(4,) target cm, deg, placement cm, deg]
     try:
         for spec in plan:
             obs, info = env.reset(seed=spec.seed, options={"task": spec.task, "instruction": spec.instruction,
@@ -50,16 +56,76 @@ def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: in
             row = results[spec.suite]
             row["trials"] += 1
             row["unnameable"] += not set(truth) <= set(head.objects)
+            if set(truth) <= set(head.objects):
+                errors[spec.task].append(localization_error(head, obs["images"][policy.camera], obs["state"],
+                                                            info, truth))
             if named == truth:
                 row["right"] += 1
             else:
                 row["wrong"][f"{spec.task}: {spec.instruction}"][" -> ".join(named)] += 1
     finally:
         env.close()
-    return {suite: {"accuracy": row["right"] / row["trials"], "right": row["right"], "trials": row["trials"],
-                    "unnameable": row["unnameable"],
-                    "wrong": {k: dict(v) for k, v in sorted(row["wrong"].items())}}
-            for suite, row in results.items()}
+    naming = {suite: {"accuracy": row["right"] / row["trials"], "right": row["right"], "trials": row["trials"],
+                      "unnameable": row["unnameable"],
+                      "wrong": {k: dict(v) for k, v in sorted(row["wrong"].items())}}
+              for suite, row in results.items()}
+    keys = ("target_cm", "target_yaw_deg", "placement_cm", "placement_yaw_deg")
+    located = {task: {**dict(zip(keys, np.round(np.median(np.stack(rows), axis=0), 2).tolist())), "frames": len(rows)}
+               for task, rows in sorted(errors.items())}
+    return {"naming": naming, "localization": located}
+
+
+def localization_error(head, image: np.ndarray, state: np.ndarray, info: dict, truth: tuple[str, str]) -> np.ndarray:
+    """The localizer told the true objects, on one frame (H, W, 3) at end-effector state (7,)
+    -> (4,): target position error (cm), target yaw error (deg, modulo 180), the same for the
+    placement."""
+    state = torch.from_numpy(np.asarray(state, dtype=np.float32))[None]
+    with torch.no_grad():
+        maps = head.maps(image[None])
+        pose = head.localizer.predict(maps, state, head.selector(head.object_index([truth])))[0].numpy()  # (10,)
+    true = np.asarray(info["environment_state"], dtype=np.float64)  # (10,) as ENV_STATE_NAMES
+    out = []
+    for offset in (0, 5):  # target, placement: x, y, z, cos 2yaw, sin 2yaw
+        position = 100 * np.linalg.norm(pose[offset:offset + 3] - true[offset:offset + 3])
+        two_yaw = np.arctan2(pose[offset + 4], pose[offset + 3]) - np.arctan2(true[offset + 4], true[offset + 3])
+        out += [position, np.degrees(abs((two_yaw + np.pi) % (2 * np.pi) - np.pi)) / 2]
+    return np.asarray(out)
+
+
+def along_expert(policy_path: str, episodes: int, seed: int = 50_000) -> dict:
+    """Median localizer error (told the true objects) along scripted-expert episodes of each
+    in-distribution task, split by phase: {task: {"before_grasp": {...}, "grasped": {...}}}."""
+    from intentionvla.eval.runner import make_env
+    from intentionvla.infer.policy import CheckpointPolicy
+    from intentionvla.sim.expert import ScriptedExpert
+    from intentionvla.sim.tasks import get_task, suite_tasks
+
+    policy = CheckpointPolicy.from_checkpoint(policy_path)
+    head = policy.engine.policy.object_poses
+    env = make_env({"cameras": (policy.camera,)})
+    keys = ("target_cm", "target_yaw_deg", "placement_cm", "placement_yaw_deg")
+    out = {}
+    try:
+        for task in suite_tasks("id-direct"):
+            phases: dict[str, list[np.ndarray]] = defaultdict(list)
+            for k in range(episodes):
+                obs, info = env.reset(seed=seed + k, options={"task": task})
+                expert = ScriptedExpert()
+                expert.reset(get_task(task), np.random.default_rng(seed + k))
+                truth = (humanize(info["target_object"]), humanize(info["placement_object"]))
+                for step in range(get_task(task).time_limit):
+                    if step % 4 == 0:
+                        phase = "grasped" if info.get("grasped") else "before_grasp"
+                        phases[phase].append(localization_error(head, obs["images"][policy.camera], obs["state"],
+                                                                info, truth))
+                    obs, _, terminated, truncated, info = env.step(expert.act(obs, info))
+                    if terminated or truncated:
+                        break
+            out[task] = {phase: {**dict(zip(keys, np.round(np.median(np.stack(rows), axis=0), 2).tolist())),
+                                 "frames": len(rows)} for phase, rows in sorted(phases.items())}
+    finally:
+        env.close()
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,20 +134,33 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--suites", default="id-direct,id-intention,unseen-instruction")
     parser.add_argument("--trials", type=int, default=10, help="first frames per task and suite (eval's plan)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--along-expert", type=int, default=0, metavar="N",
+                        help="also: the localizer's error along N expert episodes per task, by phase")
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
     torch.set_num_threads(1)
     report = name_first_frames(args.policy, args.suites.split(","), args.trials, args.seed)
-    for suite, row in report.items():
+    for suite, row in report["naming"].items():
         print(f"{suite}: named right on {row['right']}/{row['trials']} first frames ({row['accuracy']:.0%}); "
               f"{row['unnameable']} trials ask for objects the policy does not know")
         for where, named in row["wrong"].items():
             print(f"    {where}  named {named}")
+    print("localizer told the true objects, median error on the first frames (target cm / deg, placement cm / deg):")
+    for task, row in report["localization"].items():
+        print(f"    {task:20s} {row['target_cm']:5.1f} cm {row['target_yaw_deg']:5.1f} deg | "
+              f"{row['placement_cm']:5.1f} cm {row['placement_yaw_deg']:5.1f} deg  ({row['frames']} frames)")
+    if args.along_expert:
+        report["along_expert"] = along_expert(args.policy, args.along_expert)
+        print(f"along {args.along_expert} expert episodes per task, every 4th step (target cm / deg, placement cm / deg):")
+        for task, phases in report["along_expert"].items():
+            for phase, row in phases.items():
+                print(f"    {task:20s} {phase:12s} {row['target_cm']:5.1f} cm {row['target_yaw_deg']:5.1f} deg | "
+                      f"{row['placement_cm']:5.1f} cm {row['placement_yaw_deg']:5.1f} deg  ({row['frames']} frames)")
     if args.json:
         from intentionvla.core.atomic import write_json
 
-        write_json(args.json, {"policy": args.policy, "seed": args.seed, "trials": args.trials, "suites": report})
+        write_json(args.json, {"policy": args.policy, "seed": args.seed, "trials": args.trials, **report})
     return 0
 
 
