@@ -120,6 +120,26 @@ def test_ladder_trains_evaluates_and_resumes(blind_dataset, tmp_path):
     env.close()
     assert chunk["actions"].shape == (16, 7) and set(np.unique(chunk["actions"][:, 6])) <= {0.0, 1.0}
 
+    # rung 0 with a localizer's error: the true poses plus noise drawn from the call's seed
+    truth = np.asarray(info["environment_state"], dtype=np.float64)
+    assert np.array_equal(policy.perturbed(truth), truth)  # no noise asked: the true poses
+    noisy = RungPolicy(ckpt, pose_noise=0.02, yaw_noise=0.1)
+    seen = []
+    for _ in range(2):
+        noisy.reset(5)
+        noisy.infer(observation_for(noisy, obs, info, info["instruction"]))
+        seen.append(noisy.perturbed(truth))  # the generator the call left, replayed from its seed
+    np.testing.assert_array_equal(seen[0], seen[1])
+    policy.reset(5)
+    clean = policy.infer(observation_for(policy, obs, info, info["instruction"]))["actions"]
+    noisy.reset(5)
+    assert not np.allclose(noisy.infer(observation_for(noisy, obs, info, info["instruction"]))["actions"], clean)
+    moved = np.abs(seen[0] - truth)
+    assert 1e-4 < moved[[0, 1, 2, 5, 6, 7]].max() < 0.2
+    np.testing.assert_allclose(np.hypot(seen[0][[3, 8]], seen[0][[4, 9]]), 1.0, atol=1e-9)  # still unit angles
+    with pytest.raises(ValueError, match="pose_noise"):
+        RungPolicy(ckpt, pose_noise=-0.01)
+
 
 def test_noise_injected_demonstrations_keep_the_experts_labels(tmp_path):
     """DART: the executed deltas carry noise (states leave the expert's path), the labels

@@ -48,6 +48,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--curve-chunks", default="", help="comma separated: success against steps executed per chunk")
     p.add_argument("--curve-trials", type=positive_int, default=d.curve_trials, help="rollouts per task for curves")
     p.add_argument("--workers", type=positive_int, default=d.workers, help="evaluation processes")
+    p.add_argument("--pose-noise", type=float, default=d.pose_noise, metavar="M",
+                   help="rung 0's evaluation: std (m) of noise on the true object positions (a localizer's error)")
+    p.add_argument("--yaw-noise", type=float, default=d.yaw_noise, metavar="RAD",
+                   help="rung 0's evaluation: std (rad) of noise on the true object yaws")
     p.add_argument("--record-workers", type=positive_int, default=d.record_workers)
     p.add_argument("--preset", choices=("tiny", "small"), default=d.preset, help="rung 2's VLM backbone")
     p.add_argument("--lm-layers", type=int, default=d.lm_layers,

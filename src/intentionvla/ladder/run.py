@@ -64,6 +64,10 @@ class LadderConfig:
     curve_steps: list[int] = field(default_factory=list)  # also evaluate the rung after these many steps
     curve_chunks: list[int] = field(default_factory=list)  # also evaluate at these steps per chunk
     curve_trials: int = 10  # per task and suite, for the curves
+    # rung 0's evaluation only: std of noise on the true object positions (m) and yaws (rad), a
+    # localizer's error; the training is the same, the trial log is another
+    pose_noise: float = 0.0
+    yaw_noise: float = 0.0
     workers: int = 2
     record_workers: int = 2
     progress: bool = True
@@ -268,9 +272,11 @@ def evaluate_rung(cfg: LadderConfig, rung: str, checkpoint: Path, steps_per_chun
 
     spc = steps_per_chunk or cfg.steps_per_chunk
     trials = trials or cfg.trials
-    log = checkpoint.parent / f"{checkpoint.name}-eval-step{trained_steps(checkpoint)}-spc{spc}-t{trials}.jsonl"
+    noise = (cfg.pose_noise, cfg.yaw_noise) if rung == "privileged" else (0.0, 0.0)
+    tag = f"-noise{noise[0]:g}-{noise[1]:g}" if any(noise) else ""
+    log = checkpoint.parent / f"{checkpoint.name}-eval-step{trained_steps(checkpoint)}-spc{spc}-t{trials}{tag}.jsonl"
     if is_rung_checkpoint(checkpoint):
-        spec = functools.partial(RungPolicy, str(checkpoint))
+        spec = functools.partial(RungPolicy, str(checkpoint), *noise)
         env_kwargs = rung_env_kwargs(read_rung_config(checkpoint)[0])  # the config only, no weights
     else:  # rung 2: a policy checkpoint, evaluated exactly as `intentionvla eval` does
         spec, env_kwargs = str(checkpoint), None

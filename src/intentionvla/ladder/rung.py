@@ -234,7 +234,14 @@ class RungPolicy(SeededPolicy):
 
     policy_type = "ladder"
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, pose_noise: float = 0.0, yaw_noise: float = 0.0):
+        """`pose_noise` (m) / `yaw_noise` (rad): std of Gaussian noise on the privileged rung's
+        true object positions / yaws at each call (rung 0 with a localizer's error: how much
+        of a policy's failure such an error explains), drawn from the call's seed."""
+        if not (np.isfinite(pose_noise) and np.isfinite(yaw_noise) and pose_noise >= 0 and yaw_noise >= 0):
+            raise ValueError(f"pose_noise and yaw_noise must be >= 0, got {pose_noise}, {yaw_noise}")
+        self.pose_noise, self.yaw_noise = float(pose_noise), float(yaw_noise)
+        self.noise = np.random.default_rng(0)
         self.model, self.normalizer, _ = load_rung(path)
         self.name = f"ladder-{self.model.config.rung}"
         self.image_encoder = None
@@ -257,11 +264,25 @@ class RungPolicy(SeededPolicy):
             return vision_condition(obs["state"], info["task"], config.tasks)
         if "environment_state" not in info:
             raise ValueError("the privileged rung needs info['environment_state'] (IntentionSimEnv provides it)")
-        return privileged_condition(obs["state"], info["environment_state"], info["task"], self.model.config.tasks)
+        env_state = self.perturbed(np.asarray(info["environment_state"], dtype=np.float64))
+        return privileged_condition(obs["state"], env_state, info["task"], self.model.config.tasks)
+
+    def perturbed(self, env_state: np.ndarray) -> np.ndarray:
+        """True poses (10,) (model.object_poses.ENV_STATE_NAMES) + this call's noise."""
+        if not (self.pose_noise or self.yaw_noise):
+            return env_state
+        out = env_state.copy()
+        for offset in (0, 5):  # target, placement: x, y, z, cos 2yaw, sin 2yaw
+            out[offset:offset + 3] += self.noise.normal(0.0, self.pose_noise, 3)
+            two_yaw = np.arctan2(out[offset + 4], out[offset + 3]) + 2 * self.noise.normal(0.0, self.yaw_noise)
+            out[offset + 3], out[offset + 4] = np.cos(two_yaw), np.sin(two_yaw)
+        return out
 
     @torch.no_grad()
     def infer(self, observation: dict[str, Any]) -> dict[str, Any]:
-        generator = torch.Generator().manual_seed(self.next_seed(observation))
+        seed = self.next_seed(observation)
+        generator = torch.Generator().manual_seed(seed)
+        self.noise = np.random.default_rng(seed)  # pose noise (if any) of this call
         info = observation.get("sim")
         if info is None:
             raise ValueError(f"the {self.model.config.rung} rung reads the simulator's info (observation['sim'])")
