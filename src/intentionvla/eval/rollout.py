@@ -9,9 +9,12 @@ import argparse
 import os
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from intentionvla.eval.remote import RemotePolicy
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,11 +33,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", default=None, help="write the episode summary as JSON")
 
 
-def run_episode(policy: Any, task: str, seed: int = 0, steps_per_chunk: int | None = None,
+def run_episode(policy: RemotePolicy, task: str, seed: int = 0, steps_per_chunk: int | None = None,
                 refresh_every: int | None = None, max_steps: int | None = None,
                 instruction: str | None = None, video_dir: str | None = None) -> dict[str, Any]:
-    """One episode of `policy` (a core.policy.Policy, e.g. eval.remote.RemotePolicy) on
-    `task` with env seed `seed`; returns eval's trial record plus the request timing."""
+    """One episode of a policy server on `task` with env seed `seed`; returns eval's trial
+    record plus the request timing and what the server says it serves."""
     from intentionvla.eval.runner import RolloutSettings, TrialSpec, make_env, run_trial
     from intentionvla.sim.tasks import get_task
 
@@ -49,12 +52,12 @@ def run_episode(policy: Any, task: str, seed: int = 0, steps_per_chunk: int | No
         record = run_trial(policy, env, spec, settings)
     finally:
         env.close()
-    roundtrip = np.asarray(getattr(policy, "roundtrip_s", None) or [0.0])
+    roundtrip = np.asarray(policy.roundtrip_s or [0.0])
     return {**record, "wall_s": time.perf_counter() - start, "steps_per_chunk": steps_per_chunk,
             "refresh_every": refresh_every, "request_p50_s": float(np.percentile(roundtrip, 50)),
             "mean_step_s": float(roundtrip.sum() / max(record["steps"], 1)),
             "request_p95_s": float(np.percentile(roundtrip, 95)),
-            "server": getattr(policy, "client", None) and policy.client.metadata.get("policy", {})}
+            "server": policy.client.metadata.get("policy", {})}
 
 
 def main(args: argparse.Namespace) -> int:
