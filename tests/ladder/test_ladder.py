@@ -308,8 +308,10 @@ def test_the_localizer_learns_where_objects_are_from_a_feature_map():
         loss.backward()
         opt.step()
     error = (localizer(*test[:3])[1] - test[4]).abs().mean()
-    assert error < 0.1 < untrained  # within a fifth of a cell (2 / 8 wide), from about a third of the image
-    assert (localizer.predict(*test[:3])[:, [0, 1, 5, 6]] - test[3][:, [0, 1, 5, 6]]).abs().mean() < 0.15
+    # within a tenth of a cell (2 / 8 wide), from about a quarter of the image; cell centres
+    # at linspace(-1, 1) instead of the labels' (i + 0.5) / 8 left 0.05 here
+    assert error < 0.025 < 0.1 < untrained
+    assert (localizer.predict(*test[:3])[:, [0, 1, 5, 6]] - test[3][:, [0, 1, 5, 6]]).abs().mean() < 0.025
 
 
 def test_the_localizers_labels_are_where_the_camera_sees_the_objects():

@@ -43,6 +43,11 @@ _XY = [i for s in (TARGET_XYZ, PLACEMENT_XYZ) for i in range(s.start, s.start + 
 _Z = [TARGET_XYZ.start + 2, PLACEMENT_XYZ.start + 2]
 
 
+def cell_centers(grid: int) -> torch.Tensor:
+    """(grid,) the centres of a map's cells along one side, in [-1, 1] image units."""
+    return (torch.arange(grid, dtype=torch.float32) + 0.5) / grid * 2 - 1
+
+
 class ObjectLocalizer(nn.Module):
     """Frozen image tokens + state + selector -> the selected target's and placement's poses."""
 
@@ -56,7 +61,10 @@ class ObjectLocalizer(nn.Module):
                                   nn.Conv2d(width, width, 3, padding=1), nn.GELU())
         self.select = nn.Linear(selector_dim, 2 * (width + 1))  # per object: a probe (W) and a bias
         self.log_temperature = nn.Parameter(torch.zeros(()))
-        self.register_buffer("coords", torch.linspace(-1.0, 1.0, self.grid), persistent=False)
+        # each cell's centre in [-1, 1] (pixels and labels use the same convention: cell i spans
+        # [i, i + 1] / grid). Saved with the weights: localizers trained before this fix put cell
+        # centres at linspace(-1, 1) (up to 2 px off at 224 px) and do not load.
+        self.register_buffer("coords", cell_centers(self.grid))
         self.mlp = nn.Sequential(nn.Linear(2 * (2 + width) + len(STATE_NAMES) + selector_dim, hidden), nn.GELU(),
                                  nn.Linear(hidden, hidden), nn.GELU(), nn.Linear(hidden, len(ENV_STATE_NAMES)))
         # raw <-> normalized units of the state it reads and the poses it writes (set from the training frames)
