@@ -1,6 +1,7 @@
 """Do frozen MobileNetV2 features locate the target? Held-out ridge probes (one per task)
 of the target's position relative to the gripper, from each depth of the trunk, and the
-ladder's trained object localizer (model.localizer) on the stride-8 block.
+trained object localizer (model.localizer) on the stride-8 block alone (rung 1's) and
+refined in the stride-4 block (the policy's object_poses head).
 
     .venv/bin/python benchmarks/vision_probe.py [--dataset outputs/ladder/dataset] [--every 4] [--threads 2]
         [--localizer-steps 1500]
@@ -8,8 +9,9 @@ ladder's trained object localizer (model.localizer) on the stride-8 block.
 Every `--every`-th frame of every episode; every 6th episode is held out. Prints, per
 block (stride 8, 16, 32), the held-out RMSE (cm, x / y / z) of a probe on the flattened map
 (random projection to 2,048) and on spatial-softmax keypoints, beside the spread of the
-target (predicting the mean scores the spread); then the localizer's held-out errors
-(image position in pixels, target and placement position in cm, target yaw in degrees).
+target (predicting the mean scores the spread); then each localizer's held-out errors
+(image position in pixels, target and placement position in cm, yaws in degrees), overall
+and per task.
 Rung 1 of the ladder needs about 1 cm.
 """
 from __future__ import annotations
@@ -21,11 +23,11 @@ import numpy as np
 import torch
 
 from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
-from intentionvla.model.localizer import ObjectLocalizer
+from intentionvla.model.localizer import FINE_MAP_CHANNELS, FINE_MAP_LAYER, ObjectLocalizer
 from intentionvla.model.object_poses import image_positions
 from intentionvla.model.vision import pretrained_mobilenet_v2
 
-BLOCKS = {6: "stride 8, 32 ch", 13: "stride 16, 96 ch", 16: "stride 32, 160 ch", 18: "stride 32, 1280 ch"}
+BLOCKS = {FINE_MAP_LAYER: "stride 4, 24 ch", 6: "stride 8, 32 ch", 13: "stride 16, 96 ch", 16: "stride 32, 160 ch", 18: "stride 32, 1280 ch"}
 
 
 def per_task_ridge(x: np.ndarray, y: np.ndarray, tasks: np.ndarray, test: np.ndarray, lam: float) -> np.ndarray:
@@ -85,45 +87,60 @@ def main() -> None:
         print(f"block {block:2d} ({name}, {h}x{w}): flat {np.round(per_task_ridge(flat, y, tasks, test, args.lam), 2)} "
               f"keypoints {np.round(per_task_ridge(keypoints, y, tasks, test, args.lam), 2)} cm")
     if args.localizer_steps:
-        localizer_probe(torch.cat(maps[6]).flatten(2).transpose(1, 2), np.concatenate(states), tasks,
-                        np.concatenate(envs), np.concatenate(pixels), ds.episode_meta(0)["calibration"]["front"],
-                        test, args.localizer_steps)
+        coarse = torch.cat(maps[6])  # (S, 32, g, g)
+        packed = torch.cat([coarse, torch.nn.functional.pixel_unshuffle(torch.cat(maps[FINE_MAP_LAYER]), 2)], 1)
+        for name, tokens, fine in (("stride-8 block (rung 1)", coarse, 0),
+                                   ("refined in the stride-4 block (object_poses)", packed, FINE_MAP_CHANNELS)):
+            localizer_probe(name, tokens.flatten(2).transpose(1, 2), fine, np.concatenate(states), tasks,
+                            np.concatenate(envs), np.concatenate(pixels),
+                            ds.episode_meta(0)["calibration"]["front"], test, args.localizer_steps)
 
 
-def localizer_probe(image: torch.Tensor, state: np.ndarray, tasks: np.ndarray, env: np.ndarray, pixels: np.ndarray,
-                    calibration: dict, test: np.ndarray, steps: int, batch: int = 128) -> None:
-    """Train the ladder's localizer on the kept episodes; print its held-out errors."""
+def localizer_probe(name: str, image: torch.Tensor, fine_channels: int, state: np.ndarray, tasks: np.ndarray,
+                    env: np.ndarray, pixels: np.ndarray, calibration: dict, test: np.ndarray, steps: int,
+                    batch: int = 128) -> None:
+    """Train a localizer on the kept episodes' maps (S, T, C); print its held-out errors."""
     names = sorted(set(tasks))
     task = torch.eye(len(names))[[names.index(t) for t in tasks]]  # the selector: the task one-hot
     state_t, env_t, pixels_t = (torch.from_numpy(np.asarray(a, np.float32)) for a in (state, env, pixels))
     train, held = torch.from_numpy(np.flatnonzero(~test)), torch.from_numpy(np.flatnonzero(test))
     torch.manual_seed(0)
-    localizer = ObjectLocalizer(image.shape[1], image.shape[2], len(names))
+    localizer = ObjectLocalizer(image.shape[1], image.shape[2], len(names), fine_channels=fine_channels)
     localizer.set_statistics(state[~test], env[~test])
     localizer.set_camera(calibration)
     opt = torch.optim.AdamW(localizer.parameters(), 1e-3, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, 1e-3, total_steps=steps, pct_start=0.05)
     for _ in range(steps):
         j = train[torch.randint(len(train), (batch,))]
-        loss = localizer.loss(image[j], state_t[j], task[j], env_t[j], pixels_t[j])
+        loss = localizer.loss(image[j].float(), state_t[j], task[j], env_t[j], pixels_t[j])
         opt.zero_grad()
         loss.backward()
         opt.step()
         sched.step()
     localizer.eval()
     with torch.no_grad():
-        _, keypoints, _ = localizer(image[held], state_t[held], task[held])
-        pred = localizer.predict(image[held], state_t[held], task[held])
-    px = ((keypoints - pixels_t[held]) * localizer.image_size / 2).norm(dim=-1).median(0).values
+        out = localizer(image[held].float(), state_t[held], task[held])
+        keypoints, pred = out.keypoints, out.env
+    px = ((keypoints - pixels_t[held]) * localizer.image_size / 2).norm(dim=-1)  # (H, 2)
     rmse = ((pred - env_t[held]) ** 2).mean(0).sqrt() * 100
-    yaw = torch.atan2(pred[:, 4], pred[:, 3]) - torch.atan2(env_t[held, 4], env_t[held, 3])
-    yaw = np.degrees(float(torch.atan2(torch.sin(yaw), torch.cos(yaw)).abs().median()) / 2)
     spread = env_t[held].std(0) * 100
-    print(f"localizer ({steps} steps, stride-8 block): held-out median image error target {px[0]:.1f} px, placement "
-          f"{px[1]:.1f} px; RMSE cm target x/y/z {rmse[0:3].numpy().round(2)} (spread {spread[0:3].numpy().round(2)}), "
-          f"placement {rmse[5:8].numpy().round(2)} (spread {spread[5:8].numpy().round(2)}); target yaw median "
-          f"{yaw:.1f} deg")
 
+    def yaw_error(offset: int) -> torch.Tensor:  # degrees, (H,)
+        d = torch.atan2(pred[:, offset + 1], pred[:, offset]) - torch.atan2(env_t[held, offset + 1], env_t[held, offset])
+        return torch.rad2deg(torch.atan2(torch.sin(d), torch.cos(d)).abs() / 2)
+
+    target_cm = (pred[:, 0:3] - env_t[held, 0:3]).norm(dim=-1) * 100
+    place_cm = (pred[:, 5:7] - env_t[held, 5:7]).norm(dim=-1) * 100
+    print(f"localizer, {name} ({steps} steps): held-out median image error target {px[:, 0].median():.2f} px, "
+          f"placement {px[:, 1].median():.2f} px; RMSE cm target x/y/z {rmse[0:3].numpy().round(2)} (spread "
+          f"{spread[0:3].numpy().round(2)}), placement x/y {rmse[5:7].numpy().round(2)} (spread "
+          f"{spread[5:7].numpy().round(2)}); median yaw error target {yaw_error(3).median():.1f} deg, placement "
+          f"{yaw_error(8).median():.1f} deg")
+    held_tasks = tasks[test]
+    for t in names:
+        rows = torch.from_numpy(held_tasks == t)
+        print(f"  {t:20s} median target {target_cm[rows].median():.2f} cm (3D) / {yaw_error(3)[rows].median():.1f} deg, "
+              f"placement {place_cm[rows].median():.2f} cm (x, y) / {yaw_error(8)[rows].median():.1f} deg")
 
 if __name__ == "__main__":
     main()

@@ -300,18 +300,63 @@ def test_the_localizer_learns_where_objects_are_from_a_feature_map():
     localizer.set_camera({"K": [[4.0, 0, 4], [0, 4.0, 4], [0, 0, 1]], "R": np.diag([1.0, -1, -1]).tolist(),
                           "t": [0.0, 0.0, 1.0], "width": grid, "height": grid})
     test = batch(256)
-    untrained = (localizer(*test[:3])[1] - test[4]).abs().mean()
+    untrained = (localizer(*test[:3]).keypoints - test[4]).abs().mean()
     opt = torch.optim.Adam(localizer.parameters(), 3e-3)
     for _ in range(150):
         loss = localizer.loss(image, state, task, env, centers)
         opt.zero_grad()
         loss.backward()
         opt.step()
-    error = (localizer(*test[:3])[1] - test[4]).abs().mean()
+    error = (localizer(*test[:3]).keypoints - test[4]).abs().mean()
     # within a tenth of a cell (2 / 8 wide), from about a quarter of the image; cell centres
     # at linspace(-1, 1) instead of the labels' (i + 0.5) / 8 left 0.05 here
     assert error < 0.025 < 0.1 < untrained
     assert (localizer.predict(*test[:3])[:, [0, 1, 5, 6]] - test[3][:, [0, 1, 5, 6]]).abs().mean() < 0.025
+
+
+def test_a_fine_map_refines_the_localizers_keypoints_within_a_cell():
+    """Synthetic maps: the coarse 8 x 8 tokens mark the cell holding each object, a 16 x 16 fine
+    map (folded 2 x 2 into the tokens' channels, as model.localizer.pose_maps does) marks
+    where inside it. Refined in the fine map, the keypoints find the fine cell; a coarse-only
+    localizer on the same tokens cannot (it is a quarter of a coarse cell off on average)."""
+    from torch.nn import functional as F
+
+    from intentionvla.model.localizer import ObjectLocalizer
+
+    torch.manual_seed(0)
+    grid, fine_grid, tasks = 8, 16, 2
+
+    def batch(n):
+        cells = torch.randint(fine_grid * fine_grid, (n, 2))  # fine cells: target, placement
+        u, v = cells % fine_grid, cells // fine_grid
+        fine = torch.zeros(n, 2, fine_grid, fine_grid)
+        coarse = torch.zeros(n, 2, grid, grid)
+        for k in range(2):
+            fine[torch.arange(n), k, v[:, k], u[:, k]] = 1.0
+            coarse[torch.arange(n), k, v[:, k] // 2, u[:, k] // 2] = 1.0
+        tokens = torch.cat([coarse, F.pixel_unshuffle(fine, 2)], 1).flatten(2).transpose(1, 2)  # (n, 64, 10)
+        centers = (torch.stack([u, v], -1).float() + 0.5) / fine_grid * 2 - 1  # (n, 2, 2)
+        env = torch.zeros(n, len(ENV_STATE_NAMES))
+        env[:, 0:2], env[:, 5:7] = centers[:, 0] * torch.tensor([1.0, -1.0]), centers[:, 1] * torch.tensor([1.0, -1.0])
+        return tokens, torch.zeros(n, 7), torch.eye(tasks)[torch.randint(tasks, (n,))], env, centers
+
+    train, test = batch(512), batch(256)
+    errors = {}
+    for fine_channels in (0, 2):
+        localizer = ObjectLocalizer(grid * grid, 10, tasks, width=16, hidden=32, fine_channels=fine_channels,
+                                    window=4)
+        localizer.set_statistics(train[1].numpy(), train[3].numpy())
+        localizer.set_camera({"K": [[8.0, 0, 8], [0, 8.0, 8], [0, 0, 1]], "R": np.diag([1.0, -1, -1]).tolist(),
+                              "t": [0.0, 0.0, 1.0], "width": fine_grid, "height": fine_grid})
+        opt = torch.optim.Adam(localizer.parameters(), 3e-3)
+        for _ in range(200):
+            loss = localizer.loss(*train[:3], train[3], train[4])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            errors[fine_channels] = float((localizer(*test[:3]).keypoints - test[4]).abs().mean())
+    assert errors[2] < 0.02 < 0.04 < errors[0], errors  # a fine cell is 0.125 wide, a coarse one 0.25
 
 
 def test_the_localizers_labels_are_where_the_camera_sees_the_objects():

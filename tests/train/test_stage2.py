@@ -61,6 +61,7 @@ def test_estimated_poses_feed_the_dit_the_localizers_estimate(tmp_path):
     estimated_poses=1 it reads the localizer's estimate for the true objects, and a share
     outside [0, 1] is refused before any work."""
     from intentionvla.model import build_tiny_policy
+    from intentionvla.model.localizer import POSE_TOKEN_CHANNELS
     from intentionvla.model.object_poses import pose_condition
     from intentionvla.train.stage2 import DiffusionObjective
 
@@ -72,7 +73,7 @@ def test_estimated_poses_feed_the_dit_the_localizers_estimate(tmp_path):
     env_state = torch.randn(b, 10) * 0.1
     batch = {"features": torch.randn(b, n, d), "prompt_states": torch.randn(b, d),
              "actions": torch.zeros(b, policy.config.chunk_size, 7),
-             "state": torch.zeros(b, 7), "pose_maps": torch.randn(b, head.localizer.grid ** 2, 32),
+             "state": torch.zeros(b, 7), "pose_maps": torch.randn(b, head.localizer.grid ** 2, POSE_TOKEN_CHANNELS),
              "raw_state": raw_state, "env_state": env_state, "pixels": torch.zeros(b, 2, 2),
              "pose_condition": torch.from_numpy(pose_condition(raw_state.numpy(), env_state.numpy())),
              "objects": torch.tensor([[1, 0]] * b)}

@@ -15,6 +15,9 @@ one-hots of the object and the destination the VLM names (GroundedPoses):
     selector (B, S) --linear--> per object a probe (B, 2, W) and a bias (B, 2)
     heat (B, 2, g*g) = probe . features + bias --softmax-->
     keypoints (B, 2, 2) in [-1, 1] (u right, v down) and features pooled under them (B, 2, W)
+    with a fine map (the policy's head: the stride-4 block folded into the tokens' channels):
+        a w x w window of the fine map around each keypoint --conv, a second probe, softmax-->
+        refined keypoints (B, 2, 2) and fine features pooled under them (B, 2, W)
     [keypoints, pooled, state, selector] --MLP--> heights and doubled-yaw cos/sin
     each keypoint's camera ray meets the plane at its object's height --> x, y
     --> environment state (B, 10), raw units (sim.env.ENVIRONMENT_STATE_NAMES)
@@ -22,10 +25,14 @@ one-hots of the object and the destination the VLM names (GroundedPoses):
 x, y come from the camera's geometry, not from the MLP: measured on the 180-demonstration
 set, an MLP that maps keypoints to positions memorizes the 150 training scenes (4.7 cm
 held-out error across the table for keypoints 2.8 px off), while the ray gives 1.1-2 cm.
+The stride-8 map alone leaves the keypoints about 3 px off at 224 px; refined in a window of
+the stride-4 map they are under 1 px off (docs/results.md, section 12).
 Losses: the heat maps' cross-entropy at the grid cell the object projects to, the
 keypoints' squared pixel error, and the environment state's squared error (normalized).
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -37,6 +44,7 @@ from intentionvla.core.schema import IMAGE_SIZE
 from .object_poses import ENV_STATE_NAMES, PLACEMENT_XYZ, STATE_NAMES, TARGET_XYZ
 
 LOGIT_FLOOR = 50.0  # heat-map logits are kept within this of their peak (no subnormal floats)
+FINE_WINDOW = 10  # fine cells per side of the refinement window (stride 4: 40 px at 224 px)
 KEYPOINT_WEIGHT = 100.0  # the keypoints' squared error is in [-1, 1] units: (1/112)^2 a pixel at 224 px
 # environment-state columns: the two objects' x, y and their heights
 _XY = [i for s in (TARGET_XYZ, PLACEMENT_XYZ) for i in range(s.start, s.start + 2)]
@@ -48,16 +56,43 @@ def cell_centers(grid: int) -> torch.Tensor:
     return (torch.arange(grid, dtype=torch.float32) + 0.5) / grid * 2 - 1
 
 
+class Localized(NamedTuple):
+    heat: torch.Tensor  # (B, 2, g*g) the coarse heat maps' logits
+    coarse: torch.Tensor  # (B, 2, 2) their keypoints, [-1, 1] (u right, v down)
+    keypoints: torch.Tensor  # (B, 2, 2) the keypoints the poses are read at (refined, with a fine map)
+    env: torch.Tensor  # (B, 10) raw environment state (sim.env.ENVIRONMENT_STATE_NAMES)
+
+
+def _heat(select: torch.Tensor, features: torch.Tensor, log_temperature: torch.Tensor
+          ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per object a probe and a bias (B, 2, W + 1) over features (B, 1 or 2, W, N) -> heat
+    logits (B, 2, N) and their softmax weights."""
+    heat = (torch.einsum("bkw,bkwn->bkn", select[..., :-1], features.expand(-1, 2, -1, -1)) + select[..., -1:])
+    heat = heat / log_temperature.exp()
+    # as training sharpens the maps, far cells' weights fall below float32's normal range
+    # (e^-87); subnormal arithmetic then slowed each training step 6x here. Cells more than
+    # LOGIT_FLOOR below the peak keep weight e^-LOGIT_FLOOR (1e-22), which changes nothing.
+    heat = torch.maximum(heat, heat.amax(-1, keepdim=True).detach() - LOGIT_FLOOR)
+    return heat, heat.softmax(-1)
+
+
 class ObjectLocalizer(nn.Module):
     """Frozen image tokens + state + selector -> the selected target's and placement's poses."""
 
-    def __init__(self, image_tokens: int, image_dim: int, selector_dim: int, width: int = 64, hidden: int = 256):
+    def __init__(self, image_tokens: int, image_dim: int, selector_dim: int, width: int = 64, hidden: int = 256,
+                 fine_channels: int = 0, window: int = FINE_WINDOW):
+        """`fine_channels` > 0: the tokens' last 4 * fine_channels channels are a map of twice
+        the resolution folded 2 x 2 into each cell (F.pixel_unshuffle), read to refine the
+        keypoints in a `window` x `window` patch of it (in fine cells) around each."""
         super().__init__()
         self.grid = int(round(image_tokens ** 0.5))
         if self.grid * self.grid != image_tokens:
             raise ValueError(f"the localizer needs a square map of tokens, got {image_tokens}")
+        self.coarse_dim, self.fine_channels = image_dim - 4 * fine_channels, fine_channels
+        if self.coarse_dim < 1 or fine_channels < 0:
+            raise ValueError(f"{image_dim} token channels cannot hold a {fine_channels}-channel fine map and a coarse one")
         self.width = width
-        self.conv = nn.Sequential(nn.Conv2d(image_dim, width, 3, padding=1), nn.GELU(),
+        self.conv = nn.Sequential(nn.Conv2d(self.coarse_dim, width, 3, padding=1), nn.GELU(),
                                   nn.Conv2d(width, width, 3, padding=1), nn.GELU())
         self.select = nn.Linear(selector_dim, 2 * (width + 1))  # per object: a probe (W) and a bias
         self.log_temperature = nn.Parameter(torch.zeros(()))
@@ -65,7 +100,19 @@ class ObjectLocalizer(nn.Module):
         # [i, i + 1] / grid). Saved with the weights: localizers trained before this fix put cell
         # centres at linspace(-1, 1) (up to 2 px off at 224 px) and do not load.
         self.register_buffer("coords", cell_centers(self.grid))
-        self.mlp = nn.Sequential(nn.Linear(2 * (2 + width) + len(STATE_NAMES) + selector_dim, hidden), nn.GELU(),
+        pooled = width
+        if fine_channels:
+            self.fine_conv = nn.Sequential(nn.Conv2d(fine_channels, width, 3, padding=1), nn.GELU(),
+                                           nn.Conv2d(width, width, 3, padding=1), nn.GELU())
+            self.fine_select = nn.Linear(selector_dim, 2 * (width + 1))
+            self.fine_log_temperature = nn.Parameter(torch.zeros(()))
+            step = 2.0 / (2 * self.grid)  # a fine cell, in [-1, 1] units
+            offsets = (torch.arange(window, dtype=torch.float32) - (window - 1) / 2) * step
+            # (w*w, 2) u, v offsets of the window's cells from its centre
+            self.register_buffer("window_offsets", torch.stack(torch.meshgrid(offsets, offsets, indexing="xy"),
+                                                               -1).reshape(-1, 2), persistent=False)
+            pooled += width
+        self.mlp = nn.Sequential(nn.Linear(2 * (2 + pooled) + len(STATE_NAMES) + selector_dim, hidden), nn.GELU(),
                                  nn.Linear(hidden, hidden), nn.GELU(), nn.Linear(hidden, len(ENV_STATE_NAMES)))
         # raw <-> normalized units of the state it reads and the poses it writes (set from the training frames)
         for name, size in (("state", len(STATE_NAMES)), ("env", len(ENV_STATE_NAMES))):
@@ -97,50 +144,83 @@ class ObjectLocalizer(nn.Module):
             getattr(self, f"{name}_mean").copy_(values.mean(0))
             getattr(self, f"{name}_std").copy_(values.std(0).clamp_min(1e-3))
 
-    def forward(self, image: torch.Tensor, state: torch.Tensor, selector: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """image (B, g*g, C), raw state (B, 7), selector (B, S) ->
-        (heat logits (B, 2, g*g), keypoints (B, 2, 2), raw environment state (B, 10))."""
-        b, n, c = image.shape
-        features = self.conv(image.float().transpose(1, 2).reshape(b, c, self.grid, self.grid))  # (B, W, g, g)
+    def forward(self, image: torch.Tensor, state: torch.Tensor, selector: torch.Tensor) -> Localized:
+        """image (B, g*g, C), raw state (B, 7), selector (B, S) -> Localized: heat logits
+        (B, 2, g*g), coarse and (refined) keypoints (B, 2, 2), raw environment state (B, 10)."""
+        b, tokens, channels = image.shape
+        if (tokens, channels) != (self.grid ** 2, self.coarse_dim + 4 * self.fine_channels):
+            raise ValueError(f"the localizer reads maps of {self.grid ** 2} tokens x "
+                             f"{self.coarse_dim + 4 * self.fine_channels} channels, got {tokens} x {channels} "
+                             f"(maps cached by an older version? delete the cache)")
+        maps = image.float().transpose(1, 2).reshape(b, channels, self.grid, self.grid)  # (B, C, g, g)
+        features = self.conv(maps[:, :self.coarse_dim])  # (B, W, g, g)
         selector = selector.float()
-        select = self.select(selector).view(b, 2, self.width + 1)  # (B, 2, W + 1)
-        heat = torch.einsum("bkw,bwn->bkn", select[..., :-1], features.flatten(2)) + select[..., -1:]  # (B, 2, g*g)
-        heat = heat / self.log_temperature.exp()
-        # as training sharpens the maps, far cells' weights fall below float32's normal range
-        # (e^-87); subnormal arithmetic then slowed each training step 6x here. Cells more than
-        # LOGIT_FLOOR below the peak keep weight e^-LOGIT_FLOOR (1e-22), which changes nothing.
-        heat = torch.maximum(heat, heat.amax(-1, keepdim=True).detach() - LOGIT_FLOOR)
-        weights = heat.softmax(-1).view(b, 2, self.grid, self.grid)
-        keypoints = torch.stack([(weights.sum(2) * self.coords).sum(-1),  # expected column (u)
-                                 (weights.sum(3) * self.coords).sum(-1)], -1)  # expected row (v): (B, 2, 2)
-        pooled = torch.einsum("bkn,bwn->bkw", weights.flatten(2), features.flatten(2))  # (B, 2, W)
+        heat, weights = _heat(self.select(selector).view(b, 2, self.width + 1), features.flatten(2)[:, None],
+                              self.log_temperature)  # (B, 2, g*g)
+        weights = weights.view(b, 2, self.grid, self.grid)
+        coarse = torch.stack([(weights.sum(2) * self.coords).sum(-1),  # expected column (u)
+                              (weights.sum(3) * self.coords).sum(-1)], -1)  # expected row (v): (B, 2, 2)
+        pooled = [torch.einsum("bkn,bwn->bkw", weights.flatten(2), features.flatten(2))]  # (B, 2, W)
+        keypoints = coarse
+        if self.fine_channels:
+            keypoints, fine_pooled = self._refine(F.pixel_shuffle(maps[:, self.coarse_dim:], 2), coarse, selector)
+            pooled.append(fine_pooled)
         state = (state - self.state_mean) / self.state_std
-        env = self.mlp(torch.cat([keypoints.flatten(1), pooled.flatten(1), state, selector], -1))
+        env = self.mlp(torch.cat([keypoints.flatten(1), *(p.flatten(1) for p in pooled), state, selector], -1))
         env = env * self.env_std + self.env_mean  # heights and yaws (its x, y are replaced below)
         xy = self.on_planes(keypoints, env[:, _Z])  # (B, 2, 2)
         env = env.index_put((torch.arange(b)[:, None], torch.tensor(_XY)), xy.flatten(1))
-        return heat, keypoints, env
+        return Localized(heat, coarse, keypoints, env)
+
+    def _refine(self, fine: torch.Tensor, coarse: torch.Tensor, selector: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """fine map (B, Cf, 2g, 2g), coarse keypoints (B, 2, 2), selector (B, S) -> refined
+        keypoints (B, 2, 2) and the fine features pooled under them (B, 2, W)."""
+        b, cells = fine.shape[0], self.window_offsets.shape[0]
+        side = int(round(cells ** 0.5))
+        points = coarse.detach()[:, :, None] + self.window_offsets  # (B, 2, w*w, 2): each window's cells
+        patches = F.grid_sample(fine, points.view(b, 2 * side, side, 2), align_corners=False)  # (B, Cf, 2w, w)
+        patches = patches.view(b, -1, 2, side, side).transpose(1, 2).reshape(b * 2, -1, side, side)
+        features = self.fine_conv(patches).view(b, 2, self.width, cells)  # (B, 2, W, w*w)
+        _, weights = _heat(self.fine_select(selector).view(b, 2, self.width + 1), features,
+                           self.fine_log_temperature)  # (B, 2, w*w)
+        return (torch.einsum("bkn,bknc->bkc", weights, points),
+                torch.einsum("bkn,bkwn->bkw", weights, features))
 
     def loss(self, image: torch.Tensor, state: torch.Tensor, selector: torch.Tensor, env_state: torch.Tensor,
              pixels: torch.Tensor) -> torch.Tensor:
         """+ true raw environment state (B, 10) and the objects' image positions (B, 2, 2) in
-        [-1, 1] -> heat-map cross-entropy + keypoint error + pose error."""
-        heat, keypoints, env = self(image, state, selector)
+        [-1, 1] -> heat-map cross-entropy + keypoint error (coarse and refined) + pose error."""
+        out = self(image, state, selector)
         cell = ((pixels + 1) / 2 * self.grid).clamp(0, self.grid - 1e-3).long()  # (B, 2, 2) column, row
-        ce = F.cross_entropy(heat.reshape(-1, heat.shape[-1]), (cell[..., 1] * self.grid + cell[..., 0]).reshape(-1))
-        keypoint = ((keypoints - pixels) ** 2).sum(-1).mean()
-        pose = (((env - env_state) / self.env_std) ** 2).mean()
+        ce = F.cross_entropy(out.heat.reshape(-1, out.heat.shape[-1]),
+                             (cell[..., 1] * self.grid + cell[..., 0]).reshape(-1))
+        keypoint = ((out.coarse - pixels) ** 2).sum(-1).mean()
+        if self.fine_channels:
+            keypoint = keypoint + ((out.keypoints - pixels) ** 2).sum(-1).mean()
+        pose = (((out.env - env_state) / self.env_std) ** 2).mean()
         return ce + KEYPOINT_WEIGHT * keypoint + pose
 
     @torch.no_grad()
     def predict(self, image: torch.Tensor, state: torch.Tensor, selector: torch.Tensor) -> torch.Tensor:
         """-> raw environment state (B, 10): the estimate the pose condition is built from."""
-        return self(image, state, selector)[2]
+        return self(image, state, selector).env
 
 
 POSE_MAP_LAYER = 6  # the MobileNetV2 block the localizer reads: 32 channels at stride 8 (measured best, rung 1)
 POSE_MAP_STRIDE, POSE_MAP_CHANNELS = 8, 32
+FINE_MAP_LAYER, FINE_MAP_CHANNELS = 3, 24  # the block its keypoints are refined in: 24 channels at stride 4
+POSE_TOKEN_CHANNELS = POSE_MAP_CHANNELS + 4 * FINE_MAP_CHANNELS  # the two, one token per stride-8 cell
+POSE_MAPS_ID = f"mobilenet_v2 block {POSE_MAP_LAYER} + block {FINE_MAP_LAYER} unshuffled"  # what a cache holds
+
+
+def pose_maps(trunk: nn.Module, images: torch.Tensor) -> torch.Tensor:
+    """A MobileNetV2Features (model.vision) cut after POSE_MAP_LAYER, (B, S, S, 3) uint8 ->
+    (B, (S/8)^2, 128): per stride-8 cell its block-6 features (32) and the 2 x 2 stride-4
+    block-3 cells it covers (4 x 24, F.pixel_unshuffle; ObjectLocalizer unfolds them)."""
+    fine = trunk(images, upto=FINE_MAP_LAYER)  # (B, 24, S/4, S/4)
+    coarse = trunk.features[FINE_MAP_LAYER + 1:POSE_MAP_LAYER + 1](fine)  # (B, 32, S/8, S/8)
+    return torch.cat([coarse, F.pixel_unshuffle(fine, 2)], 1).flatten(2).transpose(1, 2)
 CONDITION_MIN_STD, CONDITION_CLIP = 0.02, 3.0
 
 
@@ -148,7 +228,8 @@ class GroundedPoses(nn.Module):
     """The policy's `object_poses` head: the objects the VLM names, located in a frozen
     early CNN map and handed to the DiT as pose tokens.
 
-        image (B, S, S, 3) uint8 --MobileNetV2 blocks 0-6 (ImageNet, frozen)--> maps (B, (S/8)^2, 32)
+        image (B, S, S, 3) uint8 --MobileNetV2 blocks 0-6 (ImageNet, frozen)--> maps (B, (S/8)^2, 128)
+            (block 6 at stride 8 + block 3 at stride 4 folded in: pose_maps)
         selector states (B, K, D) --mean, LayerNorm, linear--> object logits (B, 2, V)
             which object moves and where it goes, of the V `objects`; argmax, one-hot --> selector (B, 2V)
         maps + end-effector state + selector --ObjectLocalizer--> poses (B, 10)
@@ -184,7 +265,8 @@ class GroundedPoses(nn.Module):
         grid = image_size // POSE_MAP_STRIDE
         self.selector_norm = nn.LayerNorm(selector_dim)
         self.classifier = nn.Linear(selector_dim, 2 * len(self.objects))  # (object, destination) logits
-        self.localizer = ObjectLocalizer(grid * grid, POSE_MAP_CHANNELS, 2 * len(self.objects))
+        self.localizer = ObjectLocalizer(grid * grid, POSE_TOKEN_CHANNELS, 2 * len(self.objects),
+                                         fine_channels=FINE_MAP_CHANNELS)
         width = len(POSE_CONDITION_NAMES)
         self.encoder = nn.Sequential(nn.Linear(width, hidden), nn.GELU(), nn.Linear(hidden, num_tokens * token_dim))
         self.register_buffer("condition_mean", torch.zeros(width))
@@ -208,7 +290,7 @@ class GroundedPoses(nn.Module):
 
     @torch.no_grad()
     def maps(self, images: np.ndarray | torch.Tensor) -> torch.Tensor:
-        """(B, H, W, 3) uint8 RGB -> (B, (S/8)^2, 32) float32 frozen maps (resized to S = image_size)."""
+        """(B, H, W, 3) uint8 RGB -> (B, (S/8)^2, 128) float32 frozen maps (resized to S = image_size; pose_maps)."""
         x = torch.as_tensor(np.asarray(images) if not isinstance(images, torch.Tensor) else images)
         if x.ndim != 4 or x.shape[-1] != 3 or x.dtype != torch.uint8:
             raise ValueError(f"images must be (B, H, W, 3) uint8 RGB, got {tuple(x.shape)} {x.dtype}")
@@ -216,8 +298,7 @@ class GroundedPoses(nn.Module):
             x = F.interpolate(x.permute(0, 3, 1, 2).float(), size=(self.image_size, self.image_size),
                               mode="bilinear", antialias=True, align_corners=False)
             x = x.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1)
-        fmap = self.trunk(x.to(self.condition_mean.device))  # (B, 32, S/8, S/8)
-        return fmap.flatten(2).transpose(1, 2)  # (B, (S/8)^2, 32)
+        return pose_maps(self.trunk, x.to(self.condition_mean.device))  # (B, (S/8)^2, 128)
 
     def object_index(self, pairs) -> torch.Tensor:
         """[(object, destination) names] -> (B, 2) indices into `objects`; an unknown name is named."""
@@ -235,7 +316,7 @@ class GroundedPoses(nn.Module):
         return F.one_hot(index, len(self.objects)).float().flatten(1)
 
     def estimate(self, maps: torch.Tensor, states: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """maps (B, T, 32), selector states (B, K, D), raw state (B, 7) -> estimated raw poses (B, 10)."""
+        """maps (B, T, 128), selector states (B, K, D), raw state (B, 7) -> estimated raw poses (B, 10)."""
         with torch.no_grad():
             named = self.object_logits(states).argmax(-1)  # (B, 2)
         return self.localizer.predict(maps, state, self.selector(named))

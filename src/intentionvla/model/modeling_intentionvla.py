@@ -217,7 +217,7 @@ class IntentionVLAPolicy(nn.Module):
             raise ValueError("this policy was built without object_poses")
         state = check_state(state)
         selector = self.selector_states(query_feats, prompt_states)
-        maps = self.object_poses.maps(images)  # (B, T, 32)
+        maps = self.object_poses.maps(images)  # (B, T, 128)
         poses = self.object_poses.estimate(maps, selector, torch.from_numpy(state).to(maps.device))  # (B, 10)
         condition = torch.from_numpy(pose_condition(state, poses.cpu().numpy()))  # (B, 25)
         if not torch.isfinite(condition).all():
