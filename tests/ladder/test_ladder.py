@@ -385,6 +385,7 @@ def test_a_localizing_vision_rung_estimates_the_poses_rung_0_reads(camera_datase
     policy = RungPolicy(tmp_path / "loc" / "vision")
     config = policy.model.config
     assert config.localizes and config.condition_names == privileged_names(config.tasks)
+    assert config.refined and config.image_dim == 128  # block 6 + block 3: the policy's object_poses maps
     env = IntentionSimEnv(cameras=("front",), image_size=64)
     obs, info = env.reset(seed=2, options={"task": TASKS[2]})
     env.close()
@@ -394,7 +395,7 @@ def test_a_localizing_vision_rung_estimates_the_poses_rung_0_reads(camera_datase
     assert chunk["actions"].shape == (16, 7) and np.isfinite(chunk["actions"]).all()
     from intentionvla.ladder.vision import image_tokens
 
-    image = image_tokens(policy.image_encoder, obs["images"]["front"][None], 6)
+    image = image_tokens(policy.image_encoder, obs["images"]["front"][None], 6, refined=True)
     estimated = policy.condition(obs, blind_info, image)[:len(ENV_STATE_NAMES)]
     assert not np.allclose(estimated, info["environment_state"], atol=1e-4)  # an estimate, not the truth
 

@@ -29,14 +29,15 @@ from .conditions import (ENV_STATE_KEY, check_env_state_names, check_rungs, priv
                          vision_condition, vision_names)
 from .rung import (RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, read_rung_config,
                    rung_env_kwargs, rung_extra, save_rung)
-from .vision import FINAL_LAYER
+from .vision import FINAL_LAYER, refines
 
 IMAGE_CACHE = "vision-features.safetensors"  # beside the rungs: frozen image tokens of the dataset
 
 
-def image_cache_name(layer: int) -> str:
+def image_cache_name(layer: int, refined: bool = False) -> str:
     """The cache file of one trunk block's tokens (the final block keeps the plain name)."""
-    return IMAGE_CACHE if layer == FINAL_LAYER else IMAGE_CACHE.replace(".safetensors", f"-layer{layer}.safetensors")
+    suffix = ("" if layer == FINAL_LAYER else f"-layer{layer}") + ("-refined" if refined else "")
+    return IMAGE_CACHE.replace(".safetensors", f"{suffix}.safetensors")
 
 
 CONDITION_MIN_SCALE = 0.05  # floor of a condition dimension's half range (m, rad, one-hot units)
@@ -150,7 +151,8 @@ def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str 
 
         if image_cache is None:
             raise ValueError("the vision rung needs a path for its image-feature cache")
-        data.images = cached_image_tokens(root, image_cache, progress=progress, layer=vision_layer)
+        data.images = cached_image_tokens(root, image_cache, progress=progress, layer=vision_layer,
+                                          refined=refines(vision_head, vision_layer))
         data.image_size = int(ds.features[f"observation.images.{CAMERA}"]["shape"][0])
     if localizes:
         data.localizer = {k: np.concatenate(v) for k, v in labels.items()}
@@ -216,7 +218,9 @@ def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, r
     from intentionvla.train.loop import make_accelerator, run_training
 
     data = load_rung_data(rung, dataset, expert.chunk_size, expert.action_space,
-                          image_cache=out.parent / image_cache_name(cfg.vision_layer), progress=cfg.progress,
+                          image_cache=out.parent / image_cache_name(cfg.vision_layer,
+                                                                    refines(cfg.vision_head, cfg.vision_layer)),
+                          progress=cfg.progress,
                           vision_layer=cfg.vision_layer, vision_head=cfg.vision_head)
     normalizer = rung_normalizer(data, dataset, expert)
     images = data.images

@@ -31,11 +31,11 @@ from intentionvla.model.action_head import ActionExpert, snap_gripper
 from intentionvla.model.action_space import target_reply, world_targets
 from intentionvla.model.checkpoint import checkpoint_dir
 from intentionvla.model.configuration_intentionvla import PolicyConfig
-from intentionvla.model.localizer import ObjectLocalizer
+from intentionvla.model.localizer import FINE_MAP_CHANNELS, ObjectLocalizer
 from intentionvla.model.normalization import Normalizer
 
 from .conditions import RUNGS, privileged_condition, task_onehot, vision_condition
-from .vision import FINAL_LAYER, image_tokens
+from .vision import FINAL_LAYER, image_tokens, refines
 
 RUNG_FORMAT = 1
 VISION_HEADS = ("attention", "keypoints", "localizer")
@@ -63,6 +63,11 @@ class RungConfig:
     def localizes(self) -> bool:
         """A vision rung whose image is read only through its object localizer."""
         return bool(self.image_tokens) and self.vision_head == "localizer"
+
+    @property
+    def refined(self) -> bool:
+        """Its localizer refines the keypoints in the stride-4 block (ladder.vision.refines)."""
+        return self.localizes and refines(self.vision_head, self.vision_layer)
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "expert": self.expert.to_dict(), "format": RUNG_FORMAT}
@@ -137,7 +142,8 @@ class RungModel(nn.Module):
         e = config.expert
         n, d = e.num_queries, e.diffusion_hidden
         self.num_tokens, self.token_dim = n, d
-        self.localizer = (ObjectLocalizer(config.image_tokens, config.image_dim, len(config.tasks))
+        self.localizer = (ObjectLocalizer(config.image_tokens, config.image_dim, len(config.tasks),
+                                          fine_channels=FINE_MAP_CHANNELS if config.refined else 0)
                           if config.localizes else None)
         if config.image_tokens and config.vision_head == "keypoints":
             self.encoder = KeypointEncoder(len(config.condition_names), config.image_tokens, config.image_dim,
@@ -293,7 +299,7 @@ class RungPolicy(SeededPolicy):
                 raise ValueError(f"the {self.model.config.rung} rung reads camera {self.camera!r}: pass its "
                                  f"frame as observation['image']")
             image = image_tokens(self.image_encoder, np.asarray(observation["image"])[None],
-                                 self.model.config.vision_layer)  # (1, T, C)
+                                 self.model.config.vision_layer, self.model.config.refined)  # (1, T, C)
         cond = self.normalizer.normalize("condition", self.condition(obs, info, image))
         normalized = self.model.sample(torch.from_numpy(np.asarray(cond, dtype=np.float32))[None], image, generator)
         actions = np.asarray(self.normalizer.unnormalize("action", normalized[0].numpy()), dtype=np.float32)

@@ -7,6 +7,7 @@ computed once (pretrained MobileNetV2, model.vision) and cached beside the rung.
         --flatten--> image tokens (S, h*w, C) fp16
     layer 18 (the default, the whole trunk): C = 1280 at stride 32 (224 px: 7 x 7 = 49 tokens);
     layer 6: C = 32 at stride 8 (28 x 28); layer 13: C = 96 at stride 16 (14 x 14)
+    the localizer head on layer 6: C = 128, block 6 with block 3 (stride 4) folded in (refines)
 
     <out>/vision-features.safetensors   "features" (S, T, C) fp16, "episode" (S,) int64;
                                          metadata: the fingerprint (dataset, camera, weights)
@@ -30,9 +31,23 @@ BATCH = 64
 FINAL_LAYER = 18  # MobileNetV2Features.features[18]: the 1280-channel map
 
 
-def image_tokens(encoder: torch.nn.Module, images: np.ndarray, layer: int = FINAL_LAYER) -> torch.Tensor:
-    """(B, H, W, 3) uint8 -> (B, T, C) float32 image tokens of a frozen encoder's block `layer`."""
+def refines(vision_head: str, layer: int) -> bool:
+    """Does a rung-1 head read the refined localizer's maps (model.localizer.pose_maps, the
+    policy's object_poses head)? The localizer on block 6, the block those maps build on."""
+    from intentionvla.model.localizer import POSE_MAP_LAYER
+
+    return vision_head == "localizer" and layer == POSE_MAP_LAYER
+
+
+def image_tokens(encoder: torch.nn.Module, images: np.ndarray, layer: int = FINAL_LAYER,
+                 refined: bool = False) -> torch.Tensor:
+    """(B, H, W, 3) uint8 -> (B, T, C) float32 image tokens of a frozen encoder's block
+    `layer` (`refined`: block 6 with block 3 folded in, model.localizer.pose_maps)."""
+    from intentionvla.model.localizer import pose_maps
+
     with torch.no_grad():
+        if refined:
+            return pose_maps(encoder, images)  # (B, (S/8)^2, 128)
         fmap = encoder(images, upto=layer)  # (B, C, h, w)
     return fmap.flatten(2).transpose(1, 2)  # (B, h*w, C)
 
@@ -45,7 +60,7 @@ def encoder_fingerprint(encoder_name: str = "mobilenet_v2") -> str:
 
 def cached_image_tokens(dataset_root: str | Path, cache: str | Path, camera: str = CAMERA,
                         encoder_factory: Callable[[], torch.nn.Module] | None = None,
-                        progress: bool = True, layer: int = FINAL_LAYER) -> torch.Tensor:
+                        progress: bool = True, layer: int = FINAL_LAYER, refined: bool = False) -> torch.Tensor:
     """Image tokens of every frame of a LeRobot v3.0 dataset, in episode then frame order:
     (S, T, C) fp16 (the cache at `cache` when its fingerprint matches)."""
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
@@ -57,7 +72,7 @@ def cached_image_tokens(dataset_root: str | Path, cache: str | Path, camera: str
         raise KeyError(f"no camera {camera!r} in the dataset {dataset_root} (it has {ds.camera_keys}); "
                        f"the vision rung reads that camera")
     fingerprint = json.dumps({"dataset": dataset_fingerprint(dataset_root), "camera": camera,
-                              "encoder": encoder_fingerprint(), "layer": layer},
+                              "encoder": encoder_fingerprint(), "layer": layer, "refined": refined},
                              sort_keys=True)
 
     def compute() -> dict[str, torch.Tensor]:
@@ -67,7 +82,7 @@ def cached_image_tokens(dataset_root: str | Path, cache: str | Path, camera: str
         for e in range(ds.num_episodes):
             video = ds.episode_video(e, camera)  # (T, H, W, 3) uint8
             for start in range(0, len(video), BATCH):
-                tokens.append(image_tokens(encoder, video[start:start + BATCH], layer).to(torch.float16))
+                tokens.append(image_tokens(encoder, video[start:start + BATCH], layer, refined).to(torch.float16))
                 bar.update(len(video[start:start + BATCH]))
             episodes.append(torch.full((len(video),), e, dtype=torch.int64))
         bar.close()
