@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 from pathlib import Path
 
 import pytest
@@ -27,6 +28,13 @@ def test_eval_with_instruction_file_writes_results(tmp_path: Path, capsys: pytes
     assert config["label"] == "Expert" and config["ablation"] == ["full"]
     assert config["instructions"] == str(instructions)
     assert config["command"].startswith("intentionvla eval --policy expert --suite hri-static --trials 2")
+    # the whole resolved config is saved, and the recorded command is derived from it
+    from intentionvla.core.run_config import parse
+    from intentionvla.eval.config import EvalConfig
+
+    run = EvalConfig(**config["run"])
+    assert (run.max_steps, run.progress, run.label) == (2, False, "Expert")
+    assert parse(EvalConfig, shlex.split(config["command"])[2:], "intentionvla eval") == run
     assert not (tmp_path / "results.json.partial.jsonl").exists()  # the resume log is removed when done
 
 

@@ -6,9 +6,15 @@ from __future__ import annotations
 import argparse
 from dataclasses import fields
 
-from intentionvla.eval.cli import positive_int
 from intentionvla.model.action_space import ACTION_SPACES
 from intentionvla.model.configuration_intentionvla import POSE_SELECTORS
+
+
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text}")
+    return value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

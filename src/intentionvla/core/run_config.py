@@ -1,0 +1,84 @@
+"""Typed run configs: a command's options are one dataclass, its CLI is generated from it
+(tyro: flags, types, defaults and help from the fields and their comments), the resolved
+config is saved with what the run writes, and the command line that reproduces a run is
+derived from that config, never re-listed by hand.
+
+    parse(EvalConfig, ["--policy", "expert", ...], "intentionvla eval") -> EvalConfig(...)
+    to_argv(cfg) -> ["--policy", "expert", ...]      (parse(type(cfg), to_argv(cfg)) == cfg)
+    command_line("intentionvla eval", cfg) -> "intentionvla eval --policy expert ..."
+    resolved(cfg) -> {"policy": "expert", ...}       (JSON-ready, nested dataclasses as dicts)
+    add_command(subparsers, "eval", help, run)       (the dispatcher hands run its argv untouched)
+"""
+from __future__ import annotations
+
+import dataclasses
+import shlex
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+Config = TypeVar("Config")
+
+
+def parse(cls: type[Config], argv: Sequence[str], prog: str, description: str | None = None) -> Config:
+    """The CLI generated from `cls` applied to `argv`. `-h` prints the help and a bad flag
+    the usage and the problem; both leave through SystemExit (0 and 2), as argparse does."""
+    import tyro
+
+    return tyro.cli(cls, args=list(argv), prog=prog, description=description or (cls.__doc__ or "").strip())
+
+
+def _flag(prefix: str, name: str) -> str:
+    return f"--{prefix}{name.replace('_', '-')}"
+
+
+def _values(value: Any) -> list[str]:
+    if isinstance(value, dict):
+        return [str(x) for item in value.items() for x in item]
+    if isinstance(value, (list, tuple)):
+        return [str(v) for v in value]
+    return [str(value)]  # None prints as "None", which the generated CLI reads back as None
+
+
+def to_argv(cfg: Any, prefix: str = "") -> list[str]:
+    """The flags that set every field of a dataclass instance that differs from its default
+    (and every field without one); nested dataclasses as --outer.inner."""
+    argv: list[str] = []
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            argv += to_argv(value, f"{prefix}{f.name.replace('_', '-')}.")
+            continue
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = dataclasses.MISSING
+        if value == default:
+            continue
+        if isinstance(value, bool):
+            argv.append(_flag(prefix, f.name if value else f"no_{f.name}"))
+        else:
+            argv += [_flag(prefix, f.name), *_values(value)]
+    return argv
+
+
+def command_line(prog: str, cfg: Any) -> str:
+    """The shell command that re-runs `cfg` (prog: the command's own words)."""
+    return shlex.join([*shlex.split(prog), *to_argv(cfg)])
+
+
+def resolved(cfg: Any) -> dict[str, Any]:
+    """The whole config as plain JSON-ready values (saved with the run's outputs)."""
+    return dataclasses.asdict(cfg)
+
+
+def add_command(subparsers, name: str, help: str, run: Callable[[list[str]], int]):
+    """Register `name` with the argparse dispatcher (intentionvla.cli) so that its words
+    reach `run` unparsed: `run` parses them with the CLI generated from its config."""
+    import argparse
+
+    command = subparsers.add_parser(name, help=help, add_help=False, prefix_chars="\0")  # no flags of its own
+    command.add_argument("argv", nargs=argparse.REMAINDER)
+    command.set_defaults(func=lambda args: run(list(args.argv)))
+    return command
