@@ -374,7 +374,7 @@ def bench_kills(work: Path, seed: int) -> dict:
 
     # train stage 1: straight through vs killed at a random step and resumed
     train = ("train", "stage1", "--dataset", str(ann_ref), "--steps", "6", "--save-every", "1", "--batch-size", "4",
-             "--vocab-size", "300", "--no-progress", "--log-every", "1", "--model-config", json.dumps(TINY))
+             "--vocab-size", "300", "--no-progress", "--log-every", "1", "--model-overrides", json.dumps(TINY))
     t_ref, t_cut = work / "train_ref", work / "train_cut"
     _run(_cli(*train, "--out", str(t_ref)))
     what = _kill_when(_cli(*train, "--out", str(t_cut)), t_cut / "train_log.jsonl", float(rng.uniform(0, 2.0)))

@@ -107,7 +107,7 @@ def _train_and_eval(args, dataset: Path, out: Path, label: str, policy_type: str
     results = out / ("results.json" if main_policy else f"results-{label}.json")
     _run(["train", "stage1", "--dataset", str(dataset), "--preset", args.preset,
           "--policy-type", policy_type, "--out", str(stage1), *(["--drop", drop] if drop else []),
-          "--model-config", json.dumps(_model_config(args)),
+          "--model-overrides", json.dumps(_model_config(args)),
           "--steps", str(args.stage1_steps), *(["--lora"] if args.lora else []), "--seed", str(args.seed),
           "--resume"])
     _run(["train", "stage2", "--dataset", str(dataset), "--init", str(stage1),

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 
 import numpy as np
 import pytest
@@ -30,17 +31,31 @@ def test_cli_trains_both_stages_on_a_recorded_dataset(annotated, tmp_path, capsy
     s1, s2 = tmp_path / "s1", tmp_path / "s2"
     common = ["--dataset", str(annotated), "--batch-size", "4", "--no-progress", "--log-every", "1"]
     assert main(["train", "stage1", *common, "--out", str(s1), "--steps", "3", "--vocab-size", "400",
-                 "--model-config", json.dumps(TINY_OVERRIDES), "--drop", "spatial"]) == 0
+                 "--model-overrides", json.dumps(TINY_OVERRIDES), "--drop", "spatial"]) == 0
     assert main(["train", "stage2", *common, "--init", str(s1), "--out", str(s2), "--steps", "3"]) == 0
     assert main(["train", "stage2", *common, "--init", str(s1), "--out", str(s2), "--steps", "5",
                  "--resume"]) == 0
     assert [r["step"] for r in read_log(s2)] == [1, 2, 3, 4, 5]
+    # The checkpoint keeps the resolved config and the command derived from it: the command
+    # parses back to that config, and `train resume` continues the run from it alone.
+    from intentionvla.core.run_config import from_dict, parse
+    from intentionvla.train.stage2 import Stage2Config
+
+    extra = json.loads((s2 / "config.json").read_text())["extra"]
+    saved = from_dict(Stage2Config, extra["train"])
+    assert (saved.steps, saved.batch_size, saved.init, saved.resume) == (5, 4, str(s1), True)
+    assert parse(Stage2Config, shlex.split(extra["command"])[3:], "intentionvla train stage2") == saved
+    assert main(["train", "resume", "--out", str(s2), "--steps", "6", "--no-progress"]) == 0
+    assert [r["step"] for r in read_log(s2)] == [1, 2, 3, 4, 5, 6]
+    assert "resuming: intentionvla train stage2" in capsys.readouterr().out
+    assert main(["train", "resume", "--out", str(tmp_path / "none")]) == 2
+    assert "holds no saved checkpoint" in capsys.readouterr().err
     # Resuming a finished run is a no-op that reads no data (an empty --dataset proves it),
     # and still refuses changed settings.
-    finished = ["--init", str(s1), "--out", str(s2), "--steps", "5", "--resume", "--no-progress"]
+    finished = ["--init", str(s1), "--out", str(s2), "--steps", "6", "--resume", "--no-progress"]
     assert main(["train", "stage2", "--dataset", str(tmp_path / "nowhere"), "--batch-size", "4", *finished]) == 0
-    assert "already trained to step 5" in capsys.readouterr().out
-    assert [r["step"] for r in read_log(s2)] == [1, 2, 3, 4, 5]
+    assert "already trained to step 6" in capsys.readouterr().out
+    assert [r["step"] for r in read_log(s2)] == [1, 2, 3, 4, 5, 6]
     assert main(["train", "stage2", "--dataset", str(annotated), "--batch-size", "2", *finished]) != 0
     assert "batch_size: 4 -> 2" in capsys.readouterr().err
     assert (s2 / CACHE_DIR / "cache.json").is_file()

@@ -7,23 +7,45 @@ derived from that config, never re-listed by hand.
     to_argv(cfg) -> ["--policy", "expert", ...]      (parse(type(cfg), to_argv(cfg)) == cfg)
     command_line("intentionvla eval", cfg) -> "intentionvla eval --policy expert ..."
     resolved(cfg) -> {"policy": "expert", ...}       (JSON-ready, nested dataclasses as dicts)
+    from_dict(Stage2Config, saved) -> Stage2Config(...)  (a saved resolved config, read back)
     add_command(subparsers, "eval", help, run)       (the dispatcher hands run its argv untouched)
+
+A field typed `JsonObject` is one JSON flag (free-form overrides: `--model-overrides '{...}'`).
 """
 from __future__ import annotations
 
 import dataclasses
+import json
 import shlex
-from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+import typing
+from collections.abc import Callable, Mapping, Sequence
+from typing import Annotated, Any, TypeVar
+
+import tyro
+import tyro.constructors
 
 Config = TypeVar("Config")
+
+
+def json_object(text: str) -> dict[str, Any]:
+    """A JSON object given on the command line -> dict (anything else is a clear error)."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not valid JSON ({exc}): {text}") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"expected a JSON object, got {text}")
+    return value
+
+
+JsonObject = Annotated[dict[str, Any], tyro.constructors.PrimitiveConstructorSpec(
+    nargs=1, metavar="JSON", instance_from_str=lambda args: json_object(args[0]),
+    is_instance=lambda value: isinstance(value, dict), str_from_instance=lambda value: [json.dumps(value)])]
 
 
 def parse(cls: type[Config], argv: Sequence[str], prog: str, description: str | None = None) -> Config:
     """The CLI generated from `cls` applied to `argv`. `-h` prints the help and a bad flag
     the usage and the problem; both leave through SystemExit (0 and 2), as argparse does."""
-    import tyro
-
     return tyro.cli(cls, args=list(argv), prog=prog, description=description or (cls.__doc__ or "").strip())
 
 
@@ -43,6 +65,7 @@ def to_argv(cfg: Any, prefix: str = "") -> list[str]:
     """The flags that set every field of a dataclass instance that differs from its default
     (and every field without one); nested dataclasses as --outer.inner."""
     argv: list[str] = []
+    hints = typing.get_type_hints(type(cfg), include_extras=True)
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
         if dataclasses.is_dataclass(value):
@@ -58,9 +81,24 @@ def to_argv(cfg: Any, prefix: str = "") -> list[str]:
             continue
         if isinstance(value, bool):
             argv.append(_flag(prefix, f.name if value else f"no_{f.name}"))
+        elif hints[f.name] == JsonObject:
+            argv += [_flag(prefix, f.name), json.dumps(value, sort_keys=True)]
         else:
             argv += [_flag(prefix, f.name), *_values(value)]
     return argv
+
+
+def from_dict(cls: type[Config], data: Mapping[str, Any]) -> Config:
+    """A resolved config saved as JSON (`resolved`) -> the dataclass; keys it no longer has
+    are ignored, fields the saved one lacks keep their defaults."""
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for f in dataclasses.fields(cls):
+        if f.name in data:
+            value = data[f.name]
+            nested = hints[f.name]
+            values[f.name] = from_dict(nested, value) if dataclasses.is_dataclass(nested) else value
+    return cls(**values)
 
 
 def command_line(prog: str, cfg: Any) -> str:

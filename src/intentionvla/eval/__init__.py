@@ -7,8 +7,8 @@
 - `rollout`: `sim rollout`, one episode through a policy server
 - `report.build_report(paths, out_dir)`: Markdown + CSV tables and the unseen-instruction chart
 """
-from intentionvla.eval.policy import ExpertPolicy
-from intentionvla.eval.report import build_report
-from intentionvla.eval.runner import evaluate
+from intentionvla.core.lazy import lazy_exports
 
-__all__ = ["ExpertPolicy", "build_report", "evaluate"]
+_EXPORTS = {"ExpertPolicy": "policy", "build_report": "report", "evaluate": "runner"}
+__all__ = list(_EXPORTS)
+__getattr__ = lazy_exports(__name__, _EXPORTS)  # the console script imports eval.cli without the model stack

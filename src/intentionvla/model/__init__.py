@@ -4,17 +4,17 @@ LeRobot-style split: `configuration_intentionvla` (typed config),
 `modeling_intentionvla` (the nn.Module), `processor`/`tokenizer`/`inputs` (processing),
 `checkpoint` (save/load), `presets` (build tiny / small / Qwen2.5-VL policies).
 """
-from .checkpoint import LoadedPolicy, default_action_stats, load_policy, read_config, save_policy, save_tiny_checkpoint
-from .configuration_intentionvla import POLICY_TYPES, BackboneConfig, PolicyConfig, SmallBackboneSpec, TinyBackboneSpec
-from .inputs import IGNORE_INDEX
-from .modeling_intentionvla import IntentionVLAPolicy
-from .normalization import FeatureStats, Normalizer
-from .presets import build_policy, build_tiny_policy
-from .tokenizer import train_tokenizer
+from intentionvla.core.lazy import lazy_exports
 
-__all__ = [
-    "POLICY_TYPES", "BackboneConfig", "PolicyConfig", "SmallBackboneSpec", "TinyBackboneSpec", "IntentionVLAPolicy",
-    "FeatureStats", "Normalizer", "LoadedPolicy", "save_policy", "load_policy", "read_config",
-    "build_policy", "build_tiny_policy", "train_tokenizer", "IGNORE_INDEX", "default_action_stats",
-    "save_tiny_checkpoint",
-]
+_EXPORTS = {
+    **dict.fromkeys(("LoadedPolicy", "default_action_stats", "load_policy", "read_config", "save_policy",
+                     "save_tiny_checkpoint"), "checkpoint"),
+    **dict.fromkeys(("POLICY_TYPES", "BackboneConfig", "PolicyConfig", "SmallBackboneSpec", "TinyBackboneSpec"),
+                    "configuration_intentionvla"),
+    "IGNORE_INDEX": "inputs", "IntentionVLAPolicy": "modeling_intentionvla",
+    "FeatureStats": "normalization", "Normalizer": "normalization",
+    "build_policy": "presets", "build_tiny_policy": "presets", "train_tokenizer": "tokenizer",
+}
+__all__ = list(_EXPORTS)
+# imported on first use: a light submodule (model.action_space, a config) loads without transformers
+__getattr__ = lazy_exports(__name__, _EXPORTS)

@@ -148,7 +148,7 @@ class PolicyConfig:
     # Connector (D -> D_diff, 4 transformer layers) and DiT denoiser. The default width
     # keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M parameters),
     # as the paper's is next to its 7B VLM; at paper scale use a DiT-B-sized expert, e.g.
-    # --model-config '{"diffusion_hidden": 768, "dit_layers": 12, "num_heads": 12}'.
+    # --model-overrides '{"diffusion_hidden": 768, "dit_layers": 12, "num_heads": 12}'.
     diffusion_hidden: int = 128
     connector_layers: int = 4
     dit_layers: int = 4

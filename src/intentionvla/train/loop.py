@@ -55,25 +55,25 @@ LOG_FILE = "train_log.jsonl"
 class LoopConfig:
     """Optimisation settings common to both stages (CLI flags of the same names)."""
 
-    out: str
-    steps: int = 1000
+    out: str  # the checkpoint dir to write (and --resume from)
+    steps: int = 1000  # optimizer steps
     batch_size: int = 8  # global, across processes and accumulation
-    grad_accum: int = 1
-    lr: float = 1e-4
+    grad_accum: int = 1  # micro-batches per step
+    lr: float = 1e-4  # peak learning rate
     weight_decay: float = 0.0
     warmup_steps: int = 0
     lr_schedule: str = "cosine"  # any transformers.get_scheduler name
-    max_grad_norm: float | None = 1.0
+    max_grad_norm: float | None = 1.0  # gradient clipping (0 or None: none)
     seed: int = 0
-    mixed_precision: str = "no"  # "no" | "bf16"
+    mixed_precision: str = "no"  # "no" | "bf16" (autocast, accelerate)
     log_every: int = 10
-    save_every: int = 0  # 0: only at the end
-    resume: bool = False
-    overwrite: bool = False  # start over in an --out that holds a checkpoint
+    save_every: int = 0  # checkpoint every N steps (0: only at the end)
+    resume: bool = False  # continue the run in --out exactly (`intentionvla train resume --out DIR` needs no other flag)
+    overwrite: bool = False  # start over in an --out that holds a checkpoint (never replaces other folders)
     stop_after: int | None = None  # leave after this many steps (as if interrupted)
-    tensorboard: bool = False
-    wandb: bool = False
-    progress: bool = True
+    tensorboard: bool = False  # also log to <out>/tensorboard
+    wandb: bool = False  # also log to Weights & Biases (if installed)
+    progress: bool = True  # progress bars
 
     def validate(self, world_size: int = 1) -> None:
         for name in ("steps", "batch_size", "grad_accum", "log_every"):

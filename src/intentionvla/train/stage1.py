@@ -21,6 +21,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from intentionvla.core.policy_types import get_policy_type
+from intentionvla.core.run_config import JsonObject, command_line
 from intentionvla.core.schema import CAMERA
 from intentionvla.model import IGNORE_INDEX, BackboneConfig, PolicyConfig, build_policy, load_policy, save_policy
 from intentionvla.model.configuration_intentionvla import PRESETS
@@ -39,19 +40,21 @@ LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", 
 
 @dataclass
 class Stage1Config(LoopConfig):
-    dataset: str = ""
-    preset: str = "tiny"  # tiny | small | qwen2.5-vl
-    model_path: str | None = None  # local HF Qwen2.5-VL dir (preset qwen2.5-vl)
-    policy_type: str = "intentionvla"
-    drop: list[str] = field(default_factory=list)  # ablations: intention, spatial, compact
-    format_weights: dict[str, float] = field(default_factory=dict)
-    lora: bool = False
+    """Stage 1, embodied intention reasoning: cross-entropy on the VLM (docs/training.md)."""
+
+    dataset: str = ""  # annotated LeRobot v3.0 dataset dir (required)
+    preset: str = "tiny"  # tiny (random Qwen2.5-VL, tests) | small (MobileNetV2 + SmolLM2-135M from their wheels) | qwen2.5-vl (--model-path)
+    model_path: str | None = None  # local Hugging Face Qwen2.5-VL dir (preset qwen2.5-vl)
+    policy_type: str = "intentionvla"  # intentionvla | ecot | action-only (core.policy_types)
+    drop: list[str] = field(default_factory=list)  # formats to leave out (the paper's ablations): intention spatial compact
+    format_weights: dict[str, float] = field(default_factory=dict)  # each format's share, e.g. intention 1 compact 2
+    lora: bool = False  # train LoRA adapters instead of the whole VLM
     lora_rank: int = 16
     lora_alpha: int = 32
-    vocab_size: int = 4096  # tiny preset tokenizer
-    camera: str = CAMERA
-    dtype: str = "float32"  # backbone weights
-    model_overrides: dict[str, Any] = field(default_factory=dict)  # PolicyConfig fields
+    vocab_size: int = 4096  # the tiny preset's tokenizer size
+    camera: str = CAMERA  # the dataset camera the policy reads
+    dtype: str = "float32"  # backbone weights: float32 | bfloat16
+    model_overrides: JsonObject = field(default_factory=dict)  # PolicyConfig fields, e.g. '{"object_poses": true}'
 
     def run_config(self) -> dict[str, Any]:
         keep = ("preset", "policy_type", "drop", "format_weights", "lora", "lora_rank", "seed",
@@ -234,7 +237,9 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
             if cfg.lora:
                 save_file(lora_state(policy), str(tmp / TRAIN_STATE_DIR / LORA_FILE))
 
-        save_policy(to_save, path, normalizer, {"stage": 1, "train": _jsonable(asdict(cfg)), **grammar}, extra)
+        save_policy(to_save, path, normalizer, {"stage": 1, "train": _jsonable(asdict(cfg)),
+                                                "command": command_line("intentionvla train stage1", cfg), **grammar},
+                    extra)
 
     policy.train()
     return run_training(

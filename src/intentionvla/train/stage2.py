@@ -27,6 +27,8 @@ from intentionvla.model.object_poses import pose_condition
 
 from .checkpointing import has_train_state
 from .data import SampleOrder, Stage2Dataset, dataset_fingerprint
+from intentionvla.core.run_config import command_line
+
 from .feature_cache import (CACHE_DIR, build_or_load, build_or_load_pose_maps, checkpoint_fingerprint,
                             samples_fingerprint)
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
@@ -38,12 +40,14 @@ INHERITED_EXTRA = ("reasoning_objects",)
 
 @dataclass
 class Stage2Config(LoopConfig):
-    dataset: str = ""
-    init: str = ""  # stage-1 checkpoint
-    train_vlm: bool = False
-    train_queries: bool = False
+    """Stage 2, action learning: diffusion on the query features, the VLM frozen (docs/training.md)."""
+
+    dataset: str = ""  # annotated LeRobot v3.0 dataset dir (required)
+    init: str = ""  # the stage-1 checkpoint (required)
+    train_vlm: bool = False  # ablation: train the VLM and the action expert jointly
+    train_queries: bool = False  # train the queries through the frozen VLM (no feature cache)
     n_noise_samples: int = 1  # noise draws per VLM feature per step (CogACT style)
-    cache_batch_size: int = 16
+    cache_batch_size: int = 16  # batch size of the feature-caching pass
     camera: str | None = None  # None: the stage-1 checkpoint's (PolicyConfig.camera); another one is an error
     # object_poses: the share of samples whose DiT pose tokens come from the localizer's own
     # (detached) estimate instead of the true poses, so the DiT learns the estimates' errors
@@ -230,6 +234,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
 
     extra = {"stage": 2, "init": str(cfg.init), "train": {k: v for k, v in asdict(cfg).items()
                                                           if not isinstance(v, (set, tuple))},
+             "command": command_line("intentionvla train stage2", cfg),
              **{k: loaded.extra[k] for k in INHERITED_EXTRA if k in loaded.extra}}
 
     def save_checkpoint(path: Path, write_extra) -> None:
