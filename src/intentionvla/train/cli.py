@@ -4,6 +4,7 @@ The same command runs on one process or under `torchrun` / `accelerate launch` (
 """
 from __future__ import annotations
 
+import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
