@@ -34,3 +34,15 @@ def test_the_demo_flags_reach_the_stage1_model_config():
     assert paper["object_poses"] is False and "backbone" not in paper  # tiny, the paper's setting
     small = _model_config(_parse(["--preset", "small", "--lm-layers", "6", "--object-poses"]))
     assert small["object_poses"] is True and small["backbone"] == {"small": {"lm_layers": 6}}
+
+
+def test_a_named_preset_sets_the_defaults_and_flags_override_it():
+    from intentionvla.demo import DEMO_PRESETS, _parse
+
+    small = _parse(["--preset", "small"])
+    assert small == DEMO_PRESETS["small"] and small.object_poses and small.stage2_steps == 2400
+    tuned = _parse(["--preset=small", "--stage2-steps", "100", "--no-object-poses"])
+    assert (tuned.preset, tuned.episodes_per_task, tuned.stage2_steps, tuned.object_poses) == ("small", 10, 100, False)
+    assert _parse([]) == DEMO_PRESETS["tiny"]
+    with pytest.raises(SystemExit, match="--preset must be one of tiny, small"):
+        _parse(["--preset", "huge"])

@@ -43,10 +43,13 @@ JsonObject = Annotated[dict[str, Any], tyro.constructors.PrimitiveConstructorSpe
     is_instance=lambda value: isinstance(value, dict), str_from_instance=lambda value: [json.dumps(value)])]
 
 
-def parse(cls: type[Config], argv: Sequence[str], prog: str, description: str | None = None) -> Config:
-    """The CLI generated from `cls` applied to `argv`. `-h` prints the help and a bad flag
-    the usage and the problem; both leave through SystemExit (0 and 2), as argparse does."""
-    return tyro.cli(cls, args=list(argv), prog=prog, description=description or (cls.__doc__ or "").strip())
+def parse(cls: type[Config], argv: Sequence[str], prog: str, description: str | None = None,
+          default: Config | None = None) -> Config:
+    """The CLI generated from `cls` applied to `argv` (`default`: an instance whose values
+    are the defaults, a named preset). `-h` prints the help and a bad flag the usage and
+    the problem; both leave through SystemExit (0 and 2), as argparse does."""
+    return tyro.cli(cls, args=list(argv), prog=prog, description=description or (cls.__doc__ or "").strip(),
+                    **({} if default is None else {"default": default}))
 
 
 def _flag(prefix: str, name: str) -> str:

@@ -21,12 +21,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_eval(argv: list[str]) -> int:
-    from intentionvla.core.run_config import command_line, parse, resolved
+    from intentionvla.core.run_config import parse
     from intentionvla.eval.config import EvalConfig
+
+    return run(parse(EvalConfig, argv, "intentionvla eval"))
+
+
+def run(cfg) -> int:
+    """Evaluate an EvalConfig (eval.config): write its results file and print the rates."""
+    from intentionvla.core.run_config import command_line, resolved
     from intentionvla.eval.results import write_results
     from intentionvla.eval.runner import evaluate
 
-    cfg = parse(EvalConfig, argv, "intentionvla eval")
     cfg.validate()
     out = Path(cfg.json)
     resume_log = out.with_name(out.name + ".partial.jsonl")
