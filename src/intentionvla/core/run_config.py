@@ -10,7 +10,8 @@ derived from that config, never re-listed by hand.
     from_dict(Stage2Config, saved) -> Stage2Config(...)  (a saved resolved config, read back)
     add_command(subparsers, "eval", help, run)       (the dispatcher hands run its argv untouched)
 
-A field typed `JsonObject` is one JSON flag (free-form overrides: `--model-overrides '{...}'`).
+A field typed `JsonObject` is one JSON flag (free-form overrides: `--model-overrides '{...}'`),
+one typed `comma_separated(str)` one comma-separated word (`--suites id-direct,id-intention`).
 """
 from __future__ import annotations
 
@@ -40,7 +41,26 @@ def json_object(text: str) -> dict[str, Any]:
 
 JsonObject = Annotated[dict[str, Any], tyro.constructors.PrimitiveConstructorSpec(
     nargs=1, metavar="JSON", instance_from_str=lambda args: json_object(args[0]),
-    is_instance=lambda value: isinstance(value, dict), str_from_instance=lambda value: [json.dumps(value)])]
+    is_instance=lambda value: isinstance(value, dict),
+    str_from_instance=lambda value: [json.dumps(value, sort_keys=True)])]
+
+
+def comma_separated(kind: type) -> Any:
+    """list[kind] given as one comma-separated word on the command line."""
+    return Annotated[list[kind], tyro.constructors.PrimitiveConstructorSpec(
+        nargs=1, metavar=f"{kind.__name__.upper()},...",
+        instance_from_str=lambda args: [kind(x.strip()) for x in args[0].split(",") if x.strip()],
+        is_instance=lambda value: isinstance(value, list),
+        str_from_instance=lambda value: [",".join(map(str, value))])]
+
+
+def _spec(hint: Any) -> tyro.constructors.PrimitiveConstructorSpec | None:
+    """The command-line form a field's annotation declares (JsonObject, comma_separated)."""
+    if typing.get_origin(hint) is Annotated:
+        for meta in typing.get_args(hint)[1:]:
+            if isinstance(meta, tyro.constructors.PrimitiveConstructorSpec):
+                return meta
+    return None
 
 
 def parse(cls: type[Config], argv: Sequence[str], prog: str, description: str | None = None,
@@ -82,10 +102,11 @@ def to_argv(cfg: Any, prefix: str = "") -> list[str]:
             default = dataclasses.MISSING
         if value == default:
             continue
+        spec = _spec(hints[f.name])
         if isinstance(value, bool):
             argv.append(_flag(prefix, f.name if value else f"no_{f.name}"))
-        elif hints[f.name] == JsonObject:
-            argv += [_flag(prefix, f.name), json.dumps(value, sort_keys=True)]
+        elif spec is not None:
+            argv += [_flag(prefix, f.name), *spec.str_from_instance(value)]
         else:
             argv += [_flag(prefix, f.name), *_values(value)]
     return argv

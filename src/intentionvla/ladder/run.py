@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from intentionvla.core.atomic import read_json, write_json
+from intentionvla.core.run_config import command_line, comma_separated
 from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS, PolicyConfig
 from intentionvla.model.normalization import FeatureStats, Normalizer
 from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON
@@ -46,49 +47,74 @@ CONDITION_CLIP = 3.0
 
 @dataclass
 class LadderConfig:
-    out: str
-    dataset: str | None = None  # None: record <out>/dataset with the scripted expert
-    episodes_per_task: int = 30
-    action_noise: float = 0.0  # DART noise when recording (sim.record.record_dataset); helps delta, not relative
-    rungs: list[str] = field(default_factory=lambda: ["privileged"])
-    trials: int = 20  # per task and suite
-    suites: list[str] = field(default_factory=lambda: ["id-direct", "id-intention"])
-    seed: int = 0
-    steps: int = 5600  # 20-25 min here (0.21-0.27 s a step on 2 quiet cores)
+    """Where does a failure live? Train and evaluate each rung of the diagnostic ladder
+    (privileged state -> frozen vision -> full policy) on the same data, action expert and
+    evaluation harness, and write one JSON (docs/training.md)."""
+
+    out: str  # folder for the dataset (when recorded), rungs and eval logs
+    dataset: str | None = None  # LeRobot v3.0 dataset with observation.environment_state (None: record <out>/dataset with the scripted expert)
+    episodes_per_task: int = 30  # demonstrations per in-distribution task when recording
+    action_noise: float = 0.0  # when recording: std (m) of noise injected into executed actions (DART); helps delta, not relative
+    rungs: comma_separated(str) = field(default_factory=lambda: ["privileged"])  # privileged (rung 0), vision (rung 1), full (rung 2)
+    trials: int = 20  # rollouts per task and suite
+    suites: comma_separated(str) = field(default_factory=lambda: ["id-direct", "id-intention"])  # evaluation suites
+    seed: int = 0  # seed of recording, training and evaluation
+    steps: int = 5600  # optimizer steps per rung (20-25 min here for rung 0: 0.21-0.27 s a step on 2 quiet cores)
     batch_size: int = 64
     lr: float = 5e-4
     warmup_steps: int = 200
     n_noise_samples: int = 1
-    action_space: str = "relative"  # model.action_space: "relative" (measured best) or "delta" (the paper's)
-    ddim_init_noise: float = 0.0  # PolicyConfig.ddim_init_noise: 0 = deterministic (measured best), 1 = sampled
+    action_space: str = "relative"  # what a chunk step means: relative targets (measured best) or the paper's per-step delta (model.action_space)
+    ddim_init_noise: float = 0.0  # scale of the noise DDIM starts from: 0 deterministic (measured best), 1 samples as the paper
     steps_per_chunk: int = 8  # actions executed per policy call (the demo's)
-    curve_steps: list[int] = field(default_factory=list)  # also evaluate the rung after these many steps
-    curve_chunks: list[int] = field(default_factory=list)  # also evaluate at these steps per chunk
-    curve_trials: int = 10  # per task and suite, for the curves
+    curve_steps: comma_separated(int) = field(default_factory=list)  # also evaluate the rung after these many steps (snapshots taken while training)
+    curve_chunks: comma_separated(int) = field(default_factory=list)  # also evaluate at these steps per chunk
+    curve_trials: int = 10  # rollouts per task and suite, for the curves
     # rung 0's evaluation only: std of noise on the true object positions (m) and yaws (rad), a
     # localizer's error; the training is the same, the trial log is another
-    pose_noise: float = 0.0
-    yaw_noise: float = 0.0
-    workers: int = 2
-    record_workers: int = 2
-    progress: bool = True
+    pose_noise: float = 0.0  # rung 0's evaluation: std (m) of noise on the true object positions
+    yaw_noise: float = 0.0  # rung 0's evaluation: std (rad) of noise on the true object yaws
+    workers: int = 2  # evaluation processes
+    record_workers: int = 2  # recording processes
+    progress: bool = True  # progress bars
     # rung 2 (full): the backbone preset and its stage 1 (stage 2 uses the fields above)
-    preset: str = "small"
-    stage1_steps: int = 600
+    preset: str = "small"  # rung 2's VLM backbone: tiny | small
+    stage1_steps: int = 600  # rung 2: stage-1 steps
     stage1_batch_size: int = 8
     stage1_lr: float = 1e-4
-    lm_layers: int = CPU_LM_LAYERS  # small preset: the LM's first N decoder layers (0: all 30)
-    lora: bool = False
-    mixed_precision: str = "no"  # "bf16": autocast on CPUs with AMX
-    use_state: bool = True  # the robot state to the DiT, as rungs 0 and 1 get it
-    object_poses: bool = False  # rung 2: PolicyConfig.object_poses (rung 1's localizer, selected by the VLM)
-    estimated_poses: float = 0.0  # rung 2 with object_poses: Stage2Config.estimated_poses
-    pose_selector: str = PolicyConfig.pose_selector  # rung 2 with object_poses: what names the objects
+    lm_layers: int = CPU_LM_LAYERS  # rung 2, small preset: keep the pretrained LM's first N decoder layers (0: all 30)
+    lora: bool = False  # rung 2: stage 1 trains LoRA adapters, not the whole LM
+    mixed_precision: str = "no"  # rung 2's training: no | bf16 (autocast, fast on CPUs with AMX)
+    use_state: bool = True  # rung 2: the robot state to the DiT, as rungs 0 and 1 read it
+    object_poses: bool = False  # rung 2: the object_poses head (PolicyConfig.object_poses; not in the paper)
+    estimated_poses: float = 0.0  # rung 2 with object_poses: share of stage-2 samples whose DiT reads the localizer's estimate
+    pose_selector: str = PolicyConfig.pose_selector  # rung 2 with object_poses: what names the objects (prompt, prompt-mean, queries)
     # rung 1 (vision): which block of the frozen trunk, and how its map is read
     # (the defaults: the measured best, 64.2%; the final map read by attention scored 0%)
-    vision_layer: int = 6  # 6: 32 channels at stride 8; 18 (FINAL_LAYER): the 1280-channel stride-32 map
-    vision_head: str = "localizer"  # poses estimated by a head trained on the true poses (model.localizer),
-    # read as rung 0 reads them; "attention": queries over the tokens; "keypoints": conv + spatial softmax
+    vision_layer: int = 6  # rung 1: the frozen MobileNetV2 block read (6: 32 channels at stride 8; 18: 1280 at stride 32)
+    vision_head: str = "localizer"  # rung 1: localizer (poses estimated by a head trained on the true poses, read as rung 0 reads them) | attention | keypoints
+    json: str | None = None  # write the ladder report here
+
+    def validate(self) -> None:
+        from intentionvla.model.action_space import ACTION_SPACES
+        from intentionvla.model.configuration_intentionvla import POSE_SELECTORS
+
+        from .rung import VISION_HEADS
+
+        check_rungs(self.rungs)
+        for name in ("episodes_per_task", "trials", "steps", "batch_size", "n_noise_samples", "steps_per_chunk",
+                     "curve_trials", "workers", "record_workers", "stage1_steps", "stage1_batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if any(v < 1 for v in (*self.curve_steps, *self.curve_chunks)):
+            raise ValueError(f"curve values must be >= 1, got {self.curve_steps} / {self.curve_chunks}")
+        for name, value, known in (("action-space", self.action_space, ACTION_SPACES),
+                                   ("preset", self.preset, ("tiny", "small")),
+                                   ("mixed-precision", self.mixed_precision, ("no", "bf16")),
+                                   ("pose-selector", self.pose_selector, POSE_SELECTORS),
+                                   ("vision-head", self.vision_head, VISION_HEADS)):
+            if value not in known:
+                raise ValueError(f"--{name} must be one of {', '.join(known)}, got {value!r}")
 
 
 # ------------------------------------------------------------------------------ data
@@ -319,12 +345,16 @@ def ensure_dataset(cfg: LadderConfig) -> Path:
 
 
 def run_ladder(cfg: LadderConfig, json_out: str | Path | None = None) -> dict[str, Any]:
+    """Every rung of `cfg`; the report is written to `json_out` (default: cfg.json) after each."""
+    cfg.validate()
     rungs = check_rungs(cfg.rungs)
+    json_out = json_out or cfg.json
     dataset = ensure_dataset(cfg)
     from intentionvla.eval.runner import environment_info
 
     source = read_json(dataset / "meta" / "info.json", "dataset info").get("source")
     report: dict[str, Any] = {"rungs": {}, "config": {**asdict(cfg), "dataset": str(dataset),
+                                                      "command": command_line("intentionvla ladder", cfg),
                                                       "dataset_source": source, **environment_info()}}
     for rung in rungs:
         checkpoint = Path(cfg.out) / rung

@@ -1,0 +1,60 @@
+"""Every `intentionvla eval | ladder | train stage1 | train stage2` command the README and
+docs/ show parses with the CLI generated from its run config (core.run_config), so the
+documented recipes keep working as the configs change."""
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from intentionvla.core.run_config import parse
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMAND = re.compile(r"^\s*(?:\$ )?intentionvla (eval|ladder|train stage1|train stage2) ")
+
+
+def _config(command: str):
+    from intentionvla.eval.config import EvalConfig
+    from intentionvla.ladder.run import LadderConfig
+    from intentionvla.train.stage1 import Stage1Config
+    from intentionvla.train.stage2 import Stage2Config
+
+    return {"eval": EvalConfig, "ladder": LadderConfig, "train stage1": Stage1Config,
+            "train stage2": Stage2Config}[command]
+
+
+def documented_commands() -> list[tuple[str, str, str]]:
+    """(file:line, command words, the rest) of every complete command (no placeholders)."""
+    found = []
+    for path in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        lines = path.read_text().splitlines()
+        for i, line in enumerate(lines):
+            match = COMMAND.match(line)
+            if not match:
+                continue
+            text, j = line, i
+            while text.rstrip().endswith("\\") and j + 1 < len(lines):
+                j += 1
+                text = text.rstrip()[:-1] + " " + lines[j].strip()
+            text = text.split("  #")[0].split(" # ")[0].strip().removeprefix("$ ")
+            if any(mark in text for mark in ("[", "...", "|", "<", "{DS}")) or "`" in text:
+                continue  # a synopsis with placeholders, or prose
+            found.append((f"{path.name}:{i + 1}", match.group(1), text[len("intentionvla " + match.group(1)):]))
+    return found
+
+
+COMMANDS = documented_commands()
+
+
+def test_the_docs_show_commands_of_every_kind():
+    assert {kind for _, kind, _ in COMMANDS} == {"eval", "ladder", "train stage1", "train stage2"}
+
+
+@pytest.mark.parametrize(("where", "kind", "rest"), COMMANDS, ids=[w for w, _, _ in COMMANDS])
+def test_a_documented_command_parses(where, kind, rest):
+    try:
+        parse(_config(kind), shlex.split(rest), f"intentionvla {kind}")
+    except SystemExit as exc:
+        pytest.fail(f"{where}: `intentionvla {kind}{rest}` does not parse (exit {exc.code})")
