@@ -9,9 +9,7 @@ from intentionvla.demo import EVAL_SUITES, main
 
 @pytest.mark.slow
 def test_demo_runs_every_stage_and_resumes(tmp_path, capsys):
-    args = ["--out", str(tmp_path), "--episodes-per-task", "1", "--image-size", "112",
-            "--stage1-steps", "2", "--stage2-steps", "2", "--stage2-batch-size", "4",
-            "--trials", "1", "--workers", "1"]
+    args = ["--config", "tiny", "--out", str(tmp_path)]
     assert main(args) == 0
     results = json.loads((tmp_path / "results.json").read_text())
     assert set(results["suites"]) == set(EVAL_SUITES.split(","))
@@ -36,13 +34,13 @@ def test_the_demo_flags_reach_the_stage1_model_config():
     assert small["object_poses"] is True and small["backbone"] == {"small": {"lm_layers": 6}}
 
 
-def test_a_named_preset_sets_the_defaults_and_flags_override_it():
-    from intentionvla.demo import DEMO_PRESETS, _parse
+def test_a_named_config_sets_the_defaults_and_flags_override_it():
+    from intentionvla.demo import DEMO_CONFIGS, _parse
 
-    small = _parse(["--preset", "small"])
-    assert small == DEMO_PRESETS["small"] and small.object_poses and small.stage2_steps == 2400
-    tuned = _parse(["--preset=small", "--stage2-steps", "100", "--no-object-poses"])
+    small = _parse(["--config", "small"])
+    assert small == DEMO_CONFIGS["small"] and small.preset == "small" and small.object_poses
+    tuned = _parse(["--config=small", "--stage2-steps", "100", "--no-object-poses"])
     assert (tuned.preset, tuned.episodes_per_task, tuned.stage2_steps, tuned.object_poses) == ("small", 10, 100, False)
-    assert _parse([]) == DEMO_PRESETS["tiny"]
-    with pytest.raises(SystemExit, match="--preset must be one of tiny, small"):
-        _parse(["--preset", "huge"])
+    assert _parse([]) == DEMO_CONFIGS["demo"] and _parse(["--preset", "small"]).episodes_per_task == 4  # backbone only
+    with pytest.raises(SystemExit, match="--config must be one of tiny, demo, small, qwen2.5-vl"):
+        _parse(["--config", "huge"])

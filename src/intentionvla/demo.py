@@ -33,11 +33,13 @@ CONFIG_FILE = "demo.json"  # <out>/demo.json: the demo's resolved config and its
 @dataclass
 class DemoConfig:
     """`make demo`: record -> annotate -> stage 1 -> stage 2 -> eval -> report, each step
-    printed as the command a user would type (a recipe). `--preset NAME` starts from the
-    named preset (DEMO_PRESETS); any flag then overrides it."""
+    printed as the command a user would type (a recipe). `--config NAME` starts from a
+    named config (DEMO_CONFIGS: tiny, demo, small, qwen2.5-vl); any flag then overrides it."""
 
     out: str = "outputs/demo"  # output root
-    preset: str = "tiny"  # tiny (random Qwen2.5-VL, fast) | small (pretrained MobileNetV2 + SmolLM2-135M, from wheels)
+    preset: str = "tiny"  # the VLM backbone: tiny (random Qwen2.5-VL, fast) | small (pretrained MobileNetV2 + SmolLM2-135M, from wheels) | qwen2.5-vl (--model-path)
+    model_path: str | None = None  # backbone qwen2.5-vl: a local Hugging Face Qwen2.5-VL dir
+    mixed_precision: str = "no"  # training: no | bf16 (autocast; for GPUs and AMX CPUs)
     episodes_per_task: int = 4
     image_size: int = IMAGE_SIZE
     workers: int = 2
@@ -66,26 +68,39 @@ class DemoConfig:
     ablations: bool = False  # also the paper's ablations on id-intention: stage-1 data without intention / spatial / compact, and the VLM trained jointly
 
 
-# The named presets: the defaults `--preset NAME` starts from. small: the recipe measured
-# in the demo's budget (docs/results.md, section 9), the pretrained backbone with the pose head.
-DEMO_PRESETS = {
-    "tiny": DemoConfig(),
+# The named configs `--config NAME` starts from:
+#   tiny: every stage at toy scale, minutes (what the slow test runs);
+#   demo: `make demo`, the default (the tiny backbone, the recipe rung 0 measured);
+#   small: the pretrained backbone with the pose head in the demo's budget (docs/results.md, section 9);
+#   qwen2.5-vl: the paper's backbone, bf16 (needs --model-path and a GPU; not run on this project's CPU machines).
+DEMO_CONFIGS = {
+    "tiny": DemoConfig(episodes_per_task=1, image_size=112, stage1_steps=2, stage2_steps=2, stage2_batch_size=4,
+                       trials=1, workers=1),
+    "demo": DemoConfig(),
     "small": DemoConfig(preset="small", object_poses=True, episodes_per_task=10, stage1_steps=100,
                         stage2_steps=2400),
+    "qwen2.5-vl": DemoConfig(preset="qwen2.5-vl", mixed_precision="bf16", lora=True, episodes_per_task=30,
+                             stage1_steps=2000, trials=20),
 }
 
 
 def _parse(argv: list[str] | None) -> DemoConfig:
     argv = list(sys.argv[1:] if argv is None else argv)
-    name = "tiny"
-    for i, word in enumerate(argv):  # the preset picks the defaults the other flags override
-        if word == "--preset" and i + 1 < len(argv):
+    name = "demo"
+    for i, word in enumerate(argv):  # the named config gives the defaults the other flags override
+        if word == "--config":
+            if i + 1 >= len(argv):
+                raise SystemExit(f"{PROG}: --config needs a name: {', '.join(DEMO_CONFIGS)}")
             name = argv[i + 1]
-        elif word.startswith("--preset="):
+            del argv[i:i + 2]
+            break
+        if word.startswith("--config="):
             name = word.split("=", 1)[1]
-    if name not in DEMO_PRESETS:
-        raise SystemExit(f"{PROG}: --preset must be one of {', '.join(DEMO_PRESETS)}, got {name!r}")
-    return parse(DemoConfig, argv, PROG, default=DEMO_PRESETS[name])
+            del argv[i]
+            break
+    if name not in DEMO_CONFIGS:
+        raise SystemExit(f"{PROG}: --config must be one of {', '.join(DEMO_CONFIGS)}, got {name!r}")
+    return parse(DemoConfig, argv, f"{PROG} [--config {'|'.join(DEMO_CONFIGS)}]", default=DEMO_CONFIGS[name])
 
 
 def _run(cmd: list[str]) -> None:
@@ -142,13 +157,14 @@ def _train_and_eval(cfg: DemoConfig, dataset: Path, out: Path, label: str, polic
     policy = out / ("policy" if main_policy else f"policy-{label}")
     results = out / ("results.json" if main_policy else f"results-{label}.json")
     _step("intentionvla train stage1", Stage1Config(
-        out=str(stage1), dataset=str(dataset), preset=cfg.preset, policy_type=policy_type,
+        out=str(stage1), dataset=str(dataset), preset=cfg.preset, model_path=cfg.model_path,
+        mixed_precision=cfg.mixed_precision, policy_type=policy_type,
         drop=[drop] if drop else [], model_overrides=_model_config(cfg), steps=cfg.stage1_steps, lora=cfg.lora,
         seed=cfg.seed, resume=True), run_stage1)
     _step("intentionvla train stage2", Stage2Config(
         out=str(policy), dataset=str(dataset), init=str(stage1), steps=cfg.stage2_steps, train_vlm=train_vlm,
         batch_size=cfg.stage2_batch_size, n_noise_samples=cfg.stage2_noise_samples, lr=cfg.stage2_lr,
-        warmup_steps=200, seed=cfg.seed, resume=True), run_stage2)
+        warmup_steps=200, seed=cfg.seed, mixed_precision=cfg.mixed_precision, resume=True), run_stage2)
     if results.exists():  # evaluated before: keep it (delete the file to re-run)
         print(f"\n(results exist, skipping: {results})")
         return results

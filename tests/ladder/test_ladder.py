@@ -442,3 +442,17 @@ def test_the_full_rung_with_object_poses_locates_what_its_queries_name(camera_da
                                       vlm.prompt_state)
     assert seen.shape == (1, loaded.policy.config.num_queries, loaded.policy.config.diffusion_hidden)
     assert not torch.allclose(seen, blank)
+
+
+def test_the_ladder_cli_refuses_bad_settings_before_any_work(tmp_path, capsys):
+    from intentionvla.cli import main
+
+    out = tmp_path / "never"
+    assert main(["ladder", "--out", str(out), "--rungs", "privileged,bogus"]) == 2
+    assert "unknown rung(s) ['bogus']" in capsys.readouterr().err
+    assert main(["ladder", "--out", str(out), "--trials", "0"]) == 2
+    assert "--trials must be >= 1" in capsys.readouterr().err
+    assert main(["ladder", "--out", str(out), "--vision-head", "eyes"]) == 2
+    assert "--vision-head must be one of attention, keypoints, localizer" in capsys.readouterr().err
+    assert main(["ladder", "--out", str(out), "--no-such-flag"]) == 2  # the generated parser says why
+    assert not out.exists()
