@@ -107,3 +107,15 @@ def test_no_package_imports_one_above_it():
                    for other in _imported_packages(path) - ALLOWED[package] - {package}]
     assert not upward, upward
     assert set(ALLOWED) == {p.name for p in SRC.iterdir() if (p / "__init__.py").is_file()}
+
+
+def test_building_the_console_script_does_not_load_the_model_stack():
+    """`intentionvla --help` imports every package's CLI; none may pull in transformers or
+    diffusers (lazy package exports, core.lazy), which took it from about 11 s to under 1."""
+    import subprocess
+    import sys
+
+    code = ("import sys, intentionvla.cli as c; c.build_parser(); "
+            "print(sorted(m for m in ('transformers', 'diffusers', 'peft') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
