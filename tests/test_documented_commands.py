@@ -12,6 +12,7 @@ import pytest
 from intentionvla.core.run_config import parse
 
 ROOT = Path(__file__).resolve().parents[1]
+PLACEHOLDER = re.compile(r"(?:^|\s)[A-Z][A-Z0-9_]*(?:\s|$)")  # a word like DS or TYPE
 COMMAND = re.compile(r"^\s*(?:\$ )?intentionvla (eval|ladder|train stage1|train stage2) ")
 
 
@@ -39,8 +40,8 @@ def documented_commands() -> list[tuple[str, str, str]]:
                 j += 1
                 text = text.rstrip()[:-1] + " " + lines[j].strip()
             text = text.split("  #")[0].split(" # ")[0].strip().removeprefix("$ ")
-            if any(mark in text for mark in ("[", "...", "|", "<", "{DS}")) or "`" in text:
-                continue  # a synopsis with placeholders, or prose
+            if any(mark in text for mark in ("[", "...", "|", "<", "`")) or PLACEHOLDER.search(text):
+                continue  # a synopsis with placeholders (DS, TYPE, ...), or prose
             found.append((f"{path.name}:{i + 1}", match.group(1), text[len("intentionvla " + match.group(1)):]))
     return found
 

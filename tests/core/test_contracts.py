@@ -50,7 +50,6 @@ def test_one_prompt_for_training_and_inference():
 def test_the_policy_type_registry_is_what_every_stage_reads():
     from intentionvla.annotate.formats import REASONING_FORMATS
     from intentionvla.model import PolicyConfig
-    from intentionvla.cli import build_parser
 
     assert set(REASONING_FORMATS) == set(PROMPTS)  # every format has a prompt and a renderer
     for kind in POLICY_TYPES.values():
@@ -61,10 +60,13 @@ def test_the_policy_type_registry_is_what_every_stage_reads():
     assert get_policy_type("intentionvla").grammar and not get_policy_type("ecot").grammar
     with pytest.raises(ValueError, match="policy_type must be one of"):
         get_policy_type("pi-zero")
-    parser = build_parser()
-    stage1 = parser._subparsers._group_actions[0].choices["train"]._subparsers._group_actions[0].choices["stage1"]
-    choices = next(a.choices for a in stage1._actions if a.dest == "policy_type")
-    assert list(choices) == list(POLICY_TYPES)
+    from intentionvla.core.run_config import parse
+    from intentionvla.train.stage1 import Stage1Config
+
+    for name in POLICY_TYPES:  # the generated stage-1 CLI offers exactly the registry's types
+        assert parse(Stage1Config, ["--out", "o", "--policy-type", name], "stage1").policy_type == name
+    with pytest.raises(SystemExit):
+        parse(Stage1Config, ["--out", "o", "--policy-type", "pi-zero"], "stage1")
 
 
 # What each package may import (the ground floor first); top-level modules (cli, demo) may import anything.

@@ -13,13 +13,14 @@ from __future__ import annotations
 import copy
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from intentionvla.core.policy_types import POLICY_TYPES as POLICY_TYPE_NAMES
 from intentionvla.core.policy_types import get_policy_type
 from intentionvla.core.run_config import JsonObject, command_line
 from intentionvla.core.schema import CAMERA
@@ -34,6 +35,8 @@ from .data import FrameSource, SampleOrder, Stage1Dataset, parse_format_weights
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training, seed_everything
 from .normalization import dataset_normalizer
 
+PresetName = Literal[PRESETS]  # the generated CLI offers (and checks) these choices
+PolicyTypeName = Literal[tuple(POLICY_TYPE_NAMES)]
 LORA_FILE = "lora.safetensors"
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
@@ -43,9 +46,9 @@ class Stage1Config(LoopConfig):
     """Stage 1, embodied intention reasoning: cross-entropy on the VLM (docs/training.md)."""
 
     dataset: str = ""  # annotated LeRobot v3.0 dataset dir (required)
-    preset: str = "tiny"  # tiny (random Qwen2.5-VL, tests) | small (MobileNetV2 + SmolLM2-135M from their wheels) | qwen2.5-vl (--model-path)
+    preset: PresetName = "tiny"  # tiny (random Qwen2.5-VL, tests), small (MobileNetV2 + SmolLM2-135M from their wheels), qwen2.5-vl (--model-path)
     model_path: str | None = None  # local Hugging Face Qwen2.5-VL dir (preset qwen2.5-vl)
-    policy_type: str = "intentionvla"  # intentionvla | ecot | action-only (core.policy_types)
+    policy_type: PolicyTypeName = "intentionvla"  # the policy type (core.policy_types)
     drop: list[str] = field(default_factory=list)  # formats to leave out (the paper's ablations): intention spatial compact
     format_weights: dict[str, float] = field(default_factory=dict)  # each format's share, e.g. intention 1 compact 2
     lora: bool = False  # train LoRA adapters instead of the whole VLM
