@@ -7,7 +7,7 @@ refined in the stride-4 block (the policy's object_poses head).
         [--localizer-steps 1500]
 
 Every `--every`-th frame of every episode; every 6th episode is held out. Prints, per
-block (stride 8, 16, 32), the held-out RMSE (cm, x / y / z) of a probe on the flattened map
+block (stride 4, 8, 16, 32), the held-out RMSE (cm, x / y / z) of a probe on the flattened map
 (random projection to 2,048) and on spatial-softmax keypoints, beside the spread of the
 target (predicting the mean scores the spread); then each localizer's held-out errors
 (image position in pixels, target and placement position in cm, yaws in degrees), overall

@@ -133,9 +133,11 @@ def main(argv: list[str] | None = None) -> int:
         with ctrl_c_is_never_lost():
             return int(args.func(args) or 0)
     except SystemExit as exc:  # a generated CLI (core.run_config) after -h (0) or a bad flag (2, said why)
-        if isinstance(exc.code, str):
-            print(exc.code, file=sys.stderr)
-        return exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 2
+        if exc.code is None or isinstance(exc.code, int):
+            return exc.code or 0
+        _close_progress_bars()
+        print(error_line(ValueError(str(exc.code))), file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         if args.traceback or os.environ.get("INTENTIONVLA_DEBUG"):
             raise

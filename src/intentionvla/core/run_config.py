@@ -103,7 +103,7 @@ def to_argv(cfg: Any, prefix: str = "") -> list[str]:
         if value == default:
             continue
         spec = _spec(hints[f.name])
-        if isinstance(value, bool):
+        if isinstance(value, bool) and hints[f.name] is bool:  # a flag pair; `bool | None` takes a value
             argv.append(_flag(prefix, f.name if value else f"no_{f.name}"))
         elif spec is not None:
             argv += [_flag(prefix, f.name), *spec.str_from_instance(value)]
@@ -113,9 +113,13 @@ def to_argv(cfg: Any, prefix: str = "") -> list[str]:
 
 
 def from_dict(cls: type[Config], data: Mapping[str, Any]) -> Config:
-    """A resolved config saved as JSON (`resolved`) -> the dataclass; keys it no longer has
-    are ignored, fields the saved one lacks keep their defaults."""
+    """A resolved config saved as JSON (`resolved`) -> the dataclass. Fields the saved one
+    lacks keep their defaults; a key the class no longer has is an error (a renamed setting
+    would otherwise be lost without a word)."""
     hints = typing.get_type_hints(cls)
+    unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
+    if unknown:
+        raise ValueError(f"the saved {cls.__name__} has settings this version does not know: {unknown}")
     values = {}
     for f in dataclasses.fields(cls):
         if f.name in data:

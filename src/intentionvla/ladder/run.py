@@ -89,9 +89,9 @@ class LadderConfig:
     object_poses: bool = False  # rung 2: the object_poses head (PolicyConfig.object_poses; not in the paper)
     estimated_poses: float = 0.0  # rung 2 with object_poses: share of stage-2 samples whose DiT reads the localizer's estimate
     pose_selector: str = PolicyConfig.pose_selector  # rung 2 with object_poses: what names the objects (prompt, prompt-mean, queries)
-    # rung 1 (vision): which block of the frozen trunk, and how its map is read
-    # (the defaults: the measured best, 64.2%; the final map read by attention scored 0%)
-    vision_layer: int = 6  # rung 1: the frozen MobileNetV2 block read (6: 32 channels at stride 8; 18: 1280 at stride 32)
+    # rung 1 (vision): which block of the frozen trunk, and how its map is read (the defaults:
+    # the measured best, 64.2% before the localizer's refinement; the final map read by attention scored 0%)
+    vision_layer: int = 6  # rung 1: the frozen MobileNetV2 block read (6: stride 8, with the localizer head refined in block 3; 18: 1280 channels at stride 32)
     vision_head: str = "localizer"  # rung 1: localizer (poses estimated by a head trained on the true poses, read as rung 0 reads them) | attention | keypoints
     json: str | None = None  # write the ladder report here
 

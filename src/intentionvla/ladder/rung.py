@@ -37,7 +37,7 @@ from intentionvla.model.normalization import Normalizer
 from .conditions import RUNGS, privileged_condition, task_onehot, vision_condition
 from .vision import FINAL_LAYER, image_tokens, refines
 
-RUNG_FORMAT = 1
+RUNG_FORMAT = 2  # 2: the localizer reads cell centres and, on block 6, the refined maps
 VISION_HEADS = ("attention", "keypoints", "localizer")
 CONFIG_FILE, WEIGHTS_FILE, NORMALIZATION_FILE = "rung.json", "model.safetensors", "normalization.json"
 
@@ -75,7 +75,8 @@ class RungConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RungConfig:
         if data.get("format") != RUNG_FORMAT:
-            raise ValueError(f"rung checkpoint format {data.get('format')!r} is not {RUNG_FORMAT}")
+            raise ValueError(f"rung checkpoint format {data.get('format')!r} is not {RUNG_FORMAT} (a rung trained "
+                             f"before the localizer changed: train it again, e.g. in a new --out)")
         if data.get("vision_head", "attention") not in VISION_HEADS:
             raise ValueError(f"unknown vision head {data.get('vision_head')!r}; known: {', '.join(VISION_HEADS)}")
         if data.get("rung") not in RUNGS:

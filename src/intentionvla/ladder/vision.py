@@ -72,7 +72,8 @@ def cached_image_tokens(dataset_root: str | Path, cache: str | Path, camera: str
         raise KeyError(f"no camera {camera!r} in the dataset {dataset_root} (it has {ds.camera_keys}); "
                        f"the vision rung reads that camera")
     fingerprint = json.dumps({"dataset": dataset_fingerprint(dataset_root), "camera": camera,
-                              "encoder": encoder_fingerprint(), "layer": layer, "refined": refined},
+                              "encoder": encoder_fingerprint(), "layer": layer,
+                              **({"refined": True} if refined else {})},  # earlier caches stay valid
                              sort_keys=True)
 
     def compute() -> dict[str, torch.Tensor]:

@@ -52,7 +52,7 @@ def _resume(argv: list[str]) -> int:
                          f"not a checkpoint `intentionvla train` wrote")
     cls, run = (Stage1Config, run_stage1) if stage == 1 else (Stage2Config, run_stage2)
     cfg = from_dict(cls, {**saved, "out": args.out, "resume": True, "overwrite": False, "stop_after": None,
-                          "progress": args.progress, **({"steps": args.steps} if args.steps else {})})
+                          "progress": args.progress, **({"steps": args.steps} if args.steps is not None else {})})
     print(f"resuming: {command_line(f'intentionvla train stage{stage}', cfg)}")
     return _report(stage, run(cfg))
 

@@ -22,6 +22,7 @@ import torch
 from torch import nn
 
 from intentionvla.model import load_policy, save_policy
+from intentionvla.model.checkpoint import POSE_LOCALIZER
 from intentionvla.model.inputs import check_free_text
 from intentionvla.model.object_poses import pose_condition
 
@@ -168,7 +169,9 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     accelerator = accelerator or make_accelerator(cfg.mixed_precision)
     out = Path(cfg.out)
     resuming = cfg.resume and has_train_state(out)
-    loaded = load_policy(out if resuming else cfg.init, device=accelerator.device)
+    # a stage-1 checkpoint's localizer is untrained: one saved by an older version is re-initialized
+    loaded = load_policy(out if resuming else cfg.init, device=accelerator.device,
+                         fresh=() if resuming else (POSE_LOCALIZER,))
     policy = loaded.policy
     pcfg = policy.config
     if cfg.estimated_poses and not pcfg.object_poses:
