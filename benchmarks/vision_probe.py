@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
-from intentionvla.model.localizer import FINE_MAP_CHANNELS, FINE_MAP_LAYER, ObjectLocalizer
+from intentionvla.model.localizer import FINE_MAP_CHANNELS, FINE_MAP_LAYER, ObjectLocalizer, pack_maps
 from intentionvla.model.object_poses import image_positions
 from intentionvla.model.vision import pretrained_mobilenet_v2
 
@@ -88,10 +88,10 @@ def main() -> None:
               f"keypoints {np.round(per_task_ridge(keypoints, y, tasks, test, args.lam), 2)} cm")
     if args.localizer_steps:
         coarse = torch.cat(maps[6])  # (S, 32, g, g)
-        packed = torch.cat([coarse, torch.nn.functional.pixel_unshuffle(torch.cat(maps[FINE_MAP_LAYER]), 2)], 1)
-        for name, tokens, fine in (("stride-8 block (rung 1)", coarse, 0),
+        packed = pack_maps(coarse, torch.cat(maps[FINE_MAP_LAYER]))  # (S, g*g, 128): the policy's pose maps
+        for name, tokens, fine in (("stride-8 block (rung 1)", coarse.flatten(2).transpose(1, 2), 0),
                                    ("refined in the stride-4 block (object_poses)", packed, FINE_MAP_CHANNELS)):
-            localizer_probe(name, tokens.flatten(2).transpose(1, 2), fine, np.concatenate(states), tasks,
+            localizer_probe(name, tokens, fine, np.concatenate(states), tasks,
                             np.concatenate(envs), np.concatenate(pixels),
                             ds.episode_meta(0)["calibration"]["front"], test, args.localizer_steps)
 

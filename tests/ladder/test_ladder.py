@@ -94,8 +94,8 @@ def test_a_dataset_without_true_poses_gets_a_clear_error(tmp_path):
 def test_ladder_trains_evaluates_and_resumes(blind_dataset, tmp_path):
     cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(blind_dataset), steps=4, batch_size=8,
                        warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False,
-                       action_space="delta", ddim_init_noise=1.0)
-    report = run_ladder(cfg, tmp_path / "ladder.json")
+                       action_space="delta", ddim_init_noise=1.0, json=str(tmp_path / "ladder.json"))
+    report = run_ladder(cfg)
     rung = report["rungs"]["privileged"]
     assert rung["trials"] == len(TASKS) and 0.0 <= rung["success_rate"] <= 1.0
     assert set(rung) >= {"success_rate", "grasp_rate", "closest_approach_m", "trials", "train_s"}
@@ -319,9 +319,7 @@ def test_a_fine_map_refines_the_localizers_keypoints_within_a_cell():
     map (folded 2 x 2 into the tokens' channels, as model.localizer.pose_maps does) marks
     where inside it. Refined in the fine map, the keypoints find the fine cell; a coarse-only
     localizer on the same tokens cannot (it is a quarter of a coarse cell off on average)."""
-    from torch.nn import functional as F
-
-    from intentionvla.model.localizer import ObjectLocalizer
+    from intentionvla.model.localizer import ObjectLocalizer, pack_maps
 
     torch.manual_seed(0)
     grid, fine_grid, tasks = 8, 16, 2
@@ -334,7 +332,7 @@ def test_a_fine_map_refines_the_localizers_keypoints_within_a_cell():
         for k in range(2):
             fine[torch.arange(n), k, v[:, k], u[:, k]] = 1.0
             coarse[torch.arange(n), k, v[:, k] // 2, u[:, k] // 2] = 1.0
-        tokens = torch.cat([coarse, F.pixel_unshuffle(fine, 2)], 1).flatten(2).transpose(1, 2)  # (n, 64, 10)
+        tokens = pack_maps(coarse, fine)  # (n, 64, 10)
         centers = (torch.stack([u, v], -1).float() + 0.5) / fine_grid * 2 - 1  # (n, 2, 2)
         env = torch.zeros(n, len(ENV_STATE_NAMES))
         env[:, 0:2], env[:, 5:7] = centers[:, 0] * torch.tensor([1.0, -1.0]), centers[:, 1] * torch.tensor([1.0, -1.0])

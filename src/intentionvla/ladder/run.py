@@ -344,11 +344,10 @@ def ensure_dataset(cfg: LadderConfig) -> Path:
     return root
 
 
-def run_ladder(cfg: LadderConfig, json_out: str | Path | None = None) -> dict[str, Any]:
-    """Every rung of `cfg`; the report is written to `json_out` (default: cfg.json) after each."""
+def run_ladder(cfg: LadderConfig) -> dict[str, Any]:
+    """Every rung of `cfg`; the report is written to `cfg.json` (if set) after each."""
     cfg.validate()
     rungs = check_rungs(cfg.rungs)
-    json_out = json_out or cfg.json
     dataset = ensure_dataset(cfg)
     from intentionvla.eval.runner import environment_info
 
@@ -364,10 +363,10 @@ def run_ladder(cfg: LadderConfig, json_out: str | Path | None = None) -> dict[st
         curves = training_curves(cfg, rung, checkpoint)
         if curves:
             report["rungs"][rung]["curves"] = curves
-        if json_out:
-            write_json(json_out, report)  # after each rung: a crash keeps what is done
-    if json_out:
-        write_json(json_out, report)
+        if cfg.json:
+            write_json(cfg.json, report)  # after each rung: a crash keeps what is done
+    if cfg.json:
+        write_json(cfg.json, report)
     return report
 
 

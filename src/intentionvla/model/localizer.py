@@ -88,7 +88,7 @@ class ObjectLocalizer(nn.Module):
         self.grid = int(round(image_tokens ** 0.5))
         if self.grid * self.grid != image_tokens:
             raise ValueError(f"the localizer needs a square map of tokens, got {image_tokens}")
-        self.coarse_dim, self.fine_channels = image_dim - 4 * fine_channels, fine_channels
+        self.channels, self.coarse_dim, self.fine_channels = image_dim, image_dim - 4 * fine_channels, fine_channels
         if self.coarse_dim < 1 or fine_channels < 0:
             raise ValueError(f"{image_dim} token channels cannot hold a {fine_channels}-channel fine map and a coarse one")
         self.width = width
@@ -148,9 +148,9 @@ class ObjectLocalizer(nn.Module):
         """image (B, g*g, C), raw state (B, 7), selector (B, S) -> Localized: heat logits
         (B, 2, g*g), coarse and (refined) keypoints (B, 2, 2), raw environment state (B, 10)."""
         b, tokens, channels = image.shape
-        if (tokens, channels) != (self.grid ** 2, self.coarse_dim + 4 * self.fine_channels):
+        if (tokens, channels) != (self.grid ** 2, self.channels):
             raise ValueError(f"the localizer reads maps of {self.grid ** 2} tokens x "
-                             f"{self.coarse_dim + 4 * self.fine_channels} channels, got {tokens} x {channels} "
+                             f"{self.channels} channels, got {tokens} x {channels} "
                              f"(maps cached by an older version? delete the cache)")
         maps = image.float().transpose(1, 2).reshape(b, channels, self.grid, self.grid)  # (B, C, g, g)
         features = self.conv(maps[:, :self.coarse_dim])  # (B, W, g, g)
@@ -219,7 +219,12 @@ def pose_maps(trunk: nn.Module, images: torch.Tensor) -> torch.Tensor:
     (B, (S/8)^2, 128): per stride-8 cell its block-6 features (32) and the 2 x 2 stride-4
     block-3 cells it covers (4 x 24, F.pixel_unshuffle; ObjectLocalizer unfolds them)."""
     fine = trunk(images, upto=FINE_MAP_LAYER)  # (B, 24, S/4, S/4)
-    coarse = trunk.features[FINE_MAP_LAYER + 1:POSE_MAP_LAYER + 1](fine)  # (B, 32, S/8, S/8)
+    return pack_maps(trunk.features[FINE_MAP_LAYER + 1:POSE_MAP_LAYER + 1](fine), fine)
+
+
+def pack_maps(coarse: torch.Tensor, fine: torch.Tensor) -> torch.Tensor:
+    """coarse (B, C, g, g) and fine (B, Cf, 2g, 2g) maps -> tokens (B, g*g, C + 4 Cf): each
+    coarse cell with the 2 x 2 fine cells it covers (ObjectLocalizer with fine_channels=Cf)."""
     return torch.cat([coarse, F.pixel_unshuffle(fine, 2)], 1).flatten(2).transpose(1, 2)
 CONDITION_MIN_STD, CONDITION_CLIP = 0.02, 3.0
 
