@@ -39,6 +39,7 @@ from intentionvla.infer.policy import CheckpointPolicy  # noqa: E402
 from intentionvla.serve.client import PolicyClient  # noqa: E402
 from intentionvla.serve.protocol import pack  # noqa: E402
 from intentionvla.serve.server import ServerConfig, ServerThread  # noqa: E402
+from intentionvla.train.stage1 import model_override_flags  # noqa: E402
 
 REPLY_TIMEOUT_S = 30.0  # an unanswered request counts as a hang after this
 TASKS = "gluestick_on_hand,phone_on_hand"
@@ -374,7 +375,7 @@ def bench_kills(work: Path, seed: int) -> dict:
 
     # train stage 1: straight through vs killed at a random step and resumed
     train = ("train", "stage1", "--dataset", str(ann_ref), "--steps", "6", "--save-every", "1", "--batch-size", "4",
-             "--vocab-size", "300", "--no-progress", "--log-every", "1", "--model-overrides", json.dumps(TINY))
+             "--vocab-size", "300", "--no-progress", "--log-every", "1", *model_override_flags(TINY))
     t_ref, t_cut = work / "train_ref", work / "train_cut"
     _run(_cli(*train, "--out", str(t_ref)))
     what = _kill_when(_cli(*train, "--out", str(t_cut)), t_cut / "train_log.jsonl", float(rng.uniform(0, 2.0)))

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from intentionvla.core.run_config import command_line, parse, resolved, to_argv
+from intentionvla.core.run_config import command_line, from_dict, overrides_of, parse, resolved, set_fields, to_argv
 from intentionvla.eval.config import EvalConfig
 
 
@@ -63,3 +63,48 @@ def test_eval_config_round_trips_and_says_what_is_missing(capsys):
     assert exc.value.code == 2 and "--suite" in capsys.readouterr().err
     with pytest.raises(ValueError, match="--trials must be >= 1"):
         EvalConfig(policy="expert", suite="id-direct", trials=0, json="r.json").validate()
+
+
+InnerOverrides = overrides_of(Outer)
+
+
+@dataclass
+class WithOverrides:
+    out: str = "o"
+    overrides: InnerOverrides = field(default_factory=InnerOverrides)
+
+
+def test_overrides_are_typed_nested_flags_and_say_only_what_was_set(capsys):
+    cfg = parse(WithOverrides, ["--overrides.steps", "3", "--overrides.inner.enabled", "False",
+                                "--overrides.inner.names", "a", "b"], "test")
+    assert set_fields(cfg.overrides) == {"steps": 3, "inner": {"enabled": False, "names": ["a", "b"]}}
+    assert set_fields(InnerOverrides()) == {}  # an unset nested override is left out
+    assert parse(WithOverrides, to_argv(cfg), "test") == cfg
+    assert from_dict(InnerOverrides, {"inner": {"rate": 2.0}}).inner.rate == 2.0
+    with pytest.raises(ValueError, match=r"no settings \['rat'\]"):
+        from_dict(InnerOverrides, {"inner": {"rat": 2.0}})
+    with pytest.raises(SystemExit):
+        parse(WithOverrides, ["--overrides.inner.rat", "1"], "test")
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        parse(WithOverrides, ["--help"], "test")
+    assert "a flag whose default is on (unset: True)" in capsys.readouterr().out  # the base's comment
+
+
+def test_stage1_model_overrides_flags_dicts_and_saved_configs_agree():
+    from intentionvla.train.stage1 import Stage1Config, model_override_flags, policy_config
+
+    wanted = {"object_poses": True, "pose_objects": ["phone", "hand"], "backbone": {"small": {"lm_layers": 8}}}
+    flags = model_override_flags(wanted)
+    assert "--model-overrides.backbone.small.lm-layers" in flags
+    cfg = parse(Stage1Config, ["--out", "o", "--preset", "small", *flags], "intentionvla train stage1")
+    assert cfg == Stage1Config(out="o", preset="small", model_overrides=wanted)
+    assert cfg.run_config()["model_overrides"] == wanted  # the form checkpoints of earlier versions saved
+    assert from_dict(Stage1Config, {"out": "o", "preset": "small", "model_overrides": wanted}) == cfg
+    assert from_dict(Stage1Config, resolved(cfg)) == cfg
+    policy = policy_config(dataclasses.replace(cfg, model_overrides={**wanted, "backbone": {
+        "small": {"lm_layers": 8, "pretrained": False}}}))
+    assert policy.object_poses and policy.backbone.small.lm_layers == 8 and policy.backbone.preset == "small"
+    assert policy.backbone.small.image_grid == 7 and policy.pose_selector == "prompt-mean"  # unset: the defaults
+    with pytest.raises(ValueError, match=r"bad model override: .*\['num_querys'\]"):
+        Stage1Config(out="o", model_overrides={"num_querys": 3})

@@ -12,6 +12,7 @@ from intentionvla.core.grammar import compact_object
 from intentionvla.cli import main
 from intentionvla.train.feature_cache import CACHE_DIR
 from intentionvla.train.loop import read_log
+from intentionvla.train.stage1 import model_override_flags
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +32,7 @@ def test_cli_trains_both_stages_on_a_recorded_dataset(annotated, tmp_path, capsy
     s1, s2 = tmp_path / "s1", tmp_path / "s2"
     common = ["--dataset", str(annotated), "--batch-size", "4", "--no-progress", "--log-every", "1"]
     assert main(["train", "stage1", *common, "--out", str(s1), "--steps", "3", "--vocab-size", "400",
-                 "--model-overrides", json.dumps(TINY_OVERRIDES), "--drop", "spatial"]) == 0
+                 *model_override_flags(TINY_OVERRIDES), "--drop", "spatial"]) == 0
     assert main(["train", "stage2", *common, "--init", str(s1), "--out", str(s2), "--steps", "3"]) == 0
     assert main(["train", "stage2", *common, "--init", str(s1), "--out", str(s2), "--steps", "5",
                  "--resume"]) == 0

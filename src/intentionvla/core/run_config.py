@@ -10,8 +10,13 @@ derived from that config, never re-listed by hand.
     from_dict(Stage2Config, saved) -> Stage2Config(...)  (a saved resolved config, read back)
     add_command(subparsers, "eval", help, run)       (the dispatcher hands run its argv untouched)
 
-A field typed `JsonObject` is one JSON flag (free-form overrides: `--model-overrides '{...}'`),
-one typed `comma_separated(str)` one comma-separated word (`--suites id-direct,id-intention`).
+A field typed `JsonObject` is one JSON flag (free-form: `--format-weights`-like maps), one
+typed `comma_separated(str)` one comma-separated word (`--suites id-direct,id-intention`).
+Overrides of another config are typed too, nested as it is:
+
+    PolicyOverrides = overrides_of(PolicyConfig)   every field optional, None: keep the base's
+    --model-overrides.backbone.small.lm-layers 8   (a field typed PolicyOverrides)
+    set_fields(overrides) -> {"backbone": {"small": {"lm_layers": 8}}}   (what was set)
 """
 from __future__ import annotations
 
@@ -23,6 +28,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Annotated, Any, TypeVar
 
 import tyro
+import tyro._docstrings
 import tyro.constructors
 
 Config = TypeVar("Config")
@@ -52,6 +58,51 @@ def comma_separated(kind: type) -> Any:
         instance_from_str=lambda args: [kind(x.strip()) for x in args[0].split(",") if x.strip()],
         is_instance=lambda value: isinstance(value, list),
         str_from_instance=lambda value: [",".join(map(str, value))])]
+
+
+def _field_help(cls: type, name: str) -> str:
+    """A field's help: its comment in `cls`'s source (tyro's own reader; tyro is pinned)."""
+    return tyro._docstrings.get_field_docstring(cls, name, ()) or ""
+
+
+def _default(f: dataclasses.Field) -> Any:
+    """A field's default value (dataclasses.MISSING for a required field)."""
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return f.default
+
+
+def overrides_of(cls: type) -> type:
+    """A dataclass with `cls`'s fields, every one optional with default None ("keep the
+    base config's value"), nested dataclasses as nested overrides: the typed form of a
+    partial config (`set_fields` reads back what was set). Help comes from `cls`'s comments."""
+    hints = typing.get_type_hints(cls)
+    fields = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            nested = overrides_of(hint)
+            fields.append((f.name, nested, dataclasses.field(default_factory=nested)))
+            continue
+        base = _default(f)
+        doc = _field_help(cls, f.name) + ("" if base is dataclasses.MISSING else f" (unset: {base!r})")
+        fields.append((f.name, Annotated[hint | None, tyro.conf.arg(help=doc)], None))
+    overrides = dataclasses.make_dataclass(f"{cls.__name__}Overrides", fields)
+    overrides.__doc__ = f"Overrides of {cls.__name__}: a field left None keeps its value."
+    return overrides
+
+
+def set_fields(overrides: Any) -> dict[str, Any]:
+    """The fields an `overrides_of` instance sets -> a nested dict (None: not set; a nested
+    override that sets nothing is left out)."""
+    values = {}
+    for f in dataclasses.fields(overrides):
+        value = getattr(overrides, f.name)
+        if dataclasses.is_dataclass(value):
+            value = set_fields(value) or None
+        if value is not None:
+            values[f.name] = value
+    return values
 
 
 def _spec(hint: Any) -> tyro.constructors.PrimitiveConstructorSpec | None:
@@ -94,13 +145,7 @@ def to_argv(cfg: Any, prefix: str = "") -> list[str]:
         if dataclasses.is_dataclass(value):
             argv += to_argv(value, f"{prefix}{f.name.replace('_', '-')}.")
             continue
-        if f.default is not dataclasses.MISSING:
-            default = f.default
-        elif f.default_factory is not dataclasses.MISSING:
-            default = f.default_factory()
-        else:
-            default = dataclasses.MISSING
-        if value == default:
+        if value == _default(f):
             continue
         spec = _spec(hints[f.name])
         if isinstance(value, bool) and hints[f.name] is bool:  # a flag pair; `bool | None` takes a value
@@ -113,13 +158,13 @@ def to_argv(cfg: Any, prefix: str = "") -> list[str]:
 
 
 def from_dict(cls: type[Config], data: Mapping[str, Any]) -> Config:
-    """A resolved config saved as JSON (`resolved`) -> the dataclass. Fields the saved one
-    lacks keep their defaults; a key the class no longer has is an error (a renamed setting
-    would otherwise be lost without a word)."""
+    """A resolved config saved as JSON (`resolved`), or a partial one, -> the dataclass.
+    Fields the data lacks keep their defaults; a key the class does not have is an error
+    (a renamed setting or a misspelt key would otherwise be lost without a word)."""
     hints = typing.get_type_hints(cls)
     unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
     if unknown:
-        raise ValueError(f"the saved {cls.__name__} has settings this version does not know: {unknown}")
+        raise ValueError(f"{cls.__name__} has no settings {unknown} (misspelt, or saved by another version)")
     values = {}
     for f in dataclasses.fields(cls):
         if f.name in data:

@@ -11,6 +11,7 @@ from typing import Any
 
 from intentionvla.core.policy_types import POLICY_TYPES, PolicyType, get_policy_type
 from intentionvla.core.prompts import INSTRUCTION_ONLY, check_template
+from intentionvla.core.run_config import overrides_of
 from intentionvla.core.schema import ACTION_DIM, CAMERA, IMAGE_SIZE, STATE_DIM
 
 from .action_space import ACTION_SPACES
@@ -65,7 +66,7 @@ CPU_LM_LAYERS = 8
 
 
 def lm_layers_override(preset: str, lm_layers: int) -> dict[str, Any]:
-    """The PolicyConfig override (stage 1's model_overrides) keeping the small preset's first
+    """The PolicyConfig override (stage 1's model_overrides, as a dict) keeping the small preset's first
     `lm_layers` LM layers; other presets have no such choice, so none."""
     return {"backbone": {"small": {"lm_layers": lm_layers}}} if preset == "small" else {}
 
@@ -148,7 +149,7 @@ class PolicyConfig:
     # Connector (D -> D_diff, 4 transformer layers) and DiT denoiser. The default width
     # keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M parameters),
     # as the paper's is next to its 7B VLM; at paper scale use a DiT-B-sized expert, e.g.
-    # --model-overrides '{"diffusion_hidden": 768, "dit_layers": 12, "num_heads": 12}'.
+    # --model-overrides.diffusion-hidden 768 --model-overrides.dit-layers 12 --model-overrides.num-heads 12.
     diffusion_hidden: int = 128
     connector_layers: int = 4
     dit_layers: int = 4
@@ -235,6 +236,11 @@ class PolicyConfig:
         )
         config.validate()
         return config
+
+
+# Stage 1's typed model overrides: every PolicyConfig field, nested as it is, None = keep
+# (the generated CLI's --model-overrides.backbone.small.lm-layers 8 and the like).
+PolicyOverrides = overrides_of(PolicyConfig)
 
 
 def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:

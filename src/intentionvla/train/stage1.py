@@ -22,10 +22,10 @@ from torch import nn
 
 from intentionvla.core.policy_types import POLICY_TYPES as POLICY_TYPE_NAMES
 from intentionvla.core.policy_types import get_policy_type
-from intentionvla.core.run_config import JsonObject, command_line
+from intentionvla.core.run_config import command_line, from_dict, set_fields, to_argv
 from intentionvla.core.schema import CAMERA
 from intentionvla.model import IGNORE_INDEX, BackboneConfig, PolicyConfig, build_policy, load_policy, save_policy
-from intentionvla.model.configuration_intentionvla import PRESETS
+from intentionvla.model.configuration_intentionvla import PRESETS, PolicyOverrides
 from intentionvla.model.inputs import check_free_text
 from intentionvla.model.presets import load_tokenizer
 from intentionvla.model.tokenizer import train_tokenizer
@@ -57,17 +57,31 @@ class Stage1Config(LoopConfig):
     vocab_size: int = 4096  # the tiny preset's tokenizer size
     camera: str = CAMERA  # the dataset camera the policy reads
     dtype: str = "float32"  # backbone weights: float32 | bfloat16
-    model_overrides: JsonObject = field(default_factory=dict)  # PolicyConfig fields, e.g. '{"object_poses": true}'
+    # PolicyConfig fields to set, nested as PolicyConfig is (--model-overrides.object-poses True,
+    # --model-overrides.backbone.small.lm-layers 8); in Python a dict of them works too
+    model_overrides: PolicyOverrides = field(default_factory=PolicyOverrides)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.model_overrides, dict):
+            try:
+                self.model_overrides = from_dict(PolicyOverrides, self.model_overrides)
+            except ValueError as exc:
+                raise ValueError(f"bad model override: {exc}") from None
 
     def run_config(self) -> dict[str, Any]:
         keep = ("preset", "policy_type", "drop", "format_weights", "lora", "lora_rank", "seed",
-                "batch_size", "grad_accum", "vocab_size", "model_overrides")
-        return {"stage": 1, **{k: getattr(self, k) for k in keep}}
+                "batch_size", "grad_accum", "vocab_size")
+        return {"stage": 1, **{k: getattr(self, k) for k in keep}, "model_overrides": set_fields(self.model_overrides)}
+
+
+def model_override_flags(overrides: dict[str, Any]) -> list[str]:
+    """A dict of PolicyConfig overrides -> the `train stage1` flags that set them."""
+    return to_argv(Stage1Config(out="", model_overrides=overrides).model_overrides, "model-overrides.")
 
 
 def policy_config(cfg: Stage1Config) -> PolicyConfig:
     """A fresh PolicyConfig for the run (overrides may set any field, backbone included)."""
-    overrides = dict(cfg.model_overrides)
+    overrides = set_fields(cfg.model_overrides)
     backbone = overrides.pop("backbone", {})
     backbone = BackboneConfig(**{"preset": cfg.preset, "path": cfg.model_path, "dtype": cfg.dtype,
                                  **backbone})
