@@ -13,7 +13,9 @@ pairs named per instruction where it is not. Per task: the localizer's error tol
 objects (median over the first frames: position in cm, the 180-degree-symmetric yaw in
 degrees, for the object that moves and its destination), the policy's other input. A task
 whose objects are not among the policy's `pose_objects` (novel objects, the HRI hands)
-cannot be named right and counts as wrong (the report says how many).
+cannot be named right and counts as wrong (the report says how many); where an unknown
+object has a known stand-in (STAND_INS: the HRI hands are hands), the localizer is scored
+told the stand-in, which is what the policy can at best name.
 `--along-expert N`: the localizer's error along N scripted-expert episodes per
 in-distribution task (every 4th step, unseen seeds), before and after the grasp (a held
 object is partly hidden).
@@ -28,6 +30,10 @@ import numpy as np
 import torch
 
 from intentionvla.core.grammar import humanize
+
+
+# an object the policy cannot name -> the known one it would have to be found as
+STAND_INS = {"real hand": "hand", "moving hand": "hand"}
 
 
 def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: int) -> dict:
@@ -56,9 +62,10 @@ def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: in
             row = results[spec.suite]
             row["trials"] += 1
             row["unnameable"] += not set(truth) <= set(head.objects)
-            if set(truth) <= set(head.objects):
+            located = tuple(n if n in head.objects else STAND_INS.get(n, n) for n in truth)
+            if set(located) <= set(head.objects):
                 errors[spec.task].append(localization_error(head, obs["images"][policy.camera], obs["state"],
-                                                            info, truth))
+                                                            info, located))
             if named == truth:
                 row["right"] += 1
             else:
