@@ -3,13 +3,15 @@ from a config, nested dataclasses, lists, dicts, None and booleans included."""
 from __future__ import annotations
 
 import dataclasses
+import pickle
 from dataclasses import dataclass, field
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from intentionvla.core.run_config import command_line, from_dict, overrides_of, parse, resolved, set_fields, to_argv
+from intentionvla.core.run_config import (_field_help, command_line, from_dict, overrides_of, parse, resolved,
+                                          set_fields, to_argv)
 from intentionvla.eval.config import EvalConfig
 
 
@@ -89,6 +91,8 @@ def test_overrides_are_typed_nested_flags_and_say_only_what_was_set(capsys):
     with pytest.raises(SystemExit):
         parse(WithOverrides, ["--help"], "test")
     assert "a flag whose default is on (unset: True)" in capsys.readouterr().out  # the base's comment
+    assert overrides_of(Outer) is InnerOverrides  # one class per base config
+    assert not hasattr(overrides_of(Outer, ("inner.names", "steps")).__dataclass_fields__["inner"].type(), "names")
 
 
 def test_stage1_model_overrides_flags_dicts_and_saved_configs_agree():
@@ -102,9 +106,28 @@ def test_stage1_model_overrides_flags_dicts_and_saved_configs_agree():
     assert cfg.run_config()["model_overrides"] == wanted  # the form checkpoints of earlier versions saved
     assert from_dict(Stage1Config, {"out": "o", "preset": "small", "model_overrides": wanted}) == cfg
     assert from_dict(Stage1Config, resolved(cfg)) == cfg
+    assert resolved(cfg)["model_overrides"] == wanted  # saved as what was set
+    assert pickle.loads(pickle.dumps(cfg)) == cfg  # a spawned worker gets the same config
     policy = policy_config(dataclasses.replace(cfg, model_overrides={**wanted, "backbone": {
         "small": {"lm_layers": 8, "pretrained": False}}}))
     assert policy.object_poses and policy.backbone.small.lm_layers == 8 and policy.backbone.preset == "small"
     assert policy.backbone.small.image_grid == 7 and policy.pose_selector == "prompt-mean"  # unset: the defaults
     with pytest.raises(ValueError, match=r"bad model override: .*\['num_querys'\]"):
         Stage1Config(out="o", model_overrides={"num_querys": 3})
+    with pytest.raises(ValueError, match="bad model override: .*camera"):  # the run's own setting
+        Stage1Config(out="o", model_overrides={"camera": "wrist"})
+    with pytest.raises(ValueError, match="takes the settings of a"):
+        Stage1Config(out="o", model_overrides={"backbone": 3})
+    with pytest.raises(SystemExit):
+        parse(Stage1Config, ["--out", "o", "--model-overrides.backbone.preset", "small"], "intentionvla train stage1")
+    from intentionvla.model import SmallBackboneSpec
+    spec = Stage1Config(out="o", model_overrides={"backbone": {"small": SmallBackboneSpec(lm_layers=8)}})
+    assert set_fields(spec.model_overrides)["backbone"]["small"]["lm_layers"] == 8
+
+
+def test_every_model_override_has_its_own_help():
+    from intentionvla.model.configuration_intentionvla import PolicyConfig
+
+    helps = [_field_help(PolicyConfig, f.name) for f in dataclasses.fields(PolicyConfig)]
+    written = [h for h in helps if h]
+    assert len(written) == len(set(written)) and len(written) >= len(helps) - 1  # backbone: a nested group

@@ -1,4 +1,5 @@
 """The diagnostic ladder's rungs 0 (privileged state) and 1 (frozen vision) end to end on tiny recordings."""
+import dataclasses
 import json
 
 import numpy as np
@@ -247,6 +248,13 @@ def test_the_full_rung_runs_the_real_pipeline(camera_dataset, tmp_path):
     assert (tmp_path / "ladder" / "full-stage1" / "config.json").is_file()
     assert rung["train_s"] > 0
     assert run_ladder(cfg)["rungs"]["full"]["success_rate"] == rung["success_rate"]
+    # a baseline runs the same recipe: --policy-type reaches both stages
+    baseline = dataclasses.replace(cfg, out=str(tmp_path / "baseline"), policy_type="action-only")
+    assert run_ladder(baseline)["rungs"]["full"]["trials"] == len(TASKS)
+    saved = json.loads((tmp_path / "baseline" / "full" / "config.json").read_text())
+    assert saved["policy"]["policy_type"] == "action-only"
+    with pytest.raises(ValueError, match="--policy-type must be one of"):
+        dataclasses.replace(cfg, policy_type="pi1").validate()
 
 
 def test_a_keypoint_head_on_an_early_block_reads_its_own_cache(camera_dataset, tmp_path):

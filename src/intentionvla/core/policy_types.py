@@ -6,6 +6,7 @@ inference engine and the CLI read these fields instead of switching on the name.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from .prompts import INSTRUCTION_ONLY, PROMPTS
 
@@ -38,6 +39,9 @@ POLICY_TYPES: dict[str, PolicyType] = {t.name: t for t in (
     # CogACT-style: the queries follow the instruction, no reasoning
     PolicyType("action-only", None, STAGE1_FORMATS, 0, grammar=False),
 )}
+
+
+PolicyTypeName = Literal[tuple(POLICY_TYPES)]  # a config field's type: the generated CLI offers (and checks) these
 
 
 def get_policy_type(name: str) -> PolicyType:

@@ -10,18 +10,19 @@ derived from that config, never re-listed by hand.
     from_dict(Stage2Config, saved) -> Stage2Config(...)  (a saved resolved config, read back)
     add_command(subparsers, "eval", help, run)       (the dispatcher hands run its argv untouched)
 
-A field typed `JsonObject` is one JSON flag (free-form: `--format-weights`-like maps), one
-typed `comma_separated(str)` one comma-separated word (`--suites id-direct,id-intention`).
-Overrides of another config are typed too, nested as it is:
+A field typed `comma_separated(str)` is one comma-separated word on the command line
+(`--suites id-direct,id-intention`). Overrides of another config are typed too, nested as
+it is:
 
-    PolicyOverrides = overrides_of(PolicyConfig)   every field optional, None: keep the base's
-    --model-overrides.backbone.small.lm-layers 8   (a field typed PolicyOverrides)
-    set_fields(overrides) -> {"backbone": {"small": {"lm_layers": 8}}}   (what was set)
+    overrides_of(PolicyConfig, exclude=("camera",))  every field optional, None: keep the base's
+    --model-overrides.backbone.small.lm-layers 8   (a field typed with those overrides)
+    set_fields(overrides) -> {"backbone": {"small": {"lm_layers": 8}}}   (what was set; what
+        `resolved` saves, so a saved config lists only what was set)
 """
 from __future__ import annotations
 
 import dataclasses
-import json
+import functools
 import shlex
 import typing
 from collections.abc import Callable, Mapping, Sequence
@@ -34,23 +35,6 @@ import tyro.constructors
 Config = TypeVar("Config")
 
 
-def json_object(text: str) -> dict[str, Any]:
-    """A JSON object given on the command line -> dict (anything else is a clear error)."""
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"not valid JSON ({exc}): {text}") from None
-    if not isinstance(value, dict):
-        raise ValueError(f"expected a JSON object, got {text}")
-    return value
-
-
-JsonObject = Annotated[dict[str, Any], tyro.constructors.PrimitiveConstructorSpec(
-    nargs=1, metavar="JSON", instance_from_str=lambda args: json_object(args[0]),
-    is_instance=lambda value: isinstance(value, dict),
-    str_from_instance=lambda value: [json.dumps(value, sort_keys=True)])]
-
-
 def comma_separated(kind: type) -> Any:
     """list[kind] given as one comma-separated word on the command line."""
     return Annotated[list[kind], tyro.constructors.PrimitiveConstructorSpec(
@@ -61,8 +45,11 @@ def comma_separated(kind: type) -> Any:
 
 
 def _field_help(cls: type, name: str) -> str:
-    """A field's help: its comment in `cls`'s source (tyro's own reader; tyro is pinned)."""
-    return tyro._docstrings.get_field_docstring(cls, name, ()) or ""
+    """A field's help: its comment in `cls`'s source (tyro's own reader, pinned; none if it fails)."""
+    try:
+        return tyro._docstrings.get_field_docstring(cls, name, ()) or ""
+    except Exception:  # noqa: BLE001 - help text only: a tyro upgrade must not break the CLI
+        return ""
 
 
 def _default(f: dataclasses.Field) -> Any:
@@ -72,24 +59,44 @@ def _default(f: dataclasses.Field) -> Any:
     return f.default
 
 
-def overrides_of(cls: type) -> type:
+@functools.cache
+def overrides_of(cls: type, exclude: tuple[str, ...] = ()) -> type:
     """A dataclass with `cls`'s fields, every one optional with default None ("keep the
     base config's value"), nested dataclasses as nested overrides: the typed form of a
-    partial config (`set_fields` reads back what was set). Help comes from `cls`'s comments."""
+    partial config (`set_fields` reads back what was set). Help comes from `cls`'s
+    comments. `exclude`: dotted field names left out (settings the run config owns, e.g.
+    "backbone.preset"). One class per (cls, exclude); instances pickle."""
     hints = typing.get_type_hints(cls)
     fields = []
     for f in dataclasses.fields(cls):
+        if f.name in exclude:
+            continue
         hint = hints[f.name]
         if dataclasses.is_dataclass(hint):
-            nested = overrides_of(hint)
+            inner = tuple(e.split(".", 1)[1] for e in exclude if e.startswith(f"{f.name}."))
+            nested = overrides_of(hint, inner)
             fields.append((f.name, nested, dataclasses.field(default_factory=nested)))
             continue
         base = _default(f)
-        doc = _field_help(cls, f.name) + ("" if base is dataclasses.MISSING else f" (unset: {base!r})")
-        fields.append((f.name, Annotated[hint | None, tyro.conf.arg(help=doc)], None))
+        hint_text = "" if base is dataclasses.MISSING else f"(unset: {base!r})"
+        fields.append((f.name, Annotated[hint | None, tyro.conf.arg(help=_field_help(cls, f.name),
+                                                                    help_behavior_hint=hint_text)], None))
     overrides = dataclasses.make_dataclass(f"{cls.__name__}Overrides", fields)
     overrides.__doc__ = f"Overrides of {cls.__name__}: a field left None keeps its value."
+    overrides.__module__ = __name__
+    overrides.__overrides_of__ = (cls, exclude)
+    overrides.__reduce__ = lambda self: (_rebuild_overrides, (*type(self).__overrides_of__, set_fields(self)))
     return overrides
+
+
+def _rebuild_overrides(cls: type, exclude: tuple[str, ...], values: dict[str, Any]) -> Any:
+    """Unpickle an `overrides_of(cls, exclude)` instance from the fields it set."""
+    return from_dict(overrides_of(cls, exclude), values)
+
+
+def is_overrides(value: Any) -> bool:
+    """Is `value` an instance of an `overrides_of` class?"""
+    return hasattr(type(value), "__overrides_of__")
 
 
 def set_fields(overrides: Any) -> dict[str, Any]:
@@ -106,7 +113,7 @@ def set_fields(overrides: Any) -> dict[str, Any]:
 
 
 def _spec(hint: Any) -> tyro.constructors.PrimitiveConstructorSpec | None:
-    """The command-line form a field's annotation declares (JsonObject, comma_separated)."""
+    """The command-line form a field's annotation declares (comma_separated)."""
     if typing.get_origin(hint) is Annotated:
         for meta in typing.get_args(hint)[1:]:
             if isinstance(meta, tyro.constructors.PrimitiveConstructorSpec):
@@ -168,9 +175,15 @@ def from_dict(cls: type[Config], data: Mapping[str, Any]) -> Config:
     values = {}
     for f in dataclasses.fields(cls):
         if f.name in data:
-            value = data[f.name]
-            nested = hints[f.name]
-            values[f.name] = from_dict(nested, value) if dataclasses.is_dataclass(nested) else value
+            value, nested = data[f.name], hints[f.name]
+            if dataclasses.is_dataclass(nested) and not isinstance(value, nested):
+                if dataclasses.is_dataclass(value):  # e.g. a SmallBackboneSpec given for its overrides
+                    value = resolved(value)
+                if not isinstance(value, Mapping):
+                    raise ValueError(f"{cls.__name__}.{f.name} takes the settings of a {nested.__name__} "
+                                     f"(a mapping), got {value!r}")
+                value = from_dict(nested, value)
+            values[f.name] = value
     return cls(**values)
 
 
@@ -180,8 +193,17 @@ def command_line(prog: str, cfg: Any) -> str:
 
 
 def resolved(cfg: Any) -> dict[str, Any]:
-    """The whole config as plain JSON-ready values (saved with the run's outputs)."""
-    return dataclasses.asdict(cfg)
+    """The whole config as plain JSON-ready values (saved with the run's outputs); an
+    overrides field (`overrides_of`) as the fields it sets."""
+    out = {}
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if is_overrides(value):
+            value = set_fields(value)
+        elif dataclasses.is_dataclass(value):
+            value = resolved(value)
+        out[f.name] = value
+    return out
 
 
 def add_command(subparsers, name: str, help: str, run: Callable[[list[str]], int]):

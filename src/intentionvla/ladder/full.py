@@ -1,6 +1,6 @@
-"""Rung 2: the full IntentionVLA policy on a backbone preset, made by the real pipeline
-(annotate -> stage 1 -> stage 2) from the ladder's dataset and evaluated by the same
-harness, seeds and chunk execution as the rungs below it.
+"""Rung 2: the full IntentionVLA policy (or a baseline, `policy_type`) on a backbone
+preset, made by the real pipeline (annotate -> stage 1 -> stage 2) from the ladder's
+dataset and evaluated by the same harness, seeds and chunk execution as the rungs below it.
 
     <out>/full-stage1/   stage-1 checkpoint (the VLM trained on the reasoning data)
     <out>/full/          the policy (stage 2: queries + connector + DiT on the frozen VLM)
@@ -53,7 +53,7 @@ def train_full(cfg: Any, dataset: Path, out: Path) -> dict[str, Any]:
                  **lm_layers_override(cfg.preset, cfg.lm_layers)}
     loop = dict(seed=cfg.seed, resume=True, progress=cfg.progress, log_every=50, save_every=SAVE_EVERY)
     _timed(times, "stage1_s", lambda: run_stage1(Stage1Config(
-        out=str(stage1), dataset=str(dataset), preset=cfg.preset, steps=cfg.stage1_steps,
+        out=str(stage1), dataset=str(dataset), preset=cfg.preset, policy_type=cfg.policy_type, steps=cfg.stage1_steps,
         batch_size=cfg.stage1_batch_size, lr=cfg.stage1_lr, lora=cfg.lora, mixed_precision=cfg.mixed_precision,
         model_overrides=overrides, **loop)))
     write_json(times_file, times)

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from intentionvla.core.atomic import read_json, write_json
+from intentionvla.core.policy_types import POLICY_TYPES, PolicyTypeName
 from intentionvla.core.run_config import command_line, comma_separated
 from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS, PolicyConfig
 from intentionvla.model.normalization import FeatureStats, Normalizer
@@ -79,6 +80,7 @@ class LadderConfig:
     progress: bool = True  # progress bars
     # rung 2 (full): the backbone preset and its stage 1 (stage 2 uses the fields above)
     preset: str = "small"  # rung 2's VLM backbone: tiny | small
+    policy_type: PolicyTypeName = "intentionvla"  # rung 2's policy type: intentionvla, or a baseline by the same recipe
     stage1_steps: int = 600  # rung 2: stage-1 steps
     stage1_batch_size: int = 8
     stage1_lr: float = 1e-4
@@ -110,6 +112,7 @@ class LadderConfig:
             raise ValueError(f"curve values must be >= 1, got {self.curve_steps} / {self.curve_chunks}")
         for name, value, known in (("action-space", self.action_space, ACTION_SPACES),
                                    ("preset", self.preset, ("tiny", "small")),
+                                   ("policy-type", self.policy_type, tuple(POLICY_TYPES)),
                                    ("mixed-precision", self.mixed_precision, ("no", "bf16")),
                                    ("pose-selector", self.pose_selector, POSE_SELECTORS),
                                    ("vision-head", self.vision_head, VISION_HEADS)):

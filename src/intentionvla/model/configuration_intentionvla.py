@@ -11,7 +11,6 @@ from typing import Any
 
 from intentionvla.core.policy_types import POLICY_TYPES, PolicyType, get_policy_type
 from intentionvla.core.prompts import INSTRUCTION_ONLY, check_template
-from intentionvla.core.run_config import overrides_of
 from intentionvla.core.schema import ACTION_DIM, CAMERA, IMAGE_SIZE, STATE_DIM
 
 from .action_space import ACTION_SPACES
@@ -49,12 +48,12 @@ class SmallBackboneSpec:
     SmolLM2-135M-Instruct from their wheels, or (pretrained=False, tests) a random Llama of
     the sizes below with the project's tokenizer and a random MobileNetV2."""
 
-    pretrained: bool = True
+    pretrained: bool = True  # the wheels' weights (False: random, for tests)
     image_size: int = 224  # the CNN's input side (px)
     image_grid: int = 7  # image tokens per side (the stride-32 map average-pooled to this)
     lm_layers: int = 0  # pretrained LM only: keep its first N decoder layers (0: all of SmolLM2's 30)
     hidden_size: int = 64  # random LM only (SmolLM2-135M: 576, 30 layers, 9 heads, 3 KV heads)
-    intermediate_size: int = 128
+    intermediate_size: int = 128  # random LM only, as the three below
     num_layers: int = 2
     num_heads: int = 4
     num_kv_heads: int = 2
@@ -80,11 +79,11 @@ class BackboneConfig:
     preset "qwen2.5-vl": `path` is a local Hugging Face checkpoint directory (3B/7B).
     """
 
-    preset: str = "tiny"
-    path: str | None = None
-    dtype: str = "float32"
-    attn_implementation: str = "sdpa"
-    image_min_pixels: int = 56 * 56
+    preset: str = "tiny"  # tiny | small | qwen2.5-vl
+    path: str | None = None  # qwen2.5-vl: a local Hugging Face checkpoint directory
+    dtype: str = "float32"  # the backbone's weights: float32 | bfloat16 | float16
+    attn_implementation: str = "sdpa"  # transformers' attention implementation
+    image_min_pixels: int = 56 * 56  # Qwen2.5-VL image processor: the fewest pixels an image is resized to
     image_max_pixels: int = 168 * 168  # 224x224 -> 168x168 -> 6x6 = 36 vision tokens
     tiny: TinyBackboneSpec = field(default_factory=TinyBackboneSpec)
     small: SmallBackboneSpec = field(default_factory=SmallBackboneSpec)
@@ -122,17 +121,15 @@ class BackboneConfig:
 class PolicyConfig:
     """The action path on top of the backbone (paper: queries -> connector -> DiT -> MLP)."""
 
-    policy_type: str = "intentionvla"
+    policy_type: str = "intentionvla"  # the policy type (core.policy_types)
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
-    # Learnable queries appended after [image; instruction; reasoning].
-    num_queries: int = 8
-    # Action chunk.
-    chunk_size: int = 16
-    action_dim: int = ACTION_DIM
+    num_queries: int = 8  # learnable queries appended after [image; instruction; reasoning]
+    chunk_size: int = 16  # actions per predicted chunk
+    action_dim: int = ACTION_DIM  # width of an action (7: x y z roll pitch yaw gripper)
     # What a chunk step means (model.action_space): "delta", the paper's per-step pose
     # changes, or "relative", targets relative to the observation the chunk came from.
     action_space: str = "delta"
-    state_dim: int = STATE_DIM
+    state_dim: int = STATE_DIM  # width of the robot state
     use_state: bool = False  # add a proprioceptive state token to the DiT condition
     # Not in the paper (docs/training.md): the objects the query states point at, located in
     # a frozen early CNN map by a head trained on the recorded poses (model.localizer.
@@ -146,34 +143,33 @@ class PolicyConfig:
     # first frames against the last token's 31 (docs/results.md, section 11); checkpoints
     # saved before this field existed read "queries".
     pose_selector: str = "prompt-mean"
-    # Connector (D -> D_diff, 4 transformer layers) and DiT denoiser. The default width
-    # keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M parameters),
-    # as the paper's is next to its 7B VLM; at paper scale use a DiT-B-sized expert, e.g.
-    # --model-overrides.diffusion-hidden 768 --model-overrides.dit-layers 12 --model-overrides.num-heads 12.
+    # Width of the connector (D -> D_diff, 4 transformer layers) and the DiT denoiser. The
+    # default keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M
+    # parameters), as the paper's is next to its 7B VLM; at paper scale use a DiT-B-sized
+    # expert: --model-overrides.diffusion-hidden 768 --model-overrides.dit-layers 12
+    # --model-overrides.num-heads 12.
     diffusion_hidden: int = 128
-    connector_layers: int = 4
-    dit_layers: int = 4
-    num_heads: int = 4
-    mlp_ratio: float = 4.0
-    dropout: float = 0.0
-    # Diffusion (diffusers DDPM for training noise, DDIM for sampling).
-    num_train_timesteps: int = 100
-    num_inference_steps: int = 10
+    connector_layers: int = 4  # transformer layers of the connector
+    dit_layers: int = 4  # transformer layers of the DiT
+    num_heads: int = 4  # attention heads of the connector and the DiT
+    mlp_ratio: float = 4.0  # their feed-forward width / diffusion_hidden
+    dropout: float = 0.0  # their dropout
+    num_train_timesteps: int = 100  # DDPM noise levels in training (diffusers)
+    num_inference_steps: int = 10  # DDIM steps at inference
     # Scale of the Gaussian noise DDIM starts from: 1 samples the learned distribution;
     # 0 starts from its centre, a deterministic chunk near the demonstrations' mean
     # (more precise where the demonstrations are unimodal, docs/results.md section 5).
     ddim_init_noise: float = 1.0
-    beta_schedule: str = "squaredcos_cap_v2"
-    # Prompting and reasoning.
-    prompt_template: str = INSTRUCTION_ONLY  # stage 1 sets the policy type's (core.policy_types)
-    max_reasoning_tokens: int | None = None  # None: the policy type's (core.policy_types)
+    beta_schedule: str = "squaredcos_cap_v2"  # the diffusion noise schedule (diffusers)
+    prompt_template: str = INSTRUCTION_ONLY  # the action path's user turn (stage 1 sets the policy type's)
+    max_reasoning_tokens: int | None = None  # greedy reasoning budget; None: the policy type's (core.policy_types)
     # Optional: decoding is constrained to these phrases (e.g. infer.constrained.compact_phrases).
     reasoning_choices: list[str] | None = None
-    normalization_mode: str = "min_max"
+    normalization_mode: str = "min_max"  # how actions are normalized: min_max | mean_std
     # The executed gripper command snapped to closed (0) / open (1), the demonstrations' two
     # values: a half-denoised 0.5 would leave the fingers half shut.
     binary_gripper: bool = True
-    image_shape: list[int] = field(default_factory=lambda: [IMAGE_SIZE, IMAGE_SIZE, 3])  # nominal input
+    image_shape: list[int] = field(default_factory=lambda: [IMAGE_SIZE, IMAGE_SIZE, 3])  # nominal input (H, W, C)
     camera: str = CAMERA  # the camera it was trained on and reads (eval and serve alike)
 
     @property
@@ -236,11 +232,6 @@ class PolicyConfig:
         )
         config.validate()
         return config
-
-
-# Stage 1's typed model overrides: every PolicyConfig field, nested as it is, None = keep
-# (the generated CLI's --model-overrides.backbone.small.lm-layers 8 and the like).
-PolicyOverrides = overrides_of(PolicyConfig)
 
 
 def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:

@@ -11,7 +11,7 @@ so the inference engine asks exactly what stage 1 taught.
 from __future__ import annotations
 
 import copy
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -20,12 +20,11 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from intentionvla.core.policy_types import POLICY_TYPES as POLICY_TYPE_NAMES
-from intentionvla.core.policy_types import get_policy_type
-from intentionvla.core.run_config import command_line, from_dict, set_fields, to_argv
+from intentionvla.core.policy_types import PolicyTypeName, get_policy_type
+from intentionvla.core.run_config import command_line, from_dict, overrides_of, resolved, set_fields, to_argv
 from intentionvla.core.schema import CAMERA
-from intentionvla.model import IGNORE_INDEX, BackboneConfig, PolicyConfig, build_policy, load_policy, save_policy
-from intentionvla.model.configuration_intentionvla import PRESETS, PolicyOverrides
+from intentionvla.model import IGNORE_INDEX, PolicyConfig, build_policy, load_policy, save_policy
+from intentionvla.model.configuration_intentionvla import PRESETS
 from intentionvla.model.inputs import check_free_text
 from intentionvla.model.presets import load_tokenizer
 from intentionvla.model.tokenizer import train_tokenizer
@@ -36,7 +35,10 @@ from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelera
 from .normalization import dataset_normalizer
 
 PresetName = Literal[PRESETS]  # the generated CLI offers (and checks) these choices
-PolicyTypeName = Literal[tuple(POLICY_TYPE_NAMES)]
+# Stage 1's model settings: every PolicyConfig field, nested as it is, None = the default
+# (--model-overrides.backbone.small.lm-layers 8), except those Stage1Config itself owns.
+OWN_FIELDS = ("policy_type", "camera", "prompt_template", "backbone.preset", "backbone.path", "backbone.dtype")
+PolicyOverrides = overrides_of(PolicyConfig, OWN_FIELDS)
 LORA_FILE = "lora.safetensors"
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
@@ -58,14 +60,15 @@ class Stage1Config(LoopConfig):
     camera: str = CAMERA  # the dataset camera the policy reads
     dtype: str = "float32"  # backbone weights: float32 | bfloat16
     # PolicyConfig fields to set, nested as PolicyConfig is (--model-overrides.object-poses True,
-    # --model-overrides.backbone.small.lm-layers 8); in Python a dict of them works too
+    # --model-overrides.backbone.small.lm-layers 8; a dict of them in Python); the policy type,
+    # camera, preset, model path and dtype are this config's own flags
     model_overrides: PolicyOverrides = field(default_factory=PolicyOverrides)
 
     def __post_init__(self) -> None:
         if isinstance(self.model_overrides, dict):
             try:
                 self.model_overrides = from_dict(PolicyOverrides, self.model_overrides)
-            except ValueError as exc:
+            except (TypeError, ValueError) as exc:
                 raise ValueError(f"bad model override: {exc}") from None
 
     def run_config(self) -> dict[str, Any]:
@@ -76,33 +79,22 @@ class Stage1Config(LoopConfig):
 
 def model_override_flags(overrides: dict[str, Any]) -> list[str]:
     """A dict of PolicyConfig overrides -> the `train stage1` flags that set them."""
-    return to_argv(Stage1Config(out="", model_overrides=overrides).model_overrides, "model-overrides.")
+    return to_argv(from_dict(PolicyOverrides, overrides), "model-overrides.")
 
 
 def policy_config(cfg: Stage1Config) -> PolicyConfig:
-    """A fresh PolicyConfig for the run (overrides may set any field, backbone included)."""
+    """A fresh PolicyConfig for the run: the defaults, what the overrides set (backbone
+    included), and what the run config owns (policy type, its prompt, camera, backbone
+    preset, path and dtype); the pose objects from the dataset unless set."""
     overrides = set_fields(cfg.model_overrides)
-    backbone = overrides.pop("backbone", {})
-    backbone = BackboneConfig(**{"preset": cfg.preset, "path": cfg.model_path, "dtype": cfg.dtype,
-                                 **backbone})
-    if isinstance(backbone.tiny, dict):
-        from intentionvla.model import TinyBackboneSpec
-
-        backbone.tiny = TinyBackboneSpec(**backbone.tiny)
-    if isinstance(backbone.small, dict):
-        from intentionvla.model import SmallBackboneSpec
-
-        backbone.small = SmallBackboneSpec(**backbone.small)
-    overrides.setdefault("prompt_template", get_policy_type(cfg.policy_type).prompt_template)
-    overrides.setdefault("camera", cfg.camera)
+    backbone = {**overrides.pop("backbone", {}), "preset": cfg.preset, "path": cfg.model_path, "dtype": cfg.dtype}
     if overrides.get("object_poses") and not overrides.get("pose_objects") and cfg.dataset:
         from intentionvla.annotate.formats import pose_objects
 
         overrides["pose_objects"] = pose_objects(cfg.dataset)
-    try:
-        config = PolicyConfig(policy_type=cfg.policy_type, backbone=backbone, **overrides)
-    except TypeError as exc:
-        raise ValueError(f"bad model override: {exc}") from exc
+    config = from_dict(PolicyConfig, {**overrides, "backbone": backbone, "policy_type": cfg.policy_type,
+                                      "prompt_template": get_policy_type(cfg.policy_type).prompt_template,
+                                      "camera": cfg.camera})
     config.validate()
     return config
 
@@ -254,7 +246,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
             if cfg.lora:
                 save_file(lora_state(policy), str(tmp / TRAIN_STATE_DIR / LORA_FILE))
 
-        save_policy(to_save, path, normalizer, {"stage": 1, "train": _jsonable(asdict(cfg)),
+        save_policy(to_save, path, normalizer, {"stage": 1, "train": _jsonable(resolved(cfg)),
                                                 "command": command_line("intentionvla train stage1", cfg), **grammar},
                     extra)
 
