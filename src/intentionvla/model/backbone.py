@@ -9,6 +9,9 @@ inference engine work with any family:
     prefill(input_ids (1, L), pixel_values, image_grid_thw) -> (KVContext, hidden (1, L, D))
     extend(ctx, embeds (1, T, D)) -> hidden (1, T, D)   (the cache grows by T)
     logits(hidden) -> (..., V);  save_pretrained(dir);  hidden_size, dtype, image_token_id
+    expert_prefix(batch) -> ExpertPrefix: per layer the keys and values of a right-padded
+        [image; prompt] batch, its mask, and the rotary embedding at positions after it
+        (what pi0's action expert attends to, model.pi0_expert)
     frozen_prefixes / adapter_prefixes: parameters never trained / trained beside LoRA
 
 Qwen2.5-VL positions are explicit (nanoVLM style) so that a KV-cached continuation gets
@@ -17,7 +20,9 @@ index i has M-RoPE position i + delta on all three axes.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -38,6 +43,29 @@ class KVContext:
     next_index: int  # sequence index of the next token to feed
     rope_delta: int = 0  # Qwen2.5-VL: M-RoPE position = sequence index + rope_delta (text after the image)
     prompt_state: torch.Tensor | None = None  # (1, D) fp32: the prompt's state (policy.prefill; pooled per pose_selector)
+
+
+class ExpertPrefix(NamedTuple):
+    """What pi0's action expert reads of the VLM (model.pi0_expert)."""
+
+    kv: list[tuple[torch.Tensor, torch.Tensor]]  # per layer: keys, values (B, KV heads, L, head dim), RoPE applied
+    mask: torch.Tensor  # (B, L) bool, the valid (non-pad) prefix tokens
+    rotate: Callable  # rotate(q, k, positions (B, T)) -> q, k: the VLM's RoPE at text positions after the prefix
+
+
+def cache_kv(cache: DynamicCache) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """A filled transformers cache -> per layer (keys, values) (B, KV heads, L, head dim)."""
+    return [(layer.keys, layer.values) for layer in cache.layers]
+
+
+def rotary_hook(rotary_emb: nn.Module, apply: Callable, offset: torch.Tensor | None = None) -> Callable:
+    """A family's rotary embedding as `rotate(q, k, positions (B, T))` (`offset` (B, 1) is
+    added to the positions: Qwen2.5-VL's M-RoPE delta of text after an image)."""
+    def rotate(q: torch.Tensor, k: torch.Tensor, positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        cos, sin = rotary_emb(q, positions if offset is None else positions + offset)
+        return apply(q, k, cos.to(q.dtype), sin.to(q.dtype))
+
+    return rotate
 
 
 class QwenVLBackbone(nn.Module):
@@ -139,6 +167,19 @@ class QwenVLBackbone(nn.Module):
         hidden = self(embeds, pos.view(1, 1, t).expand(3, 1, t), cache=ctx.cache)
         ctx.next_index += t
         return hidden
+
+    def expert_prefix(self, batch: dict[str, torch.Tensor]) -> ExpertPrefix:
+        """A right-padded [image; prompt] batch (input_ids, attention_mask, pixel_values,
+        image_grid_thw) -> its per-layer keys and values, mask and the text RoPE after it."""
+        from transformers.models.qwen2_5_vl.modeling_qwen2_5_vl import apply_rotary_pos_emb
+
+        ids, mask = batch["input_ids"], batch["attention_mask"]
+        positions, delta = self.rope_positions(ids, batch["image_grid_thw"], mask)  # (3, B, L), (B, 1)
+        cache = self.new_cache()
+        self(self.embed(ids), positions, input_ids=ids, pixel_values=batch["pixel_values"],
+             image_grid_thw=batch["image_grid_thw"], attention_mask=mask, cache=cache)
+        rotate = rotary_hook(self.hf.model.language_model.rotary_emb, apply_rotary_pos_emb, delta.to(ids.device))
+        return ExpertPrefix(cache_kv(cache), mask.bool(), rotate)
 
     def save_pretrained(self, path: str, max_shard_size: str = "2GB") -> None:
         self.hf.save_pretrained(str(path), max_shard_size=max_shard_size)

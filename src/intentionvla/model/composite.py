@@ -29,7 +29,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 from transformers import DynamicCache, LlamaConfig, LlamaForCausalLM, PreTrainedTokenizerBase
 
-from .backbone import TORCH_DTYPES, KVContext, summarize_problems
+from .backbone import TORCH_DTYPES, ExpertPrefix, KVContext, cache_kv, rotary_hook, summarize_problems
 from .tokenizer import IMAGE_PAD, SPECIAL_TOKENS
 from .vision import (FEATURE_DIM, IMAGENET_MEAN, IMAGENET_STD, MobileNetV2Features, pretrained_mobilenet_v2,
                      wheel_file)
@@ -195,6 +195,18 @@ class CompositeVLBackbone(nn.Module):
     def logits(self, hidden: torch.Tensor) -> torch.Tensor:
         """(..., D) hidden states -> (..., V) next-token logits."""
         return self.lm.lm_head(hidden)
+
+    def expert_prefix(self, batch: dict[str, torch.Tensor]) -> ExpertPrefix:
+        """A right-padded [image; prompt] batch (input_ids, attention_mask, pixel_values) ->
+        its per-layer keys and values, mask and the RoPE at positions after it."""
+        from transformers.models.llama.modeling_llama import apply_rotary_pos_emb
+
+        ids, mask = batch["input_ids"], batch["attention_mask"]
+        embeds = self._with_image(self.embed(ids), ids, batch["pixel_values"])
+        cache = DynamicCache(config=self.lm.config)
+        self.lm.model(inputs_embeds=embeds, attention_mask=mask, position_ids=(mask.cumsum(-1) - 1).clamp(min=0),
+                      cache=cache, use_cache=True)
+        return ExpertPrefix(cache_kv(cache), mask.bool(), rotary_hook(self.lm.model.rotary_emb, apply_rotary_pos_emb))
 
     # ------------------------------------------------------------------ files
     def save_pretrained(self, path: str | Path, max_shard_size: str = "2GB") -> None:
