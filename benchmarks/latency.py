@@ -1,11 +1,11 @@
-"""Control-step latency of intentionvla vs ecot vs action-only, in-process and over the
-websocket server, with the breakdown (vision+prefill, decode, query pass, denoising,
-serialization).
+"""Control-step latency of intentionvla vs ecot vs action-only vs pi0, in-process and over
+the websocket server, with the breakdown (vision+prefill, decode, query pass, denoising and
+each denoising step: DDIM for the DiT, Euler for pi0; serialization).
 
     python benchmarks/latency.py [--policy CKPT ...] [--json OUT] [--requests 20] [--preset small --lm-layers 8]
 
-Without --policy it builds three random-init tiny checkpoints of the same size (same
-backbone, queries, DiT; only policy_type differs) and measures all three; `--preset small`
+Without --policy it builds one random-init tiny checkpoint per policy type (same backbone;
+the same queries and DiT, pi0 its own expert of the same width) and measures all four; `--preset small`
 builds them on the pretrained small backbone (random projector, queries and DiT). One request =
 one control step that re-plans with fresh reasoning (the worst case of the refresh
 policy); `reuse` rows measure a request that reuses the previous reasoning.
@@ -37,8 +37,8 @@ STAGES = ("vision_prefill_s", "decode_s", "query_s", "denoise_s")
 
 
 def build_checkpoints(out_dir: Path, seed: int = 0, preset: str = "tiny", lm_layers: int = 0) -> dict[str, Path]:
-    """Three checkpoints that differ only in policy_type: random-init tiny, or (preset
-    "small") the pretrained composite with a random projector, queries and DiT."""
+    """One checkpoint per policy type, differing only in it: random-init tiny, or (preset
+    "small") the pretrained composite with a random projector and action expert."""
     from intentionvla.model.checkpoint import save_policy
     from intentionvla.model.normalization import FeatureStats, Normalizer
     from intentionvla.model.presets import build_tiny_policy
@@ -153,6 +153,8 @@ def benchmark(paths: dict[str, Path], requests: int, warmup: int, seed: int) -> 
     for name, path in paths.items():
         entry = samples[(name, "as_decoded")].summary()
         entry["full_budget"] = samples[(name, modes[name][-1])].summary()
+        for summary in (entry, entry["full_budget"]):  # DDIM (DiT) or Euler (pi0) steps alike
+            summary["breakdown"]["denoise_step_s"] = summary["breakdown"]["denoise_s"] / engines[name].num_inference_steps
         results[name] = {**entry, "requests": requests, "checkpoint": str(path),
                          "max_reasoning_tokens": engines[name].max_reasoning_tokens}
         print_row(name, entry)
@@ -166,7 +168,7 @@ def print_row(name: str, entry: dict) -> None:
     print(f"{name:>24}: in-process p50 {entry['p50_s'] * 1e3:7.1f} ms p95 {entry['p95_s'] * 1e3:7.1f} ms"
           f" | websocket p50 {ws['p50_s'] * 1e3:7.1f} ms p95 {ws['p95_s'] * 1e3:7.1f} ms"
           f" | {b['reasoning_tokens']:5.1f} tok | "
-          + " ".join(f"{k[:-2]} {b[k] * 1e3:.1f}" for k in (*STAGES, "serialization_s")), flush=True)
+          + " ".join(f"{k[:-2]} {b[k] * 1e3:.1f}" for k in (*STAGES, "denoise_step_s", "serialization_s")), flush=True)
 
 
 def report_ratios(results: dict) -> dict:

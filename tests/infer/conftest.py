@@ -1,5 +1,5 @@
-"""Tiny random-weight policies and engines for the inference tests: the three policy
-types on the tiny Qwen2.5-VL, and IntentionVLA on a random composite (CNN + Llama)
+"""Tiny random-weight policies and engines for the inference tests: the four policy
+types on the tiny Qwen2.5-VL, and IntentionVLA and pi0 on a random composite (CNN + Llama)
 backbone, so every engine test also runs on the second backbone family."""
 import pytest
 
@@ -9,7 +9,7 @@ from intentionvla.model import build_tiny_policy, default_action_stats
 from tiny_fixtures import TEXTS, tiny_composite_backbone
 
 
-@pytest.fixture(scope="module", params=["intentionvla", "ecot", "action-only", "intentionvla/composite"])
+@pytest.fixture(scope="module", params=["intentionvla", "ecot", "action-only", "pi0", "intentionvla/composite", "pi0/composite"])
 def engine(request) -> InferenceEngine:
     policy_type, _, family = request.param.partition("/")
     overrides = {"backbone": tiny_composite_backbone()} if family else {}

@@ -5,6 +5,7 @@ import torch
 
 from intentionvla.infer import TIMING_KEYS, InferenceEngine
 from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
+from intentionvla.model.backbone import ExpertPrefix
 from intentionvla.model.inputs import collate, encode_prompt, encode_text
 
 from tiny_fixtures import TEXTS, overfit_lm
@@ -13,11 +14,21 @@ INSTRUCTION = "give me the phone"
 
 
 def _full_forward_features(policy, image, reasoning_ids):
-    """One forward over [image; prompt; reasoning; queries], no cache."""
+    """One forward over [image; prompt; reasoning; queries] (pi0: [image; prompt]), no cache."""
     prompt = encode_prompt(policy.processor, image, policy.user_text(INSTRUCTION))
-    batch = policy.to_device(collate([prompt], [reasoning_ids], policy.tokenizer.pad_token_id,
-                                      num_queries=policy.config.num_queries))
+    slots = 0 if policy.uses_prefix else policy.config.num_queries
+    batch = policy.to_device(collate([prompt], [reasoning_ids], policy.tokenizer.pad_token_id, num_queries=slots))
     return policy.action_states(batch)
+
+
+def _assert_same_condition(cached, full):
+    """The expert's condition of the cached pass equals the full forward's."""
+    if isinstance(full, ExpertPrefix):  # pi0: keys, values, mask and where the expert's tokens go
+        torch.testing.assert_close(cached.kv, full.kv, atol=1e-4, rtol=0)
+        assert torch.equal(cached.mask, full.mask) and torch.equal(cached.start, full.start)
+    else:
+        assert cached.shape == full.shape
+        torch.testing.assert_close(cached, full, atol=1e-4, rtol=0)
 
 
 @pytest.mark.parametrize("pooling", ["prompt", "prompt-mean"])
@@ -26,15 +37,16 @@ def test_cached_query_pass_matches_full_forward(engine, image, given, pooling, m
     monkeypatch.setattr(engine.policy.config, "pose_selector", pooling)  # how the prompt's state is pooled
     out = engine.query_states(image, INSTRUCTION, reasoning=given)
     feats, text, ids = out.features, out.reasoning, out.reasoning_ids
-    if engine.config.policy_type == "action-only":
+    if not engine.config.uses_reasoning:
         assert ids == [] and text == ""
     elif given is None:
         assert len(ids) == 12  # random weights: the token budget is what stops decoding
     else:
         assert text == given
     full, prompt = _full_forward_features(engine.policy, image, ids)
-    assert feats.shape == full.shape == (1, engine.config.num_queries, engine.policy.backbone.hidden_size)
-    torch.testing.assert_close(feats, full, atol=1e-4, rtol=0)
+    if not engine.policy.uses_prefix:
+        assert full.shape == (1, engine.config.num_queries, engine.policy.backbone.hidden_size)
+    _assert_same_condition(feats, full)
     # the prompt's state from the prefill is the full forward's, and precedes the reasoning
     torch.testing.assert_close(out.prompt_state, prompt, atol=1e-4, rtol=0)
     _, other = _full_forward_features(engine.policy, image, encode_text(engine.policy.processor, "move up to rag"))
@@ -49,7 +61,7 @@ def test_result_shapes_timing_and_bounds(engine, image):
     assert set(result.timing) == set(TIMING_KEYS) and all(v >= 0 for v in result.timing.values())
     parts = sum(result.timing[k] for k in TIMING_KEYS if k != "total_s")
     assert parts <= result.timing["total_s"] + 1e-6
-    expected_stop = "none" if engine.config.policy_type == "action-only" else "max_tokens"
+    expected_stop = "max_tokens" if engine.config.uses_reasoning else "none"
     assert result.stop_reason == expected_stop
 
 

@@ -1,9 +1,11 @@
-"""End-to-end shapes and losses of the tiny policy, for all three policy types."""
+"""End-to-end shapes and losses of the tiny policy, for every policy type (pi0's action
+expert reads the prefix's keys and values instead of query states)."""
 import numpy as np
 import pytest
 import torch
 
 from intentionvla.model import IGNORE_INDEX, build_tiny_policy
+from intentionvla.model.backbone import ExpertPrefix
 
 from tiny_fixtures import TEXTS
 
@@ -15,37 +17,56 @@ def _batch(policy, image):
                                      ["move left to phone", "move forward right to marker"])
 
 
+def _condition(policy, batch):
+    return policy.action_states(batch)[0]
+
+
 def test_shapes_end_to_end(policy, image):
     cfg = policy.config
     batch = _batch(policy, image)
-    assert batch["query_mask"].sum(1).tolist() == [cfg.num_queries] * B
-    feats = policy.query_features(batch)
-    assert feats.shape == (B, cfg.num_queries, policy.backbone.hidden_size) and feats.dtype == torch.float32
-    assert not feats.requires_grad and torch.isfinite(feats).all()
+    feats = _condition(policy, batch)
+    if policy.uses_prefix:  # pi0: each VLM layer's keys and values of [image; instruction]
+        assert "query_mask" not in batch and isinstance(feats, ExpertPrefix) and len(feats) == B
+        assert feats.num_layers == len(policy.backbone.language_model.layers) and policy.queries is None
+        assert feats.mask.sum(1).tolist() == batch["attention_mask"].sum(1).tolist()
+        assert not feats.kv.requires_grad and torch.isfinite(feats.kv).all()
+    else:
+        assert batch["query_mask"].sum(1).tolist() == [cfg.num_queries] * B
+        assert feats.shape == (B, cfg.num_queries, policy.backbone.hidden_size) and feats.dtype == torch.float32
+        assert not feats.requires_grad and torch.isfinite(feats).all()
     actions = torch.rand(B, cfg.chunk_size, cfg.action_dim) * 2 - 1
     loss = policy.action_loss(feats, actions, n_noise_samples=3)
     assert loss.ndim == 0 and torch.isfinite(loss)
     sampled = policy.sample_actions(feats, steps=4, generator=torch.Generator().manual_seed(0))
     assert sampled.shape == (B, cfg.chunk_size, cfg.action_dim)
-    assert sampled.abs().max() <= 1.0 + 1e-6  # DDIM clip_sample on normalized actions
+    assert sampled.abs().max() <= 1.0 + 1e-6  # clipped to min_max's range on normalized actions
 
 
 def test_query_slots_follow_reasoning_or_instruction(policy, image):
     with_text = policy.build_action_batch([image], ["give me the phone"], ["move left to phone"])
     without = policy.build_action_batch([image], ["give me the phone"], None)
-    if policy.config.policy_type == "action-only":  # queries right after the instruction
+    if not policy.config.uses_reasoning:  # queries (pi0: the end) right after the instruction
         assert torch.equal(with_text["input_ids"], without["input_ids"])
     else:
         assert with_text["input_ids"].shape[1] > without["input_ids"].shape[1]
+    if policy.uses_prefix:
+        assert "query_mask" not in with_text and int(with_text["prompt_end"][0]) == with_text["input_ids"].shape[1] - 1
+        return
     last_real = int(with_text["attention_mask"].sum()) - 1
     assert with_text["query_mask"][0, last_real - policy.config.num_queries + 1: last_real + 1].all()
 
 
 def test_padding_does_not_change_query_features(policy, image):
-    """A sample's features are the same alone and in a right-padded batch."""
+    """A sample's condition is the same alone and in a right-padded batch."""
     batch = _batch(policy, image)
     alone = policy.build_action_batch([image], ["give me the phone"], ["move left to phone"])
-    assert torch.allclose(policy.query_features(batch)[0], policy.query_features(alone)[0], atol=1e-5)
+    padded, single = _condition(policy, batch), _condition(policy, alone)
+    if policy.uses_prefix:
+        length = single.kv.shape[-2]
+        assert torch.allclose(padded.kv[0, ..., :length, :], single.kv[0], atol=1e-5)
+        assert torch.equal(padded.start[0], single.start[0])
+    else:
+        assert torch.allclose(padded[0], single[0], atol=1e-5)
 
 
 def test_lm_batch_masks_the_prompt(policy, image):
@@ -97,7 +118,7 @@ def test_state_token_is_required_when_configured(image):
 
 
 def test_bad_inputs_raise(policy, image):
-    feats = torch.zeros(1, policy.config.num_queries, policy.backbone.hidden_size)
+    feats = _condition(policy, policy.build_action_batch([image], ["go"], ["x"]))
     with pytest.raises(ValueError, match="actions must have shape"):
         policy.action_loss(feats, torch.zeros(1, 8, 7))
     with pytest.raises(ValueError, match="uint8"):

@@ -122,3 +122,77 @@ def test_a_localizer_saved_before_the_refinement_is_refused_or_reinitialized(tmp
     kept = [k for k in old if not k.startswith(POSE_LOCALIZER) and not k.startswith("backbone.")]
     assert kept and all(torch.equal(loaded[k], old[k]) for k in kept)
     assert loaded[POSE_LOCALIZER + "mlp.0.weight"].shape[1] > 150  # the current head, freshly initialized
+
+
+@pytest.fixture(scope="module")
+def pi0_run(tmp_path_factory, compact_dataset, frames):
+    """A tiny pi0 policy: 2 stage-1 steps, then 300 stage-2 steps of flow matching on the
+    cached prefix -> (stage-1 dir, stage-2 dir, dataset, LoopResult)."""
+    from intentionvla.train.data import Stage2Dataset
+    from intentionvla.train.normalization import normalizer_from_arrays
+    from intentionvla.train.stage1 import run_stage1
+    from train_synthetic import TINY_OVERRIDES, stage1_config
+
+    root = tmp_path_factory.mktemp("pi0")
+    run_stage1(stage1_config(root / "s1", policy_type="pi0", steps=2), dataset=compact_dataset)
+    actions = np.concatenate([frames.actions(e) for e in frames.episodes()])
+    dataset = Stage2Dataset(frames, None, horizon=TINY_OVERRIDES["chunk_size"],
+                            normalizer=normalizer_from_arrays(actions), policy_type="pi0")
+    result = run_stage2(_config(root / "s1", root / "s2", steps=300, n_noise_samples=4), dataset=dataset)
+    return root / "s1", root / "s2", dataset, result
+
+
+def test_pi0_flow_matching_learns_the_chunks_from_the_cached_prefix(pi0_run):
+    """pi0: the expert trains on the VLM's cached keys and values (bfloat16 in the cache),
+    its loss falls, and 10 Euler steps from the reloaded checkpoint's fresh prefix come
+    near each frame's chunk; the VLM is untouched."""
+    from safetensors.torch import load_file
+
+    init, out, dataset, result = pi0_run
+    assert np.mean(result.losses[-20:]) < result.losses[0] / 3
+    shard = load_file(str(next((out / CACHE_DIR).glob("shard-*.safetensors"))))
+    assert shard["prefix_kv"].dtype == torch.bfloat16 and "features" not in shard
+
+    policy = load_policy(out).policy
+    assert policy.config.policy_type == "pi0" and policy.queries is None
+    targets = torch.from_numpy(np.stack([dataset.chunk(i) for i in range(len(dataset))]))
+    examples = [dataset[i] for i in range(len(dataset))]
+    prefix, _ = policy.action_states(policy.build_action_batch([x.image for x in examples],
+                                                               [x.instruction for x in examples]))
+    samples = policy.sample_actions(prefix, generator=torch.Generator().manual_seed(0))
+    err = (samples - targets).abs().mean().item()
+    baseline = (targets - targets.mean(0, keepdim=True)).abs().mean().item()  # predict the mean chunk
+    assert err < 0.5 * baseline, (err, baseline)
+    before = load_policy(init).policy
+    for (n, a), (_, b) in zip(before.backbone.state_dict().items(), policy.backbone.state_dict().items()):
+        assert torch.equal(a, b), n
+
+
+@pytest.mark.filterwarnings("ignore:connect\\(\\) must be used:DeprecationWarning")
+def test_a_trained_pi0_checkpoint_serves_over_the_websocket_protocol(pi0_run):
+    """The trained checkpoint behind the real server and openpi-client: the engine's
+    KV-cached prefix gives the chunk the batched prefix gives, and the server sends it."""
+    from openpi_client.websocket_client_policy import WebsocketClientPolicy
+
+    from intentionvla.infer.engine import InferenceEngine
+    from intentionvla.infer.policy import CheckpointPolicy
+    from intentionvla.serve.server import ServerConfig, ServerThread
+
+    _, out, dataset, _ = pi0_run
+    engine = InferenceEngine.from_checkpoint(out)
+    example = dataset[len(dataset) - 1]
+    image = np.asarray(example.image)
+    cached = engine.infer(image, example.instruction, seed=3)
+    assert cached.reasoning == "" and cached.decode_steps == 0 and cached.actions.shape == (4, 7)
+    policy = engine.policy
+    prefix, _ = policy.action_states(policy.build_action_batch([image], [example.instruction]))
+    full = policy.sample_actions(prefix, generator=torch.Generator().manual_seed(3))
+    want = engine.normalizer.unnormalize("action", full[0].numpy())
+    np.testing.assert_allclose(cached.actions[:, :6], want[:, :6], atol=1e-4)
+
+    with ServerThread(CheckpointPolicy(engine), ServerConfig(port=0)) as server:
+        client = WebsocketClientPolicy(server.url)
+        assert client.get_server_metadata()["policy"]["policy_type"] == "pi0"
+        reply = client.infer({"image": image, "instruction": example.instruction, "state": np.zeros(7, np.float32)})
+        assert reply["actions"].shape == (4, 7) and np.isfinite(reply["actions"]).all()
+        assert reply["reasoning"] == ""

@@ -1,6 +1,6 @@
-"""The policy types, one entry each: what reasoning precedes the action queries, what
-stage 1 trains, how long greedy reasoning may run and whether it is decoded under the
-compact grammar. A new baseline is one entry here (plus its tests); the trainer, the
+"""The policy types, one entry each: what reasoning precedes the action path, what stage 1
+trains, how long greedy reasoning may run, whether it is decoded under the compact grammar,
+and which action expert turns the VLM into actions. A new baseline is one entry here (plus its tests); the trainer, the
 inference engine and the CLI read these fields instead of switching on the name.
 """
 from __future__ import annotations
@@ -11,6 +11,11 @@ from typing import Literal
 from .prompts import INSTRUCTION_ONLY, PROMPTS
 
 STAGE1_FORMATS = ("intention", "spatial", "compact")  # IntentionVLA's three reasoning formats
+# The action experts (model.modeling_intentionvla builds them):
+#   "dit": learnable queries -> their VLM states -> connector -> DiT, DDIM (the paper's, and CogACT's)
+#   "pi0": pi0's flow-matching expert attending to the VLM's per-layer keys and values of
+#          [image; instruction], 10 Euler steps (model.pi0_expert), no queries
+ACTION_EXPERTS = ("dit", "pi0")
 
 
 @dataclass(frozen=True)
@@ -20,6 +25,13 @@ class PolicyType:
     stage1_formats: tuple[str, ...]  # what stage 1 trains the VLM on (prompts.PROMPTS keys)
     max_reasoning_tokens: int  # the greedy decoding budget
     grammar: bool  # decoded under the compact grammar (core.grammar) when the checkpoint has a vocabulary
+    action_expert: str = "dit"  # one of ACTION_EXPERTS
+
+    def __post_init__(self) -> None:
+        if self.action_expert not in ACTION_EXPERTS:
+            raise ValueError(f"action_expert must be one of {list(ACTION_EXPERTS)}, got {self.action_expert!r}")
+        if self.action_expert == "pi0" and self.reasoning is not None:
+            raise ValueError("the pi0 expert reads the [image; instruction] prefix: no reasoning before it")
 
     @property
     def uses_reasoning(self) -> bool:
@@ -38,6 +50,12 @@ POLICY_TYPES: dict[str, PolicyType] = {t.name: t for t in (
     PolicyType("ecot", "ecot", ("ecot",), 256, grammar=False),
     # CogACT-style: the queries follow the instruction, no reasoning
     PolicyType("action-only", None, STAGE1_FORMATS, 0, grammar=False),
+    # pi0-style: action-centric, a flow-matching expert on the VLM's [image; instruction]
+    # keys and values. Stage 1 trains its VLM on the spatial format alone (a one-line goal,
+    # the gripper's point, the target's box, the motion tokens): the grounding pi0's
+    # pretrained VLM brings and the small backbone's untrained projector lacks; no
+    # intention chain, no compact reasoning (docs/training.md)
+    PolicyType("pi0", None, ("spatial",), 0, grammar=False, action_expert="pi0"),
 )}
 
 

@@ -11,9 +11,11 @@
                           positions -> query states (1, N, D)
     4. denoise            K DDIM steps of the DiT -> normalized chunk -> unnormalized (H, 7)
 
+pi0 (core.policy_types' action_expert "pi0") has no step 2 and no query pass: step 3 hands
+the prefilled cache to its expert as the prefix, and step 4 is its Euler steps.
 Step 3 equals a full forward over [image; prompt; reasoning; queries] (tested), without
 recomputing the image and prompt. `reasoning=` skips step 2 and reuses a given text.
-The passes themselves are the policy's (prefill, feed, query_pass): the engine works
+The passes themselves are the policy's (prefill, feed, action_condition): the engine works
 with every backbone family.
 """
 from __future__ import annotations
@@ -30,7 +32,7 @@ import torch
 from ..core.grammar import compact_phrases
 from ..model.action_head import snap_gripper
 from ..model.action_space import world_targets
-from ..model.backbone import KVContext
+from ..model.backbone import ExpertPrefix, KVContext
 from ..model.checkpoint import load_policy
 from ..model.inputs import encode_prompt, encode_text
 from ..model.modeling_intentionvla import IntentionVLAPolicy
@@ -49,7 +51,7 @@ TIMING_KEYS = ("vision_prefill_s", "decode_s", "query_s", "denoise_s", "total_s"
 class QueryStates:
     """Steps 1-3 of one inference: what the action expert and the object_poses head read."""
 
-    features: torch.Tensor  # (1, N, D) fp32 query states
+    features: torch.Tensor | ExpertPrefix  # what the action expert reads: (1, N, D) fp32 query states, or pi0's prefix
     prompt_state: torch.Tensor  # (1, D) fp32: the prompt's state (before the reasoning; pooled per pose_selector)
     reasoning: str  # decoded (or given) text; "" for action-only
     reasoning_ids: list[int]  # tokens fed before the queries
@@ -241,7 +243,7 @@ class InferenceEngine:
         timing["decode_s"] = self._elapsed(t0)
 
         t0 = time.perf_counter()
-        feats = policy.query_pass(ctx, decoded.pending)  # (1, N, D)
+        feats = policy.action_condition(ctx, decoded.pending)  # query states (1, N, D), or pi0's prefix
         timing["query_s"] = self._elapsed(t0)
         return QueryStates(feats, ctx.prompt_state, text, decoded.ids, decoded.stop_reason, decoded.steps)
 

@@ -9,9 +9,11 @@ inference engine work with any family:
     prefill(input_ids (1, L), pixel_values, image_grid_thw) -> (KVContext, hidden (1, L, D))
     extend(ctx, embeds (1, T, D)) -> hidden (1, T, D)   (the cache grows by T)
     logits(hidden) -> (..., V);  save_pretrained(dir);  hidden_size, dtype, image_token_id
-    expert_prefix(batch) -> ExpertPrefix: per layer the keys and values of a right-padded
-        [image; prompt] batch, its mask, and the rotary embedding at positions after it
-        (what pi0's action expert attends to, model.pi0_expert)
+    expert_prefix(batch) -> (ExpertPrefix, hidden (B, L, D)): per layer the keys and values
+        of a right-padded [image; prompt] batch, its mask and where the text after it goes
+        (what pi0's action expert attends to, model.pi0_expert);
+        context_prefix(ctx): the same of a prefilled KV cache;  rotate(q, k, positions):
+        the family's rotary embedding at text positions;  attention_layout
     frozen_prefixes / adapter_prefixes: parameters never trained / trained beside LoRA
 
 Qwen2.5-VL positions are explicit (nanoVLM style) so that a KV-cached continuation gets
@@ -22,7 +24,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -45,27 +46,75 @@ class KVContext:
     prompt_state: torch.Tensor | None = None  # (1, D) fp32: the prompt's state (policy.prefill; pooled per pose_selector)
 
 
-class ExpertPrefix(NamedTuple):
-    """What pi0's action expert reads of the VLM (model.pi0_expert)."""
+@dataclass
+class ExpertPrefix:
+    """What pi0's action expert reads of the VLM (model.pi0_expert). Indexing picks samples
+    (`prefix[idx]`), as a tensor's does, so a cache of prefixes batches like one of features."""
 
-    kv: list[tuple[torch.Tensor, torch.Tensor]]  # per layer: keys, values (B, KV heads, L, head dim), RoPE applied
+    kv: torch.Tensor  # (B, layers, 2, KV heads, L, head dim): each layer's keys and values, RoPE applied
     mask: torch.Tensor  # (B, L) bool, the valid (non-pad) prefix tokens
-    rotate: Callable  # rotate(q, k, positions (B, T)) -> q, k: the VLM's RoPE at text positions after the prefix
+    start: torch.Tensor  # (B, 1) long: the RoPE position of the first text token after each prefix
+
+    def layer(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Layer `index`'s keys and values (B, KV heads, L, head dim)."""
+        return self.kv[:, index, 0], self.kv[:, index, 1]
+
+    @property
+    def num_layers(self) -> int:
+        return self.kv.shape[1]
+
+    def __getitem__(self, index) -> ExpertPrefix:
+        return ExpertPrefix(self.kv[index], self.mask[index], self.start[index])
+
+    def __len__(self) -> int:
+        return self.kv.shape[0]
+
+    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> ExpertPrefix:
+        """On `device`, the keys and values in `dtype` (mask and positions keep theirs)."""
+        return ExpertPrefix(self.kv.to(device, dtype), self.mask.to(device), self.start.to(device))
+
+    @classmethod
+    def from_cache(cls, cache: DynamicCache, mask: torch.Tensor, start: torch.Tensor) -> ExpertPrefix:
+        """A filled transformers cache (B, KV heads, L, head dim per layer) + mask + start."""
+        kv = torch.stack([torch.stack([layer.keys, layer.values], 1) for layer in cache.layers], 1)
+        return cls(kv, mask.bool(), start.long())
+
+    @classmethod
+    def cat(cls, parts: list[ExpertPrefix]) -> ExpertPrefix:
+        """Concatenate along the batch, right-padding shorter prefixes (masked out)."""
+        length = max(p.kv.shape[-2] for p in parts)
+
+        def pad(p: ExpertPrefix) -> ExpertPrefix:
+            extra = length - p.kv.shape[-2]
+            return ExpertPrefix(nn.functional.pad(p.kv, (0, 0, 0, extra)), nn.functional.pad(p.mask, (0, extra)),
+                                p.start) if extra else p
+
+        padded = [pad(p) for p in parts]
+        return cls(*(torch.cat([getattr(p, k) for p in padded]) for k in ("kv", "mask", "start")))
 
 
-def cache_kv(cache: DynamicCache) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """A filled transformers cache -> per layer (keys, values) (B, KV heads, L, head dim)."""
-    return [(layer.keys, layer.values) for layer in cache.layers]
+def attention_layout(language_model: nn.Module) -> tuple[int, int, int, int]:
+    """A decoder stack's (layers, attention heads, KV heads, head width): the layout pi0's
+    action expert copies."""
+    cfg = language_model.config
+    head_dim = getattr(cfg, "head_dim", None) or cfg.hidden_size // cfg.num_attention_heads
+    return len(language_model.layers), cfg.num_attention_heads, cfg.num_key_value_heads, head_dim
 
 
-def rotary_hook(rotary_emb: nn.Module, apply: Callable, offset: torch.Tensor | None = None) -> Callable:
-    """A family's rotary embedding as `rotate(q, k, positions (B, T))` (`offset` (B, 1) is
-    added to the positions: Qwen2.5-VL's M-RoPE delta of text after an image)."""
-    def rotate(q: torch.Tensor, k: torch.Tensor, positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        cos, sin = rotary_emb(q, positions if offset is None else positions + offset)
-        return apply(q, k, cos.to(q.dtype), sin.to(q.dtype))
+def rotate_with(rotary_emb: nn.Module, apply: Callable, q: torch.Tensor, k: torch.Tensor,
+                positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A family's rotary embedding module and its apply function on queries and keys at
+    positions (B, T) -> rotated (q, k)."""
+    cos, sin = rotary_emb(q, positions)
+    return apply(q, k, cos.to(q.dtype), sin.to(q.dtype))
 
-    return rotate
+
+def context_prefix(ctx: KVContext) -> ExpertPrefix:
+    """A prefilled single-sample KV cache (the inference engine's) as pi0's prefix."""
+    kv = ctx.cache.layers[0].keys
+    mask = torch.ones(1, ctx.next_index, dtype=torch.bool, device=kv.device)
+    start = torch.tensor([[ctx.next_index + ctx.rope_delta]], device=kv.device)
+    return ExpertPrefix.from_cache(ctx.cache, mask, start)
 
 
 class QwenVLBackbone(nn.Module):
@@ -168,18 +217,23 @@ class QwenVLBackbone(nn.Module):
         ctx.next_index += t
         return hidden
 
-    def expert_prefix(self, batch: dict[str, torch.Tensor]) -> ExpertPrefix:
+    def expert_prefix(self, batch: dict[str, torch.Tensor]) -> tuple[ExpertPrefix, torch.Tensor]:
         """A right-padded [image; prompt] batch (input_ids, attention_mask, pixel_values,
-        image_grid_thw) -> its per-layer keys and values, mask and the text RoPE after it."""
-        from transformers.models.qwen2_5_vl.modeling_qwen2_5_vl import apply_rotary_pos_emb
-
+        image_grid_thw) -> its prefix (text after it at M-RoPE position length + delta)
+        and final hidden states (B, L, D)."""
         ids, mask = batch["input_ids"], batch["attention_mask"]
         positions, delta = self.rope_positions(ids, batch["image_grid_thw"], mask)  # (3, B, L), (B, 1)
         cache = self.new_cache()
-        self(self.embed(ids), positions, input_ids=ids, pixel_values=batch["pixel_values"],
-             image_grid_thw=batch["image_grid_thw"], attention_mask=mask, cache=cache)
-        rotate = rotary_hook(self.hf.model.language_model.rotary_emb, apply_rotary_pos_emb, delta.to(ids.device))
-        return ExpertPrefix(cache_kv(cache), mask.bool(), rotate)
+        hidden = self(self.embed(ids), positions, input_ids=ids, pixel_values=batch["pixel_values"],
+                      image_grid_thw=batch["image_grid_thw"], attention_mask=mask, cache=cache)
+        start = mask.sum(1, keepdim=True) + delta.to(ids.device)
+        return ExpertPrefix.from_cache(cache, mask, start), hidden
+
+    def rotate(self, q: torch.Tensor, k: torch.Tensor, positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Queries and keys (B, heads, T, hd) rotated at text M-RoPE positions (B, T)."""
+        from transformers.models.qwen2_5_vl.modeling_qwen2_5_vl import apply_rotary_pos_emb
+
+        return rotate_with(self.hf.model.language_model.rotary_emb, apply_rotary_pos_emb, q, k, positions)
 
     def save_pretrained(self, path: str, max_shard_size: str = "2GB") -> None:
         self.hf.save_pretrained(str(path), max_shard_size=max_shard_size)

@@ -29,7 +29,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 from transformers import DynamicCache, LlamaConfig, LlamaForCausalLM, PreTrainedTokenizerBase
 
-from .backbone import TORCH_DTYPES, ExpertPrefix, KVContext, cache_kv, rotary_hook, summarize_problems
+from .backbone import TORCH_DTYPES, ExpertPrefix, KVContext, rotate_with, summarize_problems
 from .tokenizer import IMAGE_PAD, SPECIAL_TOKENS
 from .vision import (FEATURE_DIM, IMAGENET_MEAN, IMAGENET_STD, MobileNetV2Features, pretrained_mobilenet_v2,
                      wheel_file)
@@ -196,17 +196,21 @@ class CompositeVLBackbone(nn.Module):
         """(..., D) hidden states -> (..., V) next-token logits."""
         return self.lm.lm_head(hidden)
 
-    def expert_prefix(self, batch: dict[str, torch.Tensor]) -> ExpertPrefix:
+    def expert_prefix(self, batch: dict[str, torch.Tensor]) -> tuple[ExpertPrefix, torch.Tensor]:
         """A right-padded [image; prompt] batch (input_ids, attention_mask, pixel_values) ->
-        its per-layer keys and values, mask and the RoPE at positions after it."""
-        from transformers.models.llama.modeling_llama import apply_rotary_pos_emb
-
+        its prefix (text after it at position length) and final hidden states (B, L, D)."""
         ids, mask = batch["input_ids"], batch["attention_mask"]
         embeds = self._with_image(self.embed(ids), ids, batch["pixel_values"])
         cache = DynamicCache(config=self.lm.config)
-        self.lm.model(inputs_embeds=embeds, attention_mask=mask, position_ids=(mask.cumsum(-1) - 1).clamp(min=0),
-                      cache=cache, use_cache=True)
-        return ExpertPrefix(cache_kv(cache), mask.bool(), rotary_hook(self.lm.model.rotary_emb, apply_rotary_pos_emb))
+        hidden = self.lm.model(inputs_embeds=embeds, attention_mask=mask, position_ids=(mask.cumsum(-1) - 1).clamp(min=0),
+                               cache=cache, use_cache=True).last_hidden_state
+        return ExpertPrefix.from_cache(cache, mask, mask.sum(1, keepdim=True)), hidden
+
+    def rotate(self, q: torch.Tensor, k: torch.Tensor, positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Queries and keys (B, heads, T, hd) rotated at positions (B, T)."""
+        from transformers.models.llama.modeling_llama import apply_rotary_pos_emb
+
+        return rotate_with(self.lm.model.rotary_emb, apply_rotary_pos_emb, q, k, positions)
 
     # ------------------------------------------------------------------ files
     def save_pretrained(self, path: str | Path, max_shard_size: str = "2GB") -> None:

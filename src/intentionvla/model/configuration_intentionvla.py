@@ -143,7 +143,8 @@ class PolicyConfig:
     # first frames against the last token's 31 (docs/results.md, section 11); checkpoints
     # saved before this field existed read "queries".
     pose_selector: str = "prompt-mean"
-    # Width of the connector (D -> D_diff, 4 transformer layers) and the DiT denoiser. The
+    # Width of the connector (D -> D_diff, 4 transformer layers) and the DiT denoiser (the
+    # pi0 expert's too: its layers and heads are the VLM's, model.pi0_expert). The
     # default keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M
     # parameters), as the paper's is next to its 7B VLM; at paper scale use a DiT-B-sized
     # expert: --model-overrides.diffusion-hidden 768 --model-overrides.dit-layers 12
@@ -211,6 +212,9 @@ class PolicyConfig:
         if self.object_poses and (len(set(self.pose_objects)) < 2 or len(set(self.pose_objects)) != len(self.pose_objects)):
             raise ValueError(f"object_poses needs pose_objects: two or more distinct object names (stage 1 reads "
                              f"them from the dataset's annotation), got {self.pose_objects!r}")
+        if self.object_poses and self.kind.action_expert == "pi0" and self.pose_selector == "queries":
+            raise ValueError("the pi0 expert has no queries: object_poses needs pose_selector 'prompt' or "
+                             "'prompt-mean'")
         if self.max_reasoning_tokens is not None and self.max_reasoning_tokens < 0:
             raise ValueError("max_reasoning_tokens must be >= 0")
         self.backbone.validate()

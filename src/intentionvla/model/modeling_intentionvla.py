@@ -1,21 +1,25 @@
 """IntentionVLA policy: a VLM backbone (model.backbone's interface: Qwen2.5-VL or the
-composite CNN + Llama) + learnable queries + connector + DiT.
+composite CNN + Llama) + an action expert, the policy type's (core.policy_types):
 
-    [image; user text; reasoning; Q_1..Q_N] --VLM--> query states z (B, N, D)
-    z --connector--> c (B, N, D_diff) --DiT (DDIM, K steps)--> action chunk (B, H, 7)
+    "dit"  [image; user text; reasoning; Q_1..Q_N] --VLM--> query states z (B, N, D)
+           z --connector--> c (B, N, D_diff) --DiT (DDIM, K steps)--> action chunk (B, H, 7)
+    "pi0"  [image; user text] --VLM--> per-layer keys and values (model.backbone.ExpertPrefix)
+           --pi0 expert (flow matching, Euler steps)--> action chunk (B, H, 7); no queries
 
 policy_type "intentionvla" uses compact reasoning, "ecot" the long chain of thought,
-"action-only" no reasoning (queries follow the instruction). Actions are normalized
-outside the policy (see `normalization.Normalizer`); the action expert runs in fp32.
+"action-only" no reasoning (queries follow the instruction), "pi0" no reasoning and the
+pi0 expert. Actions are normalized outside the policy (see `normalization.Normalizer`);
+the action expert runs in fp32. The trainer and the engine see one "condition" of the
+expert: the query states (dit) or the prefix (pi0); both index like a tensor.
 
 Trainer-facing API:
     build_lm_batch(images, prompts, targets) -> batch;   lm_loss(batch) -> scalar
     build_action_batch(images, instructions, reasonings) -> batch
     query_features(batch, grad=False) -> (B, N, D) fp32
-    action_states(batch, grad=False) -> (query states (B, N, D), prompt states (B, D)) fp32, one forward
+    action_states(batch, grad=False) -> (condition, prompt states (B, D) fp32), one forward
         (the prompt state: its last token's, or the mean of its text tokens', config.pose_selector)
-    action_loss(query_feats, actions (B, H, A), n_noise_samples, state, pose_tokens) -> scalar
-    sample_actions(query_feats, steps, state, generator, pose_tokens) -> (B, H, A) normalized
+    action_loss(condition, actions (B, H, A), n_noise_samples, state, pose_tokens) -> scalar
+    sample_actions(condition, steps, state, generator, pose_tokens) -> (B, H, A) normalized
     object_poses (config.object_poses): the GroundedPoses head, None otherwise;
     selector_states(query_feats, prompt_states) -> (B, K, D) what its classifier reads (config.pose_selector)
     pose_tokens(images, query_feats, raw_state, prompt_states) -> (B, N, D_diff) from the estimated poses
@@ -23,6 +27,7 @@ Trainer-facing API:
 Inference-facing API (one KV cache from the image to the queries; infer.engine drives it):
     prefill(prompt, tail_ids) -> (ctx, next-token logits (V,)); ctx.prompt_state (1, D)
     feed(ctx, ids) -> next-token logits (V,);  query_pass(ctx, pending_ids) -> (1, N, D) fp32
+    action_condition(ctx, pending_ids) -> the expert's condition: query_pass's, or the cache as a prefix
 """
 from __future__ import annotations
 
@@ -34,10 +39,13 @@ from intentionvla.core.prompts import fill_prompt
 
 from . import inputs
 from .action_head import ActionExpert
-from .backbone import KVContext, QwenVLBackbone
+from .backbone import ExpertPrefix, KVContext, QwenVLBackbone, context_prefix
 from .configuration_intentionvla import PolicyConfig
 from .localizer import GroundedPoses
+from .pi0_expert import Pi0ActionExpert
 from .processor import ImageOnlyQwenProcessor
+
+Condition = torch.Tensor | ExpertPrefix  # what the action expert reads: query states (B, N, D) or pi0's prefix
 
 
 class IntentionVLAPolicy(nn.Module):
@@ -49,8 +57,12 @@ class IntentionVLAPolicy(nn.Module):
         self.backbone = backbone
         self.processor = processor  # not a module: tokenizer + image processor
         d = backbone.hidden_size
-        self.queries = nn.Parameter(torch.randn(config.num_queries, d) * 0.02)  # (N, D)
-        self.action_expert = ActionExpert.from_config(config, vlm_dim=d)
+        if self.uses_prefix:  # pi0: no queries, the expert reads the VLM's keys and values
+            self.register_parameter("queries", None)
+            self.action_expert = Pi0ActionExpert.from_config(config, backbone.language_model)
+        else:
+            self.queries = nn.Parameter(torch.randn(config.num_queries, d) * 0.02)  # (N, D)
+            self.action_expert = ActionExpert.from_config(config, vlm_dim=d)
         self.object_poses = (GroundedPoses(d, config.num_queries, config.diffusion_hidden, config.pose_objects,
                                            config.image_shape[0])
                              if config.object_poses else None)
@@ -60,8 +72,13 @@ class IntentionVLAPolicy(nn.Module):
         return self.processor.tokenizer
 
     @property
+    def uses_prefix(self) -> bool:
+        """The action expert is pi0's: it reads the [image; instruction] prefix, not queries."""
+        return self.config.kind.action_expert == "pi0"
+
+    @property
     def device(self) -> torch.device:
-        return self.queries.device
+        return self.action_expert.velocity_out.weight.device if self.uses_prefix else self.queries.device
 
     def user_text(self, instruction: str) -> str:
         """The user turn of the action path: `config.prompt_template` filled in (core.prompts)."""
@@ -74,13 +91,15 @@ class IntentionVLAPolicy(nn.Module):
 
     def build_action_batch(self, images: list, instructions: list[str],
                            reasonings: list[str] | None = None) -> dict[str, torch.Tensor]:
-        """Stage-2 inputs: [image; prompt_template(instruction); reasoning; N query slots].
+        """Stage-2 inputs: [image; prompt_template(instruction); reasoning; N query slots]
+        (pi0: [image; prompt_template(instruction)]).
 
-        `reasonings` is ignored for action-only policies."""
+        `reasonings` is ignored for policies without reasoning."""
         if not self.config.uses_reasoning:
             reasonings = None
         user = [self.user_text(i) for i in instructions]
-        batch = inputs.build_action_batch(self.processor, images, user, reasonings, self.config.num_queries)
+        slots = 0 if self.uses_prefix else self.config.num_queries
+        batch = inputs.build_action_batch(self.processor, images, user, reasonings, slots)
         return self.to_device(batch)
 
     def to_device(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -125,6 +144,15 @@ class IntentionVLAPolicy(nn.Module):
         tail = torch.cat([self.embed_ids(pending_ids), queries], dim=1)  # (1, P + N, D)
         return self.backbone.extend(ctx, tail)[:, -queries.shape[1]:].float()
 
+    def action_condition(self, ctx: KVContext, pending_ids: list[int]) -> Condition:
+        """What the action expert reads after the prefill (and any reasoning): the query
+        states (1, N, D) of query_pass, or (pi0) the cache itself as the expert's prefix."""
+        if not self.uses_prefix:
+            return self.query_pass(ctx, pending_ids)
+        if pending_ids:
+            raise ValueError("the pi0 expert reads the [image; instruction] prefix: no reasoning tokens")
+        return context_prefix(ctx).to(dtype=torch.float32)
+
     def lm_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """Next-token cross-entropy on the labelled (target) tokens of a stage-1 batch."""
         hidden = self._backbone_hidden(batch, with_queries=False)  # (B, L, D)
@@ -141,12 +169,17 @@ class IntentionVLAPolicy(nn.Module):
         """
         return self.action_states(batch, grad)[0]
 
-    def action_states(self, batch: dict[str, torch.Tensor], grad: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """One forward -> (query states (B, N, D), prompt states (B, D)) fp32: the final hidden
-        states at the N query slots, and the prompt's (its last token's, or with pose_selector
-        "prompt-mean" the mean of its text tokens'; before any reasoning, so it does not
-        depend on it; `grad` as in query_features)."""
+    def action_states(self, batch: dict[str, torch.Tensor], grad: bool = False) -> tuple[Condition, torch.Tensor]:
+        """One forward -> (condition, prompt states (B, D) fp32): the final hidden states at
+        the N query slots (B, N, D) fp32, or (pi0) the prefix's per-layer keys and values; and
+        the prompt's state (its last token's, or with pose_selector "prompt-mean" the mean of
+        its text tokens'; before any reasoning, so it does not depend on it; `grad` as in
+        query_features)."""
         with torch.set_grad_enabled(grad and torch.is_grad_enabled()):
+            if self.uses_prefix:
+                prefix, hidden = self.backbone.expert_prefix(batch)  # hidden (B, L, D)
+                prompt = self._prompt_states(hidden, batch["input_ids"], batch["prompt_end"])
+                return prefix.to(dtype=torch.float32), prompt
             hidden = self._backbone_hidden(batch, with_queries=True)  # (B, L, D)
             b = hidden.shape[0]
             queries = hidden[batch["query_mask"]].view(b, self.config.num_queries, -1).float()
@@ -167,27 +200,33 @@ class IntentionVLAPolicy(nn.Module):
     # ---------------------------------------------------------- action expert
     def action_loss(
         self,
-        query_feats: torch.Tensor,  # (B, N, D)
+        condition: Condition,  # query states (B, N, D) or pi0's prefix
         actions: torch.Tensor,  # (B, H, A), normalized
         n_noise_samples: int = 1,
         state: torch.Tensor | None = None,  # (B, S), normalized; only with use_state
         generator: torch.Generator | None = None,
         pose_tokens: torch.Tensor | None = None,  # (B, N, D_diff); only with object_poses
     ) -> torch.Tensor:
-        """Diffusion MSE; `n_noise_samples` noise draws per VLM feature (CogACT style)."""
-        return self.action_expert.loss(query_feats, actions, n_noise_samples, state, generator,
-                                       self._checked_pose_tokens(pose_tokens))
+        """The expert's loss (the DiT's diffusion MSE, pi0's flow matching); `n_noise_samples`
+        noise draws per condition (CogACT style)."""
+        return self.action_expert.loss(condition, actions, n_noise_samples, state, generator,
+                                       self._checked_pose_tokens(pose_tokens), **self._expert_kwargs())
 
     def sample_actions(
         self,
-        query_feats: torch.Tensor,  # (B, N, D)
+        condition: Condition,  # query states (B, N, D) or pi0's prefix
         steps: int | None = None,
         state: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
         pose_tokens: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """DDIM from Gaussian noise: (B, H, A) normalized actions."""
-        return self.action_expert.sample(query_feats, steps, state, generator, self._checked_pose_tokens(pose_tokens))
+        """DDIM (pi0: Euler steps) from Gaussian noise: (B, H, A) normalized actions."""
+        return self.action_expert.sample(condition, steps, state, generator, self._checked_pose_tokens(pose_tokens),
+                                         **self._expert_kwargs())
+
+    def _expert_kwargs(self) -> dict:
+        """pi0's expert rotates its tokens with the backbone family's RoPE."""
+        return {"rotate": self.backbone.rotate} if self.uses_prefix else {}
 
     def _checked_pose_tokens(self, pose_tokens: torch.Tensor | None) -> torch.Tensor | None:
         if (pose_tokens is None) != (self.object_poses is None):

@@ -1,35 +1,42 @@
 """pi0's action expert (the pi0 baseline, issue 14; facts from the pi0 paper): a smaller
 transformer with one layer per VLM layer and the VLM's attention layout (heads, KV heads,
 head width), whose tokens attend to that VLM layer's keys and values of the image +
-instruction prefix (computed once, cached) and to each other:
+instruction prefix (computed once, cached) and to each other, trained by flow matching
+(model.flow_matching) and sampled with 10 Euler steps:
 
-    tokens: [state (if state_dim)] + H action tokens, width W
+    tokens: [state (if state_dim)] + [extra condition tokens, e.g. object_poses' pose
+        tokens] + H action tokens, width W
         action token h = MLP([Linear(noisy action h), sinusoid(t)]) + a learned embedding of step h
         (the flow time enters here; the step embedding is not pi0's, which tells the steps
         apart by RoPE alone: without it the tokens of a chunk are interchangeable)
     layer l: x += o(attention(q(norm x), keys [prefix K_l ; k(norm x)], values [prefix V_l ; v(norm x)]))
              x += MLP(norm x)
-    the block mask: every token sees the valid prefix; the state sees itself; the actions see
-        the state and every action (so the prefix and the state are fixed across the Euler steps)
+    the block mask: every token sees the valid prefix; the fixed tokens (state, extra) see
+        each other; the actions see them and every action (so the prefix and the fixed
+        tokens are the same at every Euler step)
     velocity (B, H, A) = Linear(norm x) at the action tokens
 
-    forward(noisy (B, H, A), t (B,), state (B, S) | None, prefix [(K, V) (B, KVH, L, hd)] x layers,
-            prefix_mask (B, L) bool, rotate) -> velocity (B, H, A)
+    forward(noisy (B, H, A), t (B,), prefix: ExpertPrefix, rotate, state (B, S) | None,
+            extra (B, M, W) | None) -> velocity (B, H, A)
+    loss(prefix, actions, n_noise_samples, state, generator, extra, rotate) -> flow-matching MSE
+    sample(prefix, steps, state, generator, extra, rotate) -> (B, H, A) normalized actions
 
-`rotate(q, k, positions (B, T))` applies the VLM's rotary embedding to the expert's queries
-and keys at positions after each sample's prefix (None: no rotation); it comes from the
-backbone family, which owns its positions (model.backbone).
+`rotate(q, k, positions (B, T))` is the backbone family's rotary embedding (model.backbone),
+applied to the expert's queries and keys at text positions after each sample's prefix
+(`prefix.start` on); None: no rotation.
 """
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-PrefixKV = Sequence[tuple[torch.Tensor, torch.Tensor]]  # per VLM layer: keys, values (B, KVH, L, hd)
+from .backbone import ExpertPrefix, attention_layout
+from .flow_matching import SAMPLE_STEPS, euler_sample, flow_matching_loss, noisy_actions, sample_time
+
 Rotate = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
@@ -41,14 +48,13 @@ def sinusoid(t: torch.Tensor, width: int, max_period: float = 100.0) -> torch.Te
     return torch.cat([angles.sin(), angles.cos()], -1)
 
 
-def expert_mask(prefix_mask: torch.Tensor, has_state: bool, actions: int) -> torch.Tensor:
+def expert_mask(prefix_mask: torch.Tensor, fixed: int, actions: int) -> torch.Tensor:
     """prefix_mask (B, L) bool -> (B, 1, T, L + T) bool, True = may attend: pi0's blocks
-    [prefix] [state] [actions], each seeing itself and the blocks before it."""
+    [prefix] [`fixed` tokens: state, extra] [actions], each seeing itself and the blocks before it."""
     b, length = prefix_mask.shape
-    t = actions + int(has_state)
+    t = actions + fixed
     own = torch.ones(t, t, dtype=torch.bool, device=prefix_mask.device)
-    if has_state:
-        own[0, 1:] = False  # the state does not see the actions
+    own[:fixed, fixed:] = False  # the fixed tokens do not see the actions
     return torch.cat([prefix_mask[:, None, None, :].expand(b, 1, t, length), own.expand(b, 1, t, t)], -1)
 
 
@@ -82,14 +88,18 @@ class ExpertLayer(nn.Module):
 
 
 class Pi0ActionExpert(nn.Module):
-    """Noisy action chunk + flow time + state, attending to the VLM's prefix -> velocity."""
+    """Noisy action chunk + flow time + state (+ extra tokens), attending to the VLM's
+    prefix -> velocity; and its flow matching (loss, sample)."""
 
     def __init__(self, num_layers: int, num_heads: int, num_kv_heads: int, head_dim: int, width: int,
-                 action_dim: int, chunk_size: int, state_dim: int = 0, mlp_ratio: float = 4.0):
+                 action_dim: int, chunk_size: int, state_dim: int = 0, mlp_ratio: float = 4.0,
+                 num_inference_steps: int = SAMPLE_STEPS, clip_sample: bool = False):
         super().__init__()
         if num_heads % num_kv_heads:
             raise ValueError(f"the expert's {num_heads} heads must group over {num_kv_heads} KV heads")
-        self.width, self.state_dim = width, state_dim
+        self.width, self.state_dim, self.action_dim = width, state_dim, action_dim
+        self.num_inference_steps = num_inference_steps
+        self.clip_sample = clip_sample  # sampled chunks clipped to [-1, 1] (min_max normalization's range)
         self.action_in = nn.Linear(action_dim, width)
         self.action_time = nn.Sequential(nn.Linear(2 * width, width), nn.SiLU(), nn.Linear(width, width))
         self.step_embedding = nn.Parameter(torch.randn(chunk_size, width) * 0.02)  # (H, W)
@@ -99,24 +109,66 @@ class Pi0ActionExpert(nn.Module):
         self.norm = nn.RMSNorm(width)
         self.velocity_out = nn.Linear(width, action_dim)
 
-    def forward(self, noisy: torch.Tensor, t: torch.Tensor, state: torch.Tensor | None, prefix: PrefixKV,
-                prefix_mask: torch.Tensor, rotate: Rotate | None = None) -> torch.Tensor:
-        """noisy (B, H, A), t (B,), state (B, S) or None, prefix: per layer (K, V) (B, KVH, L, hd),
-        prefix_mask (B, L) bool -> velocity (B, H, A) fp32."""
-        if len(prefix) != len(self.layers):
-            raise ValueError(f"the expert has {len(self.layers)} layers, the prefix {len(prefix)}: one per VLM layer")
+    @classmethod
+    def from_config(cls, config, language_model: nn.Module) -> Pi0ActionExpert:
+        """The expert a `PolicyConfig` describes (width diffusion_hidden, mlp_ratio), with
+        the attention layout of the VLM decoder stack `language_model`."""
+        layers, heads, kv_heads, head_dim = attention_layout(language_model)
+        return cls(layers, heads, kv_heads, head_dim, config.diffusion_hidden, config.action_dim,
+                   config.chunk_size, config.state_dim if config.use_state else 0, config.mlp_ratio,
+                   config.num_inference_steps, clip_sample=config.normalization_mode == "min_max")
+
+    @property
+    def chunk_size(self) -> int:
+        return self.step_embedding.shape[0]
+
+    def forward(self, noisy: torch.Tensor, t: torch.Tensor, prefix: ExpertPrefix, rotate: Rotate | None = None,
+                state: torch.Tensor | None = None, extra: torch.Tensor | None = None) -> torch.Tensor:
+        """noisy (B, H, A), t (B,), prefix (B samples), state (B, S) or None, extra (B, M, W)
+        or None -> velocity (B, H, A) fp32."""
+        if prefix.num_layers != len(self.layers):
+            raise ValueError(f"the expert has {len(self.layers)} layers, the prefix {prefix.num_layers}: "
+                             f"one per VLM layer")
         if (state is None) != (self.state_in is None):
             raise ValueError(f"this expert {'reads' if self.state_in is not None else 'takes no'} a robot state")
         b, horizon, _ = noisy.shape
-        if horizon != self.step_embedding.shape[0]:
-            raise ValueError(f"the expert predicts chunks of {self.step_embedding.shape[0]} steps, got {horizon}")
+        if horizon != self.chunk_size:
+            raise ValueError(f"the expert predicts chunks of {self.chunk_size} steps, got {horizon}")
         time = sinusoid(t, self.width)[:, None].expand(b, horizon, self.width)
         tokens = self.action_time(torch.cat([self.action_in(noisy.float()), time], -1))
-        tokens = tokens + self.step_embedding  # (B, H, W)
+        fixed = [] if extra is None else [extra.float()]  # (B, M, W)
         if self.state_in is not None:
-            tokens = torch.cat([self.state_in(state.float())[:, None], tokens], 1)  # (B, 1 + H, W)
-        mask = expert_mask(prefix_mask.bool(), self.state_in is not None, horizon)
-        positions = prefix_mask.long().sum(1, keepdim=True) + torch.arange(tokens.shape[1], device=noisy.device)
-        for layer, (keys, values) in zip(self.layers, prefix):
-            tokens = layer(tokens, keys, values, mask, rotate, positions)
+            fixed.insert(0, self.state_in(state.float())[:, None])  # (B, 1, W)
+        tokens = torch.cat([*fixed, tokens + self.step_embedding], 1)  # (B, F + H, W)
+        mask = expert_mask(prefix.mask, tokens.shape[1] - horizon, horizon)
+        positions = prefix.start + torch.arange(tokens.shape[1], device=noisy.device)  # (B, F + H)
+        for index, layer in enumerate(self.layers):
+            tokens = layer(tokens, *prefix.layer(index), mask, rotate, positions)
         return self.velocity_out(self.norm(tokens[:, -horizon:]))
+
+    def loss(self, prefix: ExpertPrefix, actions: torch.Tensor, n_noise_samples: int = 1,
+             state: torch.Tensor | None = None, generator: torch.Generator | None = None,
+             extra: torch.Tensor | None = None, rotate: Rotate | None = None) -> torch.Tensor:
+        """Flow-matching MSE: normalized actions (B, H, A), `n_noise_samples` (noise, time)
+        draws per prefix."""
+        want = (len(prefix), self.chunk_size, self.action_dim)
+        if tuple(actions.shape) != want:
+            raise ValueError(f"actions must have shape (B, H, A) = {want}, got {tuple(actions.shape)}")
+        rows = torch.arange(len(prefix), device=actions.device).repeat_interleave(n_noise_samples)
+        clean = actions.float()[rows]  # (B*k, H, A)
+        noise = torch.randn(clean.shape, generator=generator, device=clean.device)
+        t = sample_time(clean.shape[0], generator, clean.device)
+        velocity = self(noisy_actions(clean, noise, t), t, prefix[rows], rotate,
+                        None if state is None else state[rows], None if extra is None else extra[rows])
+        return flow_matching_loss(velocity, clean, noise)
+
+    @torch.no_grad()
+    def sample(self, prefix: ExpertPrefix, steps: int | None = None, state: torch.Tensor | None = None,
+               generator: torch.Generator | None = None, extra: torch.Tensor | None = None,
+               rotate: Rotate | None = None) -> torch.Tensor:
+        """Euler steps from Gaussian noise -> (B, H, A) normalized actions."""
+        device = prefix.kv.device
+        noise = torch.randn((len(prefix), self.chunk_size, self.action_dim), generator=generator, device=device)
+        chunk = euler_sample(lambda x, t: self(x, t, prefix, rotate, state, extra), noise,
+                             steps or self.num_inference_steps)
+        return chunk.clamp(-1, 1) if self.clip_sample else chunk

@@ -1,10 +1,16 @@
-"""Stage-2 query-feature cache: with the VLM frozen and the query states detached (the
-paper's default), the VLM output for a sample never changes during stage 2, so it is
-computed once and the connector + DiT train on the cache.
+"""Stage-2 feature cache: with the VLM frozen and the query states detached (the paper's
+default), the VLM output for a sample never changes during stage 2, so it is computed once
+and the action expert trains on the cache.
 
     <out>/feature_cache/cache.json              fingerprint, sizes, shard layout
-    <out>/feature_cache/shard-00000.safetensors "features" (n, N, D) fp32 query states,
-                                                "prompt_states" (n, D) fp32, "index" (n,) int64
+    <out>/feature_cache/shard-00000.safetensors the condition (the DiT's "features" (n, N, D)
+                                                fp32 query states, or pi0's "prefix_kv"
+                                                (n, layers, 2, KVH, L, hd) bf16, "prefix_mask",
+                                                "prefix_start"), "prompt_states" (n, D) fp32,
+                                                "index" (n,) int64
+
+pi0's prefix is kept in bfloat16: at 8 SmolLM2 layers it is about 0.5 MB a sample
+(half of fp32's), the difference from fp32 keys and values is bfloat16 rounding.
 
 Shards are written atomically one by one (a crash loses at most the shard in progress;
 the next run computes only missing shards); with several processes rank r computes the
@@ -26,12 +32,14 @@ from safetensors.torch import load_file, save_file
 from tqdm.auto import tqdm
 
 from intentionvla.core.atomic import atomic_path, cached_tensors, write_json
+from intentionvla.model.backbone import ExpertPrefix
 
 from .data import Stage2Dataset
 
 CACHE_DIR = "feature_cache"
 META_FILE = "cache.json"
 LAYOUT = 2  # 2: shards hold the prompt states too (a cache of another layout is rebuilt)
+PREFIX_DTYPE = torch.bfloat16  # pi0's cached keys and values
 
 
 def checkpoint_fingerprint(path: str | os.PathLike) -> dict[str, Any]:
@@ -57,12 +65,13 @@ def samples_fingerprint(dataset: Stage2Dataset) -> str:
 
 def build_or_load(directory: Path, fingerprint: dict[str, Any], policy, dataset: Stage2Dataset,
                   batch_size: int, accelerator, shard_size: int = 256, progress: bool = True
-                  ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Query and prompt states of every sample of `dataset` (policy.action_states):
-    ((num_samples, N, D), (num_samples, D)) fp32 on CPU."""
+                  ) -> tuple[torch.Tensor | ExpertPrefix, torch.Tensor]:
+    """The condition (query states (num_samples, N, D) fp32, or pi0's prefix) and the prompt
+    states (num_samples, D) fp32 of every sample of `dataset` (policy.action_states), on CPU."""
     n = len(dataset)
     meta = {"layout": LAYOUT, "fingerprint": fingerprint, "num_samples": n, "shard_size": shard_size,
-            "num_queries": policy.config.num_queries, "hidden_size": policy.backbone.hidden_size}
+            "num_queries": policy.config.num_queries, "hidden_size": policy.backbone.hidden_size,
+            "condition": "prefix" if policy.uses_prefix else "queries"}
     meta_path = directory / META_FILE
     if accelerator.is_main_process:
         if meta_path.is_file() and json.loads(meta_path.read_text()) != meta:
@@ -87,13 +96,13 @@ def build_or_load(directory: Path, fingerprint: dict[str, Any], policy, dataset:
             batch = policy.build_action_batch([x.image for x in examples], [x.instruction for x in examples],
                                               [x.reasoning for x in examples] if dataset.reasoning else None)
             with torch.no_grad(), accelerator.autocast():
-                queries, prompt = policy.action_states(batch, grad=False)
-            feats.append(queries.cpu())
+                condition, prompt = policy.action_states(batch, grad=False)
+            feats.append(condition.to("cpu", PREFIX_DTYPE) if isinstance(condition, ExpertPrefix) else condition.cpu())
             prompts.append(prompt.cpu())
             bar.update(len(examples))
         path = _shard_path(directory, k)
         with atomic_path(path) as tmp:
-            save_file({"features": torch.cat(feats).contiguous(), "prompt_states": torch.cat(prompts).contiguous(),
+            save_file({**_condition_tensors(feats), "prompt_states": torch.cat(prompts).contiguous(),
                        "index": torch.tensor(rows)}, str(tmp))
     bar.close()
     policy.train(was_training)
@@ -101,19 +110,30 @@ def build_or_load(directory: Path, fingerprint: dict[str, Any], policy, dataset:
     return load_features(directory, n)
 
 
-def load_features(directory: Path, num_samples: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Concatenate the cache shards in sample order: ((num_samples, N, D), (num_samples, D))."""
+def load_features(directory: Path, num_samples: int) -> tuple[torch.Tensor | ExpertPrefix, torch.Tensor]:
+    """Concatenate the cache shards in sample order: (condition, prompt states (num_samples, D))."""
     parts, prompts, seen = [], [], 0
     for path in sorted(directory.glob("shard-*.safetensors")):
         shard = load_file(str(path))
         if int(shard["index"][0]) != seen:
             raise ValueError(f"feature cache {directory} has a gap before {path.name}; delete the folder")
-        parts.append(shard["features"])
+        parts.append(shard["features"] if "features" in shard else
+                     ExpertPrefix(shard["prefix_kv"], shard["prefix_mask"], shard["prefix_start"]))
         prompts.append(shard["prompt_states"])
         seen += len(shard["index"])
     if seen != num_samples:
         raise ValueError(f"feature cache {directory} holds {seen} samples, expected {num_samples}")
-    return torch.cat(parts), torch.cat(prompts)
+    condition = ExpertPrefix.cat(parts) if isinstance(parts[0], ExpertPrefix) else torch.cat(parts)
+    return condition, torch.cat(prompts)
+
+
+def _condition_tensors(parts: list[torch.Tensor | ExpertPrefix]) -> dict[str, torch.Tensor]:
+    """One shard's conditions, concatenated, as safetensors entries."""
+    if not isinstance(parts[0], ExpertPrefix):
+        return {"features": torch.cat(parts).contiguous()}
+    prefix = ExpertPrefix.cat(parts)
+    return {"prefix_kv": prefix.kv.contiguous(), "prefix_mask": prefix.mask.contiguous(),
+            "prefix_start": prefix.start.contiguous()}
 
 
 def _shard_path(directory: Path, k: int) -> Path:

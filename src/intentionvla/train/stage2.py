@@ -1,13 +1,15 @@
-"""Stage 2: reasoning-guided action learning. Diffusion MSE on action chunks given the
-image, instruction and reasoning (compact for intentionvla, the chain for ecot, none for
-action-only).
+"""Stage 2: reasoning-guided action learning. The action expert's loss (the DiT's
+diffusion MSE, pi0's flow matching) on action chunks given the image, instruction and
+reasoning (compact for intentionvla, the chain for ecot, none for action-only and pi0).
 
 Modes (what is trained; see docs/training.md):
     default          connector + DiT on cached query features (VLM frozen, query states
-                     detached as in the paper; the VLM runs once per sample)
+                     detached as in the paper; the VLM runs once per sample); pi0: its
+                     expert on the cached prefix keys and values
     --train-queries  queries + connector + DiT; gradients reach the queries through the
                      frozen VLM, so the VLM runs every step (no cache)
-    --train-vlm      VLM + queries + connector + DiT jointly (the paper's ablation)
+    --train-vlm      VLM + queries + connector + DiT jointly (the paper's ablation; for pi0,
+                     the VLM and its expert jointly, as pi0 itself trains)
 
     run_stage2(Stage2Config) -> LoopResult
 """
@@ -142,7 +144,8 @@ def select_trainable(policy, train_vlm: bool, train_queries: bool) -> list[tuple
     if policy.object_poses is not None:
         policy.object_poses.requires_grad_(True)
         policy.object_poses.trunk.requires_grad_(False)  # ImageNet's, frozen
-    policy.queries.requires_grad_(train_vlm or train_queries)
+    if policy.queries is not None:  # pi0's expert has none
+        policy.queries.requires_grad_(train_vlm or train_queries)
     if train_vlm:
         backbone = policy.backbone
         for name, p in backbone.named_parameters():  # frozen parts (the composite's CNN) stay frozen
@@ -177,6 +180,9 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     if cfg.estimated_poses and not pcfg.object_poses:
         raise ValueError(f"--estimated-poses feeds the DiT the object_poses head's estimates; {cfg.init} "
                          f"was built without object_poses")
+    if cfg.train_queries and policy.uses_prefix:
+        raise ValueError(f"--train-queries: {cfg.init} is a {pcfg.policy_type} policy, whose expert has no queries "
+                         f"(--train-vlm trains its VLM)")
     if cfg.camera not in (None, pcfg.camera):
         raise ValueError(f"--camera {cfg.camera!r}: {cfg.init} was trained on camera {pcfg.camera!r} in stage 1")
     if dataset is None:
