@@ -90,3 +90,15 @@ def test_it_learns_a_velocity_field_that_follows_the_prefix():
     right = (out - chunks[scene]).norm(dim=(1, 2))
     swapped = (out - chunks[1 - scene]).norm(dim=(1, 2))
     assert (right < swapped).all() and right.median() < 0.3 * chunks.norm(dim=(1, 2)).mean()
+
+
+def test_init_noise_zero_samples_one_deterministic_chunk():
+    """init_noise scales the Gaussian the Euler steps start from (the recipe's
+    ddim_init_noise): 0 gives the same chunk for any generator, 1 does not."""
+    kv = prefix(1, 4)
+    model = Pi0ActionExpert(LAYERS, HEADS, KV_HEADS, HEAD_DIM, width=32, action_dim=2, chunk_size=3, init_noise=0.0)
+    draws = [model.sample(kv, generator=torch.Generator().manual_seed(s)) for s in (0, 1)]
+    assert torch.equal(draws[0], draws[1])
+    model.init_noise = 1.0
+    draws = [model.sample(kv, generator=torch.Generator().manual_seed(s)) for s in (0, 1)]
+    assert not torch.allclose(draws[0], draws[1])

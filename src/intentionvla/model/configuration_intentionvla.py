@@ -157,9 +157,9 @@ class PolicyConfig:
     dropout: float = 0.0  # their dropout
     num_train_timesteps: int = 100  # DDPM noise levels in training (diffusers)
     num_inference_steps: int = 10  # DDIM steps at inference
-    # Scale of the Gaussian noise DDIM starts from: 1 samples the learned distribution;
-    # 0 starts from its centre, a deterministic chunk near the demonstrations' mean
-    # (more precise where the demonstrations are unimodal, docs/results.md section 5).
+    # Scale of the Gaussian noise DDIM (pi0: its Euler steps) starts from: 1 samples the
+    # learned distribution; 0 starts from its centre, a deterministic chunk near the
+    # demonstrations' mean (more precise where they are unimodal, docs/results.md section 5).
     ddim_init_noise: float = 1.0
     beta_schedule: str = "squaredcos_cap_v2"  # the diffusion noise schedule (diffusers)
     prompt_template: str = INSTRUCTION_ONLY  # the action path's user turn (stage 1 sets the policy type's)

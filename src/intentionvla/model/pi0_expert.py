@@ -93,13 +93,14 @@ class Pi0ActionExpert(nn.Module):
 
     def __init__(self, num_layers: int, num_heads: int, num_kv_heads: int, head_dim: int, width: int,
                  action_dim: int, chunk_size: int, state_dim: int = 0, mlp_ratio: float = 4.0,
-                 num_inference_steps: int = SAMPLE_STEPS, clip_sample: bool = False):
+                 num_inference_steps: int = SAMPLE_STEPS, clip_sample: bool = False, init_noise: float = 1.0):
         super().__init__()
         if num_heads % num_kv_heads:
             raise ValueError(f"the expert's {num_heads} heads must group over {num_kv_heads} KV heads")
         self.width, self.state_dim, self.action_dim = width, state_dim, action_dim
         self.num_inference_steps = num_inference_steps
         self.clip_sample = clip_sample  # sampled chunks clipped to [-1, 1] (min_max normalization's range)
+        self.init_noise = init_noise  # scale of the Gaussian the Euler steps start from (0: deterministic)
         self.action_in = nn.Linear(action_dim, width)
         self.action_time = nn.Sequential(nn.Linear(2 * width, width), nn.SiLU(), nn.Linear(width, width))
         self.step_embedding = nn.Parameter(torch.randn(chunk_size, width) * 0.02)  # (H, W)
@@ -116,7 +117,8 @@ class Pi0ActionExpert(nn.Module):
         layers, heads, kv_heads, head_dim = attention_layout(language_model)
         return cls(layers, heads, kv_heads, head_dim, config.diffusion_hidden, config.action_dim,
                    config.chunk_size, config.state_dim if config.use_state else 0, config.mlp_ratio,
-                   config.num_inference_steps, clip_sample=config.normalization_mode == "min_max")
+                   config.num_inference_steps, clip_sample=config.normalization_mode == "min_max",
+                   init_noise=config.ddim_init_noise)
 
     @property
     def chunk_size(self) -> int:
@@ -166,9 +168,10 @@ class Pi0ActionExpert(nn.Module):
     def sample(self, prefix: ExpertPrefix, steps: int | None = None, state: torch.Tensor | None = None,
                generator: torch.Generator | None = None, extra: torch.Tensor | None = None,
                rotate: Rotate | None = None) -> torch.Tensor:
-        """Euler steps from Gaussian noise -> (B, H, A) normalized actions."""
+        """Euler steps from Gaussian noise (scaled by init_noise) -> (B, H, A) normalized actions."""
         device = prefix.kv.device
-        noise = torch.randn((len(prefix), self.chunk_size, self.action_dim), generator=generator, device=device)
+        noise = torch.randn((len(prefix), self.chunk_size, self.action_dim), generator=generator,
+                            device=device) * self.init_noise
         chunk = euler_sample(lambda x, t: self(x, t, prefix, rotate, state, extra), noise,
                              steps or self.num_inference_steps)
         return chunk.clamp(-1, 1) if self.clip_sample else chunk
