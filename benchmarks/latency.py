@@ -243,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
 
             paths = {read_config(p)[0].policy_type: p for p in args.policy}
         else:
-            print(f"building {args.preset} checkpoints (intentionvla, ecot, action-only) ...", flush=True)
+            print(f"building {args.preset} checkpoints ({', '.join(POLICY_TYPES)}) ...", flush=True)
             paths = build_checkpoints(Path(tmp), args.seed, args.preset, args.lm_layers)
         results = benchmark(paths, args.requests, args.warmup, args.seed)
         ratios = report_ratios(results)

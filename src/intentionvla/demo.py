@@ -64,7 +64,7 @@ class DemoConfig:
     # paper's per-step deltas and sampled DDIM stay one flag away.
     action_space: str = "relative"  # what a chunk step means: relative targets or the paper's per-step delta
     ddim_init_noise: float = 0.0  # scale of the noise DDIM starts from (0: deterministic, 1: sampled as the paper)
-    baselines: str = ""  # comma list of extra policy types to train and evaluate (ecot, action-only), same data and recipe
+    baselines: str = ""  # comma list of extra policy types to train and evaluate (ecot, action-only, pi0), same data and recipe
     ablations: bool = False  # also the paper's ablations on id-intention: stage-1 data without intention / spatial / compact, and the VLM trained jointly
 
 

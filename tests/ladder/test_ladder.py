@@ -248,11 +248,13 @@ def test_the_full_rung_runs_the_real_pipeline(camera_dataset, tmp_path):
     assert (tmp_path / "ladder" / "full-stage1" / "config.json").is_file()
     assert rung["train_s"] > 0
     assert run_ladder(cfg)["rungs"]["full"]["success_rate"] == rung["success_rate"]
-    # a baseline runs the same recipe: --policy-type reaches both stages
-    baseline = dataclasses.replace(cfg, out=str(tmp_path / "baseline"), policy_type="action-only")
+    # a baseline runs the same recipe: --policy-type reaches both stages (pi0: its own
+    # expert on the cached prefix, then the same evaluation harness)
+    baseline = dataclasses.replace(cfg, out=str(tmp_path / "baseline"), policy_type="pi0")
     assert run_ladder(baseline)["rungs"]["full"]["trials"] == len(TASKS)
     saved = json.loads((tmp_path / "baseline" / "full" / "config.json").read_text())
-    assert saved["policy"]["policy_type"] == "action-only"
+    assert saved["policy"]["policy_type"] == "pi0"
+    assert (tmp_path / "baseline" / "full" / "feature_cache" / "cache.json").is_file()
     with pytest.raises(ValueError, match="--policy-type must be one of"):
         dataclasses.replace(cfg, policy_type="pi1").validate()
 
