@@ -1,7 +1,8 @@
 """The policy types, one entry each: what reasoning precedes the action path, what stage 1
 trains, how long greedy reasoning may run, whether it is decoded under the compact grammar,
-and which action expert turns the VLM into actions. A new baseline is one entry here (plus its tests); the trainer, the
-inference engine and the CLI read these fields instead of switching on the name.
+and which action expert turns the VLM into actions. A new baseline is one entry here (plus
+its tests); the trainer, the inference engine and the CLI read these fields instead of
+switching on the name.
 """
 from __future__ import annotations
 
