@@ -220,7 +220,7 @@ def refresh_sweep(path: Path, task: str, episodes: int, max_steps: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--policy", nargs="*", type=Path, default=None,
-                        help="checkpoint dir(s); default: build tiny random-init checkpoints of the 3 types")
+                        help="checkpoint dir(s); default: build tiny random-init checkpoints of every policy type")
     parser.add_argument("--json", type=Path, default=None, help="write results here")
     parser.add_argument("--requests", type=int, default=20)
     parser.add_argument("--warmup", type=int, default=2)
