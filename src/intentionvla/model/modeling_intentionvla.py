@@ -78,7 +78,7 @@ class IntentionVLAPolicy(nn.Module):
 
     @property
     def device(self) -> torch.device:
-        return self.action_expert.velocity_out.weight.device if self.uses_prefix else self.queries.device
+        return next(self.action_expert.parameters()).device
 
     def user_text(self, instruction: str) -> str:
         """The user turn of the action path: `config.prompt_template` filled in (core.prompts)."""

@@ -156,12 +156,14 @@ class Pi0ActionExpert(nn.Module):
         want = (len(prefix), self.chunk_size, self.action_dim)
         if tuple(actions.shape) != want:
             raise ValueError(f"actions must have shape (B, H, A) = {want}, got {tuple(actions.shape)}")
-        rows = torch.arange(len(prefix), device=actions.device).repeat_interleave(n_noise_samples)
-        clean = actions.float()[rows]  # (B*k, H, A)
+        if n_noise_samples > 1:  # k draws per prefix; one draw needs no copy of the (large) prefix
+            rows = torch.arange(len(prefix), device=actions.device).repeat_interleave(n_noise_samples)
+            prefix, actions = prefix[rows], actions[rows]
+            state, extra = (None if x is None else x[rows] for x in (state, extra))
+        clean = actions.float()  # (B*k, H, A)
         noise = torch.randn(clean.shape, generator=generator, device=clean.device)
         t = sample_time(clean.shape[0], generator, clean.device)
-        velocity = self(noisy_actions(clean, noise, t), t, prefix[rows], rotate,
-                        None if state is None else state[rows], None if extra is None else extra[rows])
+        velocity = self(noisy_actions(clean, noise, t), t, prefix, rotate, state, extra)
         return flow_matching_loss(velocity, clean, noise)
 
     @torch.no_grad()
