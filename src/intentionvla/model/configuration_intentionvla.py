@@ -51,6 +51,10 @@ class SmallBackboneSpec:
     pretrained: bool = True  # the wheels' weights (False: random, for tests)
     image_size: int = 224  # the CNN's input side (px)
     image_grid: int = 7  # image tokens per side (the stride-32 map average-pooled to this)
+    # each token also carries its cell of a finer MobileNetV2 block's map, pixel-unshuffled
+    # (0: none; 3, 6, 13: the stride-4, -8, -16 block), and (cell_coords) the cell's position
+    detail_layer: int = 0
+    cell_coords: bool = False
     lm_layers: int = 0  # pretrained LM only: keep its first N decoder layers (0: all of SmolLM2's 30)
     hidden_size: int = 64  # random LM only (SmolLM2-135M: 576, 30 layers, 9 heads, 3 KV heads)
     intermediate_size: int = 128  # random LM only, as the three below
@@ -107,6 +111,11 @@ class BackboneConfig:
         if small.image_size < 32 or not 1 <= small.image_grid <= small.image_size // 32:
             raise ValueError(f"backbone.small needs image_size >= 32 and 1 <= image_grid <= image_size/32, got "
                              f"{small.image_size}, {small.image_grid}")
+        from .vision import DETAIL_LAYERS  # torch: imported when a config is checked, not when read
+
+        if small.detail_layer and small.detail_layer not in DETAIL_LAYERS:
+            raise ValueError(f"backbone.small.detail_layer must be 0 (none) or one of {list(DETAIL_LAYERS)}, got "
+                             f"{small.detail_layer}")
         if small.lm_layers < 0:
             raise ValueError(f"backbone.small.lm_layers must be >= 0 (0: all layers), got {small.lm_layers}")
         spec = self.tiny
