@@ -163,6 +163,24 @@ def test_noise_injected_demonstrations_keep_the_experts_labels(tmp_path):
         record_dataset("train", 1, tmp_path / "bad", cameras=(), tasks=["rag_on_hand"], action_noise=float("nan"))
 
 
+
+def test_a_recording_with_varied_appearances_says_so_and_its_seeds_replay_them(tmp_path):
+    from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
+    from intentionvla.sim.env import IntentionSimEnv
+
+    record_dataset("train", 2, tmp_path / "varied", seed=0, cameras=(), tasks=["rag_on_hand"], appearances="varied")
+    ds = LeRobotV3Dataset(tmp_path / "varied")
+    assert ds.info["source"]["appearances"] == "varied"
+    env = IntentionSimEnv(cameras=(), appearances="varied")
+    meta = ds.episode_meta(0)
+    _, info = env.reset(seed=meta["seed"], options={"task": meta["task_id"], "instruction": meta["instruction"]})
+    assert info["object_names"] == list(meta["object_names"])  # the episode's scene, appearance included
+    record_dataset("train", 1, tmp_path / "fixed", seed=0, cameras=(), tasks=["rag_on_hand"])
+    assert "appearances" not in LeRobotV3Dataset(tmp_path / "fixed").info["source"]
+    with pytest.raises(ValueError, match="appearances must be one of"):
+        record_dataset("train", 1, tmp_path / "bad", cameras=(), tasks=["rag_on_hand"], appearances="many")
+
+
 def test_a_relative_action_space_rung_returns_world_targets(blind_dataset, tmp_path):
     """--action-space relative: chunks are trained per chunk position and come back as
     world-frame position targets near the gripper, which the harness executes."""

@@ -123,3 +123,35 @@ def test_bad_reset_options(small_env):
         small_env.reset(seed=0)
     with pytest.raises(ValueError, match="unknown cameras"):
         IntentionSimEnv(cameras=("top",))
+
+
+def test_an_object_appearance_keeps_its_name_and_surface_and_has_its_own_footprint():
+    hand = get_object("hand")
+    assert hand.num_appearances >= 3 and hand.appearance(0) is hand
+    other = hand.appearance(2)  # the one with a sleeved forearm: it reaches further back
+    assert (other.name, other.surface, other.body) == (hand.name, hand.surface, hand.body)
+    assert other.geoms != hand.geoms and other.box_half[0] > hand.box_half[0]
+    with pytest.raises(ValueError, match="appearances 0..4, got 5"):
+        hand.appearance(hand.num_appearances)
+    assert get_object("phone").num_appearances == 1
+
+
+def test_varied_appearances_draw_the_hand_per_seed_and_fixed_keeps_the_first():
+    fixed, varied = IntentionSimEnv(image_size=64), IntentionSimEnv(image_size=64, appearances="varied")
+    picks = {}
+    for seed in range(12):
+        _, info = varied.reset(seed=seed, options={"task": "phone_on_hand"})
+        picks[seed] = info["appearances"][1]  # the placement: the hand
+        assert info["object_names"][1] == "hand" and info["appearances"][0] == 0  # the phone has one
+    assert len(set(picks.values())) >= 3
+    _, again = varied.reset(seed=5, options={"task": "phone_on_hand"})
+    assert again["appearances"][1] == picks[5]  # the seed decides it
+    seed = next(s for s, k in picks.items() if k != 0)
+    obs_v, info_v = varied.reset(seed=seed, options={"task": "phone_on_hand"})
+    obs_f, info_f = fixed.reset(seed=seed, options={"task": "phone_on_hand"})
+    assert info_f["appearances"] == [0] * NUM_OBJECTS
+    assert not np.array_equal(obs_v["images"]["front"], obs_f["images"]["front"])
+    with pytest.raises(ValueError, match="appearances must be one of"):
+        IntentionSimEnv(appearances="random")
+    fixed.close()
+    varied.close()

@@ -56,6 +56,7 @@ class LadderConfig:
     dataset: str | None = None  # LeRobot v3.0 dataset with observation.environment_state (None: record <out>/dataset with the scripted expert)
     episodes_per_task: int = 30  # demonstrations per in-distribution task when recording
     action_noise: float = 0.0  # when recording: std (m) of noise injected into executed actions (DART); helps delta, not relative
+    appearances: str = "fixed"  # when recording: "varied" gives the hand one of its appearances per episode (sim record --appearances)
     rungs: comma_separated(str) = field(default_factory=lambda: ["privileged"])  # privileged (rung 0), vision (rung 1), full (rung 2)
     trials: int = 20  # rollouts per task and suite
     suites: comma_separated(str) = field(default_factory=lambda: ["id-direct", "id-intention"])  # evaluation suites
@@ -100,6 +101,7 @@ class LadderConfig:
     def validate(self) -> None:
         from intentionvla.model.action_space import ACTION_SPACES
         from intentionvla.model.configuration_intentionvla import POSE_SELECTORS
+        from intentionvla.sim.objects import APPEARANCES
 
         from .rung import VISION_HEADS
 
@@ -115,7 +117,8 @@ class LadderConfig:
                                    ("policy-type", self.policy_type, tuple(POLICY_TYPES)),
                                    ("mixed-precision", self.mixed_precision, ("no", "bf16")),
                                    ("pose-selector", self.pose_selector, POSE_SELECTORS),
-                                   ("vision-head", self.vision_head, VISION_HEADS)):
+                                   ("vision-head", self.vision_head, VISION_HEADS),
+                                   ("appearances", self.appearances, APPEARANCES)):
             if value not in known:
                 raise ValueError(f"--{name} must be one of {', '.join(known)}, got {value!r}")
 
@@ -343,7 +346,7 @@ def ensure_dataset(cfg: LadderConfig) -> Path:
 
     root = Path(cfg.out) / "dataset"
     record_dataset("train", cfg.episodes_per_task, root, seed=cfg.seed, workers=cfg.record_workers,
-                   action_noise=cfg.action_noise)
+                   action_noise=cfg.action_noise, appearances=cfg.appearances)
     return root
 
 

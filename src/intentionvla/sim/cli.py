@@ -99,7 +99,8 @@ def _record(args) -> int:
     cameras = tuple(c for c in args.cameras.split(",") if c)
     summary = record_dataset(args.suite, args.episodes_per_task, args.out, seed=args.seed, workers=args.workers,
                              tasks=tasks, image_size=args.image_size, instructions=instructions, cameras=cameras,
-                             variation=args.expert_variation, action_noise=args.action_noise)
+                             variation=args.expert_variation, action_noise=args.action_noise,
+                             appearances=args.appearances)
     print(json.dumps(summary, indent=2, default=str))
     return 0
 
@@ -154,5 +155,11 @@ def register(subparsers) -> dict:
     p.add_argument("--action-noise", type=float, default=0.0,
                    help="std (m) of noise injected into the executed position deltas, labels stay the "
                         "expert's (DART: demonstrations that show how to recover; 0 = none)")
+    from intentionvla.sim.objects import APPEARANCES
+
+    p.add_argument("--appearances", default="fixed", choices=APPEARANCES,
+                   help="'varied': the hand takes one of its appearances in objects.yaml per episode (other "
+                        "people's hands: skin tone, left / right, finger pose, a sleeved forearm); 'fixed': "
+                        "always the first")
     p.set_defaults(func=_record)
     return {"sim": sub}  # `sim rollout` is eval's episode through a server (eval.cli.extend)

@@ -15,6 +15,7 @@ from intentionvla.core.schema import CAMERA, CAMERAS, IMAGE_SIZE
 from intentionvla.sim import robot, scene
 from intentionvla.sim.calibration import camera_calibration
 from intentionvla.sim.objects import (
+    APPEARANCES,
     LayoutBounds,
     ObjectSpec,
     footprint_corners,
@@ -34,6 +35,7 @@ MOVE_DURATION = 8  # control steps the move takes
 MOVE_DISTANCE = (0.06, 0.2)  # m
 MOVE_MARGIN = 0.012  # m of free space kept around objects by the moving hand
 SETTLE_STEPS = 100  # physics steps after reset (objects come to rest)
+APPEARANCE_STREAM = 0x6170  # the appearance draw's seed word, apart from the layout's stream
 ACTION_LOW = np.array([-robot.MAX_DPOS] * 3 + [-robot.MAX_DROT] * 3 + [0.0], dtype=np.float32)
 # info["environment_state"]: the true poses of the task's two objects (privileged; what the
 # ladder's rung 0 conditions on, recorded as observation.environment_state). Yaw enters as
@@ -94,7 +96,7 @@ class IntentionSimEnv(gym.Env):
     def __init__(self, cameras: tuple[str, ...] = (CAMERA,), image_size: int | tuple[int, int] = IMAGE_SIZE,
                  gt_boxes: bool = False, depth: bool = False, shadows: bool = False,
                  task: str | None = None, render_mode: str | None = "rgb_array",
-                 success_config: SuccessConfig | None = None):
+                 success_config: SuccessConfig | None = None, appearances: str = "fixed"):
         unknown = [c for c in cameras if c not in CAMERAS]
         if unknown:  # cameras=() renders nothing (fast expert evaluation)
             raise ValueError(f"unknown cameras {unknown}; valid: {', '.join(CAMERAS)}")
@@ -103,6 +105,9 @@ class IntentionSimEnv(gym.Env):
             raise ValueError(f"image_size must be at least 16x16, got {self.height}x{self.width}")
         self.cameras, self.want_boxes, self.want_depth, self.shadows = tuple(cameras), gt_boxes, depth, shadows
         self.default_task, self.render_mode = task, render_mode
+        if appearances not in APPEARANCES:
+            raise ValueError(f"appearances must be one of {list(APPEARANCES)}, got {appearances!r}")
+        self.vary_appearances = appearances == "varied"
         self.success_config = success_config or SuccessConfig()
         if task is not None:
             get_task(task)
@@ -135,7 +140,10 @@ class IntentionSimEnv(gym.Env):
         picks = rng.choice(len(pool), NUM_DISTRACTORS, replace=False)
         self.object_names = [self.task.target, self.task.placement, *(pool[i] for i in picks)]
         self.specs: list[ObjectSpec] = [get_object(n) for n in self.object_names]
-        self.model = scene.build_model(tuple(self.object_names), self.width, self.height, self.shadows)
+        self.appearances = self._pick_appearances(seed)
+        self.specs = [spec.appearance(k) for spec, k in zip(self.specs, self.appearances)]
+        self.model = scene.build_model(tuple(self.object_names), self.width, self.height, self.shadows,
+                                       self.appearances)
         self.data = mujoco.MjData(self.model)
         self.controller = robot.WidowXController(self.model, self.data)
         self.renderer = self._renderers.get(self.model, self.height, self.width)
@@ -164,6 +172,14 @@ class IntentionSimEnv(gym.Env):
                               for c in self.cameras if c == CAMERA}
         state = self.success.update(self.data)
         return self._observation(), self._info(state)
+
+    def _pick_appearances(self, seed: int | None) -> tuple[int, ...]:
+        """Each object's appearance: 0, or with varied appearances a random one of its own, drawn
+        from a stream of the seed's apart from the layout's."""
+        if not self.vary_appearances:
+            return (0,) * len(self.specs)
+        rng = self.np_random if seed is None else np.random.default_rng([seed, APPEARANCE_STREAM])
+        return tuple(int(rng.integers(spec.num_appearances)) for spec in self.specs)
 
     def _index_objects(self) -> None:
         m = self.model
@@ -299,6 +315,7 @@ class IntentionSimEnv(gym.Env):
             "task": self.task.task_id, "instruction": self.instruction,
             "instruction_kind": self.instruction_kind, "step": self.steps,
             "calibration": self.calibration(), "object_names": list(self.object_names),
+            "appearances": list(self.appearances),
             "object_poses": self.object_poses(),
             "gt_boxes": self.gt_boxes() if self.want_boxes else {},
             "target_object": self.task.target, "placement_object": self.task.placement,

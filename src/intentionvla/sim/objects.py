@@ -2,7 +2,7 @@
 non-overlapping random table layout."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from importlib import resources
 
@@ -14,6 +14,9 @@ from intentionvla.sim.rotations import euler_to_mat, euler_to_quat
 from intentionvla.core.grammar import humanize
 
 BODY_PREFIX = "obj/"
+# "fixed": every object looks as its `geoms`; "varied": an object with other `appearances`
+# (the hand) takes one at random per episode (training data of several people)
+APPEARANCES = ("fixed", "varied")
 _GEOM_TYPES = ("box", "cylinder", "capsule", "sphere", "ellipsoid")
 
 
@@ -32,10 +35,26 @@ class ObjectSpec:
     surface: dict | None = None  # {"center": (2,), "half": (2,), "top": float}
     container: dict | None = None  # {"half": (2,), "floor": float, "rim": float}
     moving: bool = False
+    appearances: tuple[tuple[dict, ...], ...] = ()  # other geom sets of the same object (appearance 1, 2, ...)
 
     @property
     def body(self) -> str:
         return BODY_PREFIX + self.name
+
+    @property
+    def num_appearances(self) -> int:
+        return 1 + len(self.appearances)
+
+    def appearance(self, k: int) -> ObjectSpec:
+        """The object with appearance k's geoms and their bounding box (0: itself); name,
+        surface and container stay the object's."""
+        if not 0 <= k < self.num_appearances:
+            raise ValueError(f"object '{self.name}' has appearances 0..{self.num_appearances - 1}, got {k}")
+        if k == 0:
+            return self
+        geoms = self.appearances[k - 1]
+        center, half = _bounding_box(list(geoms))
+        return replace(self, geoms=geoms, box_center=center, box_half=half)
 
 
 def _geom_half_extent(geom: dict) -> np.ndarray:
@@ -66,12 +85,9 @@ def _parse(name: str, raw: dict, catalog: dict) -> ObjectSpec:
         base = dict(catalog[raw["like"]])
         base.update({k: v for k, v in raw.items() if k != "like"})
         raw = base
-    geoms = raw.get("geoms") or []
-    if not geoms:
-        raise ValueError(f"object '{name}' has no geoms")
-    for geom in geoms:
-        if geom.get("type") not in _GEOM_TYPES:
-            raise ValueError(f"object '{name}': geom type must be one of {_GEOM_TYPES}, got {geom.get('type')!r}")
+    geoms = _checked_geoms(name, raw.get("geoms"))
+    appearances = tuple(tuple(_checked_geoms(f"{name}' appearance {k + 1} '", a.get("geoms")))
+                        for k, a in enumerate(raw.get("appearances") or ()))
     center, half = _bounding_box(geoms)
     grasp = raw.get("grasp") or {}
     return ObjectSpec(
@@ -80,7 +96,17 @@ def _parse(name: str, raw: dict, catalog: dict) -> ObjectSpec:
         yaw_range=tuple(raw.get("yaw", (-np.pi, np.pi))), mass=float(raw.get("mass", 0.1)),
         grasp_height=float(grasp.get("height", 0.0)), grasp_width=float(grasp.get("width", 0.0)),
         surface=raw.get("surface"), container=raw.get("container"), moving=bool(raw.get("moving", False)),
+        appearances=appearances,
     )
+
+
+def _checked_geoms(name: str, geoms: list[dict] | None) -> list[dict]:
+    if not geoms:
+        raise ValueError(f"object '{name}' has no geoms")
+    for geom in geoms:
+        if geom.get("type") not in _GEOM_TYPES:
+            raise ValueError(f"object '{name}': geom type must be one of {_GEOM_TYPES}, got {geom.get('type')!r}")
+    return geoms
 
 
 @lru_cache(maxsize=1)

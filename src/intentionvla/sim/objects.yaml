@@ -89,6 +89,47 @@ hand:
     - {type: capsule, size: [0.008, 0.02], pos: [0.066, -0.03, 0.009], euler: [0, 1.5708, 0], rgba: [0.93, 0.76, 0.64, 1]}
     - {type: capsule, size: [0.0095, 0.022], pos: [0.02, 0.058, 0.0095], euler: [1.5708, 0.6, 0], rgba: [0.93, 0.76, 0.64, 1]}
     - {type: box, size: [0.014, 0.034, 0.0095], pos: [-0.058, 0, 0.0095], rgba: [0.80, 0.62, 0.50, 1]}
+  # Other people's hands, for recordings with varied appearances (`sim record
+  # --hand-appearances varied`; the geoms above are appearance 0, the only one otherwise).
+  # They vary skin tone, left / right hand, palm shape, finger pose and a sleeved forearm.
+  appearances:
+    - geoms:  # 1: medium tone, left hand, fingers spread
+        - {type: box, size: [0.046, 0.042, 0.011], pos: [0, 0, 0.011], rgba: [0.76, 0.56, 0.42, 1]}
+        - {type: capsule, size: [0.0085, 0.023], pos: [0.07, -0.034, 0.0095], euler: [0, 1.5708, -0.25], rgba: [0.76, 0.56, 0.42, 1]}
+        - {type: capsule, size: [0.009, 0.027], pos: [0.076, -0.012, 0.0095], euler: [0, 1.5708, -0.08], rgba: [0.76, 0.56, 0.42, 1]}
+        - {type: capsule, size: [0.009, 0.025], pos: [0.075, 0.01, 0.0095], euler: [0, 1.5708, 0.08], rgba: [0.76, 0.56, 0.42, 1]}
+        - {type: capsule, size: [0.008, 0.019], pos: [0.066, 0.032, 0.009], euler: [0, 1.5708, 0.25], rgba: [0.76, 0.56, 0.42, 1]}
+        - {type: capsule, size: [0.0095, 0.022], pos: [0.02, -0.058, 0.0095], euler: [1.5708, -0.6, 0], rgba: [0.76, 0.56, 0.42, 1]}
+        - {type: box, size: [0.014, 0.034, 0.0095], pos: [-0.058, 0, 0.0095], rgba: [0.70, 0.51, 0.38, 1]}
+    - geoms:  # 2: dark tone, right hand, rounded palm, fingers curled, forearm in a grey sleeve
+        - {type: ellipsoid, size: [0.05, 0.045, 0.0105], pos: [0, 0, 0.0105], rgba: [0.40, 0.26, 0.18, 1]}
+        - {type: capsule, size: [0.0085, 0.018], pos: [0.064, 0.03, 0.009], euler: [0, 1.5708, 0], rgba: [0.40, 0.26, 0.18, 1]}
+        - {type: capsule, size: [0.009, 0.021], pos: [0.068, 0.01, 0.009], euler: [0, 1.5708, 0], rgba: [0.40, 0.26, 0.18, 1]}
+        - {type: capsule, size: [0.009, 0.02], pos: [0.067, -0.01, 0.009], euler: [0, 1.5708, 0], rgba: [0.40, 0.26, 0.18, 1]}
+        - {type: capsule, size: [0.008, 0.016], pos: [0.061, -0.03, 0.0085], euler: [0, 1.5708, 0], rgba: [0.40, 0.26, 0.18, 1]}
+        - {type: capsule, size: [0.0095, 0.022], pos: [0.022, 0.06, 0.0095], euler: [1.5708, 0.5, 0], rgba: [0.40, 0.26, 0.18, 1]}
+        - {type: box, size: [0.02, 0.032, 0.009], pos: [-0.065, 0, 0.009], rgba: [0.37, 0.24, 0.17, 1]}
+        - {type: capsule, size: [0.022, 0.03], pos: [-0.142, 0, 0.022], euler: [0, 1.5708, 0], rgba: [0.36, 0.23, 0.16, 1]}
+        - {type: capsule, size: [0.025, 0.01], pos: [-0.19, 0, 0.025], euler: [0, 1.5708, 0], rgba: [0.45, 0.45, 0.48, 1]}
+    - geoms:  # 3: tan tone, left hand, fingers together, forearm in a green sleeve
+        - {type: box, size: [0.046, 0.041, 0.011], pos: [0, 0, 0.011], rgba: [0.66, 0.47, 0.33, 1]}
+        - {type: capsule, size: [0.0085, 0.022], pos: [0.068, -0.027, 0.0095], euler: [0, 1.5708, 0], rgba: [0.66, 0.47, 0.33, 1]}
+        - {type: capsule, size: [0.009, 0.027], pos: [0.074, -0.009, 0.0095], euler: [0, 1.5708, 0], rgba: [0.66, 0.47, 0.33, 1]}
+        - {type: capsule, size: [0.009, 0.025], pos: [0.073, 0.009, 0.0095], euler: [0, 1.5708, 0], rgba: [0.66, 0.47, 0.33, 1]}
+        - {type: capsule, size: [0.008, 0.02], pos: [0.066, 0.027, 0.009], euler: [0, 1.5708, 0], rgba: [0.66, 0.47, 0.33, 1]}
+        - {type: capsule, size: [0.0095, 0.022], pos: [0.018, -0.057, 0.0095], euler: [1.5708, -0.7, 0], rgba: [0.66, 0.47, 0.33, 1]}
+        - {type: box, size: [0.018, 0.033, 0.009], pos: [-0.062, 0, 0.009], rgba: [0.62, 0.44, 0.31, 1]}
+        - {type: capsule, size: [0.021, 0.032], pos: [-0.14, 0, 0.021], euler: [0, 1.5708, 0], rgba: [0.62, 0.44, 0.31, 1]}
+        - {type: capsule, size: [0.024, 0.012], pos: [-0.19, 0, 0.024], euler: [0, 1.5708, 0], rgba: [0.25, 0.45, 0.30, 1]}
+    - geoms:  # 4: light olive tone, right hand, rounded palm, fingers spread
+        - {type: box, size: [0.045, 0.041, 0.011], pos: [0, 0, 0.011], rgba: [0.85, 0.66, 0.50, 1]}
+        - {type: ellipsoid, size: [0.051, 0.046, 0.0105], pos: [0, 0, 0.0105], rgba: [0.85, 0.66, 0.50, 1]}
+        - {type: capsule, size: [0.0085, 0.023], pos: [0.07, 0.034, 0.0095], euler: [0, 1.5708, 0.25], rgba: [0.85, 0.66, 0.50, 1]}
+        - {type: capsule, size: [0.009, 0.028], pos: [0.077, 0.012, 0.0095], euler: [0, 1.5708, 0.08], rgba: [0.85, 0.66, 0.50, 1]}
+        - {type: capsule, size: [0.009, 0.026], pos: [0.076, -0.01, 0.0095], euler: [0, 1.5708, -0.08], rgba: [0.85, 0.66, 0.50, 1]}
+        - {type: capsule, size: [0.008, 0.02], pos: [0.066, -0.032, 0.009], euler: [0, 1.5708, -0.25], rgba: [0.85, 0.66, 0.50, 1]}
+        - {type: capsule, size: [0.0095, 0.023], pos: [0.02, 0.06, 0.0095], euler: [1.5708, 0.7, 0], rgba: [0.85, 0.66, 0.50, 1]}
+        - {type: box, size: [0.016, 0.034, 0.0095], pos: [-0.06, 0, 0.0095], rgba: [0.80, 0.61, 0.46, 1]}
 
 pencil_box_big:
   description: big open pencil box

@@ -45,7 +45,7 @@ def sim_features() -> dict[str, FeatureSpec]:
     return {**ROBOT_FEATURES, "observation.environment_state": state}
 
 
-def sim_source(variation: str, action_noise: float = 0.0) -> dict:
+def sim_source(variation: str, action_noise: float = 0.0, appearances: str = "fixed") -> dict:
     """The dataset's `source` entry in info.json: which simulator and expert made it, and
     the objects an instruction in it may name (every evaluation suite's: a policy trained
     on it decodes its reasoning under this vocabulary, in eval and on the server alike)."""
@@ -55,6 +55,7 @@ def sim_source(variation: str, action_noise: float = 0.0) -> dict:
     return {"simulator": "intentionvla-sim", "sim_version": SIM_VERSION,
             "expert": {"version": EXPERT_VERSION, "variation": variation,
                        **({"action_noise": action_noise} if action_noise else {})},  # absent: none
+            **({"appearances": appearances} if appearances != "fixed" else {}),  # absent: fixed
             OBJECT_VOCABULARY: catalog_names()}
 
 
@@ -104,7 +105,7 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(cameras: tuple[str, ...], image_size: int, variation: str, action_noise: float = 0.0,
-                 pool: bool = False) -> None:
+                 appearances: str = "fixed", pool: bool = False) -> None:
     import signal
 
     from intentionvla.sim.env import IntentionSimEnv
@@ -113,7 +114,7 @@ def _init_worker(cameras: tuple[str, ...], image_size: int, variation: str, acti
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     from intentionvla.sim.expert import ScriptedExpert
 
-    _WORKER["env"] = IntentionSimEnv(cameras=cameras, image_size=image_size, gt_boxes=True)
+    _WORKER["env"] = IntentionSimEnv(cameras=cameras, image_size=image_size, gt_boxes=True, appearances=appearances)
     _WORKER["expert"] = ScriptedExpert(variation=variation)
     _WORKER["action_noise"] = action_noise
 
@@ -181,16 +182,17 @@ def _record_job(job: Job) -> tuple[Job, dict | None, int]:
 
 
 def _results(jobs: list[Job], workers: int, cameras: tuple[str, ...], image_size: int, variation: str,
-             action_noise: float) -> Iterator[tuple[Job, dict | None, int]]:
+             action_noise: float, appearances: str) -> Iterator[tuple[Job, dict | None, int]]:
     if workers <= 1:
-        _init_worker(cameras, image_size, variation, action_noise)
+        _init_worker(cameras, image_size, variation, action_noise, appearances)
         try:
             yield from map(_record_job, jobs)
         finally:
             _WORKER.pop("env").close()
         return
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(cameras, image_size, variation, action_noise, True)) as pool:
+    initargs = (cameras, image_size, variation, action_noise, appearances, True)
+    with ctx.Pool(workers, initializer=_init_worker, initargs=initargs) as pool:
         yield from pool.imap(_record_job, jobs)  # ordered: the dataset does not depend on workers
 
 
@@ -206,6 +208,7 @@ def record_dataset(
     cameras: Sequence[str] = (CAMERA,),
     variation: str = "none",
     action_noise: float = 0.0,
+    appearances: str = "fixed",
 ) -> dict:
     """Record successful expert episodes of `suite` into a LeRobot v3.0 dataset at `out`.
 
@@ -213,7 +216,10 @@ def record_dataset(
     or an instruction file (YAML/JSON) replacing the suite's instructions; variation: the
     scripted expert's ("none" or "random", see sim/expert.py); action_noise: std (m) of the
     noise injected into the executed position deltas (DART: the demonstrations then visit
-    states off the expert's path and label them with the expert's correction; 0 = none).
+    states off the expert's path and label them with the expert's correction; 0 = none);
+    appearances: "varied" gives an object with several appearances in objects.yaml (the
+    hand) a random one per episode (the episode's seed decides it: IntentionSimEnv), "fixed"
+    (default) always its first.
     Resumes an existing
     dataset at `out` (made by the same simulator and expert version). Returns a summary dict (counts, per-task attempts, time).
     """
@@ -221,6 +227,10 @@ def record_dataset(
         raise ValueError(f"episodes_per_task must be at least 1, got {episodes_per_task}")
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
+    from intentionvla.sim.objects import APPEARANCES
+
+    if appearances not in APPEARANCES:
+        raise ValueError(f"appearances must be one of {list(APPEARANCES)}, got {appearances!r}")
     if not (np.isfinite(action_noise) and 0 <= action_noise <= 0.02):
         raise ValueError(f"action_noise must be in [0, 0.02] m, got {action_noise}")
     if isinstance(instructions, str | os.PathLike):
@@ -238,11 +248,12 @@ def record_dataset(
     per_task: dict[str, dict[str, int]] = defaultdict(lambda: {"recorded": 0, "attempts": 0, "failed": 0})
     failed: list[str] = []
     with LeRobotV3Writer(Path(out), fps=CONTROL_FPS, cameras=cameras, image_shape=(image_size, image_size),
-                         features=sim_features(), source=sim_source(variation, action_noise)) as writer:
+                         features=sim_features(), source=sim_source(variation, action_noise, appearances)) as writer:
         pending = [j for j in jobs if not writer.has_episode(j.key)]
         skipped = len(jobs) - len(pending)
         bar = tqdm(total=len(pending), desc=f"record {suite}", unit="ep", disable=not pending)
-        for job, episode, attempts in _results(pending, workers, cameras, image_size, variation, action_noise):
+        for job, episode, attempts in _results(pending, workers, cameras, image_size, variation, action_noise,
+                                                     appearances):
             stats = per_task[job.task_id]
             stats["attempts"] += attempts
             if episode is None:

@@ -67,10 +67,13 @@ _ASSETS = """
 """
 
 
-def scene_xml(object_names: tuple[str, ...], width: int = IMAGE_SIZE, height: int = IMAGE_SIZE, shadows: bool = False) -> str:
-    """Full MJCF text of the room, the robot and `object_names`."""
+def scene_xml(object_names: tuple[str, ...], width: int = IMAGE_SIZE, height: int = IMAGE_SIZE, shadows: bool = False,
+              appearances: tuple[int, ...] = ()) -> str:
+    """Full MJCF text of the room, the robot and `object_names` (each in its appearance:
+    `appearances[i]`, 0 where not given)."""
     parts = robot.robot_xml()
-    specs = [objects_mod.get_object(n) for n in object_names]
+    specs = [objects_mod.get_object(n).appearance(k)
+             for n, k in zip(object_names, tuple(appearances) + (0,) * (len(object_names) - len(appearances)))]
     bodies = "\n".join(objects_mod.object_body_xml(s) for s in specs)
     shadow = 4096 if shadows else 1
     return f"""<mujoco model="intentionsim">
@@ -104,9 +107,9 @@ def scene_xml(object_names: tuple[str, ...], width: int = IMAGE_SIZE, height: in
 
 @lru_cache(maxsize=24)
 def build_model(object_names: tuple[str, ...], width: int = IMAGE_SIZE, height: int = IMAGE_SIZE,
-                shadows: bool = False) -> mujoco.MjModel:
-    """Compiled model (cached per object set and image size); gravity compensation on."""
-    spec = mujoco.MjSpec.from_string(scene_xml(object_names, width, height, shadows))
+                shadows: bool = False, appearances: tuple[int, ...] = ()) -> mujoco.MjModel:
+    """Compiled model (cached per object set, appearances and image size); gravity compensation on."""
+    spec = mujoco.MjSpec.from_string(scene_xml(object_names, width, height, shadows, appearances))
     robot.enable_gravity_compensation(spec)
     model = spec.compile()
     if not shadows:
