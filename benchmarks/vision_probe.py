@@ -4,7 +4,7 @@ trained object localizer (model.localizer) on the stride-8 block alone (rung 1's
 refined in the stride-4 block (the policy's object_poses head).
 
     .venv/bin/python benchmarks/vision_probe.py [--dataset outputs/ladder/dataset] [--every 4] [--threads 2]
-        [--localizer-steps 1500]
+        [--localizer-steps 1500] [--no-ridge] [--hri 20]
 
 Every `--every`-th frame of every episode; every 6th episode is held out. Prints, per
 block (stride 4, 8, 16, 32), the held-out RMSE (cm, x / y / z) of a probe on the flattened map
@@ -13,6 +13,9 @@ target (predicting the mean scores the spread); then each localizer's held-out e
 (image position in pixels, target and placement position in cm, yaws in degrees), overall
 and per task.
 Rung 1 of the ladder needs about 1 cm.
+`--hri N`: the object_poses localizer also finds the objects on the first frames of N
+episodes of each HRI task (a person's hand, not the training hand model), told the task
+phone_on_hand; the median error of the phone and of the person's hand (cm).
 """
 from __future__ import annotations
 
@@ -50,6 +53,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--lam", type=float, default=100.0)
     ap.add_argument("--localizer-steps", type=int, default=1500, help="0: skip the localizer")
+    ap.add_argument("--no-ridge", action="store_true", help="skip the per-block ridge probes")
+    ap.add_argument("--hri", type=int, default=0, help="score the localizer on N first frames per HRI task")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     if not (Path(args.dataset) / "meta" / "info.json").is_file():
@@ -76,7 +81,7 @@ def main() -> None:
     y, tasks = np.concatenate(targets), np.array(tasks)
     test = np.array(episodes) % 6 == 0
     print(f"{len(y)} frames, {int(test.sum())} held out; target spread (cm, x/y/z): {np.round(y[test].std(0) * 100, 2)}")
-    for block, name in BLOCKS.items():
+    for block, name in ({} if args.no_ridge else BLOCKS).items():
         f = torch.cat(maps[block])  # (S, C, h, w)
         s, c, h, w = f.shape
         projection = torch.randn(c * h * w, 2048, generator=torch.Generator().manual_seed(0)) / np.sqrt(c * h * w)
@@ -91,15 +96,45 @@ def main() -> None:
         packed = pack_maps(coarse, torch.cat(maps[FINE_MAP_LAYER]))  # (S, g*g, 128): the policy's pose maps
         for name, tokens, fine in (("stride-8 block (rung 1)", coarse.flatten(2).transpose(1, 2), 0),
                                    ("refined in the stride-4 block (object_poses)", packed, FINE_MAP_CHANNELS)):
-            localizer_probe(name, tokens, fine, np.concatenate(states), tasks,
-                            np.concatenate(envs), np.concatenate(pixels),
-                            ds.episode_meta(0)["calibration"]["front"], test, args.localizer_steps)
+            localizer = localizer_probe(name, tokens, fine, np.concatenate(states), tasks,
+                                        np.concatenate(envs), np.concatenate(pixels),
+                                        ds.episode_meta(0)["calibration"]["front"], test, args.localizer_steps)
+        if args.hri:
+            hri_errors(localizer, encoder, sorted(set(tasks)), ds.episode_video(0, "front").shape[1], args.hri)
+
+
+def pose_maps(encoder, video: np.ndarray) -> torch.Tensor:
+    """(T, H, W, 3) uint8 frames -> (T, g*g, 128) the object_poses head's packed maps."""
+    x = (torch.from_numpy(np.ascontiguousarray(video)).permute(0, 3, 1, 2).float() / 255 - encoder.mean) / encoder.std
+    with torch.no_grad():
+        fine = encoder.features[:FINE_MAP_LAYER + 1](x)
+        return pack_maps(encoder.features[FINE_MAP_LAYER + 1:7](fine), fine)
+
+
+def hri_errors(localizer: ObjectLocalizer, encoder, task_names: list[str], image_size: int, episodes: int) -> None:
+    """The localizer, told phone_on_hand, on the first frames of the HRI tasks' episodes."""
+    from intentionvla.sim.env import IntentionSimEnv
+
+    env = IntentionSimEnv(image_size=image_size)
+    selector = torch.eye(len(task_names))[[task_names.index("phone_on_hand")] * episodes]
+    for task in ("phone_on_real_hand", "phone_on_moving_hand"):
+        frames, states, truth = [], [], []
+        for seed in range(episodes):
+            obs, info = env.reset(seed=10_000 + seed, options={"task": task})
+            frames.append(obs["images"]["front"]), states.append(obs["state"]), truth.append(info["environment_state"])
+        with torch.no_grad():
+            pred = localizer(pose_maps(encoder, np.stack(frames)), torch.from_numpy(np.stack(states)), selector).env
+        true = torch.from_numpy(np.stack(truth).astype(np.float32))
+        phone = (pred[:, 0:3] - true[:, 0:3]).norm(dim=-1) * 100
+        hand = (pred[:, 5:7] - true[:, 5:7]).norm(dim=-1) * 100
+        print(f"  {task}, {episodes} first frames: median phone {phone.median():.2f} cm (3D), person's hand "
+              f"{hand.median():.2f} cm (x, y; {int((hand < 2).sum())} of {episodes} within 2 cm)")
 
 
 def localizer_probe(name: str, image: torch.Tensor, fine_channels: int, state: np.ndarray, tasks: np.ndarray,
                     env: np.ndarray, pixels: np.ndarray, calibration: dict, test: np.ndarray, steps: int,
-                    batch: int = 128) -> None:
-    """Train a localizer on the kept episodes' maps (S, T, C); print its held-out errors."""
+                    batch: int = 128) -> ObjectLocalizer:
+    """Train a localizer on the kept episodes' maps (S, T, C); print its held-out errors; -> it."""
     names = sorted(set(tasks))
     task = torch.eye(len(names))[[names.index(t) for t in tasks]]  # the selector: the task one-hot
     state_t, env_t, pixels_t = (torch.from_numpy(np.asarray(a, np.float32)) for a in (state, env, pixels))
@@ -141,6 +176,7 @@ def localizer_probe(name: str, image: torch.Tensor, fine_channels: int, state: n
         rows = torch.from_numpy(held_tasks == t)
         print(f"  {t:20s} median target {target_cm[rows].median():.2f} cm (3D) / {yaw_error(3)[rows].median():.1f} deg, "
               f"placement {place_cm[rows].median():.2f} cm (x, y) / {yaw_error(8)[rows].median():.1f} deg")
+    return localizer
 
 if __name__ == "__main__":
     main()

@@ -159,3 +159,16 @@ def test_bad_arguments_raise_clear_errors(tiny_checkpoint: Path, tmp_path: Path)
         evaluate("expert", "hri-static", trials=1, ablation="bogus")
     with pytest.raises(ValueError, match=r"in none of the suites"):
         evaluate("expert", "hri-static", trials=1, instructions={"phone_on_hand": ["hand me the phone"]})
+
+
+def test_a_given_reasoning_replaces_decoding_on_every_call(tiny_checkpoint: Path) -> None:
+    """`given_reasoning` (what the reasoning adds): every call conditions on the text, none
+    is decoded, and the results say so."""
+    one = {**FAST, "trials": 1, "seed": 3}
+    own = evaluate(str(tiny_checkpoint), "hri-static", **one)
+    given = evaluate(str(tiny_checkpoint), "hri-static", given_reasoning="move up to phone", **one)
+    none = evaluate(str(tiny_checkpoint), "hri-static", given_reasoning="", **one)
+    assert given["trials"][0]["reasoning"] == "move up to phone" and none["trials"][0]["reasoning"] == ""
+    assert own["trials"][0]["fresh_reasonings"] == 2 and given["trials"][0]["fresh_reasonings"] == 0
+    assert (own["config"]["given_reasoning"], none["config"]["given_reasoning"]) == (None, "")
+    assert given["trials"][0]["final_state"] != none["trials"][0]["final_state"]  # the text reaches the DiT

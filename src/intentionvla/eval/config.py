@@ -21,6 +21,7 @@ class EvalConfig:
     temporal_ensemble: bool = False  # average overlapping chunks with exponential weights (ACT)
     ensemble_decay: float = 0.01  # weight decay of temporal ensembling
     refresh_every: int | None = None  # fresh reasoning every K control steps, the last reused in between (None: every chunk)
+    given_reasoning: str | None = None  # condition every call on this reasoning text, nothing decoded ("": none)
     max_steps: int | None = None  # step limit per rollout (None, and at most: the task's time limit)
     label: str | None = None  # the model's name in reports (None: its policy type)
     ablation: str | None = None  # report tags, comma separated: full, no-intention, no-spatial, no-compact, vlm-and-expert, expert-only

@@ -60,6 +60,7 @@ class RolloutSettings:
     max_steps: int | None = None
     video_dir: str | None = None
     refresh_every: int | None = None  # fresh reasoning every K control steps (None: every chunk)
+    given_reasoning: str | None = None  # every call conditions on this text, nothing decoded ("": no reasoning)
 
 
 # ----------------------------------------------------------------------------- planning
@@ -205,6 +206,8 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
     while not success and steps < limit:
         if scheduler.needs_query(steps):
             observation = {**observation_for(policy, obs, info, spec.instruction), **scheduler.request(steps)}
+            if settings.given_reasoning is not None:
+                observation["reasoning"] = settings.given_reasoning
             start = time.perf_counter()
             reply = scheduler.add_reply(steps, policy.infer(observation))
             infer_s.append(time.perf_counter() - start)
@@ -400,6 +403,7 @@ def evaluate(
     *,
     ensemble_decay: float = 0.01,
     refresh_every: int | None = None,
+    given_reasoning: str | None = None,
     label: str | None = None,
     ablation: str | Iterable[str] | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
@@ -415,7 +419,8 @@ def evaluate(
     steps_per_chunk: actions executed per policy call (None: the whole chunk; with
     temporal_ensemble: 1). max_steps: step limit per rollout (None, and at most: the
     task's time limit). refresh_every: fresh reasoning every K control steps, the last
-    one reused in between (None: every chunk).
+    one reused in between (None: every chunk). given_reasoning: every call conditions on
+    this reasoning text instead of decoding one ("": none; what the reasoning adds).
     ablation: report tags (results.ABLATION_TAGS); default: the checkpoint's
     config.json `extra.ablation` if the trainer wrote one.
     resume_log: a JSON-lines file of finished trials; an interrupted run restarts there.
@@ -434,12 +439,14 @@ def evaluate(
     ablation_tags = parse_ablation_tags(ablation if ablation is not None else extra.get("ablation"))
     plan = plan_trials(suite_names, trials, seed, load_instructions(instructions) if instructions else None)
     settings = RolloutSettings(steps_per_chunk, temporal_ensemble, ensemble_decay, max_steps,
-                               str(video_dir) if video_dir else None, refresh_every)
+                               str(video_dir) if video_dir else None, refresh_every, given_reasoning)
 
     served = remote_metadata(policy) if is_remote(policy) else None  # what the server says it serves
     identity = {"policy": describe_policy(policy), "checkpoint": _checkpoint_stamp(policy), **asdict(settings),
                 "env": dict(env_kwargs or {}), "served": served}
     identity.pop("video_dir")
+    if given_reasoning is None:  # runs before the option keep their fingerprint (and resume logs)
+        identity.pop("given_reasoning")
     fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()
     records = run_plan(policy, plan, settings, workers, env_kwargs, TrialLog(resume_log, fingerprint), progress)
 
@@ -461,6 +468,7 @@ def evaluate(
         str(instructions) if isinstance(instructions, (str, os.PathLike)) else "inline",
         "steps_per_chunk": steps_per_chunk,
         "refresh_every": refresh_every,
+        "given_reasoning": given_reasoning,
         "temporal_ensemble": temporal_ensemble,
         "ensemble_decay": ensemble_decay if temporal_ensemble else None,
         "max_steps": max_steps,
