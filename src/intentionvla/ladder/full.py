@@ -19,7 +19,7 @@ from intentionvla.core.atomic import read_json, write_json
 from intentionvla.model.configuration_intentionvla import lm_layers_override
 
 TIMES_FILE = "full-train.json"
-SAVE_EVERY = 500  # steps between the stages' checkpoints (a crash resumes from the last)
+SAVE_EVERY = 100  # steps between the stages' checkpoints (a crash loses at most this many)
 
 
 def annotate(dataset: Path, progress: bool = True) -> None:
