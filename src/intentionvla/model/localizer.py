@@ -42,6 +42,7 @@ from torch.nn import functional as F
 from intentionvla.core.schema import IMAGE_SIZE
 
 from .object_poses import ENV_STATE_NAMES, PLACEMENT_XYZ, STATE_NAMES, TARGET_XYZ
+from .vision import BLOCK_MAPS
 
 LOGIT_FLOOR = 50.0  # heat-map logits are kept within this of their peak (no subnormal floats)
 FINE_WINDOW = 10  # fine cells per side of the refinement window (stride 4: 40 px at 224 px)
@@ -208,8 +209,9 @@ class ObjectLocalizer(nn.Module):
 
 
 POSE_MAP_LAYER = 6  # the MobileNetV2 block the localizer reads: 32 channels at stride 8 (measured best, rung 1)
-POSE_MAP_STRIDE, POSE_MAP_CHANNELS = 8, 32
-FINE_MAP_LAYER, FINE_MAP_CHANNELS = 3, 24  # the block its keypoints are refined in: 24 channels at stride 4
+POSE_MAP_CHANNELS, POSE_MAP_STRIDE = BLOCK_MAPS[POSE_MAP_LAYER]
+FINE_MAP_LAYER = 3  # the block its keypoints are refined in: 24 channels at stride 4
+FINE_MAP_CHANNELS = BLOCK_MAPS[FINE_MAP_LAYER][0]
 POSE_TOKEN_CHANNELS = POSE_MAP_CHANNELS + 4 * FINE_MAP_CHANNELS  # the two, one token per stride-8 cell
 POSE_MAPS_ID = f"mobilenet_v2 block {POSE_MAP_LAYER} + block {FINE_MAP_LAYER} unshuffled"  # what a cache holds
 
