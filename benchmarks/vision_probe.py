@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
-from intentionvla.model.localizer import FINE_MAP_CHANNELS, FINE_MAP_LAYER, ObjectLocalizer, pack_maps
+from intentionvla.model.localizer import FINE_MAP_CHANNELS, FINE_MAP_LAYER, ObjectLocalizer, pack_maps, pose_maps
 from intentionvla.model.object_poses import image_positions
 from intentionvla.model.vision import pretrained_mobilenet_v2
 
@@ -101,14 +101,6 @@ def main() -> None:
                                         ds.episode_meta(0)["calibration"]["front"], test, args.localizer_steps)
         if args.hri:
             hri_errors(localizer, encoder, sorted(set(tasks)), ds.episode_video(0, "front").shape[1], args.hri)
-
-
-def pose_maps(encoder, video: np.ndarray) -> torch.Tensor:
-    """(T, H, W, 3) uint8 frames -> (T, g*g, 128) the object_poses head's packed maps."""
-    x = (torch.from_numpy(np.ascontiguousarray(video)).permute(0, 3, 1, 2).float() / 255 - encoder.mean) / encoder.std
-    with torch.no_grad():
-        fine = encoder.features[:FINE_MAP_LAYER + 1](x)
-        return pack_maps(encoder.features[FINE_MAP_LAYER + 1:7](fine), fine)
 
 
 def hri_errors(localizer: ObjectLocalizer, encoder, task_names: list[str], image_size: int, episodes: int) -> None:
