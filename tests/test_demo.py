@@ -25,6 +25,22 @@ def test_demo_runs_every_stage_and_resumes(tmp_path, capsys):
     assert "results exist, skipping" in capsys.readouterr().out
 
 
+@pytest.mark.slow
+def test_demo_baselines_are_trained_and_evaluated_on_the_same_suites(tmp_path):
+    """--baselines: each policy type gets its own stage 1, stage 2 and results, on the suites
+    asked for (one here, so that ECoT's free decode of a toy model fits the test)."""
+    assert main(["--config", "tiny", "--out", str(tmp_path), "--suites", "id-direct",
+                 "--baselines", "ecot,action-only,pi0"]) == 0
+    for label in ("ecot", "action-only", "pi0"):
+        config = json.loads((tmp_path / f"policy-{label}" / "config.json").read_text())
+        assert config["policy_type"] == label
+        results = json.loads((tmp_path / f"results-{label}.json").read_text())
+        assert set(results["suites"]) == {"id-direct"}
+    assert set(json.loads((tmp_path / "results.json").read_text())["suites"]) == {"id-direct"}
+    report = (tmp_path / "report" / "report.md").read_text()
+    assert all(label in report for label in ("intentionvla", "ecot", "action-only", "pi0"))
+
+
 def test_the_demo_flags_reach_the_stage1_model_config():
     from intentionvla.demo import _model_config, _parse
 
@@ -40,7 +56,7 @@ def test_a_named_config_sets_the_defaults_and_flags_override_it():
     small = _parse(["--config", "small"])
     assert small == DEMO_CONFIGS["small"] and small.preset == "small" and small.object_poses
     tuned = _parse(["--config=small", "--stage2-steps", "100", "--no-object-poses"])
-    assert (tuned.preset, tuned.episodes_per_task, tuned.stage2_steps, tuned.object_poses) == ("small", 10, 100, False)
+    assert (tuned.preset, tuned.episodes_per_task, tuned.stage2_steps, tuned.object_poses) == ("small", 20, 100, False)
     assert _parse([]) == DEMO_CONFIGS["demo"] and _parse(["--preset", "small"]).episodes_per_task == 4  # backbone only
     with pytest.raises(SystemExit, match="--config must be one of tiny, demo, small, qwen2.5-vl"):
         _parse(["--config", "huge"])

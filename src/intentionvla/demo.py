@@ -41,6 +41,9 @@ class DemoConfig:
     model_path: str | None = None  # backbone qwen2.5-vl: a local Hugging Face Qwen2.5-VL dir
     mixed_precision: str = "no"  # training: no | bf16 (autocast; for GPUs and AMX CPUs)
     episodes_per_task: int = 4
+    # "varied": each recorded episode's hand is one of its appearances in sim/objects.yaml,
+    # which is what lets the pose head find the HRI suites' person's hand (docs/results.md, section 15)
+    appearances: str = "fixed"
     image_size: int = IMAGE_SIZE
     workers: int = 2
     lm_layers: int = CPU_LM_LAYERS  # small preset: keep the pretrained LM's first N decoder layers (0: all 30)
@@ -56,7 +59,9 @@ class DemoConfig:
     stage2_batch_size: int = 64
     stage2_lr: float = 5e-4
     stage2_noise_samples: int = 1
+    stage2_frame_stride: int = 1  # stage 2 trains on every k-th frame of each episode (the caches cost k times less)
     trials: int = 4  # rollouts per task per suite
+    suites: str = EVAL_SUITES  # comma list: the suites the policy and the baselines are evaluated on (the ablations: id-intention)
     steps_per_chunk: int = 8  # actions executed from each predicted chunk before re-planning
     seed: int = 0
     use_state: bool = False  # condition the action expert on the robot state (proprioception) too
@@ -77,8 +82,8 @@ DEMO_CONFIGS = {
     "tiny": DemoConfig(episodes_per_task=1, image_size=112, stage1_steps=2, stage2_steps=2, stage2_batch_size=4,
                        trials=1, workers=1),
     "demo": DemoConfig(),
-    "small": DemoConfig(preset="small", object_poses=True, episodes_per_task=10, stage1_steps=100,
-                        stage2_steps=2400),
+    "small": DemoConfig(preset="small", object_poses=True, use_state=True, appearances="varied",
+                        episodes_per_task=20, stage1_steps=100, stage2_steps=2000, stage2_frame_stride=2),
     "qwen2.5-vl": DemoConfig(preset="qwen2.5-vl", mixed_precision="bf16", lora=True, episodes_per_task=30,
                              stage1_steps=2000, trials=20),
 }
@@ -145,7 +150,7 @@ def _model_config(cfg: DemoConfig) -> dict:
 
 def _train_and_eval(cfg: DemoConfig, dataset: Path, out: Path, label: str, policy_type: str, *,
                     drop: str = "", train_vlm: bool = False, ablation: str = "",
-                    suites: str = EVAL_SUITES) -> Path:
+                    suites: str | None = None) -> Path:
     from intentionvla.eval.cli import run as run_eval
     from intentionvla.eval.config import EvalConfig
     from intentionvla.train.stage1 import Stage1Config, run_stage1
@@ -164,13 +169,14 @@ def _train_and_eval(cfg: DemoConfig, dataset: Path, out: Path, label: str, polic
     _step("intentionvla train stage2", Stage2Config(
         out=str(policy), dataset=str(dataset), init=str(stage1), steps=cfg.stage2_steps, train_vlm=train_vlm,
         batch_size=cfg.stage2_batch_size, n_noise_samples=cfg.stage2_noise_samples, lr=cfg.stage2_lr,
-        warmup_steps=200, seed=cfg.seed, mixed_precision=cfg.mixed_precision, resume=True), run_stage2)
+        warmup_steps=200, frame_stride=cfg.stage2_frame_stride, seed=cfg.seed, mixed_precision=cfg.mixed_precision,
+        resume=True), run_stage2)
     if results.exists():  # evaluated before: keep it (delete the file to re-run)
         print(f"\n(results exist, skipping: {results})")
         return results
     _step("intentionvla eval", EvalConfig(
-        policy=str(policy), suite=suites, trials=cfg.trials, seed=cfg.seed, steps_per_chunk=cfg.steps_per_chunk,
-        ablation=ablation or None, workers=cfg.workers, label=label, json=str(results)), run_eval)
+        policy=str(policy), suite=suites or cfg.suites, trials=cfg.trials, seed=cfg.seed,
+        steps_per_chunk=cfg.steps_per_chunk, ablation=ablation or None, workers=cfg.workers, label=label, json=str(results)), run_eval)
     return results
 
 
@@ -183,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     _run(["sim", "record", "--suite", "train", "--episodes-per-task",
           str(cfg.episodes_per_task), "--out", str(dataset), "--seed", str(cfg.seed),
-          "--workers", str(cfg.workers), "--image-size", str(cfg.image_size)])
+          "--workers", str(cfg.workers), "--image-size", str(cfg.image_size), "--appearances", cfg.appearances])
     _run(["annotate", str(dataset), "--reasoner", "template", "--detector", "sim",
           "--workers", str(cfg.workers), "--json", str(out / "annotation_summary.json")])
     # The main policy is also the ablations' reference: full data, only the action expert.

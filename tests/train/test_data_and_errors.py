@@ -10,7 +10,7 @@ from train_synthetic import make_stage1_samples
 
 from intentionvla.cli import main
 from intentionvla.train.checkpointing import TRAIN_STATE_DIR, load_train_state
-from intentionvla.train.data import SampleOrder, Stage1Dataset, parse_format_weights, rank_slice
+from intentionvla.train.data import SampleOrder, Stage1Dataset, Stage2Dataset, parse_format_weights, rank_slice
 from intentionvla.train.stage1 import run_stage1
 from intentionvla.train.stage2 import Stage2Config, run_stage2
 
@@ -38,6 +38,18 @@ def test_format_weights_set_the_mix(frames):
         parse_format_weights("intent=1")
     with pytest.raises(ValueError, match="number"):
         parse_format_weights("compact=lots")
+
+
+def test_a_frame_stride_keeps_every_kth_frame_of_each_episode(frames, stage2_dataset):
+    strided = Stage2Dataset(frames, stage2_dataset.reasoning, stage2_dataset.horizon, stage2_dataset.normalizer,
+                            frame_stride=3)
+    assert strided.keys == [(e, i) for e in frames.episodes() for i in range(0, frames.num_frames(e), 3)]
+    assert 0 < len(strided) < len(stage2_dataset)
+    k = strided.keys.index((0, 3))  # the same frame gives the same chunk with or without the stride
+    assert np.array_equal(strided.chunk(k), stage2_dataset.chunk(stage2_dataset.keys.index((0, 3))))
+    with pytest.raises(ValueError, match="frame_stride"):
+        Stage2Dataset(frames, stage2_dataset.reasoning, stage2_dataset.horizon, stage2_dataset.normalizer,
+                      frame_stride=0)
 
 
 def test_bad_configs_raise_clear_errors(compact_dataset, tmp_path):

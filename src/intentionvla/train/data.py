@@ -314,24 +314,29 @@ class ActionExample:
 
 
 class Stage2Dataset:
-    """Every frame of every episode that has reasoning (or all frames for action-only)."""
+    """Every frame of every episode that has reasoning (or all frames for action-only), or
+    every `frame_stride`-th frame of each episode (its frames 0, k, 2k, ...)."""
 
     def __init__(self, frames: FrameSource, reasoning: Mapping[tuple[int, int], str] | None,
                  horizon: int, normalizer, policy_type: str = "intentionvla", use_state: bool = False,
-                 action_space: str = "delta"):
+                 action_space: str = "delta", frame_stride: int = 1):
         """`normalizer`: the policy's (`model.Normalizer`, features "action" [and "state"]);
         `reasoning` maps (episode, frame) -> text, None for action-only; `action_space` says
-        what a chunk step means (model.action_space)."""
+        what a chunk step means (model.action_space); `frame_stride` k keeps each episode's
+        frames 0, k, 2k, ... (neighbouring frames at 10 Hz are near-duplicates: a stride
+        halves the stage-2 caches' cost where the budget is tight)."""
         if (reasoning is None) != (not get_policy_type(policy_type).uses_reasoning):
             raise ValueError(f"policy_type {policy_type!r} "
                              + ("needs reasoning text" if reasoning is None else "takes no reasoning"))
         if horizon < 1:
             raise ValueError(f"action horizon must be >= 1, got {horizon}")
+        if frame_stride < 1:
+            raise ValueError(f"frame_stride must be >= 1, got {frame_stride}")
         self.frames, self.reasoning, self.horizon = frames, reasoning, horizon
         self.normalizer, self.policy_type, self.use_state = normalizer, policy_type, use_state
         self.action_space = check_action_space(action_space)
         self.keys = [
-            (e, i) for e in frames.episodes() for i in range(frames.num_frames(e))
+            (e, i) for e in frames.episodes() for i in range(0, frames.num_frames(e), frame_stride)
             if reasoning is None or (e, i) in reasoning
         ]
         if not self.keys:
@@ -342,12 +347,14 @@ class Stage2Dataset:
 
     @classmethod
     def from_dataset(cls, root: str | Path, policy_type: str, horizon: int, normalizer,
-                     camera: str = CAMERA, use_state: bool = False, action_space: str = "delta") -> "Stage2Dataset":
+                     camera: str = CAMERA, use_state: bool = False, action_space: str = "delta",
+                     frame_stride: int = 1) -> "Stage2Dataset":
         from intentionvla.annotate.formats import reasoning_for
 
         kind = get_policy_type(policy_type).reasoning  # what precedes the queries
         reasoning = reasoning_for(root, kind) if kind else None
-        return cls(LeRobotFrames(root, camera), reasoning, horizon, normalizer, policy_type, use_state, action_space)
+        return cls(LeRobotFrames(root, camera), reasoning, horizon, normalizer, policy_type, use_state, action_space,
+                   frame_stride)
 
     def __len__(self) -> int:
         return len(self.keys)

@@ -55,6 +55,7 @@ class Stage2Config(LoopConfig):
     # object_poses: the share of samples whose DiT pose tokens come from the localizer's own
     # (detached) estimate instead of the true poses, so the DiT learns the estimates' errors
     estimated_poses: float = 0.0
+    frame_stride: int = 1  # train on every k-th frame of each episode (1: all; the caches cost k times less)
 
     @property
     def cached(self) -> bool:
@@ -62,7 +63,7 @@ class Stage2Config(LoopConfig):
 
     def run_config(self) -> dict[str, Any]:
         keep = ("train_vlm", "train_queries", "n_noise_samples", "seed", "batch_size", "grad_accum",
-                "estimated_poses")
+                "estimated_poses", "frame_stride")
         return {"stage": 2, **{k: getattr(self, k) for k in keep}}
 
 
@@ -190,7 +191,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
             raise ValueError("--dataset is required")
         normalizer = normalizer or dataset_normalizer(cfg.dataset, pcfg)
         dataset = Stage2Dataset.from_dataset(cfg.dataset, pcfg.policy_type, pcfg.chunk_size, normalizer,
-                                             pcfg.camera, pcfg.use_state, pcfg.action_space)
+                                             pcfg.camera, pcfg.use_state, pcfg.action_space, cfg.frame_stride)
     elif normalizer is None:
         normalizer = dataset.normalizer
     if (dataset.horizon, dataset.policy_type, dataset.action_space) != (pcfg.chunk_size, pcfg.policy_type,
