@@ -9,6 +9,9 @@ the same queries and DiT, pi0 its own expert of the same width) and measures all
 builds them on the pretrained small backbone (random projector, queries and DiT). One request =
 one control step that re-plans with fresh reasoning (the worst case of the refresh
 policy); `reuse` rows measure a request that reuses the previous reasoning.
+`--ecot-vocabulary DATASET` adds the row `ecot-vocabulary`: the same ECoT checkpoint decoding
+among the tokens of DATASET's ECoT chains (what stage 1 records for a trained ECoT), so
+the two rows' per-token decode cost differs by the LM head's rows read alone.
 
 JSON: {policy_name: {"p50_s", "p95_s", "breakdown": {...}, "websocket": {...},
 "reuse_reasoning": {...}, "env": {...}}} where p50_s/p95_s are in-process per control step.
@@ -36,9 +39,12 @@ from intentionvla.serve.server import ServerConfig, ServerThread
 STAGES = ("vision_prefill_s", "decode_s", "query_s", "denoise_s")
 
 
-def build_checkpoints(out_dir: Path, seed: int = 0, preset: str = "tiny", lm_layers: int = 0) -> dict[str, Path]:
+def build_checkpoints(out_dir: Path, seed: int = 0, preset: str = "tiny", lm_layers: int = 0,
+                      ecot_vocabulary: Path | None = None) -> dict[str, Path]:
     """One checkpoint per policy type, differing only in it: random-init tiny, or (preset
-    "small") the pretrained composite with a random projector and action expert."""
+    "small") the pretrained composite with a random projector and action expert; with
+    `ecot_vocabulary` (an annotated dataset) also "ecot-vocabulary", the ECoT checkpoint
+    with that dataset's ECoT chains' tokens as its reasoning vocabulary."""
     from intentionvla.model.checkpoint import save_policy
     from intentionvla.model.normalization import FeatureStats, Normalizer
     from intentionvla.model.presets import build_tiny_policy
@@ -57,6 +63,15 @@ def build_checkpoints(out_dir: Path, seed: int = 0, preset: str = "tiny", lm_lay
         policy = build_tiny_policy(policy_type, seed=seed, **overrides)
         paths[policy_type] = save_policy(policy, out_dir / policy_type,
                                          Normalizer({"action": action, "state": state}))
+        if policy_type == "ecot" and ecot_vocabulary is not None:
+            from intentionvla.annotate.formats import reasoning_for
+            from intentionvla.train.stage1 import reasoning_vocabulary
+
+            ids = reasoning_vocabulary(policy.tokenizer, reasoning_for(ecot_vocabulary, "ecot").values())
+            print(f"ecot-vocabulary: {len(ids)} token ids of {len(policy.tokenizer)}", flush=True)
+            paths["ecot-vocabulary"] = save_policy(policy, out_dir / "ecot-vocabulary",
+                                                   Normalizer({"action": action, "state": state}),
+                                                   {"reasoning_vocabulary": ids})
     return paths
 
 
@@ -182,6 +197,13 @@ def report_ratios(results: dict) -> dict:
         if {"intentionvla", "ecot"} <= p50.keys():
             r = ratios[f"ecot_over_intentionvla_{mode}"] = p50["ecot"] / p50["intentionvla"]
             print(f"[{mode}] ecot / intentionvla = {r:.2f}x (target >= 10x)")
+    if {"ecot", "ecot-vocabulary"} <= results.keys():  # per decoded token, at the full budget
+        per_token = {name: results[name]["full_budget"]["breakdown"]["decode_s"]
+                     / max(results[name]["full_budget"]["breakdown"]["reasoning_tokens"], 1.0)
+                     for name in ("ecot", "ecot-vocabulary")}
+        r = ratios["ecot_decode_token_full_head_over_vocabulary"] = per_token["ecot"] / per_token["ecot-vocabulary"]
+        print(f"ecot decode per token: full head {per_token['ecot'] * 1e3:.1f} ms, vocabulary "
+              f"{per_token['ecot-vocabulary'] * 1e3:.1f} ms ({r:.2f}x)")
     return ratios
 
 
@@ -234,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
                         "reasoning-refresh setting (latency and success)")
     parser.add_argument("--episodes", type=int, default=2, help="rollouts per refresh setting")
     parser.add_argument("--max-steps", type=int, default=40, help="control steps per rollout")
+    parser.add_argument("--ecot-vocabulary", type=Path, default=None, metavar="DATASET",
+                        help="also ECoT decoding among the tokens of this annotated dataset's ECoT chains")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -244,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
             paths = {read_config(p)[0].policy_type: p for p in args.policy}
         else:
             print(f"building {args.preset} checkpoints ({', '.join(POLICY_TYPES)}) ...", flush=True)
-            paths = build_checkpoints(Path(tmp), args.seed, args.preset, args.lm_layers)
+            paths = build_checkpoints(Path(tmp), args.seed, args.preset, args.lm_layers, args.ecot_vocabulary)
         results = benchmark(paths, args.requests, args.warmup, args.seed)
         ratios = report_ratios(results)
         if args.refresh_sweep and "intentionvla" in paths:

@@ -129,3 +129,31 @@ def test_defaults_flags_and_errors(policy, tmp_path):
     loaded = InferenceEngine.from_checkpoint(tmp_path / "ck")
     assert loaded.constrained and loaded.constraint.num_phrases == len(PHRASES)
     assert not InferenceEngine.from_checkpoint(tmp_path / "ck", constrained=False).constrained
+
+
+def test_free_decoding_under_a_vocabulary_reads_only_its_rows(tmp_path):
+    """ECoT's free decoding with a reasoning vocabulary: every token the whole vocabulary
+    allows is the free argmax (the same decode), a few tokens confine it to them, and the
+    logits of the vocabulary are the full logits' entries."""
+    ecot = build_tiny_policy("ecot", TEXTS, vocab_size=512, seed=3)
+    stats, image = default_action_stats(), _images(1)[0]
+    free = InferenceEngine(ecot, stats, max_reasoning_tokens=12).infer(image, INSTRUCTION, seed=0)
+    everything = InferenceEngine(ecot, stats, max_reasoning_tokens=12,
+                                 reasoning_vocabulary=list(range(len(ecot.tokenizer))))
+    assert everything.infer(image, INSTRUCTION, seed=0).reasoning_ids == free.reasoning_ids
+    allowed = sorted(set(free.reasoning_ids))[:2] + [5, 9]  # not the free argmax at every step
+    narrow = InferenceEngine(ecot, stats, max_reasoning_tokens=12, reasoning_vocabulary=allowed)
+    decoded = narrow.infer(image, INSTRUCTION, seed=0)
+    assert decoded.reasoning_ids and set(decoded.reasoning_ids) <= set(allowed)
+    assert decoded.reasoning_ids != free.reasoning_ids
+    prompt = encode_prompt(ecot.processor, image, ecot.user_text(INSTRUCTION))
+    with torch.inference_mode():
+        ctx, _ = ecot.prefill(prompt, [])
+        full = ecot.feed(ctx, [7])
+        ctx, _ = ecot.prefill(prompt, [])
+        some = ecot.feed(ctx, [7], narrow.vocabulary)
+    assert torch.allclose(some, full[narrow.vocabulary], atol=1e-5)
+    with pytest.raises(ValueError, match="outside this tokenizer"):
+        InferenceEngine(ecot, stats, reasoning_vocabulary=[len(ecot.tokenizer) + 3])
+    save_policy(ecot, tmp_path / "ck", stats, {"reasoning_vocabulary": allowed})
+    assert InferenceEngine.from_checkpoint(tmp_path / "ck").vocabulary.tolist() == narrow.vocabulary.tolist()

@@ -47,6 +47,10 @@ def test_the_language_model_reads_the_image(policy):
     assert overfit_lm(policy, batch, steps=80) < 0.05
     engine = InferenceEngine(policy, default_action_stats(), constrained=False, max_reasoning_tokens=12)
     assert [engine.infer(im, INSTRUCTION, seed=0).reasoning for im in images] == targets
+    vocabulary = [i for t in targets for i in policy.tokenizer(t, add_special_tokens=False)["input_ids"]]
+    among = InferenceEngine(policy, default_action_stats(), constrained=False, max_reasoning_tokens=12,
+                            reasoning_vocabulary=vocabulary)  # the head's rows of these tokens only
+    assert [among.infer(im, INSTRUCTION, seed=0).reasoning for im in images] == targets
     assert all(not p.requires_grad for p in policy.backbone.vision.parameters())
 
 

@@ -31,3 +31,25 @@ def test_stage1_checkpoint_generates_compact_reasoning(stage1_run, frames):
     assert correct == 8, f"{correct}/8 frames decoded their compact reasoning"
     config = json.loads((out / "config.json").read_text())
     assert config["extra"]["stage"] == 1
+
+
+def test_an_ecot_checkpoint_records_the_tokens_of_its_chains(frames, tmp_path):
+    """A policy that reasons without a grammar (ECoT) saves the token ids of its training
+    chains; the engine then decodes among them, and a policy with a grammar saves none."""
+    from train_synthetic import Sample, stage1_config
+
+    from intentionvla.train.data import Stage1Dataset
+    from intentionvla.train.stage1 import run_stage1
+
+    chains = {e: f"the user wants the cup {e}. gripper at ({e}, 4). move left to cup" for e in frames.episodes()}
+    samples = [Sample(e, i, "ecot", frames.instruction(e), chains[e])
+               for e in frames.episodes() for i in range(frames.num_frames(e))]
+    out = tmp_path / "ecot"
+    run_stage1(stage1_config(out, steps=2, policy_type="ecot"), dataset=Stage1Dataset(samples, frames))
+    saved = json.loads((out / "config.json").read_text())["extra"]["reasoning_vocabulary"]
+    engine = InferenceEngine.from_checkpoint(out)
+    tokenize = engine.policy.tokenizer
+    tokens = {i for text in chains.values() for i in tokenize(text, add_special_tokens=False)["input_ids"]}
+    assert set(saved) == tokens and saved == sorted(saved)
+    assert set(engine.vocabulary.tolist()) == tokens | engine.stop_ids
+    assert set(engine.infer(frames.image(0, 0), frames.instruction(0)).reasoning_ids) <= tokens

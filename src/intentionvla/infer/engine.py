@@ -5,7 +5,9 @@
                           the compact phrases, forced tokens appended without a model
                           step (see `constrained`): a few steps, whatever the length.
                           Otherwise (ecot, `constrained=False`): free greedy, one step
-                          per token, stops at <|im_end|> or the token budget
+                          per token, stops at <|im_end|> or the token budget; with a
+                          reasoning vocabulary (ecot's checkpoints record their chains'
+                          tokens) the argmax is over those tokens' rows of the LM head only
     3. query pass         the reasoning tokens not yet in the cache + the N query
                           embeddings in one pass, continuing the cache at the right M-RoPE
                           positions -> query states (1, N, D)
@@ -85,12 +87,17 @@ class InferenceEngine:
     there is one; False: free greedy decoding (`stop_ids` end it); True: under the grammar
     for any reasoning policy. Under the grammar the phrase's end stops decoding, and
     `max_reasoning_tokens` (or the config's) only bounds free decoding; passing one shorter
-    than the longest phrase together with the grammar is an error."""
+    than the longest phrase together with the grammar is an error.
+    `reasoning_vocabulary` (token ids; from_checkpoint: `extra["reasoning_vocabulary"]`, which
+    stage 1 records for a policy that reasons without a grammar, ECoT) limits free decoding to
+    those tokens and the end: the argmax reads their rows of the LM head only (on the small
+    preset the 49k-row head is a third of a decode step; docs/serving.md). It changes a
+    decode only where the full argmax is a token no training reasoning contains."""
 
     def __init__(self, policy: IntentionVLAPolicy, normalizer: Normalizer, seed: int | None = None,
                  max_reasoning_tokens: int | None = None, num_inference_steps: int | None = None,
                  reasoning_choices: list[str] | None = None, reasoning_objects: list[str] | None = None,
-                 constrained: bool | None = None):
+                 constrained: bool | None = None, reasoning_vocabulary: list[int] | None = None):
         if "action" not in normalizer.stats:
             raise ValueError("the normalizer has no 'action' statistics")
         if policy.config.use_state and "state" not in normalizer.stats:
@@ -107,6 +114,8 @@ class InferenceEngine:
         tok = policy.tokenizer
         end_id = tok.convert_tokens_to_ids(IM_END)
         self.stop_ids = {end_id, tok.convert_tokens_to_ids(PAD_TOKEN)}  # free decoding only
+        self.vocabulary = None if reasoning_vocabulary is None else _vocabulary(
+            reasoning_vocabulary, self.stop_ids, len(tok), policy.device)  # (K,) sorted token ids, or None
         if reasoning_choices is not None and reasoning_objects is not None:
             raise ValueError("pass reasoning_choices or reasoning_objects, not both")
         if reasoning_objects is not None:
@@ -123,6 +132,8 @@ class InferenceEngine:
         """Load CKPT (see model.checkpoint) and wrap it; kwargs go to __init__."""
         loaded = load_policy(path, device=device, dtype=dtype)
         objects = loaded.extra.get("reasoning_objects")  # the trainer's object vocabulary, if saved
+        if loaded.extra.get("reasoning_vocabulary") and "reasoning_vocabulary" not in kwargs:
+            kwargs["reasoning_vocabulary"] = loaded.extra["reasoning_vocabulary"]
         if (objects and loaded.policy.config.reasoning_choices is None
                 and not {"reasoning_choices", "reasoning_objects"} & set(kwargs)):
             kwargs["reasoning_objects"] = objects
@@ -252,14 +263,17 @@ class InferenceEngine:
         tokens enter the cache (now, or as `pending` in the query pass); the end does not."""
         if self.constrained:
             return self.constraint.decode(logits, lambda ids: self.policy.feed(ctx, ids))
+        vocab = self.vocabulary
+        if vocab is not None:
+            logits = logits[vocab]  # (K,): the prefill's logits, of the vocabulary's tokens
         ids: list[int] = []
         for _ in range(self.max_reasoning_tokens):
-            token = int(logits.argmax())
+            token = int(logits.argmax()) if vocab is None else int(vocab[logits.argmax()])
             if token in self.stop_ids:
                 return Decoded(ids, [], "end_token", len(ids))
             ids.append(token)
             if len(ids) < self.max_reasoning_tokens:
-                logits = self.policy.feed(ctx, [token])
+                logits = self.policy.feed(ctx, [token], vocab)  # (V,), or (K,) of the vocabulary
         # budget spent: the last token's logits are not needed, it joins the query pass
         return Decoded(ids, ids[-1:], "max_tokens", max(len(ids) - 1, 0))
 
@@ -299,6 +313,16 @@ class InferenceEngine:
         if self.policy.device.type == "cuda":
             torch.cuda.synchronize(self.policy.device)
         return time.perf_counter() - t0
+
+
+def _vocabulary(ids: list[int], stop_ids: set[int], vocab_size: int, device) -> torch.Tensor:
+    """Free decoding's token ids + the stop tokens -> (K,) sorted long tensor; an id outside
+    the tokenizer is an error (a vocabulary saved with another tokenizer)."""
+    bad = sorted(i for i in ids if not 0 <= int(i) < vocab_size)
+    if bad:
+        raise ValueError(f"reasoning_vocabulary holds token ids outside this tokenizer's {vocab_size}: "
+                         f"{bad[:5]}")
+    return torch.tensor(sorted({int(i) for i in ids} | stop_ids), dtype=torch.long, device=device)
 
 
 def _check_image_size(image: Any) -> None:

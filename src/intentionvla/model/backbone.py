@@ -8,7 +8,8 @@ inference engine work with any family:
     batch_hidden(embeds, batch) -> final hidden states (B, L, D) of a right-padded batch
     prefill(input_ids (1, L), pixel_values, image_grid_thw) -> (KVContext, hidden (1, L, D))
     extend(ctx, embeds (1, T, D)) -> hidden (1, T, D)   (the cache grows by T)
-    logits(hidden) -> (..., V);  save_pretrained(dir);  hidden_size, dtype, image_token_id
+    logits(hidden, vocab=None) -> (..., V), or (..., K) over the token ids vocab (K,) only;
+        save_pretrained(dir);  hidden_size, dtype, image_token_id
     expert_prefix(batch) -> (ExpertPrefix, hidden (B, L, D)): per layer the keys and values
         of a right-padded [image; prompt] batch, its mask and where the text after it goes
         (what pi0's action expert attends to, model.pi0_expert);
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 from transformers import DynamicCache, PreTrainedTokenizerBase, Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration
 
 from .configuration_intentionvla import BackboneConfig
@@ -109,6 +111,17 @@ def rotate_with(rotary_emb: nn.Module, apply: Callable, q: torch.Tensor, k: torc
     return apply(q, k, cos.to(q.dtype), sin.to(q.dtype))
 
 
+def head_logits(head: nn.Linear, hidden: torch.Tensor, vocab: torch.Tensor | None = None) -> torch.Tensor:
+    """A family's LM head on hidden states (..., D) -> logits (..., V), or with `vocab`
+    (K,) token ids the logits of those tokens only (..., K): the head's rows for them,
+    so a decode step reads K rows of the head instead of V (at one token the head is a
+    matrix-vector product bound by reading its weights)."""
+    if vocab is None:
+        return head(hidden)
+    return F.linear(hidden, head.weight.index_select(0, vocab),
+                    None if head.bias is None else head.bias.index_select(0, vocab))
+
+
 def context_prefix(ctx: KVContext) -> ExpertPrefix:
     """A prefilled single-sample KV cache (the inference engine's) as pi0's prefix."""
     kv = ctx.cache.layers[0].keys
@@ -184,9 +197,9 @@ class QwenVLBackbone(nn.Module):
         )
         return out.last_hidden_state
 
-    def logits(self, hidden: torch.Tensor) -> torch.Tensor:
-        """(..., D) hidden states -> (..., V) next-token logits."""
-        return self.hf.lm_head(hidden)
+    def logits(self, hidden: torch.Tensor, vocab: torch.Tensor | None = None) -> torch.Tensor:
+        """(..., D) hidden states -> (..., V) next-token logits (or (..., K) of `vocab`'s K ids)."""
+        return head_logits(self.hf.lm_head, hidden, vocab)
 
     def new_cache(self) -> DynamicCache:
         return DynamicCache(config=self.hf.config.text_config)

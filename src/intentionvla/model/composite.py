@@ -32,7 +32,7 @@ from torch import nn
 from torch.nn import functional as F
 from transformers import DynamicCache, LlamaConfig, LlamaForCausalLM, PreTrainedTokenizerBase
 
-from .backbone import TORCH_DTYPES, ExpertPrefix, KVContext, rotate_with, summarize_problems
+from .backbone import TORCH_DTYPES, ExpertPrefix, KVContext, head_logits, rotate_with, summarize_problems
 from .tokenizer import IMAGE_PAD, SPECIAL_TOKENS
 from .vision import (BLOCK_MAPS, FEATURE_DIM, IMAGENET_MEAN, IMAGENET_STD, MobileNetV2Features,
                      pretrained_mobilenet_v2, wheel_file)
@@ -215,9 +215,9 @@ class CompositeVLBackbone(nn.Module):
         ctx.next_index += t
         return hidden
 
-    def logits(self, hidden: torch.Tensor) -> torch.Tensor:
-        """(..., D) hidden states -> (..., V) next-token logits."""
-        return self.lm.lm_head(hidden)
+    def logits(self, hidden: torch.Tensor, vocab: torch.Tensor | None = None) -> torch.Tensor:
+        """(..., D) hidden states -> (..., V) next-token logits (or (..., K) of `vocab`'s K ids)."""
+        return head_logits(self.lm.lm_head, hidden, vocab)
 
     def expert_prefix(self, batch: dict[str, torch.Tensor]) -> tuple[ExpertPrefix, torch.Tensor]:
         """A right-padded [image; prompt] batch (input_ids, attention_mask, pixel_values) ->

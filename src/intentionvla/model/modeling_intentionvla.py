@@ -26,7 +26,7 @@ Trainer-facing API:
 
 Inference-facing API (one KV cache from the image to the queries; infer.engine drives it):
     prefill(prompt, tail_ids) -> (ctx, next-token logits (V,)); ctx.prompt_state (1, D)
-    feed(ctx, ids) -> next-token logits (V,);  query_pass(ctx, pending_ids) -> (1, N, D) fp32
+    feed(ctx, ids, vocab=None) -> next-token logits (V,) (or (K,) of vocab's ids);  query_pass(ctx, pending_ids) -> (1, N, D) fp32
     action_condition(ctx, pending_ids) -> the expert's condition: query_pass's, or the cache as a prefix
 """
 from __future__ import annotations
@@ -133,9 +133,10 @@ class IntentionVLAPolicy(nn.Module):
         """Token ids -> input embeddings (1, T, D) (T may be 0)."""
         return self.backbone.embed(torch.tensor([ids], dtype=torch.long, device=self.device))
 
-    def feed(self, ctx: KVContext, ids: list[int]) -> torch.Tensor:
-        """Extend the cache by `ids` in one pass -> next-token logits (V,) after the last."""
-        return self.backbone.logits(self.backbone.extend(ctx, self.embed_ids(ids))[0, -1])
+    def feed(self, ctx: KVContext, ids: list[int], vocab: torch.Tensor | None = None) -> torch.Tensor:
+        """Extend the cache by `ids` in one pass -> next-token logits (V,) after the last
+        (or (K,) of the token ids `vocab` (K,) only)."""
+        return self.backbone.logits(self.backbone.extend(ctx, self.embed_ids(ids))[0, -1], vocab)
 
     def query_pass(self, ctx: KVContext, pending_ids: list[int]) -> torch.Tensor:
         """The reasoning tokens not yet in the cache + the N queries in one pass -> query

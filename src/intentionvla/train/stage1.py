@@ -187,6 +187,12 @@ def reasoning_objects(dataset_root: str | Path) -> list[str]:
     return sorted(named | {humanize(name) for name in declared})
 
 
+def reasoning_vocabulary(tokenizer, targets) -> list[int]:
+    """The sorted token ids of the reasoning texts a policy without a grammar (ECoT) is
+    trained to write: the engine's free decoding picks among them (InferenceEngine)."""
+    return sorted({i for text in set(targets) for i in tokenizer(text, add_special_tokens=False)["input_ids"]})
+
+
 # ----------------------------------------------------------------------------- run
 
 
@@ -234,9 +240,14 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
         return policy.build_lm_batch([x.image for x in examples], [x.prompt for x in examples],
                                      [x.target for x in examples])
 
-    # The objects the compact reasoning names: the engine decodes under this grammar.
-    grammar = ({"reasoning_objects": reasoning_objects(cfg.dataset)}
-               if cfg.dataset and get_policy_type(cfg.policy_type).grammar else {})
+    # The objects the compact reasoning names: the engine decodes under this grammar; a
+    # reasoning without one (ECoT) is decoded among the tokens of its training texts.
+    kind = get_policy_type(cfg.policy_type)
+    decoding = {}
+    if kind.grammar and cfg.dataset:
+        decoding = {"reasoning_objects": reasoning_objects(cfg.dataset)}
+    elif kind.uses_reasoning and not kind.grammar:
+        decoding = {"reasoning_vocabulary": reasoning_vocabulary(policy.tokenizer, [s.target for s in dataset.samples])}
 
     def save_checkpoint(path: Path, write_extra) -> None:
         to_save = merged_copy(policy) if cfg.lora else policy
@@ -247,7 +258,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
                 save_file(lora_state(policy), str(tmp / TRAIN_STATE_DIR / LORA_FILE))
 
         save_policy(to_save, path, normalizer, {"stage": 1, "train": _jsonable(resolved(cfg)),
-                                                "command": command_line("intentionvla train stage1", cfg), **grammar},
+                                                "command": command_line("intentionvla train stage1", cfg), **decoding},
                     extra)
 
     policy.train()

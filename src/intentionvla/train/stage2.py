@@ -37,8 +37,9 @@ from .feature_cache import (CACHE_DIR, build_or_load, build_or_load_pose_maps, c
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
 from .normalization import dataset_normalizer
 
-# Checkpoint facts that stage 2 carries over from its stage-1 init (the reasoning grammar).
-INHERITED_EXTRA = ("reasoning_objects",)
+# Checkpoint facts that stage 2 carries over from its stage-1 init (the reasoning grammar, or
+# the free reasoning's vocabulary).
+INHERITED_EXTRA = ("reasoning_objects", "reasoning_vocabulary")
 
 
 @dataclass
