@@ -26,7 +26,8 @@ Trainer-facing API:
 
 Inference-facing API (one KV cache from the image to the queries; infer.engine drives it):
     prefill(prompt, tail_ids) -> (ctx, next-token logits (V,)); ctx.prompt_state (1, D)
-    feed(ctx, ids, vocab=None) -> next-token logits (V,) (or (K,) of vocab's ids);  query_pass(ctx, pending_ids) -> (1, N, D) fp32
+    feed(ctx, ids, vocab=None) -> next-token logits (V,) (or (K,) of vocab's ids)
+    query_pass(ctx, pending_ids) -> (1, N, D) fp32
     action_condition(ctx, pending_ids) -> the expert's condition: query_pass's, or the cache as a prefix
 """
 from __future__ import annotations
