@@ -44,19 +44,23 @@ def test_demo_baselines_are_trained_and_evaluated_on_the_same_suites(tmp_path):
 def test_the_demo_flags_reach_the_stage1_model_config():
     from intentionvla.demo import _model_config, _parse
 
-    paper = _model_config(_parse([]))
-    assert paper["object_poses"] is False and "backbone" not in paper  # tiny, the paper's setting
-    small = _model_config(_parse(["--preset", "small", "--lm-layers", "6", "--object-poses"]))
-    assert small["object_poses"] is True and small["backbone"] == {"small": {"lm_layers": 6}}
+    default = _model_config(_parse([]))  # make demo: the small preset with the pose head and the state
+    assert default["object_poses"] is True and default["use_state"] is True
+    assert default["backbone"] == {"small": {"lm_layers": 8}}
+    paper = _model_config(_parse(["--config", "paper-tiny"]))
+    assert paper["object_poses"] is False and "backbone" not in paper and "use_state" not in paper
+    small = _model_config(_parse(["--lm-layers", "6", "--no-use-state"]))
+    assert small["backbone"] == {"small": {"lm_layers": 6}} and "use_state" not in small
 
 
 def test_a_named_config_sets_the_defaults_and_flags_override_it():
     from intentionvla.demo import DEMO_CONFIGS, _parse
 
-    small = _parse(["--config", "small"])
-    assert small == DEMO_CONFIGS["small"] and small.preset == "small" and small.object_poses
-    tuned = _parse(["--config=small", "--stage2-steps", "100", "--no-object-poses"])
-    assert (tuned.preset, tuned.episodes_per_task, tuned.stage2_steps, tuned.object_poses) == ("small", 20, 100, False)
-    assert _parse([]) == DEMO_CONFIGS["demo"] and _parse(["--preset", "small"]).episodes_per_task == 4  # backbone only
-    with pytest.raises(SystemExit, match="--config must be one of tiny, demo, small, qwen2.5-vl"):
+    paper = _parse(["--config", "paper-tiny"])
+    assert paper == DEMO_CONFIGS["paper-tiny"] and paper.preset == "tiny" and not paper.object_poses
+    tuned = _parse(["--config=paper-tiny", "--stage2-steps", "100", "--object-poses"])
+    assert (tuned.preset, tuned.episodes_per_task, tuned.stage2_steps, tuned.object_poses) == ("tiny", 4, 100, True)
+    assert _parse([]) == DEMO_CONFIGS["demo"] and _parse(["--preset", "tiny"]).episodes_per_task == 20  # backbone only
+    assert _parse([]).appearances == "varied" and _parse([]).stage2_frame_stride == 2
+    with pytest.raises(SystemExit, match="--config must be one of tiny, demo, paper-tiny, qwen2.5-vl"):
         _parse(["--config", "huge"])

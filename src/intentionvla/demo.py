@@ -2,9 +2,10 @@
 would type (each is printed before it runs, so the demo doubles as a recipe).
 
 record (sim, scripted expert) -> annotate (template reasoner, sim detector)
--> train stage 1 (tiny Qwen2.5-VL; --preset small: pretrained MobileNetV2 + SmolLM2-135M,
-its first --lm-layers layers) -> train stage 2 (queries + connector + DiT; --object-poses
-adds the object_poses head) -> eval on every suite -> report (the paper's tables).
+-> train stage 1 (the small preset: pretrained MobileNetV2 + SmolLM2-135M, its first
+--lm-layers layers; --preset tiny: a random tiny Qwen2.5-VL) -> train stage 2 (queries +
+connector + DiT, with the object_poses head) -> eval on every suite -> report (the paper's
+tables).
 
 Every step resumes: re-running after an interruption continues where it stopped.
 Flags scale it up (more episodes, steps, trials, baselines).
@@ -34,37 +35,39 @@ CONFIG_FILE = "demo.json"  # <out>/demo.json: the demo's resolved config and its
 class DemoConfig:
     """`make demo`: record -> annotate -> stage 1 -> stage 2 -> eval -> report, each step
     printed as the command a user would type (a recipe). `--config NAME` starts from a
-    named config (DEMO_CONFIGS: tiny, demo, small, qwen2.5-vl); any flag then overrides it."""
+    named config (DEMO_CONFIGS: tiny, demo, paper-tiny, qwen2.5-vl); any flag then overrides it.
+    The defaults are `make demo`'s: the small preset and the ladder's rung-2 recipe in about
+    30 minutes on 2 CPU cores (docs/results.md, section 17)."""
 
     out: str = "outputs/demo"  # output root
-    preset: str = "tiny"  # the VLM backbone: tiny (random Qwen2.5-VL, fast) | small (pretrained MobileNetV2 + SmolLM2-135M, from wheels) | qwen2.5-vl (--model-path)
+    preset: str = "small"  # the VLM backbone: small (pretrained MobileNetV2 + SmolLM2-135M, from wheels) | tiny (random Qwen2.5-VL, fast) | qwen2.5-vl (--model-path)
     model_path: str | None = None  # backbone qwen2.5-vl: a local Hugging Face Qwen2.5-VL dir
     mixed_precision: str = "no"  # training: no | bf16 (autocast; for GPUs and AMX CPUs)
-    episodes_per_task: int = 4
+    episodes_per_task: int = 20
     # "varied": each recorded episode's hand is one of its appearances in sim/objects.yaml,
     # which is what lets the pose head find the HRI suites' person's hand (docs/results.md, section 15)
-    appearances: str = "fixed"
+    appearances: str = "varied"
     image_size: int = IMAGE_SIZE
     workers: int = 2
     lm_layers: int = CPU_LM_LAYERS  # small preset: keep the pretrained LM's first N decoder layers (0: all 30)
     # Where the ladder's rung 2 acts, it departs from the paper (docs/results.md, sections
     # 7-12): the action expert also reads the objects' poses, which the VLM names and a
-    # localizer finds in a frozen CNN map. Off (the paper's setting) in the tiny preset.
-    object_poses: bool = False  # the policy's object_poses head (off: the paper's setting)
+    # localizer finds in a frozen CNN map. Off is the paper's setting (config paper-tiny).
+    object_poses: bool = True  # the policy's object_poses head (off: the paper's setting)
     lora: bool = False  # stage 1 trains LoRA adapters, not the whole VLM
-    stage1_steps: int = 600
-    # Stage 2's budget is what the ladder's rung 0 (the same action expert on true state)
-    # needed to act (docs/results.md, section 5): less leaves the action expert under-fit.
-    stage2_steps: int = 5600
+    # The object_poses recipe names the objects from the prompt's states and locates them
+    # with its own head, so a short stage 1 is enough here (docs/results.md, section 17).
+    stage1_steps: int = 100
+    stage2_steps: int = 2000
     stage2_batch_size: int = 64
     stage2_lr: float = 5e-4
     stage2_noise_samples: int = 1
-    stage2_frame_stride: int = 1  # stage 2 trains on every k-th frame of each episode (the caches cost k times less)
+    stage2_frame_stride: int = 2  # stage 2 trains on every k-th frame of each episode (the caches cost k times less)
     trials: int = 4  # rollouts per task per suite
     suites: str = EVAL_SUITES  # comma list: the suites the policy and the baselines are evaluated on (the ablations: id-intention)
     steps_per_chunk: int = 8  # actions executed from each predicted chunk before re-planning
     seed: int = 0
-    use_state: bool = False  # condition the action expert on the robot state (proprioception) too
+    use_state: bool = True  # condition the action expert on the robot state (proprioception) too
     # The action space and sampling rung 0 measured best (docs/results.md, section 5); the
     # paper's per-step deltas and sampled DDIM stay one flag away.
     action_space: str = "relative"  # what a chunk step means: relative targets or the paper's per-step delta
@@ -73,19 +76,25 @@ class DemoConfig:
     ablations: bool = False  # also the paper's ablations on id-intention: stage-1 data without intention / spatial / compact, and the VLM trained jointly
 
 
+# The paper's setting (no object_poses head, the robot state not read, one hand model) with
+# the budget rung 0 needed to act (docs/results.md, section 5), on a given backbone.
+_PAPER = dict(object_poses=False, use_state=False, appearances="fixed", stage1_steps=600, stage2_steps=5600,
+              stage2_frame_stride=1)
+
 # The named configs `--config NAME` starts from:
-#   tiny: every stage at toy scale, minutes (what the slow test runs);
-#   demo: `make demo`, the default (the tiny backbone, the recipe rung 0 measured);
-#   small: the pretrained backbone with the pose head in the demo's budget (docs/results.md, section 9);
-#   qwen2.5-vl: the paper's backbone, bf16 (needs --model-path and a GPU; not run on this project's CPU machines).
+#   tiny: every stage at toy scale on the tiny backbone, minutes (what the slow tests run);
+#   demo: `make demo`, the default (the small pretrained backbone, the pose head, five hands);
+#   paper-tiny: the paper's setting on the random tiny backbone (the demo before section 17: 0%);
+#   qwen2.5-vl: the paper's backbone and setting, bf16 (needs --model-path and a GPU; not run on
+#   this project's CPU machines).
 DEMO_CONFIGS = {
-    "tiny": DemoConfig(episodes_per_task=1, image_size=112, stage1_steps=2, stage2_steps=2, stage2_batch_size=4,
+    "tiny": DemoConfig(preset="tiny", object_poses=False, use_state=False, appearances="fixed", episodes_per_task=1,
+                       image_size=112, stage1_steps=2, stage2_steps=2, stage2_batch_size=4, stage2_frame_stride=1,
                        trials=1, workers=1),
     "demo": DemoConfig(),
-    "small": DemoConfig(preset="small", object_poses=True, use_state=True, appearances="varied",
-                        episodes_per_task=20, stage1_steps=100, stage2_steps=2000, stage2_frame_stride=2),
+    "paper-tiny": DemoConfig(preset="tiny", episodes_per_task=4, **_PAPER),
     "qwen2.5-vl": DemoConfig(preset="qwen2.5-vl", mixed_precision="bf16", lora=True, episodes_per_task=30,
-                             stage1_steps=2000, trials=20),
+                             trials=20, **{**_PAPER, "stage1_steps": 2000}),
 }
 
 
