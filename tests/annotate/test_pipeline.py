@@ -16,6 +16,7 @@ import pytest
 from intentionvla.annotate.formats import (
     reasoning_for, render_stage1_samples)
 from intentionvla.annotate.intention import OpenAIReasoner, ResponseCache
+from intentionvla.core.atomic import TMP_MARK
 from intentionvla.core.grammar import is_compact
 from intentionvla.core.policy_types import STAGE1_FORMATS
 from intentionvla.core.prompts import prompt_for
@@ -119,13 +120,16 @@ def test_resume_after_kill_never_duplicates_or_drops(tmp_path, recorded):
     with FakeOpenAI(latency=1.0) as server:
         args = [root, "--reasoner", "openai", "--base-url", server.base_url, "--model", "fake-4o",
                 "--api-key-env", "FAKE_KEY", "--workers", "1", "--max-in-flight", "1", "--no-progress"]
+        def finished() -> int:  # cache entries written (a write killed part-way leaves its temp file)
+            return sum(TMP_MARK not in p.name for p in cache_dir.glob("*.json"))
+
         proc = cli(args)
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not list(cache_dir.glob("*.json")):
+        while time.monotonic() < deadline and not finished():
             time.sleep(0.05)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-        done_before = len(list(cache_dir.glob("*.json")))
+        done_before = finished()
         assert 1 <= done_before < episodes, "the run should be killed part-way"
         assert not (root / "annotations" / "reasoning.parquet").exists()
         proc = cli([*args, "--json", tmp_path / "summary.json"])
