@@ -53,6 +53,7 @@ def build_checkpoints(out_dir: Path, seed: int = 0, preset: str = "tiny", lm_lay
                           mean=np.zeros(7), std=np.ones(7))
     state = FeatureStats(min=np.array([-0.6, -0.6, 0.0, -3.2, -3.2, -3.2, 0.0]),
                          max=np.array([0.6, 0.6, 0.6, 3.2, 3.2, 3.2, 1.0]), mean=np.zeros(7), std=np.ones(7))
+    normalizer = Normalizer({"action": action, "state": state})
     paths = {}
     overrides = {}
     if preset == "small":
@@ -61,16 +62,14 @@ def build_checkpoints(out_dir: Path, seed: int = 0, preset: str = "tiny", lm_lay
         overrides = {"backbone": BackboneConfig(preset="small", small=SmallBackboneSpec(lm_layers=lm_layers))}
     for policy_type in POLICY_TYPES:
         policy = build_tiny_policy(policy_type, seed=seed, **overrides)
-        paths[policy_type] = save_policy(policy, out_dir / policy_type,
-                                         Normalizer({"action": action, "state": state}))
+        paths[policy_type] = save_policy(policy, out_dir / policy_type, normalizer)
         if policy_type == "ecot" and ecot_vocabulary is not None:
             from intentionvla.annotate.formats import reasoning_for
             from intentionvla.train.stage1 import reasoning_vocabulary
 
             ids = reasoning_vocabulary(policy.tokenizer, reasoning_for(ecot_vocabulary, "ecot").values())
             print(f"ecot-vocabulary: {len(ids)} token ids of {len(policy.tokenizer)}", flush=True)
-            paths["ecot-vocabulary"] = save_policy(policy, out_dir / "ecot-vocabulary",
-                                                   Normalizer({"action": action, "state": state}),
+            paths["ecot-vocabulary"] = save_policy(policy, out_dir / "ecot-vocabulary", normalizer,
                                                    {"reasoning_vocabulary": ids})
     return paths
 

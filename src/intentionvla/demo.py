@@ -185,7 +185,8 @@ def _train_and_eval(cfg: DemoConfig, dataset: Path, out: Path, label: str, polic
         return results
     _step("intentionvla eval", EvalConfig(
         policy=str(policy), suite=suites or cfg.suites, trials=cfg.trials, seed=cfg.seed,
-        steps_per_chunk=cfg.steps_per_chunk, ablation=ablation or None, workers=cfg.workers, label=label, json=str(results)), run_eval)
+        steps_per_chunk=cfg.steps_per_chunk, ablation=ablation or None, workers=cfg.workers, label=label,
+        json=str(results)), run_eval)
     return results
 
 

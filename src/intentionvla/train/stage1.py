@@ -247,7 +247,8 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
     if kind.grammar and cfg.dataset:
         decoding = {"reasoning_objects": reasoning_objects(cfg.dataset)}
     elif kind.uses_reasoning and not kind.grammar:
-        decoding = {"reasoning_vocabulary": reasoning_vocabulary(policy.tokenizer, [s.target for s in dataset.samples])}
+        targets = [s.target for s in dataset.samples]
+        decoding = {"reasoning_vocabulary": reasoning_vocabulary(policy.tokenizer, targets)}
 
     def save_checkpoint(path: Path, write_extra) -> None:
         to_save = merged_copy(policy) if cfg.lora else policy
