@@ -84,6 +84,38 @@ def test_stage1_trains_the_projector_beside_lora_and_never_the_cnn(policy):
     assert any(n.startswith("backbone.lm.") for n in full) and not any(n.startswith("backbone.vision.") for n in full)
 
 
+def test_the_adapter_lr_scale_puts_the_projector_in_groups_of_its_own(policy):
+    """--adapter-lr-scale: the projector trains at scale x lr, the LM at lr; matrices
+    decay, vectors do not; without a scale the groups are the loop's old two."""
+    from intentionvla.train.loop import param_groups
+    from intentionvla.train.stage1 import adapter_lr_scales, trainable_params
+
+    named = trainable_params(policy, lora=False)
+    groups, order = param_groups(named, 1e-4, 0.1, adapter_lr_scales(policy, 10.0))
+    assert sorted(order) == sorted(n for n, _ in named) and len(order) == len(set(order))
+    by_id = {id(p): n for n, p in named}
+    for group in groups:
+        names = [by_id[id(p)] for p in group["params"]]
+        projector = [n.startswith("backbone.projector.") for n in names]
+        assert all(projector) or not any(projector)
+        assert group["lr"] == (1e-3 if projector[0] else 1e-4)
+        assert group["weight_decay"] == (0.1 if group["params"][0].ndim >= 2 else 0.0)
+    assert sum(g["lr"] == 1e-3 for g in groups) >= 1
+    plain, _ = param_groups(named, 1e-4, 0.1, adapter_lr_scales(policy, 1.0))
+    assert [(g["lr"], g["weight_decay"]) for g in plain] == [(1e-4, 0.1), (1e-4, 0.0)]
+    with pytest.raises(ValueError, match="lr scale"):
+        param_groups(named, 1e-4, 0.1, {"backbone.projector.": 0.0})
+
+
+def test_the_adapter_lr_scale_is_refused_for_a_backbone_without_an_adapter():
+    from intentionvla.train.stage1 import adapter_lr_scales
+
+    qwen = build_tiny_policy("intentionvla", TEXTS, vocab_size=512, seed=0)
+    assert adapter_lr_scales(qwen, 1.0) == {}
+    with pytest.raises(ValueError, match="adapter-lr-scale.*trains no adapter"):
+        adapter_lr_scales(qwen, 10.0)
+
+
 def test_a_missing_wheel_is_named(monkeypatch):
     from intentionvla.model import BackboneConfig, PolicyConfig, build_policy
 

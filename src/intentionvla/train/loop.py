@@ -118,6 +118,27 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def param_groups(named_params: list[tuple[str, nn.Parameter]], lr: float, weight_decay: float,
+                 lr_scales: dict[str, float]) -> tuple[list[dict[str, Any]], list[str]]:
+    """AdamW groups (matrices decay, vectors do not; each lr scale its own group) and the
+    parameter names in the groups' order (the train state's key)."""
+    for prefix, scale in lr_scales.items():
+        if not (scale > 0 and math.isfinite(scale)):
+            raise ValueError(f"the lr scale of {prefix!r} must be a positive number, got {scale}")
+
+    def scale_of(name: str) -> float:
+        return next((s for prefix, s in lr_scales.items() if name.startswith(prefix)), 1.0)
+
+    keys = sorted({(p.ndim < 2, scale_of(n)) for n, p in named_params}, key=lambda k: (k[1] != 1.0, k[1], k[0]))
+    by_name, groups, order = dict(named_params), [], []
+    for vector, scale in keys:  # lr-scale-1 groups first: a run without scales keeps its old order
+        names = [n for n, p in named_params if (p.ndim < 2, scale_of(n)) == (vector, scale)]
+        groups.append({"params": [by_name[n] for n in names], "lr": lr * scale,
+                       "weight_decay": 0.0 if vector else weight_decay})
+        order += names
+    return groups, order
+
+
 def run_training(
     *,
     config: LoopConfig,
@@ -130,6 +151,7 @@ def run_training(
     accelerator,
     carry: tuple[str, ...] = (),
     flops_per_sample: float | None = None,
+    lr_scales: dict[str, float] | None = None,
 ) -> LoopResult:
     """Train `named_params` of `objective` for `config.steps` optimizer steps.
 
@@ -139,6 +161,9 @@ def run_training(
     checkpoint. With `config.resume` and a train state in `config.out`, the model must
     already hold the checkpoint's weights; optimizer, scheduler, RNG and data position
     are restored here.
+
+    `lr_scales` maps a parameter-name prefix to a multiple of `config.lr` (the first
+    prefix that matches; the others train at `config.lr`).
 
     RNG: rank 0's streams are saved and restored; other ranks are reseeded from
     (seed, rank, step) at the start and at every checkpoint, so a resumed run repeats an
@@ -151,12 +176,8 @@ def run_training(
     if not named_params:
         raise ValueError("nothing to train: no parameter requires grad")
     params = [p for _, p in named_params]
-    decay = [p for n, p in named_params if p.ndim >= 2]
-    no_decay = [p for n, p in named_params if p.ndim < 2]
-    groups = [{"params": decay, "weight_decay": config.weight_decay},
-              {"params": no_decay, "weight_decay": 0.0}]
-    param_order = [n for n, p in named_params if p.ndim >= 2] + [n for n, p in named_params if p.ndim < 2]
-    optimizer = torch.optim.AdamW([g for g in groups if g["params"]], lr=config.lr)
+    groups, param_order = param_groups(named_params, config.lr, config.weight_decay, lr_scales or {})
+    optimizer = torch.optim.AdamW(groups, lr=config.lr)
     scheduler = get_scheduler(config.lr_schedule, optimizer, num_warmup_steps=config.warmup_steps,
                               num_training_steps=config.steps)
 

@@ -56,6 +56,9 @@ class Stage1Config(LoopConfig):
     lora: bool = False  # train LoRA adapters instead of the whole VLM
     lora_rank: int = 16
     lora_alpha: int = 32
+    # the lr of the modules trained beside the LM (the composite's random projector) as a
+    # multiple of --lr; LLaVA aligns its new projector at a higher rate than it tunes the LM
+    adapter_lr_scale: float = 1.0
     vocab_size: int = 4096  # the tiny preset's tokenizer size
     camera: str = CAMERA  # the dataset camera the policy reads
     dtype: str = "float32"  # backbone weights: float32 | bfloat16
@@ -74,7 +77,9 @@ class Stage1Config(LoopConfig):
     def run_config(self) -> dict[str, Any]:
         keep = ("preset", "policy_type", "drop", "format_weights", "lora", "lora_rank", "seed",
                 "batch_size", "grad_accum", "vocab_size")
-        return {"stage": 1, **{k: getattr(self, k) for k in keep}, "model_overrides": set_fields(self.model_overrides)}
+        scale = {"adapter_lr_scale": self.adapter_lr_scale} if self.adapter_lr_scale != 1.0 else {}  # old runs resume
+        return {"stage": 1, **{k: getattr(self, k) for k in keep}, **scale,
+                "model_overrides": set_fields(self.model_overrides)}
 
 
 def model_override_flags(overrides: dict[str, Any]) -> list[str]:
@@ -172,6 +177,17 @@ def trainable_params(policy, lora: bool) -> list[tuple[str, nn.Parameter]]:
     return [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
 
 
+def adapter_lr_scales(policy, scale: float) -> dict[str, float]:
+    """The loop's lr scales for --adapter-lr-scale: the backbone's adapter modules."""
+    if scale == 1.0:
+        return {}
+    prefixes = policy.backbone.adapter_prefixes
+    if not prefixes:
+        raise ValueError(f"--adapter-lr-scale: the {policy.backbone.family} backbone trains no adapter "
+                         "beside its LM (its projector is pretrained); leave it at 1")
+    return {f"backbone.{prefix}": scale for prefix in prefixes}
+
+
 def reasoning_objects(dataset_root: str | Path) -> list[str]:
     """The checkpoint's object vocabulary (sorted): the objects the dataset's compact
     reasoning names and those its info.json declares an instruction may name (a simulator
@@ -234,6 +250,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
     for text in set(dataset.texts()):  # a special token in the data fails now, not mid-run
         check_free_text(policy.processor.tokenizer, text)
     named = trainable_params(policy, cfg.lora)
+    lr_scales = adapter_lr_scales(policy, cfg.adapter_lr_scale)
 
     def make_batch(indices: np.ndarray) -> dict[str, torch.Tensor]:
         examples = [dataset[int(i)] for i in indices]
@@ -264,7 +281,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
 
     policy.train()
     return run_training(
-        config=cfg, objective=LMObjective(policy), named_params=named,
+        config=cfg, objective=LMObjective(policy), named_params=named, lr_scales=lr_scales,
         order=SampleOrder(len(dataset), cfg.seed, dataset.sample_weights()),
         make_batch=make_batch, save_checkpoint=save_checkpoint,
         run_config=cfg.run_config(), accelerator=accelerator,
