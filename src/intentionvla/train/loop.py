@@ -129,14 +129,14 @@ def param_groups(named_params: list[tuple[str, nn.Parameter]], lr: float, weight
     def scale_of(name: str) -> float:
         return next((s for prefix, s in lr_scales.items() if name.startswith(prefix)), 1.0)
 
-    keys = sorted({(p.ndim < 2, scale_of(n)) for n, p in named_params}, key=lambda k: (k[1] != 1.0, k[1], k[0]))
-    by_name, groups, order = dict(named_params), [], []
-    for vector, scale in keys:  # lr-scale-1 groups first: a run without scales keeps its old order
-        names = [n for n, p in named_params if (p.ndim < 2, scale_of(n)) == (vector, scale)]
-        groups.append({"params": [by_name[n] for n in names], "lr": lr * scale,
-                       "weight_decay": 0.0 if vector else weight_decay})
-        order += names
-    return groups, order
+    members: dict[tuple[float, bool], list[tuple[str, nn.Parameter]]] = {}
+    for name, p in named_params:
+        members.setdefault((scale_of(name), p.ndim < 2), []).append((name, p))
+    # lr-scale-1 groups first, matrices before vectors: a run without scales keeps its old order
+    keys = sorted(members, key=lambda k: (k[0] != 1.0, k[0], k[1]))
+    groups = [{"params": [p for _, p in members[k]], "lr": lr * k[0], "weight_decay": 0.0 if k[1] else weight_decay}
+              for k in keys]
+    return groups, [name for k in keys for name, _ in members[k]]
 
 
 def run_training(
