@@ -143,23 +143,32 @@ def test_report_cli(results_files: list[Path], tmp_path: Path, capsys: pytest.Ca
     assert "results file not found" in capsys.readouterr().err
 
 
-def _trial(suite: str, task: str, success: bool, grasped: bool | None, closest: float = 0.1) -> dict:
+def _trial(suite: str, task: str, success: bool, grasped: bool | None, closest: float = 0.1,
+           placed: bool | None = None) -> dict:
     rec = {"suite": suite, "task": task, "success": success, "mean_inference_s": 0.1, "inference_calls": 2}
-    return rec if grasped is None else rec | {"grasped": grasped, "min_target_distance_m": closest}
+    if grasped is not None:
+        rec |= {"grasped": grasped, "min_target_distance_m": closest}
+    return rec if placed is None else rec | {"placed": placed}
 
 
 def test_progress_table_from_trial_records(tmp_path: Path) -> None:
     from intentionvla.eval.results import summarize_trials
 
-    records = [_trial("id-direct", "t1", False, True, 0.02), _trial("id-direct", "t1", False, False, 0.30),
-               _trial("id-direct", "t2", True, True, 0.01), _trial("hri-static", "t3", False, False, 0.2)]
+    records = [_trial("id-direct", "t1", False, True, 0.02, placed=True),
+               _trial("id-direct", "t1", False, False, 0.30, placed=False),
+               _trial("id-direct", "t2", True, True, 0.01, placed=True),
+               _trial("hri-static", "t3", False, False, 0.2, placed=False)]
     new = summarize_trials(records)
     assert new["id-direct"]["grasp_rate"] == pytest.approx(2 / 3)
+    assert new["id-direct"]["placed_rate"] == pytest.approx(2 / 3)
     assert new["id-direct"]["closest_approach_m"] == pytest.approx(0.02)  # median of 0.02, 0.30, 0.01
-    assert new["id-direct"]["tasks"]["t1"] == {"success_rate": 0.0, "grasp_rate": 0.5,
+    assert new["id-direct"]["tasks"]["t1"] == {"success_rate": 0.0, "grasp_rate": 0.5, "placed_rate": 0.5,
                                                "closest_approach_m": pytest.approx(0.16), "trials": 2}
     old = summarize_trials([_trial("id-direct", "t1", True, None)])  # written before progress tracking
-    assert not {"grasp_rate", "closest_approach_m"} & set(old["id-direct"])
+    assert not {"grasp_rate", "placed_rate", "closest_approach_m"} & set(old["id-direct"])
+    # records from before the placed flag keep their grasp rate and get no placed rate
+    mixed = summarize_trials([_trial("id-direct", "t1", True, True), _trial("id-direct", "t1", False, True, placed=False)])
+    assert mixed["id-direct"]["grasp_rate"] == 1.0 and "placed_rate" not in mixed["id-direct"]
 
     # A file whose summaries predate the metrics gets them from its trial records.
     a = tmp_path / "a.json"
@@ -168,12 +177,13 @@ def test_progress_table_from_trial_records(tmp_path: Path) -> None:
     b = _write(tmp_path / "b.json", old, label="B")
     markdown = build_report([a, b], tmp_path / "out")
     progress = _csv(tmp_path / "out" / "progress.csv")
-    assert progress[0] == ["Suite", "Grasp %: A", "Grasp %: B", "Closest cm: A", "Closest cm: B"]
+    assert progress[0] == ["Suite", "Grasp %: A", "Grasp %: B", "Placed %: A", "Placed %: B",
+                           "Closest cm: A", "Closest cm: B"]
     assert progress[1][0] == "id-direct" and progress[2][0] == "hri-static"
-    assert [float(progress[1][1]), float(progress[1][3])] == pytest.approx([66.667, 2.0], abs=1e-3)
-    assert [float(progress[2][1]), float(progress[2][3])] == pytest.approx([0.0, 20.0], abs=1e-3)
-    assert progress[1][2] == progress[1][4] == ""  # B predates the metrics
-    assert "Partial progress: grasp rate and closest approach" in markdown
+    assert [float(progress[1][c]) for c in (1, 3, 5)] == pytest.approx([66.667, 66.667, 2.0], abs=1e-3)
+    assert [float(progress[2][c]) for c in (1, 3, 5)] == pytest.approx([0.0, 0.0, 20.0], abs=1e-3)
+    assert progress[1][2] == progress[1][4] == progress[1][6] == ""  # B predates the metrics
+    assert "Partial progress: grasp rate, placed rate and closest approach" in markdown
 
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"suites": {}, "trials": [{"suite": "id-direct"}]}))

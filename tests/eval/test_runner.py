@@ -33,7 +33,8 @@ def test_results_schema(tiny_results: dict, tiny_checkpoint: Path) -> None:
         assert set(suite) >= {"success_rate", "trials", "mean_inference_s", "tasks"}
         assert suite["trials"] == 2 and 0.0 <= suite["success_rate"] <= 1.0
         assert suite["mean_inference_s"] > 0
-        assert all(set(t) == {"success_rate", "grasp_rate", "closest_approach_m", "trials"} and t["trials"] == 2
+        assert all(set(t) == {"success_rate", "grasp_rate", "placed_rate", "closest_approach_m", "trials"}
+                   and t["trials"] == 2
                    for t in suite["tasks"].values())
     assert len(tiny_results["trials"]) == 4
     for rec in tiny_results["trials"]:
@@ -42,6 +43,7 @@ def test_results_schema(tiny_results: dict, tiny_checkpoint: Path) -> None:
         assert len(rec["final_state"]) == 7 and isinstance(rec["instruction"], str)
         assert rec["grasped"] is False  # nothing is grasped in 3 steps from the start pose
         assert 0.02 < rec["min_target_distance_m"] <= rec["start_target_distance_m"] < 1.0
+        assert rec["placed"] is False and rec["final_placement_distance_m"] > 0.05  # still where it was set
     config = tiny_results["config"]
     assert config["policy"] == str(tiny_checkpoint)
     assert config["policy_type"] == config["label"] == "intentionvla"
@@ -77,6 +79,8 @@ def test_expert_adapter_succeeds_and_writes_videos(tmp_path: Path) -> None:
     assert res["suites"]["hri-static"]["success_rate"] == 1.0
     assert res["suites"]["hri-static"]["grasp_rate"] == 1.0  # no hand-over without a grasp
     assert all(rec["min_target_distance_m"] < 0.03 for rec in res["trials"])
+    assert res["suites"]["hri-static"]["placed_rate"] == 1.0
+    assert all(rec["final_placement_distance_m"] < 0.05 for rec in res["trials"])  # on the person's palm
     assert res["config"]["policy_type"] == res["config"]["label"] == "scripted-expert"
     videos = sorted(tmp_path.glob("*.mp4"))
     assert len(videos) == 2

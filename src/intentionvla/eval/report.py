@@ -56,7 +56,7 @@ class Model:
         return None if entry is None or key not in entry else float(entry[key])
 
     def rate(self, suite: str, task: str | None = None, metric: str = "success_rate") -> float | None:
-        """`metric` (success_rate or grasp_rate) in percent, or None (see `value`)."""
+        """`metric` (success_rate, grasp_rate or placed_rate) in percent, or None (see `value`)."""
         value = self.value(suite, metric, task)
         return None if value is None else 100.0 * value
 
@@ -266,15 +266,18 @@ def table_progress(models: Sequence[Model]) -> Table:
     n = len(models)
     return Table(
         name="progress",
-        title="Partial progress: grasp rate and closest approach per suite",
-        header=["Suite"] + [f"Grasp %: {m.label}" for m in models] + [f"Closest cm: {m.label}" for m in models],
-        rows=[[s] + [m.rate(s, metric="grasp_rate") for m in models] + [closest_cm(m, s) for m in models]
-              for s in suites],
-        bold_in_row=[list(range(1, n + 1))],
+        title="Partial progress: grasp rate, placed rate and closest approach per suite",
+        header=["Suite"] + [f"Grasp %: {m.label}" for m in models] + [f"Placed %: {m.label}" for m in models]
+        + [f"Closest cm: {m.label}" for m in models],
+        rows=[[s] + [m.rate(s, metric="grasp_rate") for m in models] + [m.rate(s, metric="placed_rate") for m in models]
+              + [closest_cm(m, s) for m in models] for s in suites],
+        bold_in_row=[list(range(1, n + 1)), list(range(n + 1, 2 * n + 1))],
         notes=["Grasp rate (%): trials in which the target object was grasped at some point, "
-               "whether or not it was then placed. Closest (cm): median over trials of the closest "
-               "gripper-to-target distance. Neither is a metric of the paper; they show progress "
-               "where success rates are low."],
+               "whether or not it was then placed. Placed rate (%): trials in which the target was "
+               "on / in the placement object at some point, whether or not it was released there "
+               "and came to rest (success needs both). Closest (cm): median over trials of the "
+               "closest gripper-to-target distance. None is a metric of the paper; they show "
+               "progress where success rates are low."],
     )
 
 

@@ -2,22 +2,25 @@
 
 Schema (JSON)::
 
-    {"suites": {suite: {"success_rate": float, "grasp_rate": float,
+    {"suites": {suite: {"success_rate": float, "grasp_rate": float, "placed_rate": float,
                         "closest_approach_m": float, "trials": int,
                         "mean_inference_s": float,
                         "tasks": {task_id: {"success_rate": float, "grasp_rate": float,
-                                            "closest_approach_m": float, "trials": int}}}},
+                                            "placed_rate": float, "closest_approach_m": float,
+                                            "trials": int}}}},
      "config": {"label", "policy", "policy_type", "ablation", "suites", "trials", "seed",
                 "steps_per_chunk", "temporal_ensemble", "max_steps", "versions",
                 "hardware", "date", ...},
      "trials": [{"suite", "task", "instruction", "instruction_kind", "trial", "seed",
                  "success", "steps", "inference_calls", "mean_inference_s",
                  "reasoning" (the first chunk's), "grasped", "min_target_distance_m",
-                 "start_target_distance_m", "final_state" (7,)}, ...]}
+                 "start_target_distance_m", "placed", "final_placement_distance_m",
+                 "final_state" (7,)}, ...]}
 
-Success and grasp rates are fractions in [0, 1]; the report shows them as percentages.
-The grasp rate (target grasped at some point of the trial) measures partial progress;
-files written before it existed lack it, and the report shows "-" for them.
+Success, grasp and placed rates are fractions in [0, 1]; the report shows them as
+percentages. The grasp rate (target grasped at some point of the trial) and the placed
+rate (target on / in the placement object at some point, released or not) measure partial
+progress; files written before they existed lack them, and the report shows "-" for them.
 """
 from __future__ import annotations
 
@@ -66,8 +69,9 @@ def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
     Suites and tasks keep the order in which they first appear. The suite's
     mean_inference_s averages over every policy call of the suite (not over trials).
-    grasp_rate (and closest_approach_m, the median closest gripper-to-target distance) is
-    left out where a trial lacks "grasped" ("min_target_distance_m"): older records.
+    grasp_rate (placed_rate; closest_approach_m, the median closest gripper-to-target
+    distance) is left out where a trial lacks "grasped" ("placed", "min_target_distance_m"):
+    older records.
     """
     suites: dict[str, dict[str, Any]] = {}
     for rec in trials:
@@ -76,8 +80,9 @@ def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         for acc in (s, t):
             acc["successes"] += int(bool(rec["success"]))
             acc["trials"] += 1
-            if "grasped" in rec:
-                acc["grasped"].append(bool(rec["grasped"]))
+            for flag in ("grasped", "placed"):
+                if flag in rec:
+                    acc[flag].append(bool(rec[flag]))
             if rec.get("min_target_distance_m") is not None:
                 acc["closest"].append(float(rec["min_target_distance_m"]))
         s["infer_s"] += rec["mean_inference_s"] * rec["inference_calls"]
@@ -94,14 +99,15 @@ def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 
 def _counts() -> dict[str, Any]:
-    return {"successes": 0, "trials": 0, "grasped": [], "closest": []}
+    return {"successes": 0, "trials": 0, "grasped": [], "placed": [], "closest": []}
 
 
 def _rates(acc: dict[str, Any]) -> dict[str, Any]:
     """Rates of one accumulator; a progress metric only where every trial reports it."""
     rates = {"success_rate": acc["successes"] / acc["trials"], "trials": acc["trials"]}
-    if len(acc["grasped"]) == acc["trials"]:
-        rates["grasp_rate"] = float(np.mean(acc["grasped"]))
+    for flag, rate in (("grasped", "grasp_rate"), ("placed", "placed_rate")):
+        if len(acc[flag]) == acc["trials"]:
+            rates[rate] = float(np.mean(acc[flag]))
     if len(acc["closest"]) == acc["trials"]:
         rates["closest_approach_m"] = float(np.median(acc["closest"]))
     return rates

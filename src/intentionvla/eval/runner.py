@@ -128,28 +128,38 @@ def plan_trials(suites: Sequence[str], trials: int, seed: int,
 
 # ----------------------------------------------------------------------------- rollout
 class Progress:
-    """Partial progress of one rollout, for policies that do not finish the task yet:
-    whether the target was ever grasped, and the closest the gripper came to it (next to
-    where it started)."""
+    """Partial progress of one rollout, for policies that do not finish the task yet, in
+    the order a task is done: whether the target was ever grasped, the closest the gripper
+    came to it (next to where it started), whether the target was ever on / in the
+    placement object (the success geometry, before release and rest), and how far apart
+    the two ended on the table (horizontal distance of their body frames)."""
 
     def __init__(self) -> None:
         self.grasped = False
+        self.placed = False
         self.start_distance: float | None = None  # None until the env reports a target pose
         self.min_distance: float | None = None
+        self.final_placement_distance: float | None = None
 
     def update(self, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
         self.grasped = self.grasped or bool(info.get("grasped", False))
-        pose = info.get("object_poses", {}).get(info.get("target_object"))
+        self.placed = self.placed or bool(info.get("placed", False))
+        poses = info.get("object_poses", {})
+        pose = poses.get(info.get("target_object"))
         if pose is not None:  # state[:3] is the gripper site position (m)
             gap = float(np.linalg.norm(np.asarray(obs["state"][:3]) - np.asarray(pose[:3])))
             self.min_distance = gap if self.min_distance is None else min(self.min_distance, gap)
             self.start_distance = gap if self.start_distance is None else self.start_distance
+            place = poses.get(info.get("placement_object"))
+            if place is not None:
+                self.final_placement_distance = float(np.linalg.norm(np.asarray(pose[:2]) - np.asarray(place[:2])))
 
     def record(self) -> dict[str, Any]:
-        """The trial record's progress fields (distances None for an env without target poses)."""
+        """The trial record's progress fields (distances None for an env without object poses)."""
         rounded = lambda d: None if d is None else round(d, 4)
         return {"grasped": self.grasped, "min_target_distance_m": rounded(self.min_distance),
-                "start_target_distance_m": rounded(self.start_distance)}
+                "start_target_distance_m": rounded(self.start_distance), "placed": self.placed,
+                "final_placement_distance_m": rounded(self.final_placement_distance)}
 
 
 def video_name(suite: str, task: str, seed: int, success: bool) -> str:

@@ -327,7 +327,7 @@ def evaluate_rung(cfg: LadderConfig, rung: str, checkpoint: Path, steps_per_chun
         "closest_approach_m": float(np.median(closest)) if closest else None,
         "trials": len(records),
         "steps_per_chunk": spc,
-        "suites": {name: {k: s[k] for k in ("success_rate", "grasp_rate", "trials") if k in s}
+        "suites": {name: {k: s[k] for k in ("success_rate", "grasp_rate", "placed_rate", "trials") if k in s}
                    for name, s in results["suites"].items()},
         "tasks": {f"{name}/{task}": t["success_rate"] for name, s in results["suites"].items()
                   for task, t in s["tasks"].items()},
