@@ -6,7 +6,7 @@ wrong, nothing after it can succeed. This scores that choice on the first frame 
 trial eval would run (same plan, same seeds), without rolling out:
 
     python benchmarks/object_naming.py --policy CKPT [--suites id-direct,unseen-instruction]
-        [--trials 10] [--seed 0] [--along-expert 3] [--json OUT]
+        [--trials 10] [--seed 0] [--along-expert 3] [--along-policy] [--json OUT]
 
 Per suite: the share of trials whose (object, destination) pair is the task's, and the
 pairs named per instruction where it is not. Per task: the localizer's error told the true
@@ -19,6 +19,10 @@ told the stand-in, which is what the policy can at best name.
 `--along-expert N`: the localizer's error along N scripted-expert episodes per
 in-distribution task (every 4th step, unseen seeds), before and after the grasp (a held
 object is partly hidden).
+`--along-policy`: the eval trials rolled out by the policy itself (closed loop, as eval
+runs them): at every policy call the poses its head fed the action expert against the true
+ones, and whether the target was held at each control step; each failed trial is put at
+the first stage it fails (FAILURE_STAGES).
 """
 from __future__ import annotations
 
@@ -135,6 +139,91 @@ def along_expert(policy_path: str, episodes: int, seed: int = 50_000) -> dict:
     return out
 
 
+FOUND_CM = 3.0  # a pose estimate within this of the truth counts as found
+# the first stage a failed trial fails at, in task order
+FAILURE_STAGES = {
+    "target not found": "never grasped, and the head's target estimate was off by more than 3 cm (median over calls)",
+    "grasp missed": "never grasped, with the target found",
+    "destination not found": "grasped, never on the destination, whose estimate was off by more than 3 cm",
+    "dropped": "grasped, let go before it was ever on the destination, which was found",
+    "carried elsewhere": "held, never on the destination, which was found",
+    "not released or settled": "on the destination at some point, never a success",
+}
+
+
+class _RecordingEnv:
+    """The env, keeping the info of the latest reset / step (what the policy was shown)."""
+
+    def __init__(self, env) -> None:
+        self.env, self.infos = env, []
+
+    def reset(self, *args, **kwargs):
+        obs, info = self.env.reset(*args, **kwargs)
+        self.infos = [info]
+        return obs, info
+
+    def step(self, action):
+        out = self.env.step(action)
+        self.infos.append(out[4])
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+
+def failure_stage(record: dict, target_cm: float, placement_cm: float, held: list[bool]) -> str | None:
+    """A trial record, the median errors of the head's estimates (cm) and the per-step held
+    flags -> the stage it failed at (a FAILURE_STAGES key), None for a success."""
+    if record["success"]:
+        return None
+    if record.get("placed"):
+        return "not released or settled"
+    if not record["grasped"]:
+        return "target not found" if target_cm > FOUND_CM else "grasp missed"
+    if placement_cm > FOUND_CM:
+        return "destination not found"
+    return "dropped" if any(a and not b for a, b in zip(held, held[1:])) else "carried elsewhere"
+
+
+def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, steps_per_chunk: int | None) -> dict:
+    """The eval plan rolled out by the policy -> {"stages": {suite: {stage: count}}, "trials": [...]}."""
+    from intentionvla.eval.runner import RolloutSettings, make_env, parse_suites, plan_trials, run_trial
+    from intentionvla.infer.policy import CheckpointPolicy
+
+    policy = CheckpointPolicy.from_checkpoint(policy_path)
+    head = policy.engine.policy.object_poses
+    if head is None:
+        raise SystemExit(f"{policy_path} was built without object_poses: it estimates no poses")
+    env = _RecordingEnv(make_env({"cameras": (policy.camera,)}))
+    calls: list[tuple[np.ndarray, np.ndarray]] = []  # (estimate (10,), truth (10,)) per policy call
+    estimate = head.estimate
+
+    def recorded(*args, **kwargs):
+        poses = estimate(*args, **kwargs)  # (1, 10) as the env state's layout
+        calls.append((poses[0].cpu().numpy(), np.asarray(env.infos[-1]["environment_state"], dtype=np.float64)))
+        return poses
+
+    head.estimate = recorded
+    stages: dict[str, Counter] = defaultdict(Counter)
+    rows = []
+    try:
+        for spec in plan_trials(parse_suites(suites), trials, seed):
+            calls.clear()
+            record = run_trial(policy, env, spec, RolloutSettings(steps_per_chunk=steps_per_chunk))
+            error = 100 * np.median([[np.linalg.norm(e[:3] - t[:3]), np.linalg.norm(e[5:8] - t[5:8])]
+                                     for e, t in calls], axis=0)  # (2,) target, placement cm
+            held = [bool(info.get("grasped")) for info in env.infos]
+            stage = failure_stage(record, error[0], error[1], held)
+            stages[spec.suite][stage or "success"] += 1
+            rows.append({"suite": spec.suite, "task": spec.task, "trial": spec.trial, "seed": spec.seed,
+                         "success": record["success"], "stage": stage, "target_cm": round(float(error[0]), 2),
+                         "placement_cm": round(float(error[1]), 2), "held_steps": sum(held), "calls": len(calls)})
+    finally:
+        head.estimate = estimate
+        env.close()
+    return {"stages": {suite: dict(c) for suite, c in stages.items()}, "trials": rows}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--policy", required=True, help="checkpoint built with object_poses")
@@ -143,6 +232,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--along-expert", type=int, default=0, metavar="N",
                         help="also: the localizer's error along N expert episodes per task, by phase")
+    parser.add_argument("--along-policy", action="store_true",
+                        help="also: roll the trials out with the policy and put each failure at its stage")
+    parser.add_argument("--steps-per-chunk", type=int, default=8, help="--along-policy: as eval's flag")
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -164,6 +256,12 @@ def main(argv: list[str] | None = None) -> int:
             for phase, row in phases.items():
                 print(f"    {task:20s} {phase:12s} {row['target_cm']:5.1f} cm {row['target_yaw_deg']:5.1f} deg | "
                       f"{row['placement_cm']:5.1f} cm {row['placement_yaw_deg']:5.1f} deg  ({row['frames']} frames)")
+    if args.along_policy:
+        report["along_policy"] = along_policy(args.policy, args.suites.split(","), args.trials, args.seed,
+                                              args.steps_per_chunk)
+        print(f"rolled out by the policy, each failure at its first failing stage (found: within {FOUND_CM:g} cm):")
+        for suite, counts in report["along_policy"]["stages"].items():
+            print(f"    {suite}: " + ", ".join(f"{stage} {n}" for stage, n in sorted(counts.items())))
     if args.json:
         from intentionvla.core.atomic import write_json
 
