@@ -22,7 +22,8 @@ object is partly hidden).
 `--along-policy`: the eval trials rolled out by the policy itself (closed loop, as eval
 runs them): at every policy call the poses its head fed the action expert against the true
 ones, and whether the target was held at each control step; each failed trial is put at
-the first stage it fails (FAILURE_STAGES).
+the first stage it fails (FAILURE_STAGES), with the gripper's height when it first closed
+on the target (the scripted expert closes at 16.5 mm on the phone: docs/results.md section 23).
 """
 from __future__ import annotations
 
@@ -152,19 +153,20 @@ FAILURE_STAGES = {
 
 
 class _RecordingEnv:
-    """The env, keeping the info of the latest reset / step (what the policy was shown)."""
+    """The env, keeping the info and the end-effector state (7,) of every reset / step."""
 
     def __init__(self, env) -> None:
-        self.env, self.infos = env, []
+        self.env, self.infos, self.states = env, [], []
 
     def reset(self, *args, **kwargs):
         obs, info = self.env.reset(*args, **kwargs)
-        self.infos = [info]
+        self.infos, self.states = [info], [np.array(obs["state"])]
         return obs, info
 
     def step(self, action):
         out = self.env.step(action)
         self.infos.append(out[4])
+        self.states.append(np.array(out[0]["state"]))
         return out
 
     def __getattr__(self, name):
@@ -215,9 +217,12 @@ def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, st
             held = [bool(info.get("grasped")) for info in env.infos]
             stage = failure_stage(record, error[0], error[1], held)
             stages[spec.suite][stage or "success"] += 1
+            first = held.index(True) if any(held) else None  # the step the first closing held the target
             rows.append({"suite": spec.suite, "task": spec.task, "trial": spec.trial, "seed": spec.seed,
                          "success": record["success"], "stage": stage, "target_cm": round(float(error[0]), 2),
-                         "placement_cm": round(float(error[1]), 2), "held_steps": sum(held), "calls": len(calls)})
+                         "placement_cm": round(float(error[1]), 2), "held_steps": sum(held), "calls": len(calls),
+                         # the gripper site's height above the table when it first closed on the target
+                         "grasp_height_mm": None if first is None else round(1000 * float(env.states[first][2]), 1)})
     finally:
         head.estimate = estimate
         env.close()
