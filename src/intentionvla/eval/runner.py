@@ -139,7 +139,7 @@ class Progress:
         self.placed = False
         self.start_distance: float | None = None  # None until the env reports a target pose
         self.min_distance: float | None = None
-        self.final_placement_distance: float | None = None
+        self._last_xy: tuple[np.ndarray, np.ndarray] | None = None  # (target, placement) at the latest update
 
     def update(self, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
         self.grasped = self.grasped or bool(info.get("grasped", False))
@@ -152,14 +152,15 @@ class Progress:
             self.start_distance = gap if self.start_distance is None else self.start_distance
             place = poses.get(info.get("placement_object"))
             if place is not None:
-                self.final_placement_distance = float(np.linalg.norm(np.asarray(pose[:2]) - np.asarray(place[:2])))
+                self._last_xy = (np.asarray(pose[:2]), np.asarray(place[:2]))
 
     def record(self) -> dict[str, Any]:
         """The trial record's progress fields (distances None for an env without object poses)."""
         rounded = lambda d: None if d is None else round(d, 4)
+        final = None if self._last_xy is None else float(np.linalg.norm(self._last_xy[0] - self._last_xy[1]))
         return {"grasped": self.grasped, "min_target_distance_m": rounded(self.min_distance),
                 "start_target_distance_m": rounded(self.start_distance), "placed": self.placed,
-                "final_placement_distance_m": rounded(self.final_placement_distance)}
+                "final_placement_distance_m": rounded(final)}
 
 
 def video_name(suite: str, task: str, seed: int, success: bool) -> str:
