@@ -19,7 +19,8 @@ reply:
     "reasoning"    str
     optional: "targets" (H, 3) float32 world-frame position targets (a "relative" policy:
     each step is executed against the measured position, model.action_space),
-    "reasoning_reused" bool, "timing" {stage: seconds}
+    "reasoning_reused" bool, "timing" {stage: seconds}, "decode_steps" int (model passes
+    while decoding)
 """
 from __future__ import annotations
 

@@ -4,8 +4,10 @@
     2. decode             intentionvla with a grammar (default): constrained greedy over
                           the compact phrases, forced tokens appended without a model
                           step (see `constrained`): a few steps, whatever the length.
-                          Otherwise (ecot, `constrained=False`): free greedy, one step
-                          per token, stops at <|im_end|> or the token budget; with a
+                          Otherwise (ecot, `constrained=False`): free greedy (`greedy`),
+                          stops at <|im_end|> or the token budget; one step a token, or
+                          fewer with a `draft` (the episode's previous chain: the guessed
+                          tokens the model agrees with are kept from one pass); with a
                           reasoning vocabulary (ecot's checkpoints record their chains'
                           tokens) the argmax is over those tokens' rows of the LM head only
     3. query pass         the reasoning tokens not yet in the cache + the N query
@@ -42,6 +44,7 @@ from ..model.normalization import Normalizer
 from ..model.processor import PATCH_SIZE
 from ..model.tokenizer import IM_END, PAD_TOKEN
 from .constrained import Decoded, PhraseConstraint
+from .greedy import greedy_decode
 
 MIN_IMAGE_SIDE = PATCH_SIZE  # pixels: at least one vision patch (smaller sides are ambiguous)
 MAX_ASPECT_RATIO = 200  # the Qwen2-VL image processor's limit
@@ -190,8 +193,11 @@ class InferenceEngine:
     # ------------------------------------------------------------------ public
     @torch.inference_mode()
     def infer(self, image: np.ndarray, instruction: str, state: np.ndarray | None = None,
-              reasoning: str | None = None, *, seed: int | None = None) -> InferenceResult:
-        """Image (H, W, 3) uint8 + instruction [+ state (7,)] -> action chunk, reasoning, timing."""
+              reasoning: str | None = None, *, seed: int | None = None,
+              draft: list[int] | None = None) -> InferenceResult:
+        """Image (H, W, 3) uint8 + instruction [+ state (7,)] -> action chunk, reasoning, timing.
+        `draft`: token ids free decoding looks its guesses up in (e.g. the previous call's
+        `reasoning_ids`; module `greedy`); it changes the passes, not the greedy chain."""
         if not isinstance(instruction, str) or not instruction.strip():
             raise ValueError("instruction must be a non-empty string")
         _check_image_size(image)
@@ -201,7 +207,7 @@ class InferenceEngine:
             generator = self._generator if seed is None else self._new_generator(seed)
             timing = dict.fromkeys(TIMING_KEYS, 0.0)
             start = time.perf_counter()
-            vlm = self._query_states(image, instruction, reasoning, timing)
+            vlm = self._query_states(image, instruction, reasoning, timing, draft or [])
             t0 = time.perf_counter()
             poses = None
             if self.config.object_poses:  # the objects the VLM names, located in the image
@@ -230,10 +236,10 @@ class InferenceEngine:
         """Steps 1-3 only."""
         _check_image_size(image)
         with torch.inference_mode(), self._lock:
-            return self._query_states(image, instruction, reasoning, dict.fromkeys(TIMING_KEYS, 0.0))
+            return self._query_states(image, instruction, reasoning, dict.fromkeys(TIMING_KEYS, 0.0), [])
 
     # ---------------------------------------------------------------- pipeline
-    def _query_states(self, image, instruction, reasoning, timing) -> QueryStates:
+    def _query_states(self, image, instruction, reasoning, timing, draft: list[int]) -> QueryStates:
         """Steps 1-3, timed into `timing`."""
         policy = self.policy
         t0 = time.perf_counter()
@@ -248,7 +254,7 @@ class InferenceEngine:
         timing["vision_prefill_s"] = self._elapsed(t0)
 
         t0 = time.perf_counter()
-        decoded = Decoded(known, [], stop, 0) if known is not None else self._decode(ctx, logits)
+        decoded = Decoded(known, [], stop, 0) if known is not None else self._decode(ctx, logits, draft)
         if known is None:
             text = policy.tokenizer.decode(decoded.ids, skip_special_tokens=True)
         timing["decode_s"] = self._elapsed(t0)
@@ -258,24 +264,15 @@ class InferenceEngine:
         timing["query_s"] = self._elapsed(t0)
         return QueryStates(feats, ctx.prompt_state, text, decoded.ids, decoded.stop_reason, decoded.steps)
 
-    def _decode(self, ctx: KVContext, logits: torch.Tensor) -> Decoded:
+    def _decode(self, ctx: KVContext, logits: torch.Tensor, draft: list[int]) -> Decoded:
         """The reasoning after the prefill; `logits` (V,) predict its first token. Kept
         tokens enter the cache (now, or as `pending` in the query pass); the end does not."""
         if self.constrained:
             return self.constraint.decode(logits, lambda ids: self.policy.feed(ctx, ids))
         vocab = self.vocabulary
-        if vocab is not None:
-            logits = logits[vocab]  # (K,): the prefill's logits, of the vocabulary's tokens
-        ids: list[int] = []
-        for _ in range(self.max_reasoning_tokens):
-            token = int(logits.argmax()) if vocab is None else int(vocab[logits.argmax()])
-            if token in self.stop_ids:
-                return Decoded(ids, [], "end_token", len(ids))
-            ids.append(token)
-            if len(ids) < self.max_reasoning_tokens:
-                logits = self.policy.feed(ctx, [token], vocab)  # (V,), or (K,) of the vocabulary
-        # budget spent: the last token's logits are not needed, it joins the query pass
-        return Decoded(ids, ids[-1:], "max_tokens", max(len(ids) - 1, 0))
+        return greedy_decode(logits if vocab is None else logits[vocab],  # (K,): the vocabulary's tokens
+                             lambda ids: self.policy.score(ctx, ids, vocab), ctx.rewind, self.stop_ids,
+                             self.max_reasoning_tokens, vocab, draft)
 
     # ----------------------------------------------------------------- helpers
     @property

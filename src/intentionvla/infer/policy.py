@@ -20,7 +20,7 @@ def chunk_reply(result: InferenceResult, state: np.ndarray | None) -> dict[str, 
     targets as the open-loop deltas that reach them, plus the targets themselves)."""
     reply: dict[str, Any] = {"actions": result.actions, "reasoning": str(result.reasoning),
                              "timing": {k: float(v) for k, v in result.timing.items()},
-                             "stop_reason": result.stop_reason}
+                             "stop_reason": result.stop_reason, "decode_steps": int(result.decode_steps)}
     if result.world_positions:
         reply.update(target_reply(result.actions, np.asarray(state, dtype=np.float32)[:3]))
     return reply
@@ -28,13 +28,15 @@ def chunk_reply(result: InferenceResult, state: np.ndarray | None) -> dict[str, 
 
 class CheckpointPolicy(SeededPolicy):
     """`InferenceEngine` + the episode bookkeeping: the diffusion noise of call n of an
-    episode is seeded by (episode seed, n) unless the observation names a "seed"."""
+    episode is seeded by (episode seed, n) unless the observation names a "seed".
+    Free decoding drafts from the episode's previous chain (`draft_reasoning`, engine.infer)."""
 
-    def __init__(self, engine: InferenceEngine, name: str = "policy") -> None:
-        self.engine, self.name = engine, name
+    def __init__(self, engine: InferenceEngine, name: str = "policy", draft_reasoning: bool = True) -> None:
+        self.engine, self.name, self.draft_reasoning = engine, name, draft_reasoning
         self.policy_type = engine.config.policy_type
         self.camera = engine.config.camera  # the checkpoint's
         self.last_reasoning: str | None = None
+        self._last_ids: list[int] = []  # the previous call's reasoning tokens, this episode
         self.reset(0)
 
     @classmethod
@@ -51,6 +53,7 @@ class CheckpointPolicy(SeededPolicy):
     def reset(self, seed: int) -> None:
         super().reset(seed)
         self.last_reasoning = None
+        self._last_ids = []
 
     def infer(self, observation: Mapping[str, Any]) -> dict[str, Any]:
         reasoning = observation.get("reasoning")
@@ -58,6 +61,8 @@ class CheckpointPolicy(SeededPolicy):
             reasoning = self.last_reasoning
         state = observation.get("state")
         result = self.engine.infer(observation["image"], observation["instruction"], state, reasoning,
-                                   seed=self.next_seed(observation))
+                                   seed=self.next_seed(observation),
+                                   draft=self._last_ids if self.draft_reasoning else None)
         self.last_reasoning = str(result.reasoning)
+        self._last_ids = list(result.reasoning_ids)
         return {**chunk_reply(result, state), "reasoning_reused": reasoning is not None}

@@ -47,6 +47,14 @@ class KVContext:
     rope_delta: int = 0  # Qwen2.5-VL: M-RoPE position = sequence index + rope_delta (text after the image)
     prompt_state: torch.Tensor | None = None  # (1, D) fp32: the prompt's state (policy.prefill; pooled per pose_selector)
 
+    def rewind(self, n: int) -> None:
+        """Drop the last n fed tokens from the cache (a rejected draft)."""
+        if not 0 <= n <= self.next_index:
+            raise ValueError(f"cannot rewind {n} tokens of a cache holding {self.next_index}")
+        if n:
+            self.next_index -= n
+            self.cache.crop(-n)  # transformers 5: a negative count removes that many
+
 
 @dataclass
 class ExpertPrefix:

@@ -27,6 +27,7 @@ Trainer-facing API:
 Inference-facing API (one KV cache from the image to the queries; infer.engine drives it):
     prefill(prompt, tail_ids) -> (ctx, next-token logits (V,)); ctx.prompt_state (1, D)
     feed(ctx, ids, vocab=None) -> next-token logits (V,) (or (K,) of vocab's ids)
+    score(ctx, ids, vocab=None) -> the logits after each of the ids (T, V) (or (T, K))
     query_pass(ctx, pending_ids) -> (1, N, D) fp32
     action_condition(ctx, pending_ids) -> the expert's condition: query_pass's, or the cache as a prefix
 """
@@ -133,6 +134,11 @@ class IntentionVLAPolicy(nn.Module):
     def embed_ids(self, ids: list[int]) -> torch.Tensor:
         """Token ids -> input embeddings (1, T, D) (T may be 0)."""
         return self.backbone.embed(torch.tensor([ids], dtype=torch.long, device=self.device))
+
+    def score(self, ctx: KVContext, ids: list[int], vocab: torch.Tensor | None = None) -> torch.Tensor:
+        """Extend the cache by `ids` (T tokens) in one pass -> next-token logits (T, V) after
+        each (or (T, K) of the token ids `vocab` (K,) only)."""
+        return self.backbone.logits(self.backbone.extend(ctx, self.embed_ids(ids))[0], vocab)
 
     def feed(self, ctx: KVContext, ids: list[int], vocab: torch.Tensor | None = None) -> torch.Tensor:
         """Extend the cache by `ids` in one pass -> next-token logits (V,) after the last
