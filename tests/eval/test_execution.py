@@ -1,4 +1,4 @@
-"""Action execution: steps per chunk and ACT-style temporal ensembling."""
+"""Action execution: steps per chunk, ACT-style temporal ensembling, settling before a gripper change."""
 from __future__ import annotations
 
 import numpy as np
@@ -49,6 +49,41 @@ def test_bad_settings_and_shapes_raise() -> None:
         ActionScheduler(0)
     with pytest.raises(ValueError, match=r"expected \(H, 7\)"):
         ActionScheduler().add_reply(0, {"actions": np.zeros((4, 6))})
+
+
+def _grasp_reply() -> dict:
+    """Four steps down to z = 0 with position targets; the gripper closes at step 2. (4, 7), (4, 3)"""
+    actions = np.zeros((4, 7), np.float32)
+    actions[:, 6] = [1, 1, 0, 0]
+    return {"actions": actions, "targets": np.array([[0, 0, 0.02], [0, 0, 0.01], [0, 0, 0], [0, 0, 0]], np.float32)}
+
+
+def test_settling_holds_a_gripper_change_until_the_target_is_reached() -> None:
+    scheduler = ActionScheduler(4, settle_m=0.003)
+    scheduler.add_reply(0, _grasp_reply())
+    heights = [0.03, 0.02, 0.01, 0.006, 0.001, 0.0]  # measured z: the arm lags its targets
+    executed = [scheduler.action(t, np.array([0, 0, z], np.float32)) for t, z in enumerate(heights)]
+    assert [a[6] for a in executed] == [1, 1, 1, 1, 0, 0]  # closes once within 3 mm of step 2's target
+    assert [round(float(a[2]), 3) for a in executed[2:5]] == [-0.01, -0.006, -0.001]  # still driving to z = 0
+    assert scheduler.settle_waits == 2 and not scheduler.needs_query(5)  # the chunk's clock waited too
+    assert scheduler.needs_query(6)
+    plain = ActionScheduler(4)
+    plain.add_reply(0, _grasp_reply())
+    assert [plain.action(t, np.array([0, 0, z], np.float32))[6] for t, z in enumerate(heights[:4])] == [1, 1, 0, 0]
+
+
+def test_settling_waits_at_most_settle_steps_and_needs_targets() -> None:
+    scheduler = ActionScheduler(4, settle_m=0.003, settle_steps=2)
+    scheduler.add_reply(0, _grasp_reply())
+    far = np.array([0, 0, 0.05], np.float32)  # never arrives
+    assert [scheduler.action(t, far)[6] for t in range(5)] == [1, 1, 1, 1, 0]
+    deltas = ActionScheduler(4, settle_m=0.003)  # a delta policy's chunk has no targets to wait for
+    deltas.add_reply(0, {"actions": _grasp_reply()["actions"]})
+    assert [deltas.action(t)[6] for t in range(4)] == [1, 1, 0, 0]
+    with pytest.raises(ValueError, match="settling"):
+        ActionScheduler(None, True, settle_m=0.003)
+    with pytest.raises(ValueError, match="settling"):
+        ActionScheduler(4, settle_m=0.0)
 
 
 def test_eval_decodes_under_the_vocabulary_the_server_does(tmp_path):

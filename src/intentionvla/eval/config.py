@@ -23,6 +23,7 @@ class EvalConfig:
     refresh_every: int | None = None  # fresh reasoning every K control steps, the last reused in between (None: every chunk)
     given_reasoning: str | None = None  # condition every call on this reasoning text, nothing decoded ("": none)
     max_steps: int | None = None  # step limit per rollout (None, and at most: the task's time limit)
+    settle_m: float | None = None  # a gripper change waits until the arm is within this many metres of its step's target (relative policies)
     label: str | None = None  # the model's name in reports (None: its policy type)
     ablation: str | None = None  # report tags, comma separated: full, no-intention, no-spatial, no-compact, vlm-and-expert, expert-only
     progress: bool = True  # a progress bar

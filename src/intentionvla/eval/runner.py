@@ -61,6 +61,7 @@ class RolloutSettings:
     video_dir: str | None = None
     refresh_every: int | None = None  # fresh reasoning every K control steps (None: every chunk)
     given_reasoning: str | None = None  # every call conditions on this text, nothing decoded ("": no reasoning)
+    settle_m: float | None = None  # a gripper change waits for its position target (execution.ActionScheduler)
 
 
 # ----------------------------------------------------------------------------- planning
@@ -206,7 +207,7 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
                                                     "instruction_kind": spec.instruction_kind})
     policy.reset(spec.seed)
     scheduler = ActionScheduler(settings.steps_per_chunk, settings.temporal_ensemble, settings.ensemble_decay,
-                                settings.refresh_every)
+                                settings.refresh_every, settings.settle_m)
     frames = [obs["images"][CAMERA]] if settings.video_dir else []
     infer_s: list[float] = []
     reasoning = ""
@@ -246,6 +247,7 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
         "reasoning": reasoning,
         **progress.record(),
         "final_state": [round(float(x), 6) for x in obs["state"]],  # (7,) end-effector pose, for audits
+        **({"settle_waits": scheduler.settle_waits} if settings.settle_m is not None else {}),
     }
 
 
@@ -415,6 +417,7 @@ def evaluate(
     ensemble_decay: float = 0.01,
     refresh_every: int | None = None,
     given_reasoning: str | None = None,
+    settle_m: float | None = None,
     label: str | None = None,
     ablation: str | Iterable[str] | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
@@ -432,6 +435,8 @@ def evaluate(
     task's time limit). refresh_every: fresh reasoning every K control steps, the last
     one reused in between (None: every chunk). given_reasoning: every call conditions on
     this reasoning text instead of decoding one ("": none; what the reasoning adds).
+    settle_m: a gripper change waits until the arm is within this distance of its step's
+    position target (relative policies; execution.ActionScheduler).
     ablation: report tags (results.ABLATION_TAGS); default: the checkpoint's
     config.json `extra.ablation` if the trainer wrote one.
     resume_log: a JSON-lines file of finished trials; an interrupted run restarts there.
@@ -443,21 +448,22 @@ def evaluate(
     is_path = isinstance(policy, (str, os.PathLike)) and not is_remote(policy)
     if is_path and str(policy) not in EXPERT_NAMES and not Path(policy).is_dir():
         raise FileNotFoundError(f"policy checkpoint folder not found: {policy} (or use 'expert' or a ws:// address)")
-    ActionScheduler(steps_per_chunk, temporal_ensemble, ensemble_decay, refresh_every)  # validates the settings
+    ActionScheduler(steps_per_chunk, temporal_ensemble, ensemble_decay, refresh_every, settle_m)  # validates the settings
     suite_names = parse_suites(suites)
     ckpt = checkpoint_config(policy) if is_path else {}
     extra = ckpt.get("extra") if isinstance(ckpt.get("extra"), dict) else {}
     ablation_tags = parse_ablation_tags(ablation if ablation is not None else extra.get("ablation"))
     plan = plan_trials(suite_names, trials, seed, load_instructions(instructions) if instructions else None)
     settings = RolloutSettings(steps_per_chunk, temporal_ensemble, ensemble_decay, max_steps,
-                               str(video_dir) if video_dir else None, refresh_every, given_reasoning)
+                               str(video_dir) if video_dir else None, refresh_every, given_reasoning, settle_m)
 
     served = remote_metadata(policy) if is_remote(policy) else None  # what the server says it serves
     identity = {"policy": describe_policy(policy), "checkpoint": _checkpoint_stamp(policy), **asdict(settings),
                 "env": dict(env_kwargs or {}), "served": served}
     identity.pop("video_dir")
-    if given_reasoning is None:  # runs before the option keep their fingerprint (and resume logs)
-        identity.pop("given_reasoning")
+    for option in ("given_reasoning", "settle_m"):  # runs before the option keep their fingerprint (and resume logs)
+        if identity[option] is None:
+            identity.pop(option)
     fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()
     records = run_plan(policy, plan, settings, workers, env_kwargs, TrialLog(resume_log, fingerprint), progress)
 
@@ -480,6 +486,7 @@ def evaluate(
         "steps_per_chunk": steps_per_chunk,
         "refresh_every": refresh_every,
         "given_reasoning": given_reasoning,
+        "settle_m": settle_m,
         "temporal_ensemble": temporal_ensemble,
         "ensemble_decay": ensemble_decay if temporal_ensemble else None,
         "max_steps": max_steps,
