@@ -59,7 +59,7 @@ class ActionScheduler:
         self.last_query: int | None = None
         self.last_fresh: int | None = None  # the step of the last fresh reasoning
         self.fresh_reasonings = 0
-        self.gripper: float | None = None  # the last executed gripper command
+        self.gripper: float | None = None  # the last executed gripper command (settling only)
         self.waited = 0  # control steps the current gripper change has waited
         self.settle_waits = 0  # all such steps this episode
 
@@ -102,7 +102,7 @@ class ActionScheduler:
             preds.append(step)
         preds = np.stack(preds)  # (N, 7)
         if not self.ensemble:
-            return self._settled(t, preds[-1], position)
+            return preds[-1] if self.settle_m is None else self._settled(t, preds[-1], position)
         weights = np.exp(-self.decay * np.arange(len(preds)))  # (N,)
         return (weights[:, None] * preds).sum(0).astype(np.float32) / weights.sum()
 
@@ -110,7 +110,7 @@ class ActionScheduler:
         """The newest chunk's step at t (7,), held back while its gripper change waits."""
         start, actions, targets = self.chunks[-1]
         changes = self.gripper is not None and (step[GRIP] < 0.5) != (self.gripper < 0.5)
-        if (changes and self.settle_m is not None and targets is not None and self.waited < self.settle_steps
+        if (changes and targets is not None and self.waited < self.settle_steps
                 and np.linalg.norm(targets[t - start] - np.asarray(position, dtype=np.float32)) > self.settle_m):
             self.waited += 1
             self.settle_waits += 1
