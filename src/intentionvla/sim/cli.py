@@ -58,7 +58,7 @@ def _expert_eval(args) -> int:
             entry = entries[i % len(entries)]
             rollout = run_expert_episode(env, task_id, entry.instruction, seed=args.seed + i, record=False,
                                          instruction_kind=entry.instruction_kind,
-                                         variation=args.expert_variation)
+                                         variation=args.expert_variation, grasp_dwell=args.grasp_dwell)
             wins += rollout.success
             bar.update(1)
         results[task_id] = {"success_rate": wins / args.episodes_per_task, "episodes": args.episodes_per_task}
@@ -72,7 +72,7 @@ def _expert_eval(args) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(out.name + ".tmp")
         tmp.write_text(json.dumps({"suite": args.suite, "seed": args.seed, "expert_variation": args.expert_variation,
-                                   "tasks": results}, indent=2))
+                                   "grasp_dwell": args.grasp_dwell, "tasks": results}, indent=2))
         os.replace(tmp, out)
     return 0
 
@@ -100,17 +100,21 @@ def _record(args) -> int:
     summary = record_dataset(args.suite, args.episodes_per_task, args.out, seed=args.seed, workers=args.workers,
                              tasks=tasks, image_size=args.image_size, instructions=instructions, cameras=cameras,
                              variation=args.expert_variation, action_noise=args.action_noise,
-                             appearances=args.appearances)
+                             appearances=args.appearances, grasp_dwell=args.grasp_dwell)
     print(json.dumps(summary, indent=2, default=str))
     return 0
 
 
-def add_variation_argument(parser) -> None:
-    from intentionvla.sim.expert import VARIATIONS
+def add_expert_arguments(parser) -> None:
+    from intentionvla.sim.expert import MAX_GRASP_DWELL, VARIATIONS
 
     parser.add_argument("--expert-variation", default="none", choices=VARIATIONS,
                         help="scripted expert: 'none' = the same motion parameters every episode (imitable), "
                              "'random' = drawn per episode, hidden from the observation")
+    parser.add_argument("--grasp-dwell", type=int, default=0,
+                        help=f"control steps (0-{MAX_GRASP_DWELL}) the expert's open gripper waits at the grasp "
+                             "point before it closes, so a policy that closes a little early still closes low "
+                             "(0 = none)")
 
 
 def register(subparsers) -> dict:
@@ -128,7 +132,7 @@ def register(subparsers) -> dict:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
     p.add_argument("--json", help="write {'tasks': {task_id: {'success_rate', 'episodes'}}} here")
-    add_variation_argument(p)
+    add_expert_arguments(p)
     p.set_defaults(func=_expert_eval)
 
     p = sub.add_parser("video", help="render one scripted-expert episode to MP4")
@@ -151,7 +155,7 @@ def register(subparsers) -> dict:
     p.add_argument("--image-size", type=int, default=IMAGE_SIZE)
     p.add_argument("--cameras", default=CAMERA, help="comma-separated: front[,wrist]")
     p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
-    add_variation_argument(p)
+    add_expert_arguments(p)
     p.add_argument("--action-noise", type=float, default=0.0,
                    help="std (m) of noise injected into the executed position deltas, labels stay the "
                         "expert's (DART: demonstrations that show how to recover; 0 = none)")

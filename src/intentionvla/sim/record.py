@@ -45,17 +45,38 @@ def sim_features() -> dict[str, FeatureSpec]:
     return {**ROBOT_FEATURES, "observation.environment_state": state}
 
 
-def sim_source(variation: str, action_noise: float = 0.0, appearances: str = "fixed") -> dict:
+@dataclass(frozen=True)
+class Demonstrator:
+    """How the recorded demonstrations are made, beyond the suite and seeds: the scripted
+    expert's variation ("none" | "random", sim/expert.py) and grasp dwell (control steps the
+    open gripper waits at the grasp point), the std (m) of noise injected into the executed
+    position deltas (DART; 0 = none), and the objects' appearances ("fixed" | "varied")."""
+
+    variation: str = "none"
+    action_noise: float = 0.0
+    appearances: str = "fixed"
+    grasp_dwell: int = 0
+
+    def expert(self):
+        from intentionvla.sim.expert import ScriptedExpert
+
+        return ScriptedExpert(variation=self.variation, grasp_dwell=self.grasp_dwell)
+
+
+def sim_source(demonstrator: Demonstrator = Demonstrator()) -> dict:
     """The dataset's `source` entry in info.json: which simulator and expert made it, and
     the objects an instruction in it may name (every evaluation suite's: a policy trained
-    on it decodes its reasoning under this vocabulary, in eval and on the server alike)."""
+    on it decodes its reasoning under this vocabulary, in eval and on the server alike).
+    Settings at their defaults are left out, so older datasets keep their source."""
     from intentionvla.sim.expert import EXPERT_VERSION
     from intentionvla.sim.objects import catalog_names
 
+    d = demonstrator
     return {"simulator": "intentionvla-sim", "sim_version": SIM_VERSION,
-            "expert": {"version": EXPERT_VERSION, "variation": variation,
-                       **({"action_noise": action_noise} if action_noise else {})},  # absent: none
-            **({"appearances": appearances} if appearances != "fixed" else {}),  # absent: fixed
+            "expert": {"version": EXPERT_VERSION, "variation": d.variation,
+                       **({"action_noise": d.action_noise} if d.action_noise else {}),
+                       **({"grasp_dwell": d.grasp_dwell} if d.grasp_dwell else {})},
+            **({"appearances": d.appearances} if d.appearances != "fixed" else {}),
             OBJECT_VOCABULARY: catalog_names()}
 
 
@@ -104,19 +125,17 @@ def plan_jobs(entries: Sequence[SuiteEntry], episodes_per_task: int, base_seed: 
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(cameras: tuple[str, ...], image_size: int, variation: str, action_noise: float = 0.0,
-                 appearances: str = "fixed", pool: bool = False) -> None:
+def _init_worker(cameras: tuple[str, ...], image_size: int, demonstrator: Demonstrator, pool: bool = False) -> None:
     import signal
 
     from intentionvla.sim.env import IntentionSimEnv
 
     if pool:  # Ctrl-C is the parent's to handle (one clean error line, resumable); workers just stop
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from intentionvla.sim.expert import ScriptedExpert
-
-    _WORKER["env"] = IntentionSimEnv(cameras=cameras, image_size=image_size, gt_boxes=True, appearances=appearances)
-    _WORKER["expert"] = ScriptedExpert(variation=variation)
-    _WORKER["action_noise"] = action_noise
+    _WORKER["env"] = IntentionSimEnv(cameras=cameras, image_size=image_size, gt_boxes=True,
+                                     appearances=demonstrator.appearances)
+    _WORKER["expert"] = demonstrator.expert()
+    _WORKER["action_noise"] = demonstrator.action_noise
 
 
 def _boxes_array(boxes: Mapping[str, np.ndarray], names: Sequence[str]) -> np.ndarray:
@@ -181,17 +200,17 @@ def _record_job(job: Job) -> tuple[Job, dict | None, int]:
     return job, None, MAX_ATTEMPTS
 
 
-def _results(jobs: list[Job], workers: int, cameras: tuple[str, ...], image_size: int, variation: str,
-             action_noise: float, appearances: str) -> Iterator[tuple[Job, dict | None, int]]:
+def _results(jobs: list[Job], workers: int, cameras: tuple[str, ...], image_size: int,
+             demonstrator: Demonstrator) -> Iterator[tuple[Job, dict | None, int]]:
     if workers <= 1:
-        _init_worker(cameras, image_size, variation, action_noise, appearances)
+        _init_worker(cameras, image_size, demonstrator)
         try:
             yield from map(_record_job, jobs)
         finally:
             _WORKER.pop("env").close()
         return
     ctx = multiprocessing.get_context("spawn")
-    initargs = (cameras, image_size, variation, action_noise, appearances, True)
+    initargs = (cameras, image_size, demonstrator, True)
     with ctx.Pool(workers, initializer=_init_worker, initargs=initargs) as pool:
         yield from pool.imap(_record_job, jobs)  # ordered: the dataset does not depend on workers
 
@@ -209,6 +228,7 @@ def record_dataset(
     variation: str = "none",
     action_noise: float = 0.0,
     appearances: str = "fixed",
+    grasp_dwell: int = 0,
 ) -> dict:
     """Record successful expert episodes of `suite` into a LeRobot v3.0 dataset at `out`.
 
@@ -219,7 +239,8 @@ def record_dataset(
     states off the expert's path and label them with the expert's correction; 0 = none);
     appearances: "varied" gives an object with several appearances in objects.yaml (the
     hand) a random one per episode (the episode's seed decides it: IntentionSimEnv), "fixed"
-    (default) always its first.
+    (default) always its first; grasp_dwell: control steps the expert's open gripper waits
+    at the grasp point before closing (0 = none, sim/expert.py).
     Resumes an existing
     dataset at `out` (made by the same simulator and expert version). Returns a summary dict (counts, per-task attempts, time).
     """
@@ -233,6 +254,8 @@ def record_dataset(
         raise ValueError(f"appearances must be one of {list(APPEARANCES)}, got {appearances!r}")
     if not (np.isfinite(action_noise) and 0 <= action_noise <= 0.02):
         raise ValueError(f"action_noise must be in [0, 0.02] m, got {action_noise}")
+    demonstrator = Demonstrator(variation, float(action_noise), appearances, grasp_dwell)
+    demonstrator.expert()  # a bad variation or dwell fails here, before any file is written
     if isinstance(instructions, str | os.PathLike):
         instructions = load_instruction_file(instructions)
     entries = get_suite(suite, instructions)
@@ -248,12 +271,11 @@ def record_dataset(
     per_task: dict[str, dict[str, int]] = defaultdict(lambda: {"recorded": 0, "attempts": 0, "failed": 0})
     failed: list[str] = []
     with LeRobotV3Writer(Path(out), fps=CONTROL_FPS, cameras=cameras, image_shape=(image_size, image_size),
-                         features=sim_features(), source=sim_source(variation, action_noise, appearances)) as writer:
+                         features=sim_features(), source=sim_source(demonstrator)) as writer:
         pending = [j for j in jobs if not writer.has_episode(j.key)]
         skipped = len(jobs) - len(pending)
         bar = tqdm(total=len(pending), desc=f"record {suite}", unit="ep", disable=not pending)
-        for job, episode, attempts in _results(pending, workers, cameras, image_size, variation, action_noise,
-                                                     appearances):
+        for job, episode, attempts in _results(pending, workers, cameras, image_size, demonstrator):
             stats = per_task[job.task_id]
             stats["attempts"] += attempts
             if episode is None:
