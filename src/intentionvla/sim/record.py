@@ -57,13 +57,22 @@ class Demonstrator:
     appearances: str = "fixed"
     grasp_dwell: int = 0
 
+    def __post_init__(self) -> None:
+        from intentionvla.sim.objects import APPEARANCES
+
+        if self.appearances not in APPEARANCES:
+            raise ValueError(f"appearances must be one of {list(APPEARANCES)}, got {self.appearances!r}")
+        if not (np.isfinite(self.action_noise) and 0 <= self.action_noise <= 0.02):
+            raise ValueError(f"action_noise must be in [0, 0.02] m, got {self.action_noise}")
+        self.expert()  # the expert checks its variation and dwell
+
     def expert(self):
         from intentionvla.sim.expert import ScriptedExpert
 
         return ScriptedExpert(variation=self.variation, grasp_dwell=self.grasp_dwell)
 
 
-def sim_source(demonstrator: Demonstrator = Demonstrator()) -> dict:
+def sim_source(demonstrator: Demonstrator) -> dict:
     """The dataset's `source` entry in info.json: which simulator and expert made it, and
     the objects an instruction in it may name (every evaluation suite's: a policy trained
     on it decodes its reasoning under this vocabulary, in eval and on the server alike).
@@ -248,14 +257,7 @@ def record_dataset(
         raise ValueError(f"episodes_per_task must be at least 1, got {episodes_per_task}")
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
-    from intentionvla.sim.objects import APPEARANCES
-
-    if appearances not in APPEARANCES:
-        raise ValueError(f"appearances must be one of {list(APPEARANCES)}, got {appearances!r}")
-    if not (np.isfinite(action_noise) and 0 <= action_noise <= 0.02):
-        raise ValueError(f"action_noise must be in [0, 0.02] m, got {action_noise}")
-    demonstrator = Demonstrator(variation, float(action_noise), appearances, grasp_dwell)
-    demonstrator.expert()  # a bad variation or dwell fails here, before any file is written
+    demonstrator = Demonstrator(variation, float(action_noise), appearances, grasp_dwell)  # checks them all
     if isinstance(instructions, str | os.PathLike):
         instructions = load_instruction_file(instructions)
     entries = get_suite(suite, instructions)
