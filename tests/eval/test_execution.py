@@ -83,7 +83,17 @@ def test_settling_waits_at_most_settle_steps_and_needs_targets() -> None:
     with pytest.raises(ValueError, match="settling"):
         ActionScheduler(None, True, settle_m=0.003)
     with pytest.raises(ValueError, match="settling"):
-        ActionScheduler(4, settle_m=0.0)
+        ActionScheduler(4, settle_m=-0.001)
+
+
+def test_settling_at_zero_delays_every_gripper_change_by_settle_steps() -> None:
+    arrived = np.zeros(3, np.float32)  # at every target already: only the fixed wait holds the change back
+    for steps in (1, 2):
+        scheduler = ActionScheduler(4, settle_m=0.0, settle_steps=steps)
+        scheduler.add_reply(0, _grasp_reply())
+        grips = [scheduler.action(t, arrived)[6] for t in range(2 + steps + 2)]
+        assert grips == [1, 1] + [1] * steps + [0, 0]  # step 2's close comes `steps` steps late
+        assert scheduler.settle_waits == steps
 
 
 def test_eval_decodes_under_the_vocabulary_the_server_does(tmp_path):

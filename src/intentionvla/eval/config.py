@@ -24,12 +24,13 @@ class EvalConfig:
     given_reasoning: str | None = None  # condition every call on this reasoning text, nothing decoded ("": none)
     max_steps: int | None = None  # step limit per rollout (None, and at most: the task's time limit)
     settle_m: float | None = None  # a gripper change waits until the arm is within this many metres of its step's target (relative policies)
+    settle_steps: int | None = None  # ... at most this many control steps (None: 10); with --settle-m 0 every gripper change waits exactly this many
     label: str | None = None  # the model's name in reports (None: its policy type)
     ablation: str | None = None  # report tags, comma separated: full, no-intention, no-spatial, no-compact, vlm-and-expert, expert-only
     progress: bool = True  # a progress bar
 
     def validate(self) -> None:
-        for name in ("trials", "workers", "steps_per_chunk", "refresh_every", "max_steps"):
+        for name in ("trials", "workers", "steps_per_chunk", "refresh_every", "max_steps", "settle_steps"):
             value = getattr(self, name)
             if value is not None and value < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {value}")

@@ -31,6 +31,7 @@ class ActionScheduler:
     gripper command closes or opens the gripper waits, repeating its position target
     with the gripper as it was, until the measured position is within `settle_m` of that
     target or `settle_steps` control steps have passed; the chunk's clock waits with it.
+    `settle_m=0` is a fixed wait: every gripper change comes `settle_steps` steps late.
     (The scripted expert closes once it has reached the grasp point; a chunk executed
     open loop closes on schedule, wherever the arm is.)
     """
@@ -44,8 +45,8 @@ class ActionScheduler:
             raise ValueError(f"ensemble decay must be >= 0, got {decay}")
         if refresh_every is not None and refresh_every < 1:
             raise ValueError(f"refresh_every must be >= 1 (or None: fresh reasoning every chunk), got {refresh_every}")
-        if settle_m is not None and (settle_m <= 0 or temporal_ensemble):
-            raise ValueError(f"settling needs a tolerance > 0 and no temporal ensembling, got {settle_m} m"
+        if settle_m is not None and (settle_m < 0 or temporal_ensemble):
+            raise ValueError(f"settling needs a tolerance >= 0 and no temporal ensembling, got {settle_m} m"
                              f"{' with ensembling' if temporal_ensemble else ''}")
         if settle_steps < 1:
             raise ValueError(f"settle_steps must be >= 1, got {settle_steps}")
@@ -110,8 +111,8 @@ class ActionScheduler:
         """The newest chunk's step at t (7,), held back while its gripper change waits."""
         start, actions, targets = self.chunks[-1]
         changes = self.gripper is not None and (step[GRIP] < 0.5) != (self.gripper < 0.5)
-        if (changes and targets is not None and self.waited < self.settle_steps
-                and np.linalg.norm(targets[t - start] - np.asarray(position, dtype=np.float32)) > self.settle_m):
+        if changes and targets is not None and self.waited < self.settle_steps and not self._arrived(
+                targets[t - start], position):
             self.waited += 1
             self.settle_waits += 1
             self.chunks[-1] = (start + 1, actions, targets)  # the same step again at t + 1
@@ -122,3 +123,8 @@ class ActionScheduler:
             self.waited = 0
         self.gripper = float(step[GRIP])
         return step
+
+    def _arrived(self, target: np.ndarray, position: np.ndarray) -> bool:
+        """Within settle_m of the step's target (never, for the fixed wait of settle_m=0)."""
+        distance = np.linalg.norm(target - np.asarray(position, dtype=np.float32))
+        return self.settle_m > 0 and distance <= self.settle_m

@@ -25,7 +25,7 @@ from tqdm.auto import tqdm
 
 from intentionvla.core.atomic import atomic_path
 from intentionvla.core.schema import CAMERA, CONTROL_FPS
-from intentionvla.eval.execution import ActionScheduler
+from intentionvla.eval.execution import SETTLE_STEPS, ActionScheduler
 from intentionvla.eval.policy import (
     EXPERT_NAMES,
     ExpertPolicy,
@@ -62,6 +62,13 @@ class RolloutSettings:
     refresh_every: int | None = None  # fresh reasoning every K control steps (None: every chunk)
     given_reasoning: str | None = None  # every call conditions on this text, nothing decoded ("": no reasoning)
     settle_m: float | None = None  # a gripper change waits for its position target (execution.ActionScheduler)
+    settle_steps: int | None = None  # ... at most this many control steps (None: execution.SETTLE_STEPS)
+
+    def scheduler(self) -> ActionScheduler:
+        """A fresh chunk executor with these settings (raises on invalid ones)."""
+        steps = SETTLE_STEPS if self.settle_steps is None else self.settle_steps
+        return ActionScheduler(self.steps_per_chunk, self.temporal_ensemble, self.ensemble_decay,
+                               self.refresh_every, self.settle_m, steps)
 
 
 # ----------------------------------------------------------------------------- planning
@@ -206,8 +213,7 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
     obs, info = env.reset(seed=spec.seed, options={"task": spec.task, "instruction": spec.instruction,
                                                     "instruction_kind": spec.instruction_kind})
     policy.reset(spec.seed)
-    scheduler = ActionScheduler(settings.steps_per_chunk, settings.temporal_ensemble, settings.ensemble_decay,
-                                settings.refresh_every, settings.settle_m)
+    scheduler = settings.scheduler()
     frames = [obs["images"][CAMERA]] if settings.video_dir else []
     infer_s: list[float] = []
     reasoning = ""
@@ -418,6 +424,7 @@ def evaluate(
     refresh_every: int | None = None,
     given_reasoning: str | None = None,
     settle_m: float | None = None,
+    settle_steps: int | None = None,
     label: str | None = None,
     ablation: str | Iterable[str] | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
@@ -436,7 +443,8 @@ def evaluate(
     one reused in between (None: every chunk). given_reasoning: every call conditions on
     this reasoning text instead of decoding one ("": none; what the reasoning adds).
     settle_m: a gripper change waits until the arm is within this distance of its step's
-    position target (relative policies; execution.ActionScheduler).
+    position target (relative policies; execution.ActionScheduler), at most settle_steps
+    control steps (None: execution.SETTLE_STEPS); settle_m=0 waits exactly settle_steps.
     ablation: report tags (results.ABLATION_TAGS); default: the checkpoint's
     config.json `extra.ablation` if the trainer wrote one.
     resume_log: a JSON-lines file of finished trials; an interrupted run restarts there.
@@ -448,20 +456,21 @@ def evaluate(
     is_path = isinstance(policy, (str, os.PathLike)) and not is_remote(policy)
     if is_path and str(policy) not in EXPERT_NAMES and not Path(policy).is_dir():
         raise FileNotFoundError(f"policy checkpoint folder not found: {policy} (or use 'expert' or a ws:// address)")
-    ActionScheduler(steps_per_chunk, temporal_ensemble, ensemble_decay, refresh_every, settle_m)  # validates the settings
+    settings = RolloutSettings(steps_per_chunk, temporal_ensemble, ensemble_decay, max_steps,
+                               str(video_dir) if video_dir else None, refresh_every, given_reasoning, settle_m,
+                               settle_steps)
+    settings.scheduler()  # validates the settings
     suite_names = parse_suites(suites)
     ckpt = checkpoint_config(policy) if is_path else {}
     extra = ckpt.get("extra") if isinstance(ckpt.get("extra"), dict) else {}
     ablation_tags = parse_ablation_tags(ablation if ablation is not None else extra.get("ablation"))
     plan = plan_trials(suite_names, trials, seed, load_instructions(instructions) if instructions else None)
-    settings = RolloutSettings(steps_per_chunk, temporal_ensemble, ensemble_decay, max_steps,
-                               str(video_dir) if video_dir else None, refresh_every, given_reasoning, settle_m)
 
     served = remote_metadata(policy) if is_remote(policy) else None  # what the server says it serves
     identity = {"policy": describe_policy(policy), "checkpoint": _checkpoint_stamp(policy), **asdict(settings),
                 "env": dict(env_kwargs or {}), "served": served}
     identity.pop("video_dir")
-    for option in ("given_reasoning", "settle_m"):  # runs before the option keep their fingerprint (and resume logs)
+    for option in ("given_reasoning", "settle_m", "settle_steps"):  # runs before the option keep their fingerprint (and resume logs)
         if identity[option] is None:
             identity.pop(option)
     fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()
@@ -487,6 +496,7 @@ def evaluate(
         "refresh_every": refresh_every,
         "given_reasoning": given_reasoning,
         "settle_m": settle_m,
+        "settle_steps": settle_steps,
         "temporal_ensemble": temporal_ensemble,
         "ensemble_decay": ensemble_decay if temporal_ensemble else None,
         "max_steps": max_steps,
