@@ -62,10 +62,12 @@ class RolloutSettings:
     refresh_every: int | None = None  # fresh reasoning every K control steps (None: every chunk)
     given_reasoning: str | None = None  # every call conditions on this text, nothing decoded ("": no reasoning)
     settle_m: float | None = None  # a gripper change waits for its position target (execution.ActionScheduler)
-    settle_steps: int | None = None  # ... at most this many control steps (None: execution.SETTLE_STEPS)
+    settle_steps: int | None = None  # the most steps such a change waits (None: execution.SETTLE_STEPS)
 
     def scheduler(self) -> ActionScheduler:
         """A fresh chunk executor with these settings (raises on invalid ones)."""
+        if self.settle_steps is not None and self.settle_m is None:
+            raise ValueError("settle_steps bounds the settling gate: it needs settle_m (0 for a fixed wait)")
         steps = SETTLE_STEPS if self.settle_steps is None else self.settle_steps
         return ActionScheduler(self.steps_per_chunk, self.temporal_ensemble, self.ensemble_decay,
                                self.refresh_every, self.settle_m, steps)
