@@ -38,7 +38,7 @@ class ActionScheduler:
 
     def __init__(self, steps_per_chunk: int | None = None, temporal_ensemble: bool = False,
                  decay: float = 0.01, refresh_every: int | None = None, settle_m: float | None = None,
-                 settle_steps: int = SETTLE_STEPS) -> None:
+                 settle_steps: int | None = None) -> None:
         if steps_per_chunk is not None and steps_per_chunk < 1:
             raise ValueError(f"steps_per_chunk must be >= 1, got {steps_per_chunk}")
         if decay < 0:
@@ -48,6 +48,9 @@ class ActionScheduler:
         if settle_m is not None and (settle_m < 0 or temporal_ensemble):
             raise ValueError(f"settling needs a tolerance >= 0 and no temporal ensembling, got {settle_m} m"
                              f"{' with ensembling' if temporal_ensemble else ''}")
+        if settle_steps is not None and settle_m is None:
+            raise ValueError("settle_steps bounds the settling gate: it needs settle_m (0 for a fixed wait)")
+        settle_steps = SETTLE_STEPS if settle_steps is None else settle_steps
         if settle_steps < 1:
             raise ValueError(f"settle_steps must be >= 1, got {settle_steps}")
         self.settle_m, self.settle_steps = settle_m, settle_steps

@@ -25,7 +25,7 @@ from tqdm.auto import tqdm
 
 from intentionvla.core.atomic import atomic_path
 from intentionvla.core.schema import CAMERA, CONTROL_FPS
-from intentionvla.eval.execution import SETTLE_STEPS, ActionScheduler
+from intentionvla.eval.execution import ActionScheduler
 from intentionvla.eval.policy import (
     EXPERT_NAMES,
     ExpertPolicy,
@@ -66,11 +66,8 @@ class RolloutSettings:
 
     def scheduler(self) -> ActionScheduler:
         """A fresh chunk executor with these settings (raises on invalid ones)."""
-        if self.settle_steps is not None and self.settle_m is None:
-            raise ValueError("settle_steps bounds the settling gate: it needs settle_m (0 for a fixed wait)")
-        steps = SETTLE_STEPS if self.settle_steps is None else self.settle_steps
         return ActionScheduler(self.steps_per_chunk, self.temporal_ensemble, self.ensemble_decay,
-                               self.refresh_every, self.settle_m, steps)
+                               self.refresh_every, self.settle_m, self.settle_steps)
 
 
 # ----------------------------------------------------------------------------- planning
