@@ -480,5 +480,7 @@ def test_the_ladder_cli_refuses_bad_settings_before_any_work(tmp_path, capsys):
     assert "--trials must be >= 1" in capsys.readouterr().err
     assert main(["ladder", "--out", str(out), "--vision-head", "eyes"]) == 2
     assert "--vision-head must be one of attention, keypoints, localizer" in capsys.readouterr().err
+    assert main(["ladder", "--out", str(out), "--rungs", "full", "--refine-localizer"]) == 2
+    assert "add --object-poses" in capsys.readouterr().err
     assert main(["ladder", "--out", str(out), "--no-such-flag"]) == 2  # the generated parser says why
     assert not out.exists()

@@ -5,6 +5,9 @@ dataset and evaluated by the same harness, seeds and chunk execution as the rung
     <out>/full-stage1/   stage-1 checkpoint (the VLM trained on the reasoning data)
     <out>/full/          the policy (stage 2: queries + connector + DiT on the frozen VLM)
     <out>/full-train.json  wall seconds of each stage (kept across resumes)
+  with refine_localizer (object_poses): stage 2 writes <out>/full-stage2/, its rollouts on the
+  in-distribution suites at seed + 1 <out>/full-rollout-poses.safetensors, and <out>/full/ is
+  that policy with its localizer refined on them (train.pose_frames)
 
 Every step resumes: annotation skips annotated episodes, each stage continues from its
 train state, and a finished stage is only re-read.
@@ -57,9 +60,34 @@ def train_full(cfg: Any, dataset: Path, out: Path) -> dict[str, Any]:
         batch_size=cfg.stage1_batch_size, lr=cfg.stage1_lr, lora=cfg.lora, mixed_precision=cfg.mixed_precision,
         model_overrides=overrides, **loop)))
     write_json(times_file, times)
+    stage2 = out.parent / f"{out.name}-stage2" if cfg.refine_localizer else out
     _timed(times, "stage2_s", lambda: run_stage2(Stage2Config(
-        out=str(out), dataset=str(dataset), init=str(stage1), steps=cfg.steps, batch_size=cfg.batch_size,
+        out=str(stage2), dataset=str(dataset), init=str(stage1), steps=cfg.steps, batch_size=cfg.batch_size,
         lr=cfg.lr, warmup_steps=cfg.warmup_steps, n_noise_samples=cfg.n_noise_samples,
         estimated_poses=cfg.estimated_poses, **loop)))
     write_json(times_file, times)
+    if cfg.refine_localizer:
+        refine(cfg, dataset, stage2, out, times, loop)
+        write_json(times_file, times)
     return {"train_s": round(sum(times.values()), 1), **times}
+
+
+ROLLOUT_POSES = "rollout-poses.safetensors"
+REFINE_SUITES = ("id-direct", "id-intention")  # the policy's own rollouts, on the training distribution
+
+
+def refine(cfg: Any, dataset: Path, policy: Path, out: Path, times: dict[str, float], loop: dict) -> None:
+    """Roll `policy` out on REFINE_SUITES at seed + 1 (eval uses seed; cfg.refine_trials per
+    task and suite, 6: 72 rollouts, about 3,000 frames at every 2nd step), then refine its
+    localizer on those frames and the demonstrations into `out`; each step is skipped once done."""
+    from intentionvla.train.pose_frames import LocalizerConfig, collect_pose_frames, refine_localizer
+
+    frames = out.parent / f"{out.name}-{ROLLOUT_POSES}"
+    if not frames.is_file():
+        start = time.perf_counter()
+        collect_pose_frames(policy, list(REFINE_SUITES), cfg.refine_trials, cfg.seed + 1, 2, frames,
+                            steps_per_chunk=cfg.steps_per_chunk, max_steps=cfg.max_steps, progress=cfg.progress)
+        times["collect_poses_s"] = round(time.perf_counter() - start, 1)
+    _timed(times, "localizer_s", lambda: refine_localizer(LocalizerConfig(
+        out=str(out), policy=str(policy), dataset=str(dataset), frames=[str(frames)], steps=cfg.refine_steps,
+        warmup_steps=min(100, cfg.refine_steps // 10), **loop)))

@@ -70,6 +70,7 @@ class LadderConfig:
     action_space: str = "relative"  # what a chunk step means: relative targets (measured best) or the paper's per-step delta (model.action_space)
     ddim_init_noise: float = 0.0  # scale of the noise DDIM starts from: 0 deterministic (measured best), 1 samples as the paper
     steps_per_chunk: int = 8  # actions executed per policy call (the demo's)
+    max_steps: int | None = None  # cap on each rollout's control steps, evaluation and refine_localizer's alike (None: the task's limit)
     curve_steps: comma_separated(int) = field(default_factory=list)  # also evaluate the rung after these many steps (snapshots taken while training)
     curve_chunks: comma_separated(int) = field(default_factory=list)  # also evaluate at these steps per chunk
     curve_trials: int = 10  # rollouts per task and suite, for the curves
@@ -92,6 +93,9 @@ class LadderConfig:
     use_state: bool = True  # rung 2: the robot state to the DiT, as rungs 0 and 1 read it
     object_poses: bool = False  # rung 2: the object_poses head (PolicyConfig.object_poses; not in the paper)
     estimated_poses: float = 0.0  # rung 2 with object_poses: share of stage-2 samples whose DiT reads the localizer's estimate
+    refine_localizer: bool = False  # rung 2 with object_poses: refine its localizer on its own rollouts (train.pose_frames)
+    refine_trials: int = 6  # with refine_localizer: rollouts per in-distribution task and suite, at seed + 1
+    refine_steps: int = 1200  # with refine_localizer: the localizer's fine-tuning steps (batches of 64)
     pose_selector: str = PolicyConfig.pose_selector  # rung 2 with object_poses: what names the objects (prompt, prompt-mean, queries)
     # rung 1 (vision): which block of the frozen trunk, and how its map is read (the defaults:
     # the measured best, 64.2% before the localizer's refinement; the final map read by attention scored 0%)
@@ -108,7 +112,7 @@ class LadderConfig:
 
         check_rungs(self.rungs)
         for name in ("episodes_per_task", "trials", "steps", "batch_size", "n_noise_samples", "steps_per_chunk",
-                     "curve_trials", "workers", "record_workers", "stage1_steps", "stage1_batch_size"):
+                     "curve_trials", "workers", "record_workers", "stage1_steps", "stage1_batch_size", "refine_trials", "refine_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if any(v < 1 for v in (*self.curve_steps, *self.curve_chunks)):
@@ -122,6 +126,13 @@ class LadderConfig:
                                    ("appearances", self.appearances, APPEARANCES)):
             if value not in known:
                 raise ValueError(f"--{name} must be one of {', '.join(known)}, got {value!r}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"--max-steps must be >= 1 (or None: the task's limit), got {self.max_steps}")
+        if self.refine_localizer and not self.object_poses:
+            raise ValueError("--refine-localizer refines the object_poses head's localizer: add --object-poses")
+        if self.refine_localizer and self.curve_steps:
+            raise ValueError("--refine-localizer with --curve-steps: the curve's snapshots are stage 2's, "
+                             "before the refinement; run them without --refine-localizer")
 
 
 # ------------------------------------------------------------------------------ data
@@ -310,7 +321,7 @@ def evaluate_rung(cfg: LadderConfig, rung: str, checkpoint: Path, steps_per_chun
     spc = steps_per_chunk or cfg.steps_per_chunk
     trials = trials or cfg.trials
     noise = (cfg.pose_noise, cfg.yaw_noise) if rung == "privileged" else (0.0, 0.0)
-    tag = f"-noise{noise[0]:g}-{noise[1]:g}" if any(noise) else ""
+    tag = (f"-noise{noise[0]:g}-{noise[1]:g}" if any(noise) else "") + (f"-max{cfg.max_steps}" if cfg.max_steps else "")
     log = checkpoint.parent / f"{checkpoint.name}-eval-step{trained_steps(checkpoint)}-spc{spc}-t{trials}{tag}.jsonl"
     if is_rung_checkpoint(checkpoint):
         spec = functools.partial(RungPolicy, str(checkpoint), *noise)
@@ -318,7 +329,7 @@ def evaluate_rung(cfg: LadderConfig, rung: str, checkpoint: Path, steps_per_chun
     else:  # rung 2: a policy checkpoint, evaluated exactly as `intentionvla eval` does
         spec, env_kwargs = str(checkpoint), None
     results = evaluate(spec, cfg.suites, trials, seed=cfg.seed,
-                       workers=cfg.workers, steps_per_chunk=spc, label=f"ladder-{rung}",
+                       workers=cfg.workers, steps_per_chunk=spc, max_steps=cfg.max_steps, label=f"ladder-{rung}",
                        env_kwargs=env_kwargs, resume_log=log, progress=cfg.progress)
     records = results["trials"]
     closest = [r["min_target_distance_m"] for r in records if r.get("min_target_distance_m") is not None]

@@ -1,4 +1,6 @@
-"""`intentionvla train stage1|stage2`: the two training stages (see docs/training.md).
+"""`intentionvla train stage1|stage2`: the two training stages (see docs/training.md);
+`collect-poses` and `localizer`: an object_poses policy's localizer refined on its own
+rollouts (train.pose_frames).
 
 The same command runs on one process or under `torchrun` / `accelerate launch` (DDP).
 """
@@ -21,6 +23,25 @@ def _stage2(argv: list[str]) -> int:
     from .stage2 import Stage2Config, run_stage2
 
     return _report(2, run_stage2(parse(Stage2Config, argv, "intentionvla train stage2")))
+
+
+def _localizer(argv: list[str]) -> int:
+    from .pose_frames import LocalizerConfig, refine_localizer
+
+    result = refine_localizer(parse(LocalizerConfig, argv, "intentionvla train localizer"))
+    loss = result.losses[-1] if result.losses else float("nan")
+    print(f"localizer: {result.step} steps, final loss {loss:.4f}")
+    return 0
+
+
+def _collect_poses(args: argparse.Namespace) -> int:
+    from .pose_frames import collect_pose_frames
+
+    summary = collect_pose_frames(args.policy, [s for s in args.suites.split(",") if s], args.trials, args.seed,
+                                  args.every, args.out, progress=not args.no_progress)
+    print(f"{summary['frames']} frames of {summary['rollouts']} rollouts ({summary['successes']} successes) "
+          f"-> {args.out}")
+    return 0
 
 
 @dataclass
@@ -90,6 +111,21 @@ def register(subparsers) -> None:
     add_command(stages, "stage1", "embodied intention reasoning: cross-entropy on the VLM", _stage1)
     add_command(stages, "stage2", "action learning: diffusion on the query features", _stage2)
     add_command(stages, "resume", "continue an interrupted stage-1 or stage-2 run from its saved config", _resume)
+
+    add_command(stages, "localizer", "refine an object_poses policy's localizer on its own rollouts' frames",
+                _localizer)
+    collect = stages.add_parser(
+        "collect-poses", help="roll an object_poses policy out and keep its frames with the true poses "
+                              "(for `train localizer`)")
+    collect.add_argument("--policy", required=True, help="an object_poses policy checkpoint")
+    collect.add_argument("--out", required=True, help="the frames file to write (.safetensors)")
+    collect.add_argument("--suites", default="id-direct,id-intention",
+                         help="suites to roll out (default: the in-distribution ones)")
+    collect.add_argument("--trials", type=int, default=6, help="rollouts per task (default 6)")
+    collect.add_argument("--seed", type=int, default=1, help="eval's plan seed (default 1; eval's own is 0)")
+    collect.add_argument("--every", type=int, default=2, help="keep every k-th control step (default 2)")
+    collect.add_argument("--no-progress", action="store_true")
+    collect.set_defaults(func=_collect_poses)
 
     probe = stages.add_parser(
         "probe-image", help="how much a trained VLM relies on the image (CE with true / shuffled / blank frames)")

@@ -1,0 +1,147 @@
+"""The object_poses localizer refined on the policy's own rollouts (train.pose_frames): the
+frames a rollout keeps carry the simulator's true poses, and the refinement changes the
+localizer and nothing else."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from safetensors import safe_open
+from safetensors.torch import save_file
+
+from intentionvla.sim.record import record_dataset
+from intentionvla.sim.tasks import suite_tasks
+
+TASKS = suite_tasks("id-direct")
+
+
+@pytest.fixture(scope="module")
+def poses_policy(tmp_path_factory):
+    """(dataset, stage-2 checkpoint, ladder dir): the ladder's full rung with object_poses
+    and its localizer refined on its own rollouts, tiny and barely trained (one rollout per
+    in-distribution task to refine on, one static-hand rollout to evaluate)."""
+    from intentionvla.ladder.run import LadderConfig, run_ladder
+
+    root = tmp_path_factory.mktemp("pose-frames")
+    dataset = root / "dataset"
+    record_dataset("train", 1, dataset, seed=0, cameras=("front",), image_size=64, tasks=TASKS)
+    cfg = LadderConfig(out=str(root / "ladder"), dataset=str(dataset), rungs=["full"], preset="tiny",
+                       stage1_steps=2, stage1_batch_size=2, steps=2, batch_size=4, warmup_steps=0, trials=1,
+                       suites=["hri-static"], workers=1, progress=False, object_poses=True,
+                       refine_localizer=True, refine_trials=1, refine_steps=2, max_steps=8)
+    report = run_ladder(cfg)
+    return dataset, root / "ladder" / "full-stage2", root / "ladder", report
+
+
+@pytest.fixture(scope="module")
+def frames_file(poses_policy, tmp_path_factory):
+    from intentionvla.train.pose_frames import collect_pose_frames
+
+    out = tmp_path_factory.mktemp("frames") / "frames.safetensors"
+    summary = collect_pose_frames(poses_policy[1], ["id-direct"], 1, 1, 4, out, max_steps=8, progress=False)
+    return out, summary
+
+
+def test_the_ladder_evaluates_the_refined_policy(poses_policy):
+    from intentionvla.model import load_policy
+
+    _, stage2, ladder, report = poses_policy
+    refined = load_policy(ladder / "full")
+    assert refined.extra["stage"] == "localizer" and refined.extra["init"] == str(stage2)
+    assert refined.extra["localizer"]["rollout_frames"] > 0
+    assert (ladder / "full-rollout-poses.safetensors").is_file()
+    times = json.loads((ladder / "full-train.json").read_text())
+    assert {"stage1_s", "stage2_s", "collect_poses_s", "localizer_s"} <= set(times)
+    assert report["rungs"]["full"]["trials"] == 1
+
+
+def test_collected_frames_hold_the_true_poses_of_the_kept_steps(poses_policy, frames_file):
+    from intentionvla.eval.runner import make_env, parse_suites, plan_trials
+    from intentionvla.model import load_policy
+
+    path, summary = frames_file
+    rollouts = len(plan_trials(parse_suites(["id-direct"]), 1, 1))
+    assert summary["rollouts"] == rollouts and summary["frames"] == rollouts * 3  # steps 0, 4, 8 of each
+    head = load_policy(poses_policy[1]).policy.object_poses
+    with safe_open(str(path), framework="pt") as f:
+        maps, env_state, objects = f.get_tensor("maps"), f.get_tensor("env_state"), f.get_tensor("objects")
+        calibration = json.loads(f.metadata()["calibration"])
+    assert maps.dtype == torch.float16 and maps.shape[0] == summary["frames"]
+    assert calibration["width"] > 0 and len(calibration["K"]) == 3
+    # the first kept frame of the first rollout is its reset: the truth and objects of that scene
+    spec = plan_trials(parse_suites(["id-direct"]), 1, 1)[0]
+    env = make_env({"cameras": ("front",)})
+    obs, info = env.reset(seed=spec.seed, options={"task": spec.task, "instruction": spec.instruction,
+                                                    "instruction_kind": spec.instruction_kind})
+    env.close()
+    np.testing.assert_allclose(env_state[0].numpy(), info["environment_state"], atol=1e-6)
+    assert [head.objects[i] for i in objects[0]] == [info["target_object"].replace("_", " "),
+                                                     info["placement_object"].replace("_", " ")]
+    torch.testing.assert_close(maps[0].float(), head.maps(obs["images"]["front"][None])[0].half().float())
+
+
+def test_the_refinement_trains_the_localizer_and_nothing_else(poses_policy, frames_file, tmp_path):
+    from intentionvla.infer.engine import InferenceEngine
+    from intentionvla.model import load_policy
+    from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
+
+    dataset, policy_dir = poses_policy[:2]
+    out = tmp_path / "refined"
+    cfg = LocalizerConfig(out=str(out), policy=str(policy_dir), dataset=str(dataset), frames=[str(frames_file[0])],
+                          steps=3, batch_size=4, warmup_steps=0, progress=False)
+    assert refine_localizer(cfg).step == 3
+    before, after = load_policy(policy_dir), load_policy(out)
+    changed = {k for k, v in after.policy.state_dict().items() if not torch.equal(v, before.policy.state_dict()[k])}
+    assert changed and all(k.startswith("object_poses.localizer.") for k in changed)
+    assert after.extra["stage"] == "localizer" and after.extra["init"] == str(policy_dir)
+    assert after.extra["localizer"]["rollout_frames"] == frames_file[1]["frames"]
+    assert after.extra["reasoning_objects"] == before.extra["reasoning_objects"]  # the grammar is kept
+    assert (out / "feature_cache" / "pose-maps.safetensors").is_file()
+    with pytest.raises(ValueError, match="--resume"):  # a finished run is neither redone nor replaced
+        refine_localizer(cfg)
+    assert refine_localizer(dataclasses.replace(cfg, resume=True)).step == 3
+
+    from intentionvla.sim.env import IntentionSimEnv
+
+    env = IntentionSimEnv(cameras=("front",), image_size=64)
+    obs, info = env.reset(seed=4, options={"task": TASKS[0]})
+    env.close()
+    result = InferenceEngine.from_checkpoint(out).infer(obs["images"]["front"], info["instruction"], obs["state"],
+                                                       seed=0)
+    assert result.actions.shape == (16, 7) and np.isfinite(result.actions).all()
+
+
+def test_bad_frames_and_settings_are_named(poses_policy, frames_file, tmp_path):
+    from intentionvla.train.pose_frames import LocalizerConfig, collect_pose_frames, refine_localizer
+
+    dataset, policy_dir = poses_policy[:2]
+
+    def run(frames, **kw):
+        return refine_localizer(LocalizerConfig(out=str(tmp_path / "o"), policy=str(policy_dir), dataset=str(dataset),
+                                                frames=[str(frames)], steps=1, batch_size=2, progress=False, **kw))
+
+    with pytest.raises(FileNotFoundError, match="collect-poses"):
+        run(tmp_path / "missing.safetensors")
+    with pytest.raises(ValueError, match="frames-share"):
+        run(frames_file[0], frames_share=1.5)
+    wrong = tmp_path / "other-objects.safetensors"
+    with safe_open(str(frames_file[0]), framework="pt") as f:
+        tensors, meta = {k: f.get_tensor(k) for k in f.keys()}, dict(f.metadata())
+    summary = json.loads(meta["summary"])
+    meta["summary"] = json.dumps({**summary, "objects": ["cup", "plate"]})
+    save_file(tensors, str(wrong), metadata=meta)
+    with pytest.raises(ValueError, match="cup"):
+        run(wrong)
+    shutil.rmtree(tmp_path / "o", ignore_errors=True)
+    moved = tmp_path / "other-camera.safetensors"
+    calibration = json.loads(meta["calibration"])
+    meta = {"summary": json.dumps(summary), "calibration": json.dumps({**calibration, "t": [9.0, 9.0, 9.0]})}
+    save_file(tensors, str(moved), metadata=meta)
+    with pytest.raises(ValueError, match="another camera"):
+        run(moved)
+    with pytest.raises(ValueError, match="--every"):
+        collect_pose_frames(policy_dir, ["id-direct"], 1, 1, 0, tmp_path / "x.safetensors", progress=False)
