@@ -39,7 +39,7 @@ def poses_policy(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def frames_file(poses_policy, tmp_path_factory):
-    from intentionvla.train.pose_frames import collect_pose_frames
+    from intentionvla.eval.pose_frames import collect_pose_frames
 
     out = tmp_path_factory.mktemp("frames") / "frames.safetensors"
     summary = collect_pose_frames(poses_policy[1], ["id-direct"], 1, 1, 4, out, max_steps=8, progress=False)
@@ -116,7 +116,8 @@ def test_the_refinement_trains_the_localizer_and_nothing_else(poses_policy, fram
 
 
 def test_bad_frames_and_settings_are_named(poses_policy, frames_file, tmp_path):
-    from intentionvla.train.pose_frames import LocalizerConfig, collect_pose_frames, refine_localizer
+    from intentionvla.eval.pose_frames import collect_pose_frames
+    from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
 
     dataset, policy_dir = poses_policy[:2]
 

@@ -80,7 +80,8 @@ def refine(cfg: Any, dataset: Path, policy: Path, out: Path, times: dict[str, fl
     """Roll `policy` out on REFINE_SUITES at seed + 1 (eval uses seed; cfg.refine_trials per
     task and suite, 6: 72 rollouts, about 3,000 frames at every 2nd step), then refine its
     localizer on those frames and the demonstrations into `out`; each step is skipped once done."""
-    from intentionvla.train.pose_frames import LocalizerConfig, collect_pose_frames, refine_localizer
+    from intentionvla.eval.pose_frames import collect_pose_frames
+    from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
 
     frames = out.parent / f"{out.name}-{ROLLOUT_POSES}"
     if not frames.is_file():

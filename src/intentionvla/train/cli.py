@@ -1,6 +1,6 @@
 """`intentionvla train stage1|stage2`: the two training stages (see docs/training.md);
-`collect-poses` and `localizer`: an object_poses policy's localizer refined on its own
-rollouts (train.pose_frames).
+`localizer`: an object_poses policy's localizer refined on its own rollouts (train.pose_frames;
+`train collect-poses`, which collects them, is eval's: eval/cli.py).
 
 The same command runs on one process or under `torchrun` / `accelerate launch` (DDP).
 """
@@ -31,16 +31,6 @@ def _localizer(argv: list[str]) -> int:
     result = refine_localizer(parse(LocalizerConfig, argv, "intentionvla train localizer"))
     loss = result.losses[-1] if result.losses else float("nan")
     print(f"localizer: {result.step} steps, final loss {loss:.4f}")
-    return 0
-
-
-def _collect_poses(args: argparse.Namespace) -> int:
-    from .pose_frames import collect_pose_frames
-
-    summary = collect_pose_frames(args.policy, [s for s in args.suites.split(",") if s], args.trials, args.seed,
-                                  args.every, args.out, progress=not args.no_progress)
-    print(f"{summary['frames']} frames of {summary['rollouts']} rollouts ({summary['successes']} successes) "
-          f"-> {args.out}")
     return 0
 
 
@@ -103,7 +93,7 @@ def _probe_image(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers) -> None:
+def register(subparsers) -> dict:
     train = subparsers.add_parser("train", help="train a policy (stage 1 reasoning, stage 2 actions)")
     stages = train.add_subparsers(dest="stage", metavar="STAGE")
     train.set_defaults(func=lambda args: (train.print_help(), 2)[1])
@@ -114,19 +104,6 @@ def register(subparsers) -> None:
 
     add_command(stages, "localizer", "refine an object_poses policy's localizer on its own rollouts' frames",
                 _localizer)
-    collect = stages.add_parser(
-        "collect-poses", help="roll an object_poses policy out and keep its frames with the true poses "
-                              "(for `train localizer`)")
-    collect.add_argument("--policy", required=True, help="an object_poses policy checkpoint")
-    collect.add_argument("--out", required=True, help="the frames file to write (.safetensors)")
-    collect.add_argument("--suites", default="id-direct,id-intention",
-                         help="suites to roll out (default: the in-distribution ones)")
-    collect.add_argument("--trials", type=int, default=6, help="rollouts per task (default 6)")
-    collect.add_argument("--seed", type=int, default=1, help="eval's plan seed (default 1; eval's own is 0)")
-    collect.add_argument("--every", type=int, default=2, help="keep every k-th control step (default 2)")
-    collect.add_argument("--no-progress", action="store_true")
-    collect.set_defaults(func=_collect_poses)
-
     probe = stages.add_parser(
         "probe-image", help="how much a trained VLM relies on the image (CE with true / shuffled / blank frames)")
     probe.add_argument("--policy", required=True, help="a stage-1 or stage-2 checkpoint")
@@ -137,3 +114,4 @@ def register(subparsers) -> None:
     probe.add_argument("--json", help="also write the numbers to this file")
     probe.add_argument("--no-progress", action="store_true")
     probe.set_defaults(func=_probe_image)
+    return {"train": stages}

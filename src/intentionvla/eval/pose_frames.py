@@ -1,0 +1,96 @@
+"""A policy's own rollouts, labelled with the simulator's true poses, for refining its
+object_poses localizer (train.pose_frames; docs/training.md):
+
+    collect_pose_frames(policy_dir, suites, trials, seed, every, out) -> summary
+        roll the policy out on eval's plan (runner, seeds, chunk execution); every
+        `every`-th control step keep the frozen pose maps (T, 128) fp16, the end-effector
+        state (7,), the true poses (10,) and the two objects' indices (2,) -> one
+        rollout-frames file (data.pose_frames), with the camera's calibration
+
+Collect on seeds the evaluation does not use (the CLI's default: seed 1; eval's is 0).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from intentionvla.data.pose_frames import FRAME_KEYS, write_pose_frames
+
+MAPS_BATCH = 64  # frames per pass of the frozen CNN
+
+
+class _KeepFrames:
+    """An env wrapper keeping every `every`-th step's frame, state, true poses and objects."""
+
+    def __init__(self, env, camera: str, every: int, object_index) -> None:
+        self.env, self.camera, self.every, self.object_index = env, camera, every, object_index
+        self.images: list[np.ndarray] = []
+        self.rows: dict[str, list] = {k: [] for k in FRAME_KEYS[1:]}
+        self._step, self._objects = 0, None
+
+    def reset(self, *args, **kwargs):
+        from intentionvla.core.grammar import humanize
+
+        obs, info = self.env.reset(*args, **kwargs)
+        self._step = 0
+        self._objects = self.object_index([(humanize(info["target_object"]), humanize(info["placement_object"]))])[0]
+        self._keep(obs, info)
+        return obs, info
+
+    def step(self, action):
+        out = self.env.step(action)
+        self._step += 1
+        if self._step % self.every == 0:
+            self._keep(out[0], out[4])
+        return out
+
+    def _keep(self, obs, info) -> None:
+        self.images.append(obs["images"][self.camera])
+        self.rows["raw_state"].append(np.asarray(obs["state"], dtype=np.float32))
+        self.rows["env_state"].append(np.asarray(info["environment_state"], dtype=np.float32))
+        self.rows["objects"].append(self._objects)
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+
+def collect_pose_frames(policy_dir: str | Path, suites: list[str], trials: int, seed: int, every: int,
+                        out: str | Path, steps_per_chunk: int | None = 8, max_steps: int | None = None,
+                        progress: bool = True) -> dict[str, Any]:
+    """Roll an object_poses policy out on eval's plan (`trials` per task of `suites`, `seed`;
+    at most `max_steps` control steps each, None: the task's limit) and write its labelled
+    frames to `out` (safetensors, atomically) -> a summary."""
+    from intentionvla.infer.policy import CheckpointPolicy
+
+    from .runner import RolloutSettings, make_env, parse_suites, plan_trials, run_trial
+
+    if every < 1:
+        raise ValueError(f"--every must be >= 1 control step, got {every}")
+    policy = CheckpointPolicy.from_checkpoint(policy_dir)
+    head = policy.engine.policy.object_poses
+    if head is None:
+        raise ValueError(f"{policy_dir} was built without object_poses: it has no localizer to collect frames for")
+    plan = plan_trials(parse_suites(suites), trials, seed)
+    env = _KeepFrames(make_env({"cameras": (policy.camera,)}), policy.camera, every, head.object_index)
+    successes = 0
+    try:
+        for spec in tqdm(plan, desc="rollouts", disable=not progress, dynamic_ncols=True):
+            successes += bool(run_trial(policy, env, spec, RolloutSettings(steps_per_chunk=steps_per_chunk,
+                                                                 max_steps=max_steps))["success"])
+        calibration = env.calibration()[policy.camera]
+    finally:
+        env.close()
+    maps = torch.cat([head.maps(np.stack(env.images[i:i + MAPS_BATCH])).to(torch.float16).cpu()
+                      for i in range(0, len(env.images), MAPS_BATCH)])  # (n, T, 128)
+    tensors = {"maps": maps, **{k: torch.from_numpy(np.stack([np.asarray(v) for v in rows]))
+                                for k, rows in env.rows.items()}}
+    summary = {"policy": str(policy_dir), "suites": list(suites), "trials": trials, "seed": seed, "every": every,
+               "rollouts": len(plan), "successes": successes, "frames": int(maps.shape[0]),
+               "objects": list(head.objects)}
+    write_pose_frames(out, tensors, summary, {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                                              for k, v in calibration.items()})
+    return summary
