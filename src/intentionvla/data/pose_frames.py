@@ -25,13 +25,14 @@ FRAME_KEYS = ("maps", "raw_state", "env_state", "objects")
 
 def write_pose_frames(path: str | Path, tensors: dict[str, torch.Tensor], summary: dict[str, Any],
                       calibration: dict[str, Any]) -> None:
-    """Write the file atomically; `tensors` holds FRAME_KEYS."""
+    """Write the file atomically; `tensors` holds FRAME_KEYS, `calibration` the simulator's
+    (its arrays stored as lists)."""
     missing = [k for k in FRAME_KEYS if k not in tensors]
     if missing:
         raise ValueError(f"rollout frames need {list(FRAME_KEYS)}; missing {missing}")
     with atomic_path(path) as tmp:
         save_file({k: tensors[k].contiguous() for k in FRAME_KEYS}, str(tmp),
-                  metadata={"summary": json.dumps(summary), "calibration": json.dumps(calibration)})
+                  metadata={"summary": json.dumps(summary), "calibration": json.dumps(calibration, default=_listed)})
 
 
 def read_pose_frames(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[str, Any], dict[str, Any]]:
@@ -46,3 +47,10 @@ def read_pose_frames(path: str | Path) -> tuple[dict[str, torch.Tensor], dict[st
             raise ValueError(f"{path} is not a rollout-frames file (missing {missing or 'its metadata'})")
         tensors = {k: f.get_tensor(k) for k in FRAME_KEYS}
     return tensors, json.loads(meta["summary"]), json.loads(meta["calibration"])
+
+
+def _listed(value: Any) -> list:
+    """json.dumps's fallback for the calibration's numpy arrays."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"cannot store {type(value).__name__} in a rollout-frames file's calibration")

@@ -91,6 +91,5 @@ def collect_pose_frames(policy_dir: str | Path, suites: list[str], trials: int, 
     summary = {"policy": str(policy_dir), "suites": list(suites), "trials": trials, "seed": seed, "every": every,
                "rollouts": len(plan), "successes": successes, "frames": int(maps.shape[0]),
                "objects": list(head.objects)}
-    write_pose_frames(out, tensors, summary, {k: (v.tolist() if isinstance(v, np.ndarray) else v)
-                                              for k, v in calibration.items()})
+    write_pose_frames(out, tensors, summary, calibration)
     return summary

@@ -19,7 +19,7 @@ suites at seed 1; eval uses seed 0).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,9 +27,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from intentionvla.core.run_config import command_line
+from intentionvla.core.run_config import command_line, resolved
 from intentionvla.data.pose_frames import read_pose_frames
 
+from .checkpointing import has_train_state
 from .data import SampleOrder, Stage2Dataset, dataset_fingerprint
 from .feature_cache import CACHE_DIR, build_or_load_pose_maps, checkpoint_fingerprint
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
@@ -99,8 +100,6 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
     if done is not None:
         return done
     accelerator = make_accelerator(cfg.mixed_precision)
-    from .checkpointing import has_train_state
-
     resuming = cfg.resume and has_train_state(Path(cfg.out))
     loaded = load_policy(cfg.out if resuming else cfg.policy, device=accelerator.device)
     policy, pcfg = loaded.policy, loaded.policy.config
@@ -131,7 +130,7 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
         return {k: v[idx].to(device) for k, v in data.items()}
 
     extra = {**loaded.extra, "stage": "localizer", "init": str(cfg.policy),
-             "localizer": {"train": _jsonable(asdict(cfg)), "demo_frames": n_demo, "rollout_frames": n_frames},
+             "localizer": {"train": resolved(cfg), "demo_frames": n_demo, "rollout_frames": n_frames},
              "command": command_line("intentionvla train localizer", cfg)}
     extra.pop("train", None)  # the stage-2 config it came from: `train resume` must not rerun stage 2 here
 
@@ -153,7 +152,3 @@ def _same_camera(a: dict, b: dict) -> bool:
     return all(np.allclose(np.asarray(a[k]), np.asarray(b[k]), atol=1e-5) for k in ("R", "t")) and np.allclose(
         unit_k(a), unit_k(b), atol=1e-5)
 
-
-def _jsonable(d: dict) -> dict:
-    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()
-            if isinstance(v, (str, int, float, bool, list, dict, type(None), np.ndarray))}
