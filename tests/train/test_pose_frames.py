@@ -115,6 +115,28 @@ def test_the_refinement_trains_the_localizer_and_nothing_else(poses_policy, fram
     assert result.actions.shape == (16, 7) and np.isfinite(result.actions).all()
 
 
+def test_a_per_object_readout_is_split_from_the_joint_one_and_saved(poses_policy, frames_file, tmp_path):
+    """--readout per-object: the refined checkpoint loads with the per-object readout (its
+    MLPs in place of the joint one), every weight outside the localizer is the input's, and
+    a resumed finished run loads the split checkpoint without splitting it again."""
+    from intentionvla.model import load_policy
+    from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
+
+    dataset, policy_dir = poses_policy[:2]
+    out = tmp_path / "per-object"
+    cfg = LocalizerConfig(out=str(out), policy=str(policy_dir), dataset=str(dataset), frames=[str(frames_file[0])],
+                          steps=2, batch_size=4, warmup_steps=0, progress=False, readout="per-object")
+    assert refine_localizer(cfg).step == 2
+    before, after = load_policy(policy_dir), load_policy(out)
+    assert before.policy.config.pose_readout == "joint" and after.policy.config.pose_readout == "per-object"
+    old, new = before.policy.state_dict(), after.policy.state_dict()
+    assert any(k.startswith("object_poses.localizer.mlp.") for k in old)
+    assert not any(k.startswith("object_poses.localizer.mlp.") for k in new)
+    assert any(k.startswith("object_poses.localizer.object_mlps.1.") for k in new)
+    assert all(torch.equal(v, old[k]) for k, v in new.items() if not k.startswith("object_poses.localizer."))
+    assert refine_localizer(dataclasses.replace(cfg, resume=True)).step == 2
+
+
 def test_bad_frames_and_settings_are_named(poses_policy, frames_file, tmp_path):
     from intentionvla.eval.pose_frames import collect_pose_frames
     from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
@@ -129,6 +151,8 @@ def test_bad_frames_and_settings_are_named(poses_policy, frames_file, tmp_path):
         run(tmp_path / "missing.safetensors")
     with pytest.raises(ValueError, match="frames-share"):
         run(frames_file[0], frames_share=1.5)
+    with pytest.raises(ValueError, match="--readout"):
+        run(frames_file[0], readout="joint-ish")
     wrong = tmp_path / "other-objects.safetensors"
     with safe_open(str(frames_file[0]), framework="pt") as f:
         tensors, meta = {k: f.get_tensor(k) for k in f.keys()}, dict(f.metadata())

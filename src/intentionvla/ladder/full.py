@@ -53,6 +53,7 @@ def train_full(cfg: Any, dataset: Path, out: Path) -> dict[str, Any]:
     times = read_json(times_file, "rung-2 train times") if times_file.is_file() else {}
     overrides = {"action_space": cfg.action_space, "ddim_init_noise": cfg.ddim_init_noise, "use_state": cfg.use_state,
                  "object_poses": cfg.object_poses, "pose_selector": cfg.pose_selector,
+                 "pose_readout": cfg.pose_readout,
                  **lm_layers_override(cfg.preset, cfg.lm_layers)}
     loop = dict(seed=cfg.seed, resume=True, progress=cfg.progress, log_every=50, save_every=SAVE_EVERY)
     _timed(times, "stage1_s", lambda: run_stage1(Stage1Config(

@@ -97,6 +97,7 @@ class LadderConfig:
     refine_trials: int = 6  # with refine_localizer: rollouts per in-distribution task and suite, at seed + 1
     refine_steps: int = 1200  # with refine_localizer: the localizer's fine-tuning steps (batches of 64)
     pose_selector: str = PolicyConfig.pose_selector  # rung 2 with object_poses: what names the objects (prompt, prompt-mean, queries)
+    pose_readout: str = PolicyConfig.pose_readout  # rung 2 with object_poses: each object's height and yaw from its own features (per-object) or both objects' (joint)
     # rung 1 (vision): which block of the frozen trunk, and how its map is read (the defaults:
     # the measured best, 64.2% before the localizer's refinement; the final map read by attention scored 0%)
     vision_layer: int = 6  # rung 1: the frozen MobileNetV2 block read (6: stride 8, with the localizer head refined in block 3; 18: 1280 channels at stride 32)
@@ -105,7 +106,7 @@ class LadderConfig:
 
     def validate(self) -> None:
         from intentionvla.model.action_space import ACTION_SPACES
-        from intentionvla.model.configuration_intentionvla import POSE_SELECTORS
+        from intentionvla.model.configuration_intentionvla import POSE_READOUTS, POSE_SELECTORS
         from intentionvla.sim.objects import APPEARANCES
 
         from .rung import VISION_HEADS
@@ -122,6 +123,7 @@ class LadderConfig:
                                    ("policy-type", self.policy_type, tuple(POLICY_TYPES)),
                                    ("mixed-precision", self.mixed_precision, ("no", "bf16")),
                                    ("pose-selector", self.pose_selector, POSE_SELECTORS),
+                                   ("pose-readout", self.pose_readout, POSE_READOUTS),
                                    ("vision-head", self.vision_head, VISION_HEADS),
                                    ("appearances", self.appearances, APPEARANCES)):
             if value not in known:

@@ -22,6 +22,10 @@ NORMALIZATION_MODES = ("min_max", "mean_std")
 # only, the same in training and at inference), or the query states (after the reasoning: at
 # inference the VLM's own, in training the annotation's).
 POSE_SELECTORS = ("prompt", "prompt-mean", "queries")
+# How the object_poses localizer reads each object's height and yaw (model.localizer.ObjectLocalizer):
+# "joint", one MLP from both objects' keypoints and features, or "per-object", each object's
+# from its own only (docs/results.md, section 29).
+POSE_READOUTS = ("joint", "per-object")
 
 
 @dataclass
@@ -152,6 +156,9 @@ class PolicyConfig:
     # first frames against the last token's 31 (docs/results.md, section 11); checkpoints
     # saved before this field existed read "queries".
     pose_selector: str = "prompt-mean"
+    # What the localizer reads an object's height and yaw from (POSE_READOUTS); checkpoints
+    # saved before this field existed read "joint".
+    pose_readout: str = "joint"
     # Width of the connector (D -> D_diff, 4 transformer layers) and the DiT denoiser (the
     # pi0 expert's too: its layers and heads are the VLM's, model.pi0_expert). The
     # default keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M
@@ -200,6 +207,7 @@ class PolicyConfig:
         _check_choice("normalization_mode", self.normalization_mode, NORMALIZATION_MODES)
         _check_choice("action_space", self.action_space, ACTION_SPACES)
         _check_choice("pose_selector", self.pose_selector, POSE_SELECTORS)
+        _check_choice("pose_readout", self.pose_readout, POSE_READOUTS)
         for name in ("num_queries", "chunk_size", "action_dim", "state_dim", "diffusion_hidden",
                      "connector_layers", "dit_layers", "num_heads", "num_train_timesteps",
                      "num_inference_steps"):

@@ -19,6 +19,9 @@ one-hots of the object and the destination the VLM names (GroundedPoses):
         a w x w window of the fine map around each keypoint --conv, a second probe, softmax-->
         refined keypoints (B, 2, 2) and fine features pooled under them (B, 2, W)
     [keypoints, pooled, state, selector] --MLP--> heights and doubled-yaw cos/sin
+        (readout "per-object": each object's probes from its own one-hot, its height and yaw
+        from its own keypoint, pooled features, the state and its one-hot; "joint": the
+        probes and one MLP read both objects')
     each keypoint's camera ray meets the plane at its object's height --> x, y
     --> environment state (B, 10), raw units (sim.env.ENVIRONMENT_STATE_NAMES)
 
@@ -27,6 +30,10 @@ set, an MLP that maps keypoints to positions memorizes the 150 training scenes (
 held-out error across the table for keypoints 2.8 px off), while the ray gives 1.1-2 cm.
 The stride-8 map alone leaves the keypoints about 3 px off at 224 px; refined in a window of
 the stride-4 map they are under 1 px off (docs/results.md, section 12).
+The joint readout lets the placement's features move the target's height: on the static
+hand, whose look is not in training, the phone's estimate is off by twice its
+in-distribution error, and by less with the hand's features held at their training mean
+(docs/results.md, section 29); the per-object readout cannot be moved so.
 Losses: the heat maps' cross-entropy at the grid cell the object projects to, the
 keypoints' squared pixel error, and the environment state's squared error (normalized).
 """
@@ -46,6 +53,7 @@ from .vision import BLOCK_MAPS
 
 LOGIT_FLOOR = 50.0  # heat-map logits are kept within this of their peak (no subnormal floats)
 FINE_WINDOW = 10  # fine cells per side of the refinement window (stride 4: 40 px at 224 px)
+OBJECT_ENV_COLUMNS = (range(0, 5), range(5, 10))  # per object (target, placement) its ENV_STATE_NAMES columns
 KEYPOINT_WEIGHT = 100.0  # the keypoints' squared error is in [-1, 1] units: (1/112)^2 a pixel at 224 px
 # environment-state columns: the two objects' x, y and their heights
 _XY = [i for s in (TARGET_XYZ, PLACEMENT_XYZ) for i in range(s.start, s.start + 2)]
@@ -62,6 +70,18 @@ class Localized(NamedTuple):
     coarse: torch.Tensor  # (B, 2, 2) their keypoints, [-1, 1] (u right, v down)
     keypoints: torch.Tensor  # (B, 2, 2) the keypoints the poses are read at (refined, with a fine map)
     env: torch.Tensor  # (B, 10) raw environment state (sim.env.ENVIRONMENT_STATE_NAMES)
+
+
+def _readout_mlp(inputs: int, hidden: int, outputs: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(inputs, hidden), nn.GELU(), nn.Linear(hidden, hidden), nn.GELU(),
+                         nn.Linear(hidden, outputs))
+
+
+def _probe_mask(width: int, selector_dim: int, readout: str) -> torch.Tensor:
+    """(2 (W + 1), S): which selector columns each object's probe and bias read."""
+    if readout == "joint":
+        return torch.ones(2 * (width + 1), selector_dim)
+    return torch.block_diag(*(torch.ones(width + 1, selector_dim // 2) for _ in range(2)))
 
 
 def _heat(select: torch.Tensor, features: torch.Tensor, log_temperature: torch.Tensor
@@ -81,11 +101,17 @@ class ObjectLocalizer(nn.Module):
     """Frozen image tokens + state + selector -> the selected target's and placement's poses."""
 
     def __init__(self, image_tokens: int, image_dim: int, selector_dim: int, width: int = 64, hidden: int = 256,
-                 fine_channels: int = 0, window: int = FINE_WINDOW):
+                 fine_channels: int = 0, window: int = FINE_WINDOW, readout: str = "joint"):
         """`fine_channels` > 0: the tokens' last 4 * fine_channels channels are a map of twice
         the resolution folded 2 x 2 into each cell (F.pixel_unshuffle), read to refine the
-        keypoints in a `window` x `window` patch of it (in fine cells) around each."""
+        keypoints in a `window` x `window` patch of it (in fine cells) around each.
+        `readout`: "joint" or "per-object" (the module docstring); per object, the selector
+        must be two one-hots, the target's then the placement's (not rung 1's task one-hot)."""
         super().__init__()
+        if readout not in ("joint", "per-object"):
+            raise ValueError(f"readout must be 'joint' or 'per-object', got {readout!r}")
+        if readout == "per-object" and selector_dim % 2:
+            raise ValueError(f"a per-object readout needs a selector of two one-hots, got {selector_dim} columns")
         self.grid = int(round(image_tokens ** 0.5))
         if self.grid * self.grid != image_tokens:
             raise ValueError(f"the localizer needs a square map of tokens, got {image_tokens}")
@@ -96,6 +122,8 @@ class ObjectLocalizer(nn.Module):
         self.conv = nn.Sequential(nn.Conv2d(self.coarse_dim, width, 3, padding=1), nn.GELU(),
                                   nn.Conv2d(width, width, 3, padding=1), nn.GELU())
         self.select = nn.Linear(selector_dim, 2 * (width + 1))  # per object: a probe (W) and a bias
+        # per object, which selector columns its probes read: all (joint) or its own one-hot
+        self.register_buffer("select_mask", _probe_mask(width, selector_dim, readout), persistent=False)
         self.log_temperature = nn.Parameter(torch.zeros(()))
         # each cell's centre in [-1, 1] (pixels and labels use the same convention: cell i spans
         # [i, i + 1] / grid). Saved with the weights: localizers trained before this fix put cell
@@ -113,8 +141,13 @@ class ObjectLocalizer(nn.Module):
             self.register_buffer("window_offsets", torch.stack(torch.meshgrid(offsets, offsets, indexing="xy"),
                                                                -1).reshape(-1, 2), persistent=False)
             pooled += width
-        self.mlp = nn.Sequential(nn.Linear(2 * (2 + pooled) + len(STATE_NAMES) + selector_dim, hidden), nn.GELU(),
-                                 nn.Linear(hidden, hidden), nn.GELU(), nn.Linear(hidden, len(ENV_STATE_NAMES)))
+        self.readout, self.pooled_maps = readout, 1 + bool(fine_channels)
+        if readout == "joint":
+            self.mlp = _readout_mlp(2 * (2 + pooled) + len(STATE_NAMES) + selector_dim, hidden, len(ENV_STATE_NAMES))
+        else:
+            self.object_mlps = nn.ModuleList(
+                _readout_mlp(2 + pooled + len(STATE_NAMES) + selector_dim // 2, hidden, len(cols))
+                for cols in OBJECT_ENV_COLUMNS)
         # raw <-> normalized units of the state it reads and the poses it writes (set from the training frames)
         for name, size in (("state", len(STATE_NAMES)), ("env", len(ENV_STATE_NAMES))):
             self.register_buffer(f"{name}_mean", torch.zeros(size))
@@ -156,7 +189,7 @@ class ObjectLocalizer(nn.Module):
         maps = image.float().transpose(1, 2).reshape(b, channels, self.grid, self.grid)  # (B, C, g, g)
         features = self.conv(maps[:, :self.coarse_dim])  # (B, W, g, g)
         selector = selector.float()
-        heat, weights = _heat(self.select(selector).view(b, 2, self.width + 1), features.flatten(2)[:, None],
+        heat, weights = _heat(self._probes(self.select, selector), features.flatten(2)[:, None],
                               self.log_temperature)  # (B, 2, g*g)
         weights = weights.view(b, 2, self.grid, self.grid)
         coarse = torch.stack([(weights.sum(2) * self.coords).sum(-1),  # expected column (u)
@@ -167,11 +200,48 @@ class ObjectLocalizer(nn.Module):
             keypoints, fine_pooled = self._refine(F.pixel_shuffle(maps[:, self.coarse_dim:], 2), coarse, selector)
             pooled.append(fine_pooled)
         state = (state - self.state_mean) / self.state_std
-        env = self.mlp(torch.cat([keypoints.flatten(1), *(p.flatten(1) for p in pooled), state, selector], -1))
+        if self.readout == "joint":
+            env = self.mlp(torch.cat([keypoints.flatten(1), *(p.flatten(1) for p in pooled), state, selector], -1))
+        else:  # each object's MLP on its keypoint, pooled features, the state and its one-hot
+            own = selector.view(b, 2, -1)  # (B, 2, V)
+            env = torch.cat([mlp(torch.cat([keypoints[:, k], *(p[:, k] for p in pooled), state, own[:, k]], -1))
+                             for k, mlp in enumerate(self.object_mlps)], -1)  # (B, 10)
         env = env * self.env_std + self.env_mean  # heights and yaws (its x, y are replaced below)
         xy = self.on_planes(keypoints, env[:, _Z])  # (B, 2, 2)
         env = env.index_put((torch.arange(b)[:, None], torch.tensor(_XY)), xy.flatten(1))
         return Localized(heat, coarse, keypoints, env)
+
+    def _probes(self, select: nn.Linear, selector: torch.Tensor) -> torch.Tensor:
+        """selector (B, S) -> per object its probe and bias (B, 2, W + 1), read through select_mask."""
+        return F.linear(selector, select.weight * self.select_mask, select.bias).view(-1, 2, self.width + 1)
+
+    @torch.no_grad()
+    def split_readout(self) -> None:
+        """Turn a joint readout into a per-object one: each object's probes and MLP start
+        from the joint weights on that object's inputs and outputs (the other object's inputs
+        dropped); train it after."""
+        if self.readout != "joint":
+            raise ValueError(f"the localizer's readout is already {self.readout!r}")
+        first, last = self.mlp[0], self.mlp[-1]
+        objects = self.select.in_features // 2  # V
+        mlps = nn.ModuleList()
+        for k, outputs in enumerate(OBJECT_ENV_COLUMNS):
+            # the joint input: keypoints (2 x 2), each pooled map (2 x W), state, selector (2 x V)
+            columns, offset = [2 * k, 2 * k + 1], 4
+            for _ in range(self.pooled_maps):
+                columns += range(offset + k * self.width, offset + (k + 1) * self.width)
+                offset += 2 * self.width
+            columns += range(offset, offset + len(STATE_NAMES))
+            offset += len(STATE_NAMES)
+            columns += range(offset + k * objects, offset + (k + 1) * objects)
+            mlp = _readout_mlp(len(columns), first.out_features, len(outputs)).to(first.weight)
+            mlp.load_state_dict({"0.weight": first.weight[:, columns], "0.bias": first.bias,
+                                 "2.weight": self.mlp[2].weight, "2.bias": self.mlp[2].bias,
+                                 "4.weight": last.weight[list(outputs)], "4.bias": last.bias[list(outputs)]})
+            mlps.append(mlp)
+        del self.mlp
+        self.object_mlps, self.readout = mlps, "per-object"
+        self.select_mask.copy_(_probe_mask(self.width, self.select.in_features, self.readout))
 
     def _refine(self, fine: torch.Tensor, coarse: torch.Tensor, selector: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -183,7 +253,7 @@ class ObjectLocalizer(nn.Module):
         patches = F.grid_sample(fine, points.view(b, 2 * side, side, 2), align_corners=False)  # (B, Cf, 2w, w)
         patches = patches.view(b, -1, 2, side, side).transpose(1, 2).reshape(b * 2, -1, side, side)
         features = self.fine_conv(patches).view(b, 2, self.width, cells)  # (B, 2, W, w*w)
-        _, weights = _heat(self.fine_select(selector).view(b, 2, self.width + 1), features,
+        _, weights = _heat(self._probes(self.fine_select, selector), features,
                            self.fine_log_temperature)  # (B, 2, w*w)
         return (torch.einsum("bkn,bknc->bkc", weights, points),
                 torch.einsum("bkn,bkwn->bkw", weights, features))
@@ -257,7 +327,7 @@ class GroundedPoses(nn.Module):
     """
 
     def __init__(self, selector_dim: int, num_tokens: int, token_dim: int, objects: list[str] | tuple[str, ...],
-                 image_size: int = IMAGE_SIZE, hidden: int = 256):
+                 image_size: int = IMAGE_SIZE, hidden: int = 256, readout: str = "joint"):
         super().__init__()
         from .object_poses import POSE_CONDITION_NAMES
         from .vision import MobileNetV2Features
@@ -273,7 +343,7 @@ class GroundedPoses(nn.Module):
         self.selector_norm = nn.LayerNorm(selector_dim)
         self.classifier = nn.Linear(selector_dim, 2 * len(self.objects))  # (object, destination) logits
         self.localizer = ObjectLocalizer(grid * grid, POSE_TOKEN_CHANNELS, 2 * len(self.objects),
-                                         fine_channels=FINE_MAP_CHANNELS)
+                                         fine_channels=FINE_MAP_CHANNELS, readout=readout)
         width = len(POSE_CONDITION_NAMES)
         self.encoder = nn.Sequential(nn.Linear(width, hidden), nn.GELU(), nn.Linear(hidden, num_tokens * token_dim))
         self.register_buffer("condition_mean", torch.zeros(width))

@@ -66,7 +66,7 @@ class IntentionVLAPolicy(nn.Module):
             self.queries = nn.Parameter(torch.randn(config.num_queries, d) * 0.02)  # (N, D)
             self.action_expert = ActionExpert.from_config(config, vlm_dim=d)
         self.object_poses = (GroundedPoses(d, config.num_queries, config.diffusion_hidden, config.pose_objects,
-                                           config.image_shape[0])
+                                           config.image_shape[0], readout=config.pose_readout)
                              if config.object_poses else None)
 
     @property

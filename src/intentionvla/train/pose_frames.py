@@ -63,9 +63,12 @@ class LocalizerConfig(LoopConfig):
     lr: float = 2e-4
     weight_decay: float = 0.01
     warmup_steps: int = 100
+    # "per-object": first split a joint readout (each object's height and yaw from its own
+    # features; model.localizer.ObjectLocalizer.split_readout); "": keep the policy's
+    readout: str = ""
 
     def run_config(self) -> dict[str, Any]:
-        keep = ("policy", "frames", "frames_share", "seed", "batch_size", "grad_accum")
+        keep = ("policy", "frames", "frames_share", "seed", "batch_size", "grad_accum", "readout")
         return {"stage": "localizer", **{k: getattr(self, k) for k in keep}}
 
 
@@ -95,6 +98,8 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
         raise ValueError("--policy, --dataset and --frames are required")
     if not 0.0 <= cfg.frames_share <= 1.0:
         raise ValueError(f"--frames-share is a share of each batch, in [0, 1]; got {cfg.frames_share}")
+    if cfg.readout not in ("", "per-object"):
+        raise ValueError(f"--readout is 'per-object' (split the policy's joint readout) or '' (keep it), got {cfg.readout!r}")
     check_out(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
     done = finished_run(cfg, cfg.run_config())
     if done is not None:
@@ -106,6 +111,9 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
     head = policy.object_poses
     if head is None:
         raise ValueError(f"{cfg.policy} was built without object_poses: it has no localizer to refine")
+    if cfg.readout and pcfg.pose_readout != cfg.readout:  # a resumed run was split already
+        head.localizer.split_readout()
+        pcfg.pose_readout = cfg.readout
     demos = Stage2Dataset.from_dataset(cfg.dataset, pcfg.policy_type, pcfg.chunk_size, loaded.normalizer,
                                        pcfg.camera, pcfg.use_state, pcfg.action_space)
     labels, calibration = object_pose_labels(demos, head)
