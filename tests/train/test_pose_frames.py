@@ -162,6 +162,11 @@ def test_bad_frames_and_settings_are_named(poses_policy, frames_file, tmp_path):
     with pytest.raises(ValueError, match="cup"):
         run(wrong)
     shutil.rmtree(tmp_path / "o", ignore_errors=True)
+    meta["summary"] = json.dumps({**summary, "stand_ins": {"real hand": "hand"}})
+    save_file(tensors, str(wrong), metadata=meta)
+    with pytest.raises(ValueError, match="not training data"):  # diagnosis frames
+        run(wrong)
+    shutil.rmtree(tmp_path / "o", ignore_errors=True)
     moved = tmp_path / "other-camera.safetensors"
     calibration = json.loads(meta["calibration"])
     meta = {"summary": json.dumps(summary), "calibration": json.dumps({**calibration, "t": [9.0, 9.0, 9.0]})}

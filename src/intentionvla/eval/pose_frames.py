@@ -60,10 +60,12 @@ class _KeepFrames:
 
 def collect_pose_frames(policy_dir: str | Path, suites: list[str], trials: int, seed: int, every: int,
                         out: str | Path, steps_per_chunk: int | None = 8, max_steps: int | None = None,
-                        progress: bool = True) -> dict[str, Any]:
+                        progress: bool = True, stand_ins: dict[str, str] | None = None) -> dict[str, Any]:
     """Roll an object_poses policy out on eval's plan (`trials` per task of `suites`, `seed`;
     at most `max_steps` control steps each, None: the task's limit) and write its labelled
-    frames to `out` (safetensors, atomically) -> a summary."""
+    frames to `out` (safetensors, atomically) -> a summary. `stand_ins` labels an object the
+    head cannot be told by a known one (diagnosis only, e.g. benchmarks/localizer_error.py's
+    HRI frames: {"real hand": "hand"}; the summary records them)."""
     from intentionvla.infer.policy import CheckpointPolicy
 
     from .runner import RolloutSettings, make_env, parse_suites, plan_trials, run_trial
@@ -75,7 +77,12 @@ def collect_pose_frames(policy_dir: str | Path, suites: list[str], trials: int, 
     if head is None:
         raise ValueError(f"{policy_dir} was built without object_poses: it has no localizer to collect frames for")
     plan = plan_trials(parse_suites(suites), trials, seed)
-    env = _KeepFrames(make_env({"cameras": (policy.camera,)}), policy.camera, every, head.object_index)
+    stand_ins = dict(stand_ins or {})
+
+    def object_index(pairs):
+        return head.object_index([tuple(stand_ins.get(n, n) for n in pair) for pair in pairs])
+
+    env = _KeepFrames(make_env({"cameras": (policy.camera,)}), policy.camera, every, object_index)
     successes = 0
     try:
         for spec in tqdm(plan, desc="rollouts", disable=not progress, dynamic_ncols=True):
@@ -90,6 +97,6 @@ def collect_pose_frames(policy_dir: str | Path, suites: list[str], trials: int, 
                                 for k, rows in env.rows.items()}}
     summary = {"policy": str(policy_dir), "suites": list(suites), "trials": trials, "seed": seed, "every": every,
                "rollouts": len(plan), "successes": successes, "frames": int(maps.shape[0]),
-               "objects": list(head.objects)}
+               "objects": list(head.objects), **({"stand_ins": stand_ins} if stand_ins else {})}
     write_pose_frames(out, tensors, summary, calibration)
     return summary

@@ -30,10 +30,11 @@ set, an MLP that maps keypoints to positions memorizes the 150 training scenes (
 held-out error across the table for keypoints 2.8 px off), while the ray gives 1.1-2 cm.
 The stride-8 map alone leaves the keypoints about 3 px off at 224 px; refined in a window of
 the stride-4 map they are under 1 px off (docs/results.md, section 12).
-The joint readout lets the placement's features move the target's height: on the static
-hand, whose look is not in training, the phone's estimate is off by twice its
-in-distribution error, and by less with the hand's features held at their training mean
-(docs/results.md, section 29); the per-object readout cannot be moved so.
+The joint readout lets the placement's features move the target's pose: beside the HRI
+person's hand, whose look is not in training, the phone's x and height were 2.3 and 0.8 mm
+further off than beside a training hand, and as close with the person's hand's features
+held at their training mean (docs/results.md, section 29); a per-object readout cannot be
+moved so.
 Losses: the heat maps' cross-entropy at the grid cell the object projects to, the
 keypoints' squared pixel error, and the environment state's squared error (normalized).
 """

@@ -42,6 +42,9 @@ def load_pose_frames(path: str | Path, objects: tuple[str, ...], calibration: di
     from intentionvla.model.object_poses import image_positions
 
     tensors, summary, theirs = read_pose_frames(path)
+    if summary.get("stand_ins"):
+        raise ValueError(f"{path} labels {sorted(summary['stand_ins'])} as objects they are not (a diagnosis "
+                         f"file, benchmarks/localizer_error.py): it is not training data")
     if tuple(summary["objects"]) != tuple(objects):
         raise ValueError(f"{path} indexes the objects {summary['objects']}; this localizer's are {list(objects)}")
     if not _same_camera(theirs, calibration):
