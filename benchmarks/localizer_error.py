@@ -31,12 +31,6 @@ OPEN = 0.9  # gripper state above this: open (the demonstrations' closed grasps 
 HRI_SUITES = ("hri-static", "hri-moving")
 
 
-def _placement_feature_columns(localizer) -> list[int]:
-    """The joint readout's input columns holding the destination's pooled features."""
-    w = localizer.width
-    return [*range(4 + w, 4 + 2 * w), *range(4 + 3 * w, 4 + 4 * w)][:localizer.pooled_maps * w]
-
-
 def _estimates(head, tensors: dict, pair: tuple[int, int] | None = None, hold: torch.Tensor | None = None):
     """-> (estimated raw poses (n, 10), the joint readout's inputs (n, I) or None) over the
     frames (of `pair` only, if given), the destination's features replaced by `hold`."""
@@ -51,15 +45,15 @@ def _estimates(head, tensors: dict, pair: tuple[int, int] | None = None, hold: t
         if hold is None:
             return None
         x = x.clone()
-        x[:, _placement_feature_columns(localizer)] = hold
+        x[:, localizer.joint_columns(1)["pooled"]] = hold
         return (x,)
 
     handle = localizer.mlp.register_forward_pre_hook(swap) if localizer.readout == "joint" else None
+    maps, state, objects = (tensors[k][keep] for k in ("maps", "raw_state", "objects"))
     try:
         with torch.no_grad():
-            out = [localizer.predict(tensors["maps"][keep][i:i + 256].float(), tensors["raw_state"][keep][i:i + 256],
-                                     head.selector(tensors["objects"][keep][i:i + 256].long()))
-                   for i in range(0, int(keep.sum()), 256)]
+            out = [localizer.predict(maps[i:i + 256].float(), state[i:i + 256], head.selector(objects[i:i + 256].long()))
+                   for i in range(0, len(maps), 256)]
     finally:
         if handle is not None:
             handle.remove()
@@ -109,7 +103,7 @@ def score(policy: str, frames: list[str], hold_placement: str | None = None) -> 
                 ref_inputs = _estimates(head, reference, pair)[2]
                 if ref_inputs is None or not len(ref_inputs):
                     continue  # the reference has no frames of this pair
-                mean = ref_inputs[:, _placement_feature_columns(head.localizer)].mean(0)
+                mean = ref_inputs[:, head.localizer.joint_columns(1)["pooled"]].mean(0)
                 keep, estimate, _ = _estimates(head, tensors, pair, mean)
                 held.update(_summary(head, tensors, keep, estimate))
             entry["placement_features_held"] = held

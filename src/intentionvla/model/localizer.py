@@ -216,6 +216,20 @@ class ObjectLocalizer(nn.Module):
         """selector (B, S) -> per object its probe and bias (B, 2, W + 1), read through select_mask."""
         return F.linear(selector, select.weight * self.select_mask, select.bias).view(-1, 2, self.width + 1)
 
+    def joint_columns(self, k: int) -> dict[str, list[int]]:
+        """Object k's (0 target, 1 placement) columns of the joint readout's input, laid out as
+        keypoints (2 x 2), each pooled map (2 x W), state, selector (2 x V): its "keypoint",
+        "pooled" (every map's), the shared "state" and its "selector" one-hot."""
+        w, objects, offset = self.width, self.select.in_features // 2, 4
+        pooled = []
+        for _ in range(self.pooled_maps):
+            pooled += range(offset + k * w, offset + (k + 1) * w)
+            offset += 2 * w
+        state = list(range(offset, offset + len(STATE_NAMES)))
+        offset += len(STATE_NAMES)
+        return {"keypoint": [2 * k, 2 * k + 1], "pooled": pooled, "state": state,
+                "selector": list(range(offset + k * objects, offset + (k + 1) * objects))}
+
     @torch.no_grad()
     def split_readout(self) -> None:
         """Turn a joint readout into a per-object one: each object's probes and MLP start
@@ -224,17 +238,9 @@ class ObjectLocalizer(nn.Module):
         if self.readout != "joint":
             raise ValueError(f"the localizer's readout is already {self.readout!r}")
         first, last = self.mlp[0], self.mlp[-1]
-        objects = self.select.in_features // 2  # V
         mlps = nn.ModuleList()
         for k, outputs in enumerate(OBJECT_ENV_COLUMNS):
-            # the joint input: keypoints (2 x 2), each pooled map (2 x W), state, selector (2 x V)
-            columns, offset = [2 * k, 2 * k + 1], 4
-            for _ in range(self.pooled_maps):
-                columns += range(offset + k * self.width, offset + (k + 1) * self.width)
-                offset += 2 * self.width
-            columns += range(offset, offset + len(STATE_NAMES))
-            offset += len(STATE_NAMES)
-            columns += range(offset + k * objects, offset + (k + 1) * objects)
+            columns = [c for part in self.joint_columns(k).values() for c in part]
             mlp = _readout_mlp(len(columns), first.out_features, len(outputs)).to(first.weight)
             mlp.load_state_dict({"0.weight": first.weight[:, columns], "0.bias": first.bias,
                                  "2.weight": self.mlp[2].weight, "2.bias": self.mlp[2].bias,
