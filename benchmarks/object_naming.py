@@ -24,6 +24,10 @@ runs them): at every policy call the poses its head fed the action expert agains
 ones, and whether the target was held at each control step; each failed trial is put at
 the first stage it fails (FAILURE_STAGES), with the gripper's height when it first closed
 on the target (the scripted expert closes at 16.5 mm on the phone: docs/results.md section 23).
+`--oracle-poses` (with --along-policy): the head's estimate is replaced by the simulator's
+true poses of the task's two objects at every call, so the action expert acts on perfect
+object names and poses: the ladder's oracle for tasks rung 0 cannot run (rung 0 reads a
+task one-hot, which a novel task has none of). A failure there is the action expert's.
 """
 from __future__ import annotations
 
@@ -187,8 +191,10 @@ def failure_stage(record: dict, target_cm: float, placement_cm: float, held: lis
     return "dropped" if any(a and not b for a, b in zip(held, held[1:])) else "carried elsewhere"
 
 
-def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, steps_per_chunk: int | None) -> dict:
-    """The eval plan rolled out by the policy -> {"stages": {suite: {stage: count}}, "trials": [...]}."""
+def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, steps_per_chunk: int | None,
+                 oracle_poses: bool = False) -> dict:
+    """The eval plan rolled out by the policy -> {"stages": {suite: {stage: count}}, "trials": [...]}.
+    oracle_poses: the action expert reads the true poses instead of the head's estimate."""
     from intentionvla.eval.runner import RolloutSettings, make_env, parse_suites, plan_trials, run_trial
     from intentionvla.infer.policy import CheckpointPolicy
 
@@ -202,8 +208,9 @@ def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, st
 
     def recorded(*args, **kwargs):
         poses = estimate(*args, **kwargs)  # (1, 10) as the env state's layout
-        calls.append((poses[0].cpu().numpy(), np.asarray(env.infos[-1]["environment_state"], dtype=np.float64)))
-        return poses
+        truth = np.asarray(env.infos[-1]["environment_state"], dtype=np.float64)  # (10,)
+        calls.append((poses[0].cpu().numpy(), truth))
+        return torch.from_numpy(truth[None]).to(poses) if oracle_poses else poses
 
     head.estimate = recorded
     stages: dict[str, Counter] = defaultdict(Counter)
@@ -215,7 +222,8 @@ def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, st
             error = 100 * np.median([[np.linalg.norm(e[:3] - t[:3]), np.linalg.norm(e[5:8] - t[5:8])]
                                      for e, t in calls], axis=0)  # (2,) target, placement cm
             held = [bool(info.get("grasped")) for info in env.infos]
-            stage = failure_stage(record, error[0], error[1], held)
+            fed = np.zeros(2) if oracle_poses else error  # what the action expert was off by (cm)
+            stage = failure_stage(record, fed[0], fed[1], held)
             stages[spec.suite][stage or "success"] += 1
             first = held.index(True) if any(held) else None  # the step the first closing held the target
             rows.append({"suite": spec.suite, "task": spec.task, "trial": spec.trial, "seed": spec.seed,
@@ -240,8 +248,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--along-policy", action="store_true",
                         help="also: roll the trials out with the policy and put each failure at its stage")
     parser.add_argument("--steps-per-chunk", type=int, default=8, help="--along-policy: as eval's flag")
+    parser.add_argument("--oracle-poses", action="store_true",
+                        help="--along-policy: the action expert reads the true poses, not the head's estimate")
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
+    if args.oracle_poses and not args.along_policy:
+        parser.error("--oracle-poses replaces the poses of the rollouts: give --along-policy too")
     os.environ.setdefault("MUJOCO_GL", "egl")
     torch.set_num_threads(1)
     report = name_first_frames(args.policy, args.suites.split(","), args.trials, args.seed)
@@ -263,8 +275,10 @@ def main(argv: list[str] | None = None) -> int:
                       f"{row['placement_cm']:5.1f} cm {row['placement_yaw_deg']:5.1f} deg  ({row['frames']} frames)")
     if args.along_policy:
         report["along_policy"] = along_policy(args.policy, args.suites.split(","), args.trials, args.seed,
-                                              args.steps_per_chunk)
-        print(f"rolled out by the policy, each failure at its first failing stage (found: within {FOUND_CM:g} cm):")
+                                              args.steps_per_chunk, args.oracle_poses)
+        report["oracle_poses"] = args.oracle_poses
+        print(f"rolled out by the policy{' on the true poses' if args.oracle_poses else ''}, each failure at its "
+              f"first failing stage (found: within {FOUND_CM:g} cm of the head's estimate):")
         for suite, counts in report["along_policy"]["stages"].items():
             print(f"    {suite}: " + ", ".join(f"{stage} {n}" for stage, n in sorted(counts.items())))
     if args.json:
