@@ -17,7 +17,7 @@ def emb(xs):
     with torch.no_grad(): h = enc(**b).last_hidden_state
     m = b["attention_mask"][..., None].float()
     return torch.nn.functional.normalize((h * m).sum(1) / m.sum(1), dim=-1)
-ck = torch.load(f"{S}/loc-{tag}.pt", weights_only=True); sc = torch.load(f"{S}/scorer-{tag}.pt", weights_only=True)
+ck = torch.load(f"{S}/loc-{tag}.pt", weights_only=True, weights_only=True); sc = torch.load(f"{S}/scorer-{tag}.pt", weights_only=True, weights_only=True)
 loc = ObjectLocalizer(784, 128, 768, fine_channels=FINE_MAP_CHANNELS, readout="per-object"); loc.load_state_dict(ck["loc"]); loc.eval()
 presence = torch.nn.Linear(1, 1); presence.load_state_dict(ck["presence"])
 ALL = sc["ALL"]; A = emb(ALL); W = sc["W"] if mode == "trained-scorer" else torch.zeros_like(sc["W"])
@@ -25,7 +25,7 @@ grab = {}
 for k, mlp in enumerate(loc.object_mlps):
     mlp.register_forward_hook(lambda m, inp, out, k=k: grab.__setitem__(k, inp[0][:, 2:2 + 2 * loc.width].detach()))
 exec("class Verify" + open(f"{S}/verify.py").read().split("class Verify")[1].split("ver = Verify()")[0])
-ver = Verify(); ver.load_state_dict(torch.load(f"{S}/verify-{tag}.pt", weights_only=True))
+ver = Verify(); ver.load_state_dict(torch.load(f"{S}/verify-{tag}.pt", weights_only=True, weights_only=True))
 policy = CheckpointPolicy.from_checkpoint("outputs/refine/full-perobject")
 head = policy.engine.policy.object_poses
 current = {}

@@ -6,7 +6,7 @@ exec(open("/work/scratch/openvocab/train_loc.py").read().split("data = [load(s)"
 from safetensors import safe_open
 from intentionvla.sim.tasks import get_task, suite_tasks
 from intentionvla.sim.objects import get_object
-ck = torch.load(f"{S}/loc-{tag}.pt", weights_only=True)
+ck = torch.load(f"{S}/loc-{tag}.pt", weights_only=True, weights_only=True)
 loc = ObjectLocalizer(784, 128, 768, fine_channels=FINE_MAP_CHANNELS, readout="per-object"); loc.load_state_dict(ck["loc"])
 presence = torch.nn.Linear(1, 1); presence.load_state_dict(ck["presence"])
 with safe_open(f"{S}/novel.safetensors", "pt") as f: ALL = f.metadata()["all"].split("|")

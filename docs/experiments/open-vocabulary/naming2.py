@@ -5,8 +5,8 @@ import sys, numpy as np, torch
 tag = sys.argv[1]
 exec(open("/work/scratch/openvocab/verify.py").read().split("ver = Verify()")[0].split("tr = [frames")[0])
 exec("class Verify" + open("/work/scratch/openvocab/verify.py").read().split("class Verify")[1].split("ver = Verify()")[0])
-ver = Verify(); ver.load_state_dict(torch.load(f"{S}/verify-{tag}.pt", weights_only=True))
-sc = torch.load(f"{S}/scorer-{tag}.pt", weights_only=True)
+ver = Verify(); ver.load_state_dict(torch.load(f"{S}/verify-{tag}.pt", weights_only=True, weights_only=True))
+sc = torch.load(f"{S}/scorer-{tag}.pt", weights_only=True, weights_only=True)
 from intentionvla.sim.tasks import get_task, suite_tasks
 from intentionvla.sim.objects import get_object
 def run(name, suite, kinds, W):

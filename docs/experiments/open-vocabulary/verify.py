@@ -6,7 +6,7 @@ sys.argv = [sys.argv[0], "novel", "0", sys.argv[1]]
 exec(open("/work/scratch/openvocab/train_loc.py").read().split("data = [load(s)")[0])  # helpers
 from safetensors import safe_open
 torch.manual_seed(0)
-ck = torch.load(f"{S}/loc-{tag}.pt", weights_only=True)
+ck = torch.load(f"{S}/loc-{tag}.pt", weights_only=True, weights_only=True)
 loc = ObjectLocalizer(784, 128, 768, fine_channels=FINE_MAP_CHANNELS, readout="per-object"); loc.load_state_dict(ck["loc"]); loc.eval()
 with safe_open(f"{S}/novel.safetensors", "pt") as f: ALL = f.metadata()["all"].split("|")
 A = emb(ALL)
