@@ -29,7 +29,7 @@ else:
     plan = [ids[k % len(ids)] for k in range(n_eps)]
 policy = load_policy("outputs/refine/full-perobject").policy
 head = policy.object_poses
-env = make_env({"cameras": ("front",)}) if False else make_env({})
+env = make_env({})
 imgs, states, envs, names, ep, present = [], [], [], [], [], []
 ALL = sorted({spec.description for spec in cat.values()})
 succ = 0
@@ -46,7 +46,7 @@ for k, tid in enumerate(plan):
             cam = list(obs["images"])[0]
             imgs.append(obs["images"][cam]); states.append(np.asarray(obs["state"], np.float32))
             envs.append(np.asarray(info["environment_state"], np.float32)); names.append(pair); ep.append(k)
-            present.append([get_object(o).description in () or ALL.index(get_object(o).description) for o in env.object_names])
+            present.append([ALL.index(get_object(o).description) for o in env.object_names])
         obs, _, term, trunc, info = env.step(ex.act(obs, info))
         if term or trunc:
             break

@@ -1,12 +1,11 @@
 """The novel-object suite with the policy's pose head replaced by the scratch open-vocabulary
 one: names from the instruction (MiniLM scorer over the catalog objects its presence finds),
 poses from the name-conditioned localizer. Everything else is the policy's."""
-import sys, json, numpy as np, torch
+import sys, json, torch
 from transformers import AutoTokenizer, AutoModel
 from intentionvla.model.localizer import ObjectLocalizer, FINE_MAP_CHANNELS
 from intentionvla.eval.runner import RolloutSettings, make_env, parse_suites, plan_trials, run_trial
 from intentionvla.infer.policy import CheckpointPolicy
-from intentionvla.sim.objects import get_object
 torch.set_num_threads(1)
 S = "/work/scratch/openvocab"
 tag, suites, trials, mode = sys.argv[1], sys.argv[2].split(","), int(sys.argv[3]), sys.argv[4]  # mode: open | trained-scorer
@@ -19,7 +18,6 @@ def emb(xs):
     return torch.nn.functional.normalize((h * m).sum(1) / m.sum(1), dim=-1)
 ck = torch.load(f"{S}/loc-{tag}.pt", weights_only=True, weights_only=True); sc = torch.load(f"{S}/scorer-{tag}.pt", weights_only=True, weights_only=True)
 loc = ObjectLocalizer(784, 128, 768, fine_channels=FINE_MAP_CHANNELS, readout="per-object"); loc.load_state_dict(ck["loc"]); loc.eval()
-presence = torch.nn.Linear(1, 1); presence.load_state_dict(ck["presence"])
 ALL = sc["ALL"]; A = emb(ALL); W = sc["W"] if mode == "trained-scorer" else torch.zeros_like(sc["W"])
 grab = {}
 for k, mlp in enumerate(loc.object_mlps):
@@ -49,7 +47,6 @@ rows = []
 for spec in plan_trials(parse_suites(suites), trials, 0):
     current.clear(); current["instruction"] = spec.instruction
     r = run_trial(policy, env, spec, RolloutSettings(steps_per_chunk=8))
-    task_pair = None
     rows.append(dict(suite=spec.suite, task=spec.task, trial=spec.trial, success=bool(r["success"]), grasped=bool(r["grasped"]),
                      named=[ALL[i] for i in current["names"]]))
     print(spec.suite, spec.task, spec.trial, r["success"], rows[-1]["named"], flush=True)

@@ -44,7 +44,6 @@ json.dump(out, open(f"{S}/naming-{tag}.json", "w"), indent=1)
 # ---- a trained scorer: s_k(i, n) = tau * e_i^T (I + W_k) e_n over the catalog, fit on the
 # training instructions (in-distribution direct + intention) and the grounding tasks' direct ones
 from intentionvla.sim.objects import load_catalog
-from intentionvla.sim.tasks import list_tasks
 texts, labels = [], []
 for tid in suite_tasks("train"):
     task = get_task(tid); pair = (get_object(task.target).description, get_object(task.placement).description)
@@ -66,7 +65,6 @@ for step in range(400):
     loss = torch.nn.functional.cross_entropy(s.reshape(-1, len(ALL)), Y.reshape(-1)) + 1e-2 * (W ** 2).sum()
     opt.zero_grad(); loss.backward(); opt.step()
 print("scorer fit: loss", round(loss.item(), 3), "train acc", (s.argmax(-1) == Y).float().mean().item())
-_zero_shot = emb
 def trained_sim(ins, k):
     with torch.no_grad(): return (emb([ins]) @ (torch.eye(384) + W[k]) @ A.T)[0]
 def run_trained(name, suite, kinds):

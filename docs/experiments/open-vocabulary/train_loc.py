@@ -9,7 +9,6 @@ from intentionvla.model.object_poses import image_positions
 torch.manual_seed(0); torch.set_num_threads(2)
 S = "/work/scratch/openvocab"
 sources, steps, tag = sys.argv[1].split(","), int(sys.argv[2]), sys.argv[3]
-D = f"{S}/../../scratch/openvocab"
 def load(name):
     path = f"{S}/{name}.safetensors"
     t = load_file(path)
@@ -62,11 +61,8 @@ import time; t0 = time.time()
 for step in range(steps):
     i = torch.randint(n, (64,), generator=g)
     maps, st = train["maps"][i].float(), train["raw_state"][i]
-    out = loc(maps, st, train["sel"][i]); pixels = train["pixels"][i]
-    cell = ((pixels + 1) / 2 * loc.grid).clamp(0, loc.grid - 1e-3).long()
-    loss = (torch.nn.functional.cross_entropy(out.heat.reshape(-1, out.heat.shape[-1]), (cell[..., 1] * loc.grid + cell[..., 0]).reshape(-1))
-            + 100.0 * (((out.coarse - pixels) ** 2).sum(-1).mean() + ((out.keypoints - pixels) ** 2).sum(-1).mean())
-            + (((out.env - train["env_state"][i]) / loc.env_std) ** 2).mean())  # = ObjectLocalizer.loss
+    out = loc(maps, st, train["sel"][i])  # one forward for the localizer's loss and the presence
+    loss = loc.loss_of(out, train["env_state"][i], train["pixels"][i])
     neg = absent(train["present"][i]); nsel = torch.cat([ALL_EMB[neg[:, 0]], ALL_EMB[neg[:, 1]]], 1)
     pos_logit, neg_logit = peak(out), peak(loc(maps, st, nsel))
     bce = torch.nn.functional.binary_cross_entropy_with_logits

@@ -269,7 +269,10 @@ class ObjectLocalizer(nn.Module):
              pixels: torch.Tensor) -> torch.Tensor:
         """+ true raw environment state (B, 10) and the objects' image positions (B, 2, 2) in
         [-1, 1] -> heat-map cross-entropy + keypoint error (coarse and refined) + pose error."""
-        out = self(image, state, selector)
+        return self.loss_of(self(image, state, selector), env_state, pixels)
+
+    def loss_of(self, out: Localized, env_state: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor:
+        """`loss` on a forward's output (for a caller that also reads the output otherwise)."""
         cell = ((pixels + 1) / 2 * self.grid).clamp(0, self.grid - 1e-3).long()  # (B, 2, 2) column, row
         ce = F.cross_entropy(out.heat.reshape(-1, out.heat.shape[-1]),
                              (cell[..., 1] * self.grid + cell[..., 0]).reshape(-1))
