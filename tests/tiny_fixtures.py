@@ -25,3 +25,24 @@ def tiny_composite_backbone():
     from intentionvla.model import BackboneConfig, SmallBackboneSpec
 
     return BackboneConfig(preset="small", small=SmallBackboneSpec(pretrained=False, image_size=64, image_grid=2))
+
+
+def build_tiny_sentence_encoder(out, texts: list[str], width: int = 16):
+    """A random BERT (width `width`, one layer) + a word-level tokenizer over `texts`, saved
+    at `out` the way a sentence-transformers folder is (model.text_encoder reads it)."""
+    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
+    from transformers import BertConfig, BertModel, PreTrainedTokenizerFast
+
+    words = sorted({w for t in texts for w in t.lower().replace(".", " ").replace(",", " ").split()})
+    vocab = {w: i for i, w in enumerate(["[PAD]", "[UNK]", "[CLS]", "[SEP]", *words])}
+    tok = Tokenizer(models.WordLevel(vocab, unk_token="[UNK]"))
+    tok.normalizer = normalizers.Lowercase()
+    tok.pre_tokenizer = pre_tokenizers.Sequence([pre_tokenizers.Whitespace()])
+    tokenizer = PreTrainedTokenizerFast(tokenizer_object=tok, unk_token="[UNK]", pad_token="[PAD]",
+                                        cls_token="[CLS]", sep_token="[SEP]")
+    torch.manual_seed(0)
+    model = BertModel(BertConfig(vocab_size=len(vocab), hidden_size=width, num_hidden_layers=1, num_attention_heads=2,
+                                 intermediate_size=2 * width, max_position_embeddings=64))
+    model.save_pretrained(out)
+    tokenizer.save_pretrained(out)
+    return out

@@ -67,3 +67,26 @@ def test_a_per_object_readout_needs_two_one_hots():
         ObjectLocalizer(GRID * GRID, 6, 5, readout="per-object")
     with pytest.raises(ValueError, match="readout must be"):
         ObjectLocalizer(GRID * GRID, 6, 4, readout="both")
+
+
+@pytest.mark.parametrize("readout", ["joint", "per-object"])
+def test_added_objects_leave_the_old_ones_estimates_and_are_trainable(readout):
+    """add_objects grows the selector: the old objects' one-hots (padded with zeros) give the
+    same estimate as before, and a new object's columns receive gradient."""
+    localizer = _localizer(readout)
+    tokens, state, selector = _inputs()
+    with torch.no_grad():
+        before = localizer(tokens, state, selector)
+    localizer.add_objects(2)
+    assert localizer.select.in_features == 2 * (OBJECTS + 2)
+    halves = selector.view(-1, 2, OBJECTS)
+    padded = torch.cat([halves, torch.zeros(halves.shape[0], 2, 2)], -1).flatten(1)
+    with torch.no_grad():
+        after = localizer(tokens, state, padded)
+    torch.testing.assert_close(after.env, before.env)
+    torch.testing.assert_close(after.heat, before.heat)
+    new = F.one_hot(torch.tensor([[OBJECTS, OBJECTS + 1]]), OBJECTS + 2).float().flatten(1)
+    localizer(tokens[:1], state[:1], new).env.sum().backward()
+    assert localizer.select.weight.grad[:, OBJECTS].abs().sum() > 0
+    with pytest.raises(ValueError, match="two one-hots"):
+        localizer.add_objects(0)

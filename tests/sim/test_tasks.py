@@ -86,3 +86,24 @@ def test_malformed_instruction_files(tmp_path, text, match):
 def test_missing_instruction_file(tmp_path):
     with pytest.raises(FileNotFoundError):
         load_instruction_file(tmp_path / "missing.yaml")
+
+
+def test_grounding_objects_stay_out_of_recordings_and_grounding_scenes_hold_one_object_per_kind():
+    import numpy as np
+
+    from intentionvla.sim.objects import catalog_names, kind_name, load_catalog
+    from intentionvla.sim.tasks import grounding_task
+
+    grounding = {n for n, spec in load_catalog().items() if spec.grounding}
+    assert grounding and not grounding & set(catalog_names())
+    assert "plate white" not in catalog_names() and "plate" in catalog_names()
+    assert kind_name("plate_white") == kind_name("plate") == "plate" and kind_name("real hand") == "hand"
+    rng = np.random.default_rng(0)
+    for k in range(30):
+        task = grounding_task(k, rng)
+        scene = (task.target, task.placement, *task.distractors)
+        assert task.placement in grounding and task.group == "grounding" and len(task.distractors) == 3
+        assert len({kind_name(n) for n in scene}) == len(scene)
+        assert load_catalog()[task.target].description in task.direct or task.target.replace("_", " ") in task.direct
+    with pytest.raises(ValueError, match="unknown object"):
+        kind_name("teapot")

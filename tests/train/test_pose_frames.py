@@ -175,3 +175,74 @@ def test_bad_frames_and_settings_are_named(poses_policy, frames_file, tmp_path):
         run(moved)
     with pytest.raises(ValueError, match="--every"):
         collect_pose_frames(policy_dir, ["id-direct"], 1, 1, 0, tmp_path / "x.safetensors", progress=False)
+
+
+@pytest.fixture(scope="module")
+def grounding_file(poses_policy, tmp_path_factory):
+    from intentionvla.eval.pose_frames import collect_grounding_frames
+
+    out = tmp_path_factory.mktemp("grounding") / "grounding.safetensors"
+    return out, collect_grounding_frames(poses_policy[1], 2, 7, 40, out, progress=False)
+
+
+def test_grounding_frames_are_labelled_by_kind_with_each_scenes_instruction(grounding_file):
+    from intentionvla.data.pose_frames import read_pose_frames
+    from intentionvla.sim.objects import kind_name, load_catalog
+
+    path, summary = grounding_file
+    tensors, stored, _ = read_pose_frames(path)
+    assert stored == summary and summary["rollouts"] == 2 and len(summary["episodes"]) == 2
+    assert summary["frames"] == tensors["maps"].shape[0] >= 2  # each scene's reset at least
+    for scene in summary["episodes"]:
+        target, placement = scene["looks"]
+        assert scene["objects"] == [kind_name(target), kind_name(placement)]
+        assert placement.split("_")[0] in {"plate", "storage", "pencil", "mat"} and placement != scene["objects"][1]
+        assert scene["instructions"][0].startswith("Put the ") and len(scene["instructions"]) == 2
+        description = load_catalog()[placement].description  # the intention says where it goes
+        assert " It goes " in scene["instructions"][1] and scene["instructions"][1].endswith(f" the {description}.")
+        assert scene["scene"][:2] == scene["looks"] and scene["frames"] >= 1
+    assert sum(s["frames"] for s in summary["episodes"]) == summary["frames"]
+    kinds = [[summary["objects"][i] for i in row] for row in tensors["objects"].tolist()]
+    assert kinds[0] == summary["episodes"][0]["objects"]
+
+
+def test_a_text_namer_is_fitted_with_the_grounding_kinds_and_the_engine_names_by_it(poses_policy, grounding_file,
+                                                                                   tmp_path):
+    """--add-objects --namer text: the head learns the scenes' kinds (appended to its own),
+    a text namer over them names the training instructions, every other weight outside the
+    localizer and the namer is the input's, and the engine acts through the namer."""
+    from intentionvla.infer.engine import InferenceEngine
+    from intentionvla.model import load_policy
+    from intentionvla.sim.env import IntentionSimEnv
+    from intentionvla.sim.tasks import get_task
+    from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
+
+    from tiny_fixtures import build_tiny_sentence_encoder
+
+    dataset, policy_dir = poses_policy[:2]
+    texts = [get_task(t).direct for t in TASKS] + [i for s in grounding_file[1]["episodes"] for i in s["instructions"]]
+    encoder = build_tiny_sentence_encoder(tmp_path / "encoder", texts)
+    cfg = LocalizerConfig(out=str(tmp_path / "named"), policy=str(policy_dir), dataset=str(dataset),
+                          frames=[str(grounding_file[0])], steps=2, batch_size=4, warmup_steps=0, progress=False,
+                          add_objects=True, namer="text", text_encoder=str(encoder))
+    with pytest.raises(ValueError, match="--add-objects"):  # kinds the head lacks, not added
+        refine_localizer(dataclasses.replace(cfg, add_objects=False, out=str(tmp_path / "refused")))
+    assert refine_localizer(cfg).step == 2
+    before, after = load_policy(policy_dir), load_policy(tmp_path / "named")
+    head = after.policy.object_poses
+    assert after.policy.config.pose_namer == "text" and head.namer is not None
+    assert head.objects[:len(before.policy.object_poses.objects)] == before.policy.object_poses.objects
+    assert set(grounding_file[1]["objects"]) <= set(head.objects)
+    report = after.extra["localizer"]["namer"]
+    assert report["examples"] == len(TASKS) + 2 * 2 and 0.0 <= report["train_accuracy"] <= 1.0
+    old = before.policy.state_dict()
+    kept = [k for k in old if not k.startswith(("object_poses.localizer.", "object_poses.classifier."))]
+    assert all(torch.equal(after.policy.state_dict()[k], old[k]) for k in kept)
+
+    env = IntentionSimEnv(cameras=("front",), image_size=64)
+    obs, info = env.reset(seed=4, options={"task": TASKS[0]})
+    env.close()
+    engine = InferenceEngine.from_checkpoint(tmp_path / "named")
+    result = engine.infer(obs["images"]["front"], info["instruction"], obs["state"], seed=0)
+    assert result.actions.shape == (16, 7) and np.isfinite(result.actions).all()
+    assert info["instruction"] in engine.policy.object_poses.namer._embedded  # named by the text namer

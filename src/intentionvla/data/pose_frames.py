@@ -1,12 +1,17 @@
-"""The rollout-frames file: a policy's own rollouts, labelled with the simulator's true poses,
-for refining its object_poses localizer (eval.pose_frames writes it, train.pose_frames reads it).
+"""The rollout-frames file: a policy's own rollouts (or the scripted expert's grounding
+scenes), labelled with the simulator's true poses, for refining its object_poses localizer
+(eval.pose_frames writes it, train.pose_frames reads it).
 
     <file>.safetensors   maps (n, T, 128) fp16   the frozen pose maps of each kept frame
                          raw_state (n, 7)        end-effector state
                          env_state (n, 10)       true poses (model.object_poses.ENV_STATE_NAMES)
                          objects (n, 2)          the target's and the placement's index among `objects`
     metadata             summary (JSON: policy, suites, trials, seed, every, rollouts, successes,
-                         frames, objects), calibration (JSON: the camera's K, R, t, width, height)
+                         frames, objects; grounding scenes: the kinds as objects, and per scene
+                         "episodes": its "instructions", "looks" (the pair's catalog names),
+                         "objects" (their kinds), "scene" (every object's catalog name) and
+                         "frames" (kept, in file order)), calibration (JSON: the camera's K, R, t,
+                         width, height)
 """
 from __future__ import annotations
 

@@ -51,7 +51,8 @@ def run(cfg) -> int:
 def extend(groups: dict) -> None:
     """`sim rollout`: one simulator episode driven by a policy server, through eval's own
     episode loop (registered here, so the simulator package imports neither); `train
-    collect-poses`: a policy's rollouts as localizer training data (eval.pose_frames)."""
+    collect-poses` / `train collect-grounding`: a policy's rollouts / the expert's grounding
+    scenes as localizer training data (eval.pose_frames)."""
     from intentionvla.eval.rollout import add_arguments, main
 
     p = groups["sim"].add_parser("rollout", help="closed-loop episode driven by a policy server")
@@ -69,6 +70,26 @@ def extend(groups: dict) -> None:
     collect.add_argument("--every", type=int, default=2, help="keep every k-th control step (default 2)")
     collect.add_argument("--no-progress", action="store_true")
     collect.set_defaults(func=_collect_poses)
+    ground = groups["train"].add_parser(
+        "collect-grounding", help="the scripted expert on grounding scenes (other looks of a kind), frames "
+                                  "labelled by kind (for `train localizer --add-objects --namer text`)")
+    ground.add_argument("--policy", required=True, help="an object_poses policy checkpoint (its frozen CNN)")
+    ground.add_argument("--out", required=True, help="the frames file to write (.safetensors)")
+    ground.add_argument("--episodes", type=int, default=420, help="grounding scenes (default 420)")
+    ground.add_argument("--seed", type=int, default=700000, help="scene seed (default 700000)")
+    ground.add_argument("--every", type=int, default=4, help="keep every k-th control step (default 4)")
+    ground.add_argument("--no-progress", action="store_true")
+    ground.set_defaults(func=_collect_grounding)
+
+
+def _collect_grounding(args: argparse.Namespace) -> int:
+    from intentionvla.eval.pose_frames import collect_grounding_frames
+
+    summary = collect_grounding_frames(args.policy, args.episodes, args.seed, args.every, args.out,
+                                       progress=not args.no_progress)
+    print(f"{summary['frames']} frames of {summary['rollouts']} grounding scenes ({summary['successes']} "
+          f"successes; kinds {', '.join(summary['objects'])}) -> {args.out}")
+    return 0
 
 
 def _collect_poses(args: argparse.Namespace) -> int:

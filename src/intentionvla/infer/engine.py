@@ -212,7 +212,8 @@ class InferenceEngine:
             poses = None
             if self.config.object_poses:  # the objects the VLM names, located in the image
                 pixels = np.asarray(image.convert("RGB") if hasattr(image, "convert") else image, dtype=np.uint8)
-                poses = self.policy.pose_tokens(pixels[None], vlm.features, state[None], vlm.prompt_state)
+                poses = self.policy.pose_tokens(pixels[None], vlm.features, state[None], vlm.prompt_state,
+                                                [instruction])
             normalized = self.policy.sample_actions(vlm.features, self.num_inference_steps, state_t, generator, poses)
             actions = self.normalizer.unnormalize("action", normalized[0].float().cpu().numpy())
             if self.config.binary_gripper:

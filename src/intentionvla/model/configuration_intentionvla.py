@@ -26,6 +26,10 @@ POSE_SELECTORS = ("prompt", "prompt-mean", "queries")
 # "joint", one MLP from both objects' keypoints and features, or "per-object", each object's
 # from its own only (docs/results.md, section 29).
 POSE_READOUTS = ("joint", "per-object")
+# What names the objects the object_poses localizer is told (model.localizer.GroundedPoses):
+# "vlm", its classifier over the VLM's selector states, or "text", a namer over a pretrained
+# sentence encoder's embedding of the instruction (model.namer; `train localizer --namer text`).
+POSE_NAMERS = ("vlm", "text")
 
 
 @dataclass
@@ -159,6 +163,11 @@ class PolicyConfig:
     # What the localizer reads an object's height and yaw from (POSE_READOUTS); checkpoints
     # saved before this field existed read "joint".
     pose_readout: str = "joint"
+    # What names the objects (POSE_NAMERS); with "text", the sentence encoder's folder
+    # ("": all-MiniLM-L6-v2 from its wheel, model.text_encoder) and its embedding width.
+    pose_namer: str = "vlm"
+    pose_text_encoder: str = ""
+    pose_text_dim: int = 384
     # Width of the connector (D -> D_diff, 4 transformer layers) and the DiT denoiser (the
     # pi0 expert's too: its layers and heads are the VLM's, model.pi0_expert). The
     # default keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M
@@ -208,6 +217,9 @@ class PolicyConfig:
         _check_choice("action_space", self.action_space, ACTION_SPACES)
         _check_choice("pose_selector", self.pose_selector, POSE_SELECTORS)
         _check_choice("pose_readout", self.pose_readout, POSE_READOUTS)
+        _check_choice("pose_namer", self.pose_namer, POSE_NAMERS)
+        if self.pose_namer == "text" and not self.object_poses:
+            raise ValueError("pose_namer 'text' names the object_poses head's objects: it needs object_poses")
         for name in ("num_queries", "chunk_size", "action_dim", "state_dim", "diffusion_hidden",
                      "connector_layers", "dit_layers", "num_heads", "num_train_timesteps",
                      "num_inference_steps"):

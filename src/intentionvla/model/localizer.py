@@ -49,6 +49,7 @@ from torch.nn import functional as F
 
 from intentionvla.core.schema import IMAGE_SIZE
 
+from .namer import KindPresence, TextNamer
 from .object_poses import ENV_STATE_NAMES, PLACEMENT_XYZ, STATE_NAMES, TARGET_XYZ
 from .vision import BLOCK_MAPS
 
@@ -250,6 +251,36 @@ class ObjectLocalizer(nn.Module):
         self.object_mlps, self.readout = mlps, "per-object"
         self.select_mask.copy_(_probe_mask(self.width, self.select.in_features, self.readout))
 
+    @torch.no_grad()
+    def add_objects(self, extra: int) -> None:
+        """A selector of two one-hots over V objects -> over V + `extra` (appended to each):
+        every layer that reads the selector gets zero columns for the new objects, so what
+        it computes for the old ones is unchanged; train it after."""
+        old = self.select.in_features // 2
+        if extra < 1 or self.select.in_features % 2:
+            raise ValueError(f"add_objects grows a selector of two one-hots by >= 1 object, got {extra}")
+        new = old + extra
+
+        def grown(layer: nn.Linear, start: int, halves: int) -> nn.Linear:
+            # the selector's columns are layer.weight[:, start:], `halves` one-hots of `old` each
+            out = nn.Linear(start + halves * new, layer.out_features).to(layer.weight)
+            out.weight.zero_()
+            out.weight[:, :start] = layer.weight[:, :start]
+            for h in range(halves):
+                out.weight[:, start + h * new:start + h * new + old] = layer.weight[:, start + h * old:start + (h + 1) * old]
+            out.bias.copy_(layer.bias)
+            return out
+
+        self.select = grown(self.select, 0, 2)
+        if self.fine_channels:
+            self.fine_select = grown(self.fine_select, 0, 2)
+        if self.readout == "joint":
+            self.mlp[0] = grown(self.mlp[0], self.mlp[0].in_features - 2 * old, 2)
+        else:
+            for mlp in self.object_mlps:
+                mlp[0] = grown(mlp[0], mlp[0].in_features - old, 1)
+        self.select_mask = _probe_mask(self.width, 2 * new, self.readout).to(self.select.weight)
+
     def _refine(self, fine: torch.Tensor, coarse: torch.Tensor, selector: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor]:
         """fine map (B, Cf, 2g, 2g), coarse keypoints (B, 2, 2), selector (B, S) -> refined
@@ -334,10 +365,13 @@ class GroundedPoses(nn.Module):
     the annotation's reasoning in training and the VLM's own at inference). Trained with the
     recorded poses and the annotation's two objects as labels; the localizer and the DiT
     read the true ones in training (teacher forcing) and the estimates at inference.
+    With `namer_dim` > 0 (PolicyConfig.pose_namer "text") a text namer (model.namer) names
+    the objects from the instruction's sentence embedding instead, among kinds that grounding
+    scenes taught the localizer (add_objects; train.pose_frames).
     """
 
     def __init__(self, selector_dim: int, num_tokens: int, token_dim: int, objects: list[str] | tuple[str, ...],
-                 image_size: int = IMAGE_SIZE, hidden: int = 256, readout: str = "joint"):
+                 image_size: int = IMAGE_SIZE, hidden: int = 256, readout: str = "joint", namer_dim: int = 0):
         super().__init__()
         from .object_poses import POSE_CONDITION_NAMES
         from .vision import MobileNetV2Features
@@ -358,6 +392,8 @@ class GroundedPoses(nn.Module):
         self.encoder = nn.Sequential(nn.Linear(width, hidden), nn.GELU(), nn.Linear(hidden, num_tokens * token_dim))
         self.register_buffer("condition_mean", torch.zeros(width))
         self.register_buffer("condition_std", torch.ones(width))
+        self.namer = TextNamer(len(self.objects), namer_dim) if namer_dim else None
+        self.presence = KindPresence(POSE_TOKEN_CHANNELS, len(self.objects)) if namer_dim else None
 
     def train(self, mode: bool = True) -> GroundedPoses:
         super().train(mode)
@@ -402,11 +438,49 @@ class GroundedPoses(nn.Module):
         """(B, 2) object indices -> (B, 2V) the localizer's selector (two one-hots)."""
         return F.one_hot(index, len(self.objects)).float().flatten(1)
 
-    def estimate(self, maps: torch.Tensor, states: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """maps (B, T, 128), selector states (B, K, D), raw state (B, 7) -> estimated raw poses (B, 10)."""
-        with torch.no_grad():
-            named = self.object_logits(states).argmax(-1)  # (B, 2)
+    def estimate(self, maps: torch.Tensor, states: torch.Tensor, state: torch.Tensor,
+                 named: torch.Tensor | None = None) -> torch.Tensor:
+        """maps (B, T, 128), selector states (B, K, D), raw state (B, 7) -> estimated raw
+        poses (B, 10) of the objects the classifier names from the states, or of `named`
+        (B, 2) indices (the text namer's)."""
+        if named is None:
+            with torch.no_grad():
+                named = self.object_logits(states).argmax(-1)  # (B, 2)
         return self.localizer.predict(maps, state, self.selector(named))
+
+    @torch.no_grad()
+    def add_objects(self, names: list[str] | tuple[str, ...]) -> None:
+        """Objects the head can be told beyond its own (appended, in order): the classifier's
+        new logits start far below (never named until trained), the localizer's selector
+        grows (ObjectLocalizer.add_objects), a text namer is rebuilt for the new count
+        (refit it: train.pose_frames.fit_text_namer)."""
+        names = [n for n in dict.fromkeys(names) if n not in self.objects]
+        if not names:
+            return
+        old, new = len(self.objects), len(self.objects) + len(names)
+        classifier = nn.Linear(self.classifier.in_features, 2 * new).to(self.classifier.weight)
+        classifier.weight.zero_()
+        classifier.bias.fill_(float(self.classifier.bias.min()) - 100.0)
+        for slot in range(2):
+            classifier.weight[slot * new:slot * new + old] = self.classifier.weight[slot * old:(slot + 1) * old]
+            classifier.bias[slot * new:slot * new + old] = self.classifier.bias[slot * old:(slot + 1) * old]
+        self.classifier = classifier
+        self.localizer.add_objects(len(names))
+        self.objects = (*self.objects, *names)
+        if self.namer is not None:
+            self.set_text_namer(self.namer.dim)
+
+    def set_text_namer(self, dim: int) -> None:
+        """A new text namer over `dim`-wide sentence embeddings and a new presence head, for
+        the head's objects (train.pose_frames fits them)."""
+        device = self.condition_mean.device
+        self.namer = TextNamer(len(self.objects), dim).to(device)
+        self.presence = KindPresence(POSE_TOKEN_CHANNELS, len(self.objects)).to(device)
+
+    @torch.no_grad()
+    def name_objects(self, maps: torch.Tensor, instructions: list[str], encoder) -> torch.Tensor:
+        """The text namer's choice (B, 2) among the kinds the maps (B, T, 128) show."""
+        return self.namer.name(instructions, encoder, self.presence(maps) > 0)
 
     def tokens(self, condition: torch.Tensor) -> torch.Tensor:
         """Raw pose condition (B, 25) (model.object_poses.pose_condition) -> pose tokens (B, N, D_diff)."""

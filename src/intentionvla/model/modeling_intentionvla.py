@@ -22,7 +22,7 @@ Trainer-facing API:
     sample_actions(condition, steps, state, generator, pose_tokens) -> (B, H, A) normalized
     object_poses (config.object_poses): the GroundedPoses head, None otherwise;
     selector_states(query_feats, prompt_states) -> (B, K, D) what its classifier reads (config.pose_selector)
-    pose_tokens(images, query_feats, raw_state, prompt_states) -> (B, N, D_diff) from the estimated poses
+    pose_tokens(images, query_feats, raw_state, prompt_states, instructions) -> (B, N, D_diff) from the estimated poses
 
 Inference-facing API (one KV cache from the image to the queries; infer.engine drives it):
     prefill(prompt, tail_ids) -> (ctx, next-token logits (V,)); ctx.prompt_state (1, D)
@@ -66,7 +66,8 @@ class IntentionVLAPolicy(nn.Module):
             self.queries = nn.Parameter(torch.randn(config.num_queries, d) * 0.02)  # (N, D)
             self.action_expert = ActionExpert.from_config(config, vlm_dim=d)
         self.object_poses = (GroundedPoses(d, config.num_queries, config.diffusion_hidden, config.pose_objects,
-                                           config.image_shape[0], readout=config.pose_readout)
+                                           config.image_shape[0], readout=config.pose_readout,
+                                           namer_dim=config.pose_text_dim if config.pose_namer == "text" else 0)
                              if config.object_poses else None)
 
     @property
@@ -253,19 +254,29 @@ class IntentionVLAPolicy(nn.Module):
         return prompt_states[:, None]
 
     @torch.no_grad()
-    def pose_tokens(self, images, query_feats: torch.Tensor, state, prompt_states: torch.Tensor | None = None
-                    ) -> torch.Tensor:
+    def pose_tokens(self, images, query_feats: torch.Tensor, state, prompt_states: torch.Tensor | None = None,
+                    instructions: list[str] | None = None) -> torch.Tensor:
         """object_poses: images (B, H, W, 3) uint8, query states (B, N, D), raw end-effector
-        state (B, 7), prompt states (B, D) (pose_selector "prompt*") -> the DiT's pose tokens
-        (B, N, D_diff) from the poses estimated in the image."""
+        state (B, 7), prompt states (B, D) (pose_selector "prompt*"), the instructions (B,)
+        (pose_namer "text") -> the DiT's pose tokens (B, N, D_diff) from the poses estimated
+        in the image."""
         from .object_poses import check_state, pose_condition
 
-        if self.object_poses is None:
+        head = self.object_poses
+        if head is None:
             raise ValueError("this policy was built without object_poses")
         state = check_state(state)
-        selector = self.selector_states(query_feats, prompt_states)
-        maps = self.object_poses.maps(images)  # (B, T, 128)
-        poses = self.object_poses.estimate(maps, selector, torch.from_numpy(state).to(maps.device))  # (B, 10)
+        maps = head.maps(images)  # (B, T, 128)
+        named = None
+        if head.namer is not None:
+            from .text_encoder import sentence_encoder
+
+            if instructions is None or len(instructions) != len(state):
+                raise ValueError("this policy names its objects from the instruction (pose_namer 'text'): "
+                                 "pass one instruction per image")
+            named = head.name_objects(maps, list(instructions), sentence_encoder(self.config.pose_text_encoder))
+        selector = None if named is not None else self.selector_states(query_feats, prompt_states)
+        poses = head.estimate(maps, selector, torch.from_numpy(state).to(maps.device), named)  # (B, 10)
         condition = torch.from_numpy(pose_condition(state, poses.cpu().numpy()))  # (B, 25)
         if not torch.isfinite(condition).all():
             raise FloatingPointError("the object localizer produced non-finite poses")

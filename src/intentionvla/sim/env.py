@@ -25,7 +25,7 @@ from intentionvla.sim.objects import (
 )
 from intentionvla.sim.rotations import euler_to_mat, quat_yaw, yaw_quat
 from intentionvla.sim.success import SuccessChecker, SuccessConfig
-from intentionvla.sim.tasks import get_task
+from intentionvla.sim.tasks import Task, get_task
 
 NUM_OBJECTS = 5  # the task's two + three distractors
 NUM_DISTRACTORS = NUM_OBJECTS - 2
@@ -129,7 +129,8 @@ class IntentionSimEnv(gym.Env):
         task_id = options.get("task", self.default_task)
         if task_id is None:
             raise ValueError("reset needs options={'task': TASK_ID}; see `intentionvla sim tasks`")
-        self.task = get_task(task_id)
+        # a Task itself: a scene outside the registry (sim.tasks.grounding_task)
+        self.task = task_id if isinstance(task_id, Task) else get_task(task_id)
         self.instruction = options.get("instruction") or self.task.direct
         if not isinstance(self.instruction, str):
             raise TypeError(f"instruction must be a string, got {type(self.instruction).__name__}")

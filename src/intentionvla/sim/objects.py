@@ -36,6 +36,8 @@ class ObjectSpec:
     container: dict | None = None  # {"half": (2,), "floor": float, "rim": float}
     moving: bool = False
     appearances: tuple[tuple[dict, ...], ...] = ()  # other geom sets of the same object (appearance 1, 2, ...)
+    kind: str = ""  # what sort of object it is (objects.yaml `kind`; default its own name)
+    grounding: bool = False  # only for the localizer's grounding scenes (objects.yaml `grounding`)
 
     @property
     def body(self) -> str:
@@ -96,7 +98,7 @@ def _parse(name: str, raw: dict, catalog: dict) -> ObjectSpec:
         yaw_range=tuple(raw.get("yaw", (-np.pi, np.pi))), mass=float(raw.get("mass", 0.1)),
         grasp_height=float(grasp.get("height", 0.0)), grasp_width=float(grasp.get("width", 0.0)),
         surface=raw.get("surface"), container=raw.get("container"), moving=bool(raw.get("moving", False)),
-        appearances=appearances,
+        appearances=appearances, kind=str(raw.get("kind") or name), grounding=bool(raw.get("grounding", False)),
     )
 
 
@@ -117,9 +119,25 @@ def load_catalog() -> dict[str, ObjectSpec]:
 
 
 def catalog_names() -> list[str]:
-    """Every catalog object's name in words (core.grammar.humanize), sorted: what a
-    simulator recording declares it can ask about (its object vocabulary)."""
-    return sorted({humanize(name) for name in load_catalog()})
+    """Every task object's name in words (core.grammar.humanize), sorted: what a simulator
+    recording declares it can ask about (its object vocabulary). Grounding objects are left
+    out: no task uses them."""
+    return sorted({humanize(name) for name, spec in load_catalog().items() if not spec.grounding})
+
+
+def spec_of(name: str) -> ObjectSpec:
+    """A catalog object by its name or its name in words ("glue stick")."""
+    catalog = load_catalog()
+    spec = catalog.get(name) or {humanize(n): s for n, s in catalog.items()}.get(name)
+    if spec is None:
+        raise ValueError(f"unknown object {name!r}; known objects: {', '.join(sorted(catalog))}")
+    return spec
+
+
+def kind_name(name: str) -> str:
+    """An object's kind in words (a catalog name or its words -> the kind's words): what
+    the object_poses head is told to find ("real hand" -> "hand", "plate white" -> "plate")."""
+    return humanize(spec_of(name).kind)
 
 
 def get_object(name: str) -> ObjectSpec:

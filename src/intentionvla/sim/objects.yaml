@@ -10,6 +10,10 @@
 #   yaw        sampling range of the heading (rad) around the table's x axis
 #   moving     moves once during the episode (a mocap glide to a new pose)
 #   like       copy every key of another entry, then override
+#   kind       what sort of object it is (default: its own name): the object_poses head
+#              finds objects by kind (a person's hand is a hand, a white plate a plate)
+#   grounding  true: only for the localizer's grounding scenes (other looks of a kind);
+#              no task uses it and recordings do not list it
 #   geoms      primitives: type box|cylinder|capsule|sphere|ellipsoid, size (MuJoCo
 #              half sizes), pos, optional euler (rad, xyz), rgba
 phone:
@@ -166,6 +170,7 @@ storage_box:
 
 real_hand:
   description: a person's hand resting on the table, forearm behind it
+  kind: hand
   movable: false
   surface: {center: [0.0, 0], half: [0.05, 0.042], top: 0.022}
   yaw: [2.6, 3.7]
@@ -185,3 +190,281 @@ moving_hand:
   description: a person's hand that moves once
   like: real_hand
   moving: true
+
+# Grounding objects (grounding: true): other looks of the novel objects' kinds (plates,
+# storage boxes, big pencil boxes) and mats, for the object_poses localizer's grounding
+# scenes (sim.tasks.grounding_task; docs/training.md, "Finding objects of a kind"). No task
+# of tasks.yaml uses them and recordings do not list them (catalog_names); the evaluated
+# novel objects (the grey plate, the transparent storage box, the big open blue pencil box)
+# are not among them: "grey" and "transparent" occur only on other kinds.
+plate_white:
+  kind: plate
+  grounding: true
+  description: white plate
+  movable: false
+  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.92, 0.92, 0.9, 1]}
+    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.83, 0.83, 0.81, 1]}
+
+plate_blue:
+  kind: plate
+  grounding: true
+  description: blue plate
+  movable: false
+  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.22, 0.38, 0.8, 1]}
+    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.2, 0.34, 0.72, 1]}
+
+plate_red:
+  kind: plate
+  grounding: true
+  description: red plate
+  movable: false
+  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.8, 0.18, 0.16, 1]}
+    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.72, 0.16, 0.14, 1]}
+
+plate_green:
+  kind: plate
+  grounding: true
+  description: green plate
+  movable: false
+  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.2, 0.56, 0.25, 1]}
+
+plate_yellow:
+  kind: plate
+  grounding: true
+  description: yellow plate
+  movable: false
+  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.92, 0.8, 0.18, 1]}
+    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.83, 0.72, 0.16, 1]}
+
+plate_black:
+  kind: plate
+  grounding: true
+  description: black plate
+  movable: false
+  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.11, 0.11, 0.12, 1]}
+
+plate_transparent:
+  kind: plate
+  grounding: true
+  description: transparent plate
+  movable: false
+  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.85, 0.92, 1, 0.3]}
+    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.77, 0.83, 0.9, 0.3]}
+
+storage_box_red:
+  kind: storage_box
+  grounding: true
+  description: red storage box
+  movable: false
+  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.8, 0.18, 0.16, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.8, 0.18, 0.16, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.8, 0.18, 0.16, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.8, 0.18, 0.16, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.8, 0.18, 0.16, 1]}
+
+storage_box_green:
+  kind: storage_box
+  grounding: true
+  description: green storage box
+  movable: false
+  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.22, 0.62, 0.28, 1]}
+
+storage_box_yellow:
+  kind: storage_box
+  grounding: true
+  description: yellow storage box
+  movable: false
+  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.92, 0.8, 0.18, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.92, 0.8, 0.18, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.92, 0.8, 0.18, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.92, 0.8, 0.18, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.92, 0.8, 0.18, 1]}
+
+storage_box_white:
+  kind: storage_box
+  grounding: true
+  description: white storage box
+  movable: false
+  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.92, 0.92, 0.9, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.92, 0.92, 0.9, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.92, 0.92, 0.9, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.92, 0.92, 0.9, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.92, 0.92, 0.9, 1]}
+
+storage_box_black:
+  kind: storage_box
+  grounding: true
+  description: black storage box
+  movable: false
+  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.12, 0.12, 0.13, 1]}
+
+storage_box_grey:
+  kind: storage_box
+  grounding: true
+  description: grey storage box
+  movable: false
+  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.55, 0.55, 0.57, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.55, 0.55, 0.57, 1]}
+    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.55, 0.55, 0.57, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.55, 0.55, 0.57, 1]}
+    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.55, 0.55, 0.57, 1]}
+
+pencil_box_big_red:
+  kind: pencil_box_big
+  grounding: true
+  description: big red pencil box
+  movable: false
+  container: {floor: 0.004, half: [0.122, 0.042], rim: 0.05}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.13, 0.05, 0.002], pos: [0, 0, 0.002], rgba: [0.8, 0.18, 0.16, 1]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, 0.046, 0.025], rgba: [0.8, 0.18, 0.16, 1]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, -0.046, 0.025], rgba: [0.8, 0.18, 0.16, 1]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [0.126, 0, 0.025], rgba: [0.8, 0.18, 0.16, 1]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [-0.126, 0, 0.025], rgba: [0.8, 0.18, 0.16, 1]}
+
+pencil_box_big_green:
+  kind: pencil_box_big
+  grounding: true
+  description: big green pencil box
+  movable: false
+  container: {floor: 0.004, half: [0.122, 0.042], rim: 0.05}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.13, 0.05, 0.002], pos: [0, 0, 0.002], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, 0.046, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, -0.046, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [0.126, 0, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [-0.126, 0, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
+
+pencil_box_big_yellow:
+  kind: pencil_box_big
+  grounding: true
+  description: big yellow pencil box
+  movable: false
+  container: {floor: 0.004, half: [0.122, 0.042], rim: 0.05}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.13, 0.05, 0.002], pos: [0, 0, 0.002], rgba: [0.92, 0.8, 0.18, 1]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, 0.046, 0.025], rgba: [0.92, 0.8, 0.18, 1]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, -0.046, 0.025], rgba: [0.92, 0.8, 0.18, 1]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [0.126, 0, 0.025], rgba: [0.92, 0.8, 0.18, 1]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [-0.126, 0, 0.025], rgba: [0.92, 0.8, 0.18, 1]}
+
+pencil_box_big_black:
+  kind: pencil_box_big
+  grounding: true
+  description: big black pencil box
+  movable: false
+  container: {floor: 0.004, half: [0.122, 0.042], rim: 0.05}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.13, 0.05, 0.002], pos: [0, 0, 0.002], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, 0.046, 0.025], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, -0.046, 0.025], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [0.126, 0, 0.025], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [-0.126, 0, 0.025], rgba: [0.12, 0.12, 0.13, 1]}
+
+pencil_box_big_transparent:
+  kind: pencil_box_big
+  grounding: true
+  description: big transparent pencil box
+  movable: false
+  container: {floor: 0.004, half: [0.122, 0.042], rim: 0.05}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.13, 0.05, 0.002], pos: [0, 0, 0.002], rgba: [0.85, 0.92, 1, 0.3]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, 0.046, 0.025], rgba: [0.85, 0.92, 1, 0.3]}
+    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, -0.046, 0.025], rgba: [0.85, 0.92, 1, 0.3]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [0.126, 0, 0.025], rgba: [0.85, 0.92, 1, 0.3]}
+    - {type: box, size: [0.004, 0.042, 0.025], pos: [-0.126, 0, 0.025], rgba: [0.85, 0.92, 1, 0.3]}
+
+mat_grey:
+  kind: mat
+  grounding: true
+  description: grey mat
+  movable: false
+  surface: {center: [0, 0], half: [0.07, 0.05], top: 0.004}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.08, 0.06, 0.002], pos: [0, 0, 0.002], rgba: [0.55, 0.55, 0.57, 1]}
+
+mat_purple:
+  kind: mat
+  grounding: true
+  description: purple mat
+  movable: false
+  surface: {center: [0, 0], half: [0.07, 0.05], top: 0.004}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.08, 0.06, 0.002], pos: [0, 0, 0.002], rgba: [0.5, 0.28, 0.65, 1]}
+
+mat_orange:
+  kind: mat
+  grounding: true
+  description: orange mat
+  movable: false
+  surface: {center: [0, 0], half: [0.07, 0.05], top: 0.004}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.08, 0.06, 0.002], pos: [0, 0, 0.002], rgba: [0.92, 0.5, 0.12, 1]}
+
+mat_blue:
+  kind: mat
+  grounding: true
+  description: blue mat
+  movable: false
+  surface: {center: [0, 0], half: [0.07, 0.05], top: 0.004}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.08, 0.06, 0.002], pos: [0, 0, 0.002], rgba: [0.22, 0.38, 0.8, 1]}
+

@@ -161,3 +161,43 @@ def load_instruction_file(path: str | Path) -> dict[str, list[str]]:
                                  f"non-empty string, got {item!r}")
         out[task_id] = [item.strip() for item in items]
     return out
+
+
+GROUNDING_DISTRACTORS = 3
+
+
+def grounding_task(index: int, rng) -> Task:
+    """A grounding scene outside the registry (group "grounding"): a random in-distribution
+    target put on / into a random grounding object (objects.yaml `grounding`), among
+    GROUNDING_DISTRACTORS distractors of kinds other than the pair's and each other's, so
+    that every kind in the scene is one object. The scripted expert performs it; its frames
+    teach the object_poses localizer to find a kind in looks no task uses
+    (eval.pose_frames.collect_grounding_frames). Its direct instruction names both objects;
+    its one intention instruction is a training intention instruction for the same target
+    followed by where it goes ("... It goes on the white plate."), so that a namer learns that
+    a place the instruction names overrides the training tasks' hand. `rng`: a numpy Generator."""
+    from intentionvla.core.grammar import humanize
+    from intentionvla.sim.objects import load_catalog
+
+    catalog = load_catalog()
+    tasks = [t for t in _registry()[0].values() if t.group == "in_distribution"]
+    targets = sorted({t.target for t in tasks})
+    places = sorted(n for n, spec in catalog.items() if spec.grounding)
+    if not places:
+        raise ValueError("objects.yaml has no grounding objects (`grounding: true`)")
+    target, placement = targets[rng.integers(len(targets))], places[rng.integers(len(places))]
+    kinds = {catalog[target].kind, catalog[placement].kind}
+    pool = sorted({n for t in tasks for n in (t.target, t.placement, *t.distractors)} | set(places))
+    distractors: list[str] = []
+    for name in rng.permutation(pool):
+        if catalog[name].kind not in kinds:
+            distractors.append(str(name))
+            kinds.add(catalog[name].kind)
+        if len(distractors) == GROUNDING_DISTRACTORS:
+            break
+    relation = "in" if catalog[placement].container else "on"
+    where = f"{relation} the {catalog[placement].description}"
+    reasons = [i for t in tasks if t.target == target for i in t.intention]
+    intention = (f"{reasons[rng.integers(len(reasons))]} It goes {where}.",) if reasons else ()
+    return Task(f"grounding_{index}", "grounding", target, placement, relation, tuple(distractors),
+                max(t.time_limit for t in tasks), f"Put the {humanize(target)} {where}.", intention, ())

@@ -161,6 +161,10 @@ class LeRobotFrames:
             self._frames[episode] = self.dataset.episode_frames(episode)
         return self._frames[episode]
 
+    def scene_objects(self, episode: int) -> list[str]:
+        """The catalog names of every object in the episode's scene (sim record's meta)."""
+        return list(self._episode_meta(episode).get("object_names") or ())
+
     def _episode_meta(self, episode: int) -> dict:
         if episode not in self._meta:
             self._meta[episode] = self.dataset.episode_meta(episode)

@@ -36,21 +36,109 @@ from .feature_cache import CACHE_DIR, build_or_load_pose_maps, checkpoint_finger
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
 
 
-def load_pose_frames(path: str | Path, objects: tuple[str, ...], calibration: dict) -> dict[str, torch.Tensor]:
-    """A rollout-frames file (data.pose_frames) -> its tensors + "pixels" (n, 2, 2), checked
-    against the head's objects and the training data's camera."""
+def read_training_frames(path: str | Path, calibration: dict) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """A rollout-frames file (data.pose_frames) -> (its tensors + "pixels" (n, 2, 2), its
+    summary), checked to be training data from the training data's camera."""
     from intentionvla.model.object_poses import image_positions
 
     tensors, summary, theirs = read_pose_frames(path)
     if summary.get("stand_ins"):
         raise ValueError(f"{path} labels {sorted(summary['stand_ins'])} as objects they are not (a diagnosis "
                          f"file, benchmarks/localizer_error.py): it is not training data")
-    if tuple(summary["objects"]) != tuple(objects):
-        raise ValueError(f"{path} indexes the objects {summary['objects']}; this localizer's are {list(objects)}")
     if not _same_camera(theirs, calibration):
         raise ValueError(f"{path} was recorded with another camera than the training dataset's")
     tensors["pixels"] = torch.from_numpy(image_positions(tensors["env_state"].numpy(), calibration).astype(np.float32))
-    return tensors
+    return tensors, summary
+
+
+def indexed_by(tensors: dict[str, torch.Tensor], summary: dict[str, Any], objects: tuple[str, ...],
+               path: str | Path) -> dict[str, torch.Tensor]:
+    """A frames file's object indices (into its summary's objects) -> indices into the head's
+    `objects`, or a clear error naming the objects the head cannot be told."""
+    names = list(summary["objects"])
+    unknown = [n for n in names if n not in objects]
+    if unknown:
+        raise ValueError(f"{path} names objects {unknown} this localizer cannot be told (its objects: "
+                         f"{list(objects)}); add them with --add-objects")
+    index = torch.tensor([objects.index(n) for n in names], dtype=torch.long)
+    return {**tensors, "objects": index[tensors["objects"].long()]}
+
+
+def load_pose_frames(path: str | Path, objects: tuple[str, ...], calibration: dict) -> dict[str, torch.Tensor]:
+    """A rollout-frames file -> its tensors + "pixels" (n, 2, 2), its objects indexed into
+    `objects`, checked against the training data's camera."""
+    tensors, summary = read_training_frames(path, calibration)
+    return indexed_by(tensors, summary, objects, path)
+
+
+def scene_labels(scenes: list[list[str]], objects: tuple[str, ...]) -> dict[str, torch.Tensor]:
+    """Per frame the catalog names of its scene's objects ([] unknown) -> "scene" (n, V) 0/1:
+    which of the head's kinds it holds, and "scene_known" (n,) bool (KindPresence's labels)."""
+    from intentionvla.sim.objects import kind_name
+
+    scene = torch.zeros(len(scenes), len(objects))
+    for row, names in enumerate(scenes):
+        for kind in {kind_name(n) for n in names} & set(objects):
+            scene[row, objects.index(kind)] = 1.0
+    return {"scene": scene, "scene_known": torch.tensor([bool(names) for names in scenes])}
+
+
+def frame_scenes(summary: dict[str, Any], frames: int) -> list[list[str]]:
+    """A frames file's per-frame scene objects (its grounding "episodes"; [] where unknown)."""
+    scenes = [list(e["scene"]) for e in summary.get("episodes", ()) for _ in range(e.get("frames", 0))]
+    return scenes if len(scenes) == frames else [[] for _ in range(frames)]
+
+
+def namer_examples(demos: Stage2Dataset, summaries: list[dict[str, Any]]
+                   ) -> tuple[list[str], list[tuple[str, str]], dict[str, list[str]]]:
+    """What the text namer learns from: the demonstrations' and the grounding scenes'
+    instructions, their two objects' kinds, and per kind the descriptions of its looks in
+    training (sim.objects)."""
+    from intentionvla.annotate.formats import episode_objects
+    from intentionvla.sim.objects import kind_name, spec_of
+
+    named = episode_objects(demos.frames.root)
+    rows = [(demos.frames.instruction(e), named[e], named[e]) for e in sorted({e for e, _ in demos.keys})]
+    rows += [(instruction, tuple(scene["looks"]), tuple(scene["objects"]))
+             for summary in summaries for scene in summary.get("episodes", ()) for instruction in scene["instructions"]]
+    looks: dict[str, list[str]] = {}
+    for _, pair, _ in rows:
+        for name in pair:
+            kind, description = kind_name(name), spec_of(name).description
+            if description not in looks.setdefault(kind, []):
+                looks[kind].append(description)
+    return [r[0] for r in rows], [tuple(kind_name(n) for n in r[2]) for r in rows], looks
+
+
+def fit_text_namer(namer, encoder, objects: tuple[str, ...], instructions: list[str],
+                   pairs: list[tuple[str, str]], looks: dict[str, list[str]], steps: int = 400,
+                   lr: float = 1e-3, l2: float = 1e-2) -> float:
+    """Set the namer's kinds (each the mean embedding of its looks' descriptions; a kind
+    with none: its own words) and the kinds each slot takes (those the examples put there),
+    then fit its W and scale on the examples (full batch, AdamW; an L2 pull of W towards 0,
+    the encoder's own similarity) -> the share of examples it names right."""
+    kinds = torch.stack([encoder(looks.get(k) or [k]).mean(0) for k in objects])  # (V, E)
+    index = torch.tensor([[objects.index(k) for k in pair] for pair in pairs], dtype=torch.long)  # (N, 2)
+    roles = torch.zeros(2, len(objects), dtype=torch.bool)
+    for slot in range(2):
+        roles[slot, index[:, slot]] = True
+    namer.set_kinds(kinds.to(namer.weight), roles.to(namer.weight.device))
+    embedded = encoder(instructions).to(namer.weight)  # (N, E)
+    index = index.to(namer.weight.device)
+    params = [namer.weight, namer.log_scale]
+    optimizer = torch.optim.AdamW(params, lr=lr, weight_decay=0.0)
+    with torch.enable_grad():
+        for p in params:
+            p.requires_grad_(True)
+        for _ in range(steps):
+            loss = namer.loss(embedded, index) + l2 * (namer.weight ** 2).sum()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        for p in params:
+            p.requires_grad_(False)
+    with torch.no_grad():
+        return float((namer.logits(embedded).argmax(-1) == index).all(-1).float().mean())
 
 
 @dataclass
@@ -69,9 +157,18 @@ class LocalizerConfig(LoopConfig):
     # "per-object": first split a joint readout (each object's height and yaw from its own
     # features; model.localizer.ObjectLocalizer.split_readout); "": keep the policy's
     readout: str = ""
+    # grow the head's objects by the ones the frames name that it lacks (the kinds of
+    # `train collect-grounding`'s scenes); off: such frames are an error
+    add_objects: bool = False
+    # "text": name the objects from the instruction by a sentence encoder (model.namer),
+    # fitted here on the demonstrations' and the grounding scenes' instructions; "": keep
+    # the policy's namer (a text namer is refitted to the head's objects)
+    namer: str = ""
+    text_encoder: str = ""  # the sentence encoder's folder ("": all-MiniLM-L6-v2 from its wheel)
 
     def run_config(self) -> dict[str, Any]:
-        keep = ("policy", "frames", "frames_share", "seed", "batch_size", "grad_accum", "readout")
+        keep = ("policy", "frames", "frames_share", "seed", "batch_size", "grad_accum", "readout", "add_objects",
+                "namer", "text_encoder")
         return {"stage": "localizer", **{k: getattr(self, k) for k in keep}}
 
 
@@ -87,8 +184,13 @@ class LocalizerObjective(nn.Module):
         return int(batch["maps"].shape[0])
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.head.localizer.loss(batch["maps"].float(), batch["raw_state"], self.head.selector(batch["objects"]),
+        maps = batch["maps"].float()
+        loss = self.head.localizer.loss(maps, batch["raw_state"], self.head.selector(batch["objects"]),
                                         batch["env_state"], batch["pixels"])
+        known = batch.get("scene_known")
+        if self.head.presence is not None and known is not None and known.any():  # the text namer's
+            loss = loss + self.head.presence.loss(maps[known], batch["scene"][known])
+        return loss
 
 
 def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
@@ -103,6 +205,9 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
         raise ValueError(f"--frames-share is a share of each batch, in [0, 1]; got {cfg.frames_share}")
     if cfg.readout not in ("", "per-object"):
         raise ValueError(f"--readout is 'per-object' (split the policy's joint readout) or '' (keep it), got {cfg.readout!r}")
+    if cfg.namer not in ("", "text"):
+        raise ValueError(f"--namer is 'text' (a sentence encoder names the objects) or '' (keep the policy's), "
+                         f"got {cfg.namer!r}")
     check_out(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
     done = finished_run(cfg, cfg.run_config())
     if done is not None:
@@ -121,7 +226,18 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
                                        pcfg.camera, pcfg.use_state, pcfg.action_space)
     labels, calibration = object_pose_labels(demos, head)
     labels.pop("pose_condition")
-    rollouts = [load_pose_frames(f, head.objects, calibration) for f in cfg.frames]  # checked before the caching
+    frames = [read_training_frames(f, calibration) for f in cfg.frames]  # checked before the caching
+    if cfg.add_objects:  # appended: the demonstrations' indices stay
+        head.add_objects([n for _, summary in frames for n in summary["objects"]])
+        pcfg.pose_objects = list(head.objects)
+    rollouts = [indexed_by(t, summary, head.objects, f) for (t, summary), f in zip(frames, cfg.frames)]
+    namer_report = {k: v for k, v in loaded.extra.get("localizer", {}).items() if k == "namer"} if resuming else {}
+    if (cfg.namer == "text" or head.namer is not None) and not resuming:
+        namer_report = _fit_namer(cfg, policy, demos, [summary for _, summary in frames])
+    if head.presence is not None:  # its labels: every frame's scene
+        labels.update(scene_labels([demos.frames.scene_objects(e) for e, _ in demos.keys], head.objects))
+        for rollout, (_, summary) in zip(rollouts, frames):
+            rollout.update(scene_labels(frame_scenes(summary, len(rollout["maps"])), head.objects))
     fingerprint = {"policy": checkpoint_fingerprint(cfg.policy), "dataset": dataset_fingerprint(cfg.dataset)}
     labels["maps"] = build_or_load_pose_maps(Path(cfg.out) / CACHE_DIR, fingerprint, head, demos,
                                              progress=cfg.progress)
@@ -133,6 +249,8 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
 
     policy.requires_grad_(False)
     head.localizer.requires_grad_(True)
+    if head.presence is not None:
+        head.presence.requires_grad_(True)
     named = [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
     device = accelerator.device
 
@@ -141,7 +259,8 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
         return {k: v[idx].to(device) for k, v in data.items()}
 
     extra = {**loaded.extra, "stage": "localizer", "init": str(cfg.policy),
-             "localizer": {"train": resolved(cfg), "demo_frames": n_demo, "rollout_frames": n_frames},
+             "localizer": {"train": resolved(cfg), "demo_frames": n_demo, "rollout_frames": n_frames,
+                           **namer_report},
              "command": command_line("intentionvla train localizer", cfg)}
     extra.pop("train", None)  # the stage-2 config it came from: `train resume` must not rerun stage 2 here
 
@@ -153,6 +272,20 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
                         order=SampleOrder(len(weights), cfg.seed, weights), make_batch=make_batch,
                         save_checkpoint=save_checkpoint, run_config=cfg.run_config(), accelerator=accelerator,
                         carry=(CACHE_DIR,))
+
+
+def _fit_namer(cfg: LocalizerConfig, policy, demos: Stage2Dataset, summaries: list[dict[str, Any]]) -> dict[str, Any]:
+    """Give the policy a text namer over its head's objects, fitted -> what the checkpoint records."""
+    from intentionvla.model.text_encoder import sentence_encoder
+
+    pcfg, head = policy.config, policy.object_poses
+    encoder_path = cfg.text_encoder or (pcfg.pose_text_encoder if pcfg.pose_namer == "text" else "")
+    encoder = sentence_encoder(encoder_path)
+    pcfg.pose_namer, pcfg.pose_text_encoder, pcfg.pose_text_dim = "text", encoder_path, encoder.dim
+    head.set_text_namer(encoder.dim)
+    instructions, pairs, looks = namer_examples(demos, summaries)
+    accuracy = fit_text_namer(head.namer, encoder, head.objects, instructions, pairs, looks)
+    return {"namer": {"examples": len(instructions), "train_accuracy": accuracy, "looks": looks}}
 
 
 def _same_camera(a: dict, b: dict) -> bool:
