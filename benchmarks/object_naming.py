@@ -15,7 +15,9 @@ degrees, for the object that moves and its destination), the policy's other inpu
 whose objects are not among the policy's `pose_objects` (novel objects, the HRI hands)
 cannot be named right and counts as wrong (the report says how many); where an unknown
 object has a known stand-in (STAND_INS: the HRI hands are hands), the localizer is scored
-told the stand-in, which is what the policy can at best name.
+told the stand-in, which is what the policy can at best name. A policy with the text namer
+(PolicyConfig.pose_namer "text", docs/training.md) names kinds: it is scored against the
+task's objects' kinds (sim.objects.kind_name: the grey plate is a plate, a person's hand a hand).
 `--along-expert N`: the localizer's error along N scripted-expert episodes per
 in-distribution task (every 4th step, unseen seeds), before and after the grasp (a held
 object is partly hidden).
@@ -48,6 +50,8 @@ STAND_INS = {"real hand": "hand", "moving hand": "hand"}
 def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: int) -> dict:
     from intentionvla.eval.runner import make_env, parse_suites, plan_trials
     from intentionvla.infer.policy import CheckpointPolicy
+    from intentionvla.model.text_encoder import sentence_encoder
+    from intentionvla.sim.objects import kind_name
 
     policy = CheckpointPolicy.from_checkpoint(policy_path)
     model = policy.engine.policy
@@ -55,6 +59,7 @@ def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: in
     if head is None:
         raise SystemExit(f"{policy_path} was built without object_poses: it names no objects")
     plan = plan_trials(parse_suites(suites), trials, seed)
+    encoder = sentence_encoder(model.config.pose_text_encoder) if head.namer is not None else None
     env = make_env({"cameras": (policy.camera,)})
     results: dict[str, dict] = defaultdict(lambda: {"right": 0, "trials": 0, "unnameable": 0,
                                                     "wrong": defaultdict(Counter)})
@@ -64,10 +69,15 @@ def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: in
             obs, info = env.reset(seed=spec.seed, options={"task": spec.task, "instruction": spec.instruction,
                                                             "instruction_kind": spec.instruction_kind})
             truth = (humanize(info["target_object"]), humanize(info["placement_object"]))
-            vlm = policy.engine.query_states(obs["images"][policy.camera], spec.instruction)
-            with torch.no_grad():
-                logits = head.object_logits(model.selector_states(vlm.features, vlm.prompt_state))  # (1, 2, V)
-            named = tuple(head.objects[i] for i in logits[0].argmax(-1).tolist())
+            image = obs["images"][policy.camera]
+            if head.namer is not None:  # the text namer names kinds ("real hand" is a hand)
+                truth = tuple(kind_name(n) for n in truth)
+                index = head.name_objects(head.maps(image[None]), [spec.instruction], encoder)[0]
+            else:
+                vlm = policy.engine.query_states(image, spec.instruction)
+                with torch.no_grad():  # (1, 2, V) -> (2,)
+                    index = head.object_logits(model.selector_states(vlm.features, vlm.prompt_state))[0].argmax(-1)
+            named = tuple(head.objects[i] for i in index.tolist())
             row = results[spec.suite]
             row["trials"] += 1
             row["unnameable"] += not set(truth) <= set(head.objects)

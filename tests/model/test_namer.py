@@ -95,10 +95,12 @@ def test_kinds_the_image_does_not_show_are_not_named(encoder):
                    lr=1e-2)
     text = ["Put the rag on the blue plate."]
     assert namer.name(text, encoder).tolist() == [[KINDS.index("rag"), KINDS.index("plate")]]
-    no_plate = torch.tensor([[k != "plate" for k in KINDS]])
+    no_plate = torch.tensor([[-30.0 if k == "plate" else 5.0 for k in KINDS]])  # presence logits
     assert namer.name(text, encoder, no_plate)[0, 1].item() != KINDS.index("plate")
-    nothing = torch.zeros(1, len(KINDS), dtype=torch.bool)  # no kind seen: the instruction alone
-    assert namer.name(text, encoder, nothing).tolist() == namer.name(text, encoder).tolist()
+    everything = torch.full((1, len(KINDS)), 30.0)  # every kind surely in the scene: the instruction alone
+    assert namer.name(text, encoder, everything).tolist() == namer.name(text, encoder).tolist()
+    doubtful = torch.tensor([[-0.5 if k == "plate" else 5.0 for k in KINDS]])  # named outright, seen doubtfully
+    assert namer.name(text, encoder, doubtful)[0, 1].item() == KINDS.index("plate")
 
 
 def test_presence_learns_which_kinds_a_scene_holds():

@@ -246,3 +246,18 @@ def test_a_text_namer_is_fitted_with_the_grounding_kinds_and_the_engine_names_by
     result = engine.infer(obs["images"]["front"], info["instruction"], obs["state"], seed=0)
     assert result.actions.shape == (16, 7) and np.isfinite(result.actions).all()
     assert info["instruction"] in engine.policy.object_poses.namer._embedded  # named by the text namer
+
+
+def test_scene_labels_mark_the_kinds_a_frame_holds_and_unknown_scenes():
+    """A grounding file's per-scene objects become per-frame kind labels (a white plate and a
+    grey mat are a plate and a mat); a file without scenes gives unknown rows."""
+    from intentionvla.train.pose_frames import frame_scenes, scene_labels
+
+    summary = {"episodes": [{"scene": ["rag", "plate_white", "mat_grey"], "frames": 2},
+                            {"scene": ["phone", "hand"], "frames": 1}]}
+    scenes = frame_scenes(summary, 3)
+    assert scenes == [["rag", "plate_white", "mat_grey"]] * 2 + [["phone", "hand"]]
+    assert frame_scenes(summary, 4) == [[]] * 4 and frame_scenes({}, 2) == [[], []]  # counts disagree: unknown
+    labels = scene_labels(scenes + [[]], ("hand", "rag", "plate", "mat", "phone"))
+    assert labels["scene"].tolist() == [[0, 1, 1, 1, 0]] * 2 + [[1, 0, 0, 0, 1], [0, 0, 0, 0, 0]]
+    assert labels["scene_known"].tolist() == [True, True, True, False]

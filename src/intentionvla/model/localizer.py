@@ -479,8 +479,8 @@ class GroundedPoses(nn.Module):
 
     @torch.no_grad()
     def name_objects(self, maps: torch.Tensor, instructions: list[str], encoder) -> torch.Tensor:
-        """The text namer's choice (B, 2) among the kinds the maps (B, T, 128) show."""
-        return self.namer.name(instructions, encoder, self.presence(maps) > 0)
+        """The text namer's choice (B, 2), weighed by which kinds the maps (B, T, 128) show."""
+        return self.namer.name(instructions, encoder, self.presence(maps))
 
     def tokens(self, condition: torch.Tensor) -> torch.Tensor:
         """Raw pose condition (B, 25) (model.object_poses.pose_condition) -> pose tokens (B, N, D_diff)."""

@@ -12,9 +12,13 @@ kind").
 
 W starts at zero (the encoder's own similarity) and is fitted on the training instructions
 (train.pose_frames.fit_text_namer). Same layout as the head's `objects`: index v is kind v.
-A kind the image shows no object of is not named (KindPresence; a slot none of whose kinds
-is seen names among all of its kinds): the instruction alone confuses a place it mentions
-with the one the scene holds ("the pencil box on the hand" -> the big pencil box).
+The image says which kinds it holds (KindPresence): each kind's logit gets the log of the
+probability that the scene holds one, so a kind the instruction favours but the image does
+not show gives way ("the pencil box on the hand" alone names the big pencil box; "clean the
+dish" alone the hand, which the plate's scene does not hold), while a kind the instruction
+names outright survives a doubtful presence (the transparent storage box: a look the
+presence head never saw). A hard mask at p = 0.5 lost that box to the charger on 13 of 20
+first frames (docs/results.md, section 31).
 
     KindPresence: frozen pose maps (B, T, C) --conv, max over the map, linear--> (B, V)
         logits that the scene holds an object of each kind (trained on the frames' scenes)
@@ -64,9 +68,10 @@ class TextNamer(nn.Module):
         return F.cross_entropy(logits.reshape(-1, logits.shape[-1]), objects.reshape(-1))
 
     @torch.no_grad()
-    def name(self, instructions: list[str], encoder, present: torch.Tensor | None = None) -> torch.Tensor:
-        """Instructions + a sentence encoder (texts -> (B, E)) [+ which kinds the image shows
-        (B, V) bool] -> the two kinds' indices (B, 2)."""
+    def name(self, instructions: list[str], encoder, presence: torch.Tensor | None = None) -> torch.Tensor:
+        """Instructions + a sentence encoder (texts -> (B, E)) [+ KindPresence's logits (B, V)]
+        -> the two kinds' indices (B, 2): per slot the argmax of the text's logit plus the log
+        of the probability that the image holds the kind."""
         new = [t for t in dict.fromkeys(instructions) if t not in self._embedded]
         if new:
             vectors = encoder(new).to(self.weight)
@@ -75,10 +80,8 @@ class TextNamer(nn.Module):
                                  f"{vectors.shape[-1]} (PolicyConfig.pose_text_encoder)")
             self._embedded.update(zip(new, vectors))
         logits = self.logits(torch.stack([self._embedded[t] for t in instructions]))  # (B, 2, V)
-        if present is not None:
-            seen = present[:, None] & self.roles  # (B, 2, V)
-            seen = seen | ~seen.any(-1, keepdim=True)  # a slot with no kind seen: all of its kinds
-            logits = logits.masked_fill(~seen, float("-inf"))
+        if presence is not None:
+            logits = logits + F.logsigmoid(presence.float())[:, None]
         return logits.argmax(-1)
 
 

@@ -98,8 +98,9 @@ def namer_examples(demos: Stage2Dataset, summaries: list[dict[str, Any]]
     from intentionvla.sim.objects import kind_name, spec_of
 
     named = episode_objects(demos.frames.root)
-    rows = [(demos.frames.instruction(e), named[e], named[e]) for e in sorted({e for e, _ in demos.keys})]
-    rows += [(instruction, tuple(scene["looks"]), tuple(scene["objects"]))
+    rows = [(demos.frames.instruction(e), named[e], tuple(kind_name(n) for n in named[e]))
+            for e in sorted({e for e, _ in demos.keys})]
+    rows += [(instruction, tuple(scene["looks"]), tuple(scene["objects"]))  # (instruction, objects, kinds)
              for summary in summaries for scene in summary.get("episodes", ()) for instruction in scene["instructions"]]
     looks: dict[str, list[str]] = {}
     for _, pair, _ in rows:
@@ -107,7 +108,7 @@ def namer_examples(demos: Stage2Dataset, summaries: list[dict[str, Any]]
             kind, description = kind_name(name), spec_of(name).description
             if description not in looks.setdefault(kind, []):
                 looks[kind].append(description)
-    return [r[0] for r in rows], [tuple(kind_name(n) for n in r[2]) for r in rows], looks
+    return [r[0] for r in rows], [r[2] for r in rows], looks
 
 
 def fit_text_namer(namer, encoder, objects: tuple[str, ...], instructions: list[str],
