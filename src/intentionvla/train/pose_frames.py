@@ -16,6 +16,12 @@ poses of every frame, so the policy's own rollouts are labelled for free:
 
 Collect on seeds and suites the evaluation does not use (the defaults: the in-distribution
 suites at seed 1; eval uses seed 0).
+
+The same refinement teaches the head kinds no task moves (docs/training.md, "Finding
+objects of a kind"): with grounding frames (eval.pose_frames.collect_grounding_frames)
+and `add_objects`, their kinds join the head's objects; with `namer` "text" the head gets a
+text namer (model.namer, fitted here: fit_text_namer on namer_examples) and a presence head
+trained beside the localizer on every frame's scene (scene_labels).
 """
 from __future__ import annotations
 
@@ -62,13 +68,6 @@ def indexed_by(tensors: dict[str, torch.Tensor], summary: dict[str, Any], object
                          f"{list(objects)}); add them with --add-objects")
     index = torch.tensor([objects.index(n) for n in names], dtype=torch.long)
     return {**tensors, "objects": index[tensors["objects"].long()]}
-
-
-def load_pose_frames(path: str | Path, objects: tuple[str, ...], calibration: dict) -> dict[str, torch.Tensor]:
-    """A rollout-frames file -> its tensors + "pixels" (n, 2, 2), its objects indexed into
-    `objects`, checked against the training data's camera."""
-    tensors, summary = read_training_frames(path, calibration)
-    return indexed_by(tensors, summary, objects, path)
 
 
 def scene_labels(scenes: list[list[str]], objects: tuple[str, ...]) -> dict[str, torch.Tensor]:
