@@ -31,6 +31,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+EMBEDDED_KEPT = 1024  # instructions whose embeddings a namer keeps (a server sees many; a rollout one)
+
 
 class TextNamer(nn.Module):
     def __init__(self, kinds: int, dim: int) -> None:
@@ -78,6 +80,8 @@ class TextNamer(nn.Module):
             if vectors.shape[-1] != self.dim:
                 raise ValueError(f"this namer reads {self.dim}-wide sentence embeddings, the encoder writes "
                                  f"{vectors.shape[-1]} (PolicyConfig.pose_text_encoder)")
+            if len(self._embedded) + len(new) > EMBEDDED_KEPT:
+                self._embedded.clear()
             self._embedded.update(zip(new, vectors))
         logits = self.logits(torch.stack([self._embedded[t] for t in instructions]))  # (B, 2, V)
         if presence is not None:
