@@ -193,6 +193,7 @@ def test_grounding_frames_are_labelled_by_kind_with_each_scenes_instruction(grou
     tensors, stored, _ = read_pose_frames(path)
     assert stored == summary and summary["rollouts"] == 2 and len(summary["episodes"]) == 2
     assert summary["frames"] == tensors["maps"].shape[0] >= 2  # each scene's reset at least
+    assert summary["catalog"]["plate_white"] == {"kind": "plate", "description": "white plate"}
     for scene in summary["episodes"]:
         target, placement = scene["looks"]
         assert scene["objects"] == [kind_name(target), kind_name(placement)]
@@ -258,6 +259,10 @@ def test_scene_labels_mark_the_kinds_a_frame_holds_and_unknown_scenes():
     scenes = frame_scenes(summary, 3)
     assert scenes == [["rag", "plate_white", "mat_grey"]] * 2 + [["phone", "hand"]]
     assert frame_scenes(summary, 4) == [[]] * 4 and frame_scenes({}, 2) == [[], []]  # counts disagree: unknown
-    labels = scene_labels(scenes + [[]], ("hand", "rag", "plate", "mat", "phone"))
+    table = {n: {"kind": k, "description": n} for n, k in (("rag", "rag"), ("plate white", "plate"),
+                                                           ("mat grey", "mat"), ("phone", "phone"), ("hand", "hand"))}
+    labels = scene_labels(scenes + [[]], ("hand", "rag", "plate", "mat", "phone"), table)
     assert labels["scene"].tolist() == [[0, 1, 1, 1, 0]] * 2 + [[1, 0, 0, 0, 1], [0, 0, 0, 0, 0]]
     assert labels["scene_known"].tolist() == [True, True, True, False]
+    with pytest.raises(ValueError, match="collect-grounding"):  # an object the frames' catalog lacks
+        scene_labels([["teapot"]], ("hand",), table)

@@ -10,8 +10,9 @@ scenes), labelled with the simulator's true poses, for refining its object_poses
                          frames, objects; grounding scenes: the kinds as objects, and per scene
                          "episodes": its "instructions", "looks" (the pair's catalog names),
                          "objects" (their kinds), "scene" (every object's catalog name) and
-                         "frames" (kept, in file order)), calibration (JSON: the camera's K, R, t,
-                         width, height)
+                         "frames" (kept, in file order); "catalog": per catalog object its kind and
+                         description, what training knows of the objects), calibration (JSON: the
+                         camera's K, R, t, width, height)
 """
 from __future__ import annotations
 

@@ -66,12 +66,17 @@ class _KeepFrames:
 
 
 def _write(out, head, env: _KeepFrames, calibration: dict, summary: dict[str, Any]) -> dict[str, Any]:
-    """The kept frames' pose maps (the head's frozen CNN) + their rows -> the file at `out`."""
+    """The kept frames' pose maps (the head's frozen CNN) + their rows -> the file at `out`,
+    its summary also holding the catalog's kinds and descriptions (what training reads of the
+    objects: train imports no simulator)."""
+    from intentionvla.sim.objects import kind_name, load_catalog
+
+    catalog = {name: {"kind": kind_name(name), "description": spec.description} for name, spec in load_catalog().items()}
     maps = torch.cat([head.maps(np.stack(env.images[i:i + MAPS_BATCH])).to(torch.float16).cpu()
                       for i in range(0, len(env.images), MAPS_BATCH)])  # (n, T, 128)
     tensors = {"maps": maps, **{k: torch.from_numpy(np.stack([np.asarray(v) for v in rows]))
                                 for k, rows in env.rows.items()}}
-    summary = {**summary, "frames": int(maps.shape[0])}
+    summary = {**summary, "frames": int(maps.shape[0]), "catalog": catalog}
     write_pose_frames(out, tensors, summary, calibration)
     return summary
 

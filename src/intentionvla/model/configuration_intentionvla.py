@@ -163,10 +163,11 @@ class PolicyConfig:
     # What the localizer reads an object's height and yaw from (POSE_READOUTS); checkpoints
     # saved before this field existed read "joint".
     pose_readout: str = "joint"
-    # What names the objects (POSE_NAMERS); with "text", the sentence encoder's folder
-    # ("": all-MiniLM-L6-v2 from its wheel, model.text_encoder) and its embedding width.
+    # What names the objects (POSE_NAMERS): the VLM's classifier or a text namer.
     pose_namer: str = "vlm"
+    # With pose_namer "text": the sentence encoder's folder ("": all-MiniLM-L6-v2 from its wheel).
     pose_text_encoder: str = ""
+    # With pose_namer "text": the width of the sentence encoder's embeddings.
     pose_text_dim: int = 384
     # Width of the connector (D -> D_diff, 4 transformer layers) and the DiT denoiser (the
     # pi0 expert's too: its layers and heads are the VLM's, model.pi0_expert). The

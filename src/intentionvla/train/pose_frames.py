@@ -70,14 +70,32 @@ def indexed_by(tensors: dict[str, torch.Tensor], summary: dict[str, Any], object
     return {**tensors, "objects": index[tensors["objects"].long()]}
 
 
-def scene_labels(scenes: list[list[str]], objects: tuple[str, ...]) -> dict[str, torch.Tensor]:
-    """Per frame the catalog names of its scene's objects ([] unknown) -> "scene" (n, V) 0/1:
-    which of the head's kinds it holds, and "scene_known" (n,) bool (KindPresence's labels)."""
-    from intentionvla.sim.objects import kind_name
+def object_table(summaries: list[dict[str, Any]]) -> dict[str, dict[str, str]]:
+    """Object name in words -> {"kind", "description"}: the catalog the frames files carry
+    (eval.pose_frames writes it; training reads no simulator)."""
+    from intentionvla.core.grammar import humanize
 
+    return {humanize(name): entry for summary in summaries for name, entry in summary.get("catalog", {}).items()}
+
+
+def _entry(table: dict[str, dict[str, str]], name: str) -> dict[str, str]:
+    from intentionvla.core.grammar import humanize
+
+    entry = table.get(humanize(name))
+    if entry is None:
+        raise ValueError(f"object {name!r} is not in the frames files' catalog: the text namer learns kinds from "
+                         f"grounding frames (collect them with `intentionvla train collect-grounding`)")
+    return entry
+
+
+def scene_labels(scenes: list[list[str]], objects: tuple[str, ...], table: dict[str, dict[str, str]]
+                 ) -> dict[str, torch.Tensor]:
+    """Per frame the names of its scene's objects ([] unknown) + the objects' catalog
+    (object_table) -> "scene" (n, V) 0/1: which of the head's kinds it holds, and
+    "scene_known" (n,) bool (KindPresence's labels)."""
     scene = torch.zeros(len(scenes), len(objects))
     for row, names in enumerate(scenes):
-        for kind in {kind_name(n) for n in names} & set(objects):
+        for kind in {_entry(table, n)["kind"] for n in names} & set(objects):
             scene[row, objects.index(kind)] = 1.0
     return {"scene": scene, "scene_known": torch.tensor([bool(names) for names in scenes])}
 
@@ -92,19 +110,19 @@ def namer_examples(demos: Stage2Dataset, summaries: list[dict[str, Any]]
                    ) -> tuple[list[str], list[tuple[str, str]], dict[str, list[str]]]:
     """What the text namer learns from: the demonstrations' and the grounding scenes'
     instructions, their two objects' kinds, and per kind the descriptions of its looks in
-    training (sim.objects)."""
+    training (from the frames files' catalog, object_table)."""
     from intentionvla.annotate.formats import episode_objects
-    from intentionvla.sim.objects import kind_name, spec_of
 
+    table = object_table(summaries)
     named = episode_objects(demos.frames.root)
-    rows = [(demos.frames.instruction(e), named[e], tuple(kind_name(n) for n in named[e]))
+    rows = [(demos.frames.instruction(e), named[e], tuple(_entry(table, n)["kind"] for n in named[e]))
             for e in sorted({e for e, _ in demos.keys})]
     rows += [(instruction, tuple(scene["looks"]), tuple(scene["objects"]))  # (instruction, objects, kinds)
              for summary in summaries for scene in summary.get("episodes", ()) for instruction in scene["instructions"]]
     looks: dict[str, list[str]] = {}
     for _, pair, _ in rows:
         for name in pair:
-            kind, description = kind_name(name), spec_of(name).description
+            kind, description = _entry(table, name)["kind"], _entry(table, name)["description"]
             if description not in looks.setdefault(kind, []):
                 looks[kind].append(description)
     return [r[0] for r in rows], [r[2] for r in rows], looks
@@ -235,9 +253,10 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
     if (cfg.namer == "text" or head.namer is not None) and not resuming:
         namer_report = _fit_namer(cfg, policy, demos, [summary for _, summary in frames])
     if head.presence is not None:  # its labels: every frame's scene
-        labels.update(scene_labels([demos.frames.scene_objects(e) for e, _ in demos.keys], head.objects))
+        table = object_table([summary for _, summary in frames])
+        labels.update(scene_labels([demos.frames.scene_objects(e) for e, _ in demos.keys], head.objects, table))
         for rollout, (_, summary) in zip(rollouts, frames):
-            rollout.update(scene_labels(frame_scenes(summary, len(rollout["maps"])), head.objects))
+            rollout.update(scene_labels(frame_scenes(summary, len(rollout["maps"])), head.objects, table))
     fingerprint = {"policy": checkpoint_fingerprint(cfg.policy), "dataset": dataset_fingerprint(cfg.dataset)}
     labels["maps"] = build_or_load_pose_maps(Path(cfg.out) / CACHE_DIR, fingerprint, head, demos,
                                              progress=cfg.progress)
