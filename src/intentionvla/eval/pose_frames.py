@@ -129,7 +129,7 @@ def collect_grounding_frames(policy_dir: str | Path, episodes: int, seed: int, e
         calibration = env.calibration()[policy.camera]
     finally:
         env.close()
-    summary = {"policy": str(policy_dir), "grounding": episodes, "seed": seed, "every": every, "rollouts": episodes,
+    summary = {"policy": str(policy_dir), "seed": seed, "every": every, "rollouts": episodes,
                "successes": successes, "objects": kinds, "episodes": scenes}
     return _write(out, head, env, calibration, summary)
 

@@ -122,9 +122,9 @@ def namer_examples(demos: Stage2Dataset, summaries: list[dict[str, Any]]
     looks: dict[str, list[str]] = {}
     for _, pair, _ in rows:
         for name in pair:
-            kind, description = _entry(table, name)["kind"], _entry(table, name)["description"]
-            if description not in looks.setdefault(kind, []):
-                looks[kind].append(description)
+            entry = _entry(table, name)
+            if entry["description"] not in looks.setdefault(entry["kind"], []):
+                looks[entry["kind"]].append(entry["description"])
     return [r[0] for r in rows], [r[2] for r in rows], looks
 
 
