@@ -249,6 +249,41 @@ def test_a_text_namer_is_fitted_with_the_grounding_kinds_and_the_engine_names_by
     assert info["instruction"] in engine.policy.object_poses.namer._embedded  # named by the text namer
 
 
+def test_the_ladder_refines_then_teaches_kinds_and_evaluates_that_policy(poses_policy, grounding_file, tmp_path):
+    """--refine-readout per-object --ground-scenes N: the refinement (its readout split) goes to
+    full-refined, the grounding scenes' kinds and a text namer are added on top of it into
+    full, and full is what the ladder evaluates; the rollout frames already collected are reused."""
+    from intentionvla.ladder.run import LadderConfig, run_ladder
+    from intentionvla.model import load_policy
+    from intentionvla.sim.tasks import get_task
+
+    from tiny_fixtures import build_tiny_sentence_encoder
+
+    dataset, _, ladder = poses_policy[:3]
+    copy = tmp_path / "ladder"
+    shutil.copytree(ladder, copy, ignore=shutil.ignore_patterns("full", "full-eval*", "ladder*.json"))
+    rollouts = (copy / "full-rollout-poses.safetensors").stat().st_mtime_ns
+    texts = [get_task(t).direct for t in TASKS] + [i for s in grounding_file[1]["episodes"] for i in s["instructions"]]
+    encoder = build_tiny_sentence_encoder(tmp_path / "encoder", texts)
+    cfg = LadderConfig(out=str(copy), dataset=str(dataset), rungs=["full"], preset="tiny", stage1_steps=2,
+                       stage1_batch_size=2, steps=2, batch_size=4, warmup_steps=0, trials=1, suites=["hri-static"],
+                       workers=1, progress=False, object_poses=True, refine_localizer=True, refine_trials=1,
+                       refine_steps=2, max_steps=8, refine_readout="per-object", ground_scenes=1,
+                       text_encoder=str(encoder))
+    report = run_ladder(cfg)
+    refined, grounded = load_policy(copy / "full-refined"), load_policy(copy / "full")
+    assert refined.policy.config.pose_readout == "per-object" and refined.policy.object_poses.namer is None
+    assert grounded.extra["init"] == str(copy / "full-refined") and grounded.policy.config.pose_namer == "text"
+    assert set(grounded.policy.object_poses.objects) > set(refined.policy.object_poses.objects)
+    assert grounded.extra["localizer"]["train"]["frames"][0].endswith("full-rollout-poses.safetensors")
+    assert (copy / "full-rollout-poses.safetensors").stat().st_mtime_ns == rollouts  # not collected again
+    times = json.loads((copy / "full-train.json").read_text())
+    assert {"collect_grounding_s", "grounding_s"} <= set(times)
+    assert report["rungs"]["full"]["trials"] == 1
+    with pytest.raises(ValueError, match="--refine-localizer"):
+        LadderConfig(out=str(copy), rungs=["full"], object_poses=True, ground_scenes=1).validate()
+
+
 def test_scene_labels_mark_the_kinds_a_frame_holds_and_unknown_scenes():
     """A grounding file's per-scene objects become per-frame kind labels (a white plate and a
     grey mat are a plate and a mat); a file without scenes gives unknown rows."""

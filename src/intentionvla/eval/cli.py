@@ -53,6 +53,7 @@ def extend(groups: dict) -> None:
     episode loop (registered here, so the simulator package imports neither); `train
     collect-poses` / `train collect-grounding`: a policy's rollouts / the expert's grounding
     scenes as localizer training data (eval.pose_frames)."""
+    from intentionvla.eval.pose_frames import GROUNDING_EVERY, GROUNDING_SEED
     from intentionvla.eval.rollout import add_arguments, main
 
     p = groups["sim"].add_parser("rollout", help="closed-loop episode driven by a policy server")
@@ -76,8 +77,9 @@ def extend(groups: dict) -> None:
     ground.add_argument("--policy", required=True, help="an object_poses policy checkpoint (its frozen CNN)")
     ground.add_argument("--out", required=True, help="the frames file to write (.safetensors)")
     ground.add_argument("--episodes", type=int, default=420, help="grounding scenes (default 420)")
-    ground.add_argument("--seed", type=int, default=700000, help="scene seed (default 700000)")
-    ground.add_argument("--every", type=int, default=4, help="keep every k-th control step (default 4)")
+    ground.add_argument("--seed", type=int, default=GROUNDING_SEED, help=f"scene seed (default {GROUNDING_SEED})")
+    ground.add_argument("--every", type=int, default=GROUNDING_EVERY,
+                        help=f"keep every k-th control step (default {GROUNDING_EVERY})")
     ground.add_argument("--no-progress", action="store_true")
     ground.set_defaults(func=_collect_grounding)
 

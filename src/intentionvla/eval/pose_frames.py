@@ -28,6 +28,8 @@ from tqdm.auto import tqdm
 from intentionvla.data.pose_frames import FRAME_KEYS, write_pose_frames
 
 MAPS_BATCH = 64  # frames per pass of the frozen CNN
+GROUNDING_SEED = 700000  # grounding scenes' default seed: far from every suite's and recording's
+GROUNDING_EVERY = 4  # grounding scenes: keep every 4th control step (the expert moves steadily)
 
 
 class _KeepFrames:

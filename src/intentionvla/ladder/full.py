@@ -8,6 +8,9 @@ dataset and evaluated by the same harness, seeds and chunk execution as the rung
   with refine_localizer (object_poses): stage 2 writes <out>/full-stage2/, its rollouts on the
   in-distribution suites at seed + 1 <out>/full-rollout-poses.safetensors, and <out>/full/ is
   that policy with its localizer refined on them (train.pose_frames)
+  with ground_scenes as well: that refinement writes <out>/full-refined/, the expert's grounding
+  scenes <out>/full-grounding.safetensors, and <out>/full/ is the refined policy with its pose
+  head grown by the scenes' kinds and a text namer fitted (train localizer --add-objects --namer text)
 
 Every step resumes: annotation skips annotated episodes, each stage continues from its
 train state, and a finished stage is only re-read.
@@ -74,22 +77,40 @@ def train_full(cfg: Any, dataset: Path, out: Path) -> dict[str, Any]:
 
 
 ROLLOUT_POSES = "rollout-poses.safetensors"
+GROUNDING_FRAMES = "grounding.safetensors"
 REFINE_SUITES = ("id-direct", "id-intention")  # the policy's own rollouts, on the training distribution
 
 
 def refine(cfg: Any, dataset: Path, policy: Path, out: Path, times: dict[str, float], loop: dict) -> None:
     """Roll `policy` out on REFINE_SUITES at seed + 1 (eval uses seed; cfg.refine_trials per
     task and suite, 6: 72 rollouts, about 3,000 frames at every 2nd step), then refine its
-    localizer on those frames and the demonstrations into `out`; each step is skipped once done."""
-    from intentionvla.eval.pose_frames import collect_pose_frames
+    localizer on those frames and the demonstrations (splitting its readout if
+    cfg.refine_readout) into `out`; with cfg.ground_scenes, into <out>-refined, then grow that
+    head by the grounding scenes' kinds with a text namer into `out`. Each step is skipped once done."""
+    from intentionvla.eval.pose_frames import (GROUNDING_EVERY, GROUNDING_SEED, collect_grounding_frames,
+                                               collect_pose_frames)
     from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
 
-    frames = out.parent / f"{out.name}-{ROLLOUT_POSES}"
-    if not frames.is_file():
-        start = time.perf_counter()
-        collect_pose_frames(policy, list(REFINE_SUITES), cfg.refine_trials, cfg.seed + 1, 2, frames,
-                            steps_per_chunk=cfg.steps_per_chunk, max_steps=cfg.max_steps, progress=cfg.progress)
-        times["collect_poses_s"] = round(time.perf_counter() - start, 1)
-    _timed(times, "localizer_s", lambda: refine_localizer(LocalizerConfig(
-        out=str(out), policy=str(policy), dataset=str(dataset), frames=[str(frames)], steps=cfg.refine_steps,
-        warmup_steps=min(100, cfg.refine_steps // 10), **loop)))
+    def collect(name: str, key: str, run) -> Path:
+        path = out.parent / f"{out.name}-{name}"
+        if not path.is_file():
+            start = time.perf_counter()
+            run(path)
+            times[key] = round(time.perf_counter() - start, 1)
+        return path
+
+    def localizer(key: str, **fields) -> None:
+        _timed(times, key, lambda: refine_localizer(LocalizerConfig(
+            dataset=str(dataset), steps=cfg.refine_steps, warmup_steps=min(100, cfg.refine_steps // 10),
+            **fields, **loop)))
+
+    frames = collect(ROLLOUT_POSES, "collect_poses_s", lambda path: collect_pose_frames(
+        policy, list(REFINE_SUITES), cfg.refine_trials, cfg.seed + 1, 2, path, steps_per_chunk=cfg.steps_per_chunk,
+        max_steps=cfg.max_steps, progress=cfg.progress))
+    refined = out.parent / f"{out.name}-refined" if cfg.ground_scenes else out
+    localizer("localizer_s", out=str(refined), policy=str(policy), frames=[str(frames)], readout=cfg.refine_readout)
+    if cfg.ground_scenes:
+        scenes = collect(GROUNDING_FRAMES, "collect_grounding_s", lambda path: collect_grounding_frames(
+            policy, cfg.ground_scenes, GROUNDING_SEED, GROUNDING_EVERY, path, progress=cfg.progress))
+        localizer("grounding_s", out=str(out), policy=str(refined), frames=[str(frames), str(scenes)],
+                  add_objects=True, namer="text", text_encoder=cfg.text_encoder)

@@ -96,6 +96,11 @@ class LadderConfig:
     refine_localizer: bool = False  # rung 2 with object_poses: refine its localizer on its own rollouts (train.pose_frames)
     refine_trials: int = 6  # with refine_localizer: rollouts per in-distribution task and suite, at seed + 1
     refine_steps: int = 1200  # with refine_localizer: the localizer's fine-tuning steps (batches of 64)
+    refine_readout: str = ""  # with refine_localizer: "per-object" splits a joint readout as it refines (section 29's policy); "": keep it
+    # with refine_localizer: then teach the pose head object kinds from this many scripted
+    # grounding scenes and name objects by a text namer (novel objects; 0: not)
+    ground_scenes: int = 0
+    text_encoder: str = ""  # with ground_scenes: the text namer's sentence encoder folder ("": all-MiniLM-L6-v2 from its wheel)
     pose_selector: str = PolicyConfig.pose_selector  # rung 2 with object_poses: what names the objects (prompt, prompt-mean, queries)
     pose_readout: str = PolicyConfig.pose_readout  # rung 2 with object_poses: each object's height and yaw from its own features (per-object) or both objects' (joint)
     # rung 1 (vision): which block of the frozen trunk, and how its map is read (the defaults:
@@ -132,6 +137,12 @@ class LadderConfig:
             raise ValueError(f"--max-steps must be >= 1 (or None: the task's limit), got {self.max_steps}")
         if self.refine_localizer and not self.object_poses:
             raise ValueError("--refine-localizer refines the object_poses head's localizer: add --object-poses")
+        if (self.refine_readout or self.ground_scenes) and not self.refine_localizer:
+            raise ValueError("--refine-readout and --ground-scenes are steps of the refinement: add --refine-localizer")
+        if self.refine_readout not in ("", "per-object"):
+            raise ValueError(f"--refine-readout is 'per-object' or '' (keep the readout), got {self.refine_readout!r}")
+        if self.ground_scenes < 0:
+            raise ValueError(f"--ground-scenes must be >= 0, got {self.ground_scenes}")
         if self.refine_localizer and self.curve_steps:
             raise ValueError("--refine-localizer with --curve-steps: the curve's snapshots are stage 2's, "
                              "before the refinement; run them without --refine-localizer")
