@@ -45,13 +45,18 @@ def _timed(times: dict[str, float], key: str, run) -> None:
         times[key] = round(times.get(key, 0.0) + time.perf_counter() - start, 1)
 
 
+def beside(out: Path, name: str) -> Path:
+    """<out>-<name>: where rung 2 keeps a step's output next to the policy it writes."""
+    return out.parent / f"{out.name}-{name}"
+
+
 def train_full(cfg: Any, dataset: Path, out: Path) -> dict[str, Any]:
     """Train rung 2 into `out` (resumable) -> {"train_s", "stage1_s", "stage2_s", "steps"}."""
     from intentionvla.train.stage1 import Stage1Config, run_stage1
     from intentionvla.train.stage2 import Stage2Config, run_stage2
 
     annotate(dataset, cfg.progress)
-    stage1 = out.parent / f"{out.name}-stage1"
+    stage1 = beside(out, "stage1")
     times_file = out.parent / TIMES_FILE
     times = read_json(times_file, "rung-2 train times") if times_file.is_file() else {}
     overrides = {"action_space": cfg.action_space, "ddim_init_noise": cfg.ddim_init_noise, "use_state": cfg.use_state,
@@ -64,7 +69,7 @@ def train_full(cfg: Any, dataset: Path, out: Path) -> dict[str, Any]:
         batch_size=cfg.stage1_batch_size, lr=cfg.stage1_lr, lora=cfg.lora, mixed_precision=cfg.mixed_precision,
         model_overrides=overrides, **loop)))
     write_json(times_file, times)
-    stage2 = out.parent / f"{out.name}-stage2" if cfg.refine_localizer else out
+    stage2 = beside(out, "stage2") if cfg.refine_localizer else out
     _timed(times, "stage2_s", lambda: run_stage2(Stage2Config(
         out=str(stage2), dataset=str(dataset), init=str(stage1), steps=cfg.steps, batch_size=cfg.batch_size,
         lr=cfg.lr, warmup_steps=cfg.warmup_steps, n_noise_samples=cfg.n_noise_samples,
@@ -92,7 +97,7 @@ def refine(cfg: Any, dataset: Path, policy: Path, out: Path, times: dict[str, fl
     from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
 
     def collect(name: str, key: str, run) -> Path:
-        path = out.parent / f"{out.name}-{name}"
+        path = beside(out, name)
         if not path.is_file():
             start = time.perf_counter()
             run(path)
@@ -107,7 +112,7 @@ def refine(cfg: Any, dataset: Path, policy: Path, out: Path, times: dict[str, fl
     frames = collect(ROLLOUT_POSES, "collect_poses_s", lambda path: collect_pose_frames(
         policy, list(REFINE_SUITES), cfg.refine_trials, cfg.seed + 1, 2, path, steps_per_chunk=cfg.steps_per_chunk,
         max_steps=cfg.max_steps, progress=cfg.progress))
-    refined = out.parent / f"{out.name}-refined" if cfg.ground_scenes else out
+    refined = beside(out, "refined") if cfg.ground_scenes else out
     localizer("localizer_s", out=str(refined), policy=str(policy), frames=[str(frames)], readout=cfg.refine_readout)
     if cfg.ground_scenes:
         scenes = collect(GROUNDING_FRAMES, "collect_grounding_s", lambda path: collect_grounding_frames(

@@ -245,17 +245,18 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
     labels, calibration = object_pose_labels(demos, head)
     labels.pop("pose_condition")
     frames = [read_training_frames(f, calibration) for f in cfg.frames]  # checked before the caching
+    summaries = [summary for _, summary in frames]
     if cfg.add_objects:  # appended: the demonstrations' indices stay
-        head.add_objects([n for _, summary in frames for n in summary["objects"]])
+        head.add_objects([n for summary in summaries for n in summary["objects"]])
         pcfg.pose_objects = list(head.objects)
     rollouts = [indexed_by(t, summary, head.objects, f) for (t, summary), f in zip(frames, cfg.frames)]
     namer_report = {k: v for k, v in loaded.extra.get("localizer", {}).items() if k == "namer"} if resuming else {}
     if (cfg.namer == "text" or head.namer is not None) and not resuming:
-        namer_report = _fit_namer(cfg, policy, demos, [summary for _, summary in frames])
+        namer_report = _fit_namer(cfg, policy, demos, summaries)
     if head.presence is not None:  # its labels: every frame's scene
-        table = object_table([summary for _, summary in frames])
+        table = object_table(summaries)
         labels.update(scene_labels([demos.frames.scene_objects(e) for e, _ in demos.keys], head.objects, table))
-        for rollout, (_, summary) in zip(rollouts, frames):
+        for rollout, summary in zip(rollouts, summaries):
             rollout.update(scene_labels(frame_scenes(summary, len(rollout["maps"])), head.objects, table))
     fingerprint = {"policy": checkpoint_fingerprint(cfg.policy), "dataset": dataset_fingerprint(cfg.dataset)}
     labels["maps"] = build_or_load_pose_maps(Path(cfg.out) / CACHE_DIR, fingerprint, head, demos,
