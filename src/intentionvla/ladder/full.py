@@ -46,7 +46,8 @@ def _timed(times: dict[str, float], key: str, run) -> None:
 
 
 def beside(out: Path, name: str) -> Path:
-    """<out>-<name>: where rung 2 keeps a step's output next to the policy it writes."""
+    """<out>-<name>: where the ladder keeps what belongs to a checkpoint next to it (a
+    step's output, its snapshots, its trial logs)."""
     return out.parent / f"{out.name}-{name}"
 
 

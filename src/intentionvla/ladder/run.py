@@ -29,6 +29,7 @@ from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON
 
 from .conditions import (ENV_STATE_KEY, check_env_state_names, check_rungs, privileged_condition, privileged_names,
                          vision_condition, vision_names)
+from .full import beside
 from .rung import (RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, read_rung_config,
                    rung_env_kwargs, rung_extra, save_rung)
 from .vision import FINAL_LAYER, refines
@@ -266,7 +267,7 @@ def trained_steps(checkpoint: Path) -> int:
 
 
 def snapshot_dir(checkpoint: Path, step: int) -> Path:
-    return checkpoint.parent / f"{checkpoint.name}-snapshots" / f"step-{step}"
+    return beside(checkpoint, "snapshots") / f"step-{step}"
 
 
 def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, run_config: dict[str, Any],
@@ -335,7 +336,7 @@ def evaluate_rung(cfg: LadderConfig, rung: str, checkpoint: Path, steps_per_chun
     trials = trials or cfg.trials
     noise = (cfg.pose_noise, cfg.yaw_noise) if rung == "privileged" else (0.0, 0.0)
     tag = (f"-noise{noise[0]:g}-{noise[1]:g}" if any(noise) else "") + (f"-max{cfg.max_steps}" if cfg.max_steps else "")
-    log = checkpoint.parent / f"{checkpoint.name}-eval-step{trained_steps(checkpoint)}-spc{spc}-t{trials}{tag}.jsonl"
+    log = beside(checkpoint, f"eval-step{trained_steps(checkpoint)}-spc{spc}-t{trials}{tag}.jsonl")
     if is_rung_checkpoint(checkpoint):
         spec = functools.partial(RungPolicy, str(checkpoint), *noise)
         env_kwargs = rung_env_kwargs(read_rung_config(checkpoint)[0])  # the config only, no weights
