@@ -40,6 +40,27 @@ def test_format_weights_set_the_mix(frames):
         parse_format_weights("compact=lots")
 
 
+def test_format_batches_hold_one_format_each_at_its_share_and_resume(frames):
+    samples = make_stage1_samples(frames)
+    ds = Stage1Dataset(samples, frames, parse_format_weights("intention=0.5,spatial=1,compact=2"))
+    order = ds.format_batches(batch_size=4, seed=0)
+    batches = [order.global_batch(4 * s, 4) for s in range(700)]
+    kinds = [{samples[i].kind for i in b} for b in batches]
+    assert all(len(k) == 1 for k in kinds)  # one format per batch
+    counts = {k: sum(kind == {k} for kind in kinds) for k in ("intention", "spatial", "compact")}
+    assert 1.6 < counts["compact"] / counts["spatial"] < 2.4 and 0.35 < counts["intention"] / counts["spatial"] < 0.7
+    compact = np.concatenate([b for b, k in zip(batches, kinds) if k == {"compact"}])
+    n = sum(s.kind == "compact" for s in samples)
+    assert sorted(compact[:n]) == sorted(i for i, s in enumerate(samples) if s.kind == "compact")  # an epoch each
+    fresh = ds.format_batches(batch_size=4, seed=0)  # a resumed run draws the same batch at the same position
+    assert np.array_equal(fresh.global_batch(4 * 650, 4), batches[650])
+    assert not all(np.array_equal(a, b) for a, b in zip(ds.format_batches(4, 1).global_batch(0, 4), batches[0]))
+    with pytest.raises(ValueError, match="whole batches"):
+        order.global_batch(2, 4)
+    with pytest.raises(ValueError, match="share 0"):
+        Stage1Dataset(samples, frames, parse_format_weights("intention=0,spatial=0,compact=0")).format_batches(4, 0)
+
+
 def test_a_frame_stride_keeps_every_kth_frame_of_each_episode(frames, stage2_dataset):
     strided = Stage2Dataset(frames, stage2_dataset.reasoning, stage2_dataset.horizon, stage2_dataset.normalizer,
                             frame_stride=3)

@@ -53,3 +53,31 @@ def test_an_ecot_checkpoint_records_the_tokens_of_its_chains(frames, tmp_path):
     assert set(saved) == tokens and saved == sorted(saved)
     assert set(engine.vocabulary.tolist()) == tokens | engine.stop_ids
     assert set(engine.infer(frames.image(0, 0), frames.instruction(0)).reasoning_ids) <= tokens
+
+
+def test_frozen_embeddings_and_format_batches_train_the_rest_and_resume(frames, tmp_path):
+    """--freeze-embeddings keeps the token embeddings (the tied head too) at their initial
+    values while the decoder trains; --group-formats batches resume to the same weights."""
+    import torch
+    from train_synthetic import make_stage1_samples, stage1_config
+
+    from intentionvla.model import load_policy
+    from intentionvla.train.data import Stage1Dataset
+    from intentionvla.train.stage1 import build_initial_policy, run_stage1
+
+    dataset = Stage1Dataset(make_stage1_samples(frames), frames)
+    flags = dict(steps=4, freeze_embeddings=True, group_formats=True, save_every=2)
+    cfg = stage1_config(tmp_path / "whole", **flags)
+    run_stage1(cfg, dataset=dataset)
+    start = build_initial_policy(cfg, dataset.texts()).backbone
+    trained = load_policy(tmp_path / "whole").policy.backbone
+    assert torch.equal(trained.token_embeddings.weight, start.token_embeddings.weight)
+    changed = [n for (n, a), b in zip(trained.named_parameters(), start.parameters()) if not torch.equal(a, b)]
+    assert changed and not any("embed_tokens" in n for n in changed)
+    assert json.loads((tmp_path / "whole" / "config.json").read_text())["extra"]["train"]["group_formats"]
+
+    run_stage1(stage1_config(tmp_path / "split", **flags, stop_after=2), dataset=dataset)
+    run_stage1(stage1_config(tmp_path / "split", **flags, resume=True), dataset=dataset)
+    resumed = load_policy(tmp_path / "split").policy.backbone
+    for (name, a), b in zip(trained.named_parameters(), resumed.parameters()):
+        torch.testing.assert_close(a, b, msg=name)

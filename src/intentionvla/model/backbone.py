@@ -4,7 +4,8 @@ Every backbone family (this one; the composite CNN + Llama of model.composite) g
 policy the same methods, and owns its positions and KV cache, so the policy and the
 inference engine work with any family:
 
-    embed(ids (B, L)) -> (B, L, D) input embeddings
+    embed(ids (B, L)) -> (B, L, D) input embeddings;  token_embeddings: the nn.Embedding
+        it reads (the LM head's weight too where the two are tied)
     batch_hidden(embeds, batch) -> final hidden states (B, L, D) of a right-padded batch
     prefill(input_ids (1, L), pixel_values, image_grid_thw) -> (KVContext, hidden (1, L, D))
     extend(ctx, embeds (1, T, D)) -> hidden (1, T, D)   (the cache grows by T)
@@ -166,9 +167,13 @@ class QwenVLBackbone(nn.Module):
     def dtype(self) -> torch.dtype:
         return self.hf.model.language_model.embed_tokens.weight.dtype
 
+    @property
+    def token_embeddings(self) -> nn.Embedding:
+        return self.hf.model.get_input_embeddings()
+
     def embed(self, input_ids: torch.Tensor) -> torch.Tensor:
         """(B, L) token ids -> (B, L, D) input embeddings."""
-        return self.hf.model.get_input_embeddings()(input_ids)
+        return self.token_embeddings(input_ids)
 
     def rope_positions(
         self,

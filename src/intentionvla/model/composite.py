@@ -148,16 +148,20 @@ class CompositeVLBackbone(nn.Module):
 
     @property
     def dtype(self) -> torch.dtype:
-        return self.lm.get_input_embeddings().weight.dtype
+        return self.token_embeddings.weight.dtype
 
     @property
     def language_model(self) -> nn.Module:
         """The decoder stack LoRA adapts."""
         return self.lm.model
 
+    @property
+    def token_embeddings(self) -> nn.Embedding:
+        return self.lm.get_input_embeddings()
+
     def embed(self, input_ids: torch.Tensor) -> torch.Tensor:
         """(B, L) token ids -> (B, L, D) input embeddings."""
-        return self.lm.get_input_embeddings()(input_ids)
+        return self.token_embeddings(input_ids)
 
     def cell_features(self, pixel_values: torch.Tensor) -> torch.Tensor:
         """(B, 3, S, S) normalized images -> (B, g*g, F) what the projector reads per image cell

@@ -4,6 +4,7 @@
   seeded by `(seed, e)`; a run's whole data state is one integer, the global position.
   `global_batch(position, size)` gives the same indices whatever the world size, and
   `rank_slice` splits them across DDP ranks.
+- `FormatBatches`: the same interface, every global batch of one format (less padding).
 - `Stage1Dataset`: stage-1 samples (intention / spatial / compact chat turns) with the
   frame image; per-format mixing weights.
 - `Stage2Dataset`: per frame the image, instruction, reasoning text for the policy type
@@ -71,6 +72,48 @@ class SampleOrder:
             take = min(size - len(out), self.num_samples - offset)
             out.extend(self.epoch(e)[offset : offset + take].tolist())
         return np.asarray(out, dtype=np.int64)
+
+
+class FormatBatches:
+    """Deterministic stream of global batches that each hold one group (a stage-1 format):
+    batch `s` is group g with probability `shares[g]` (a draw seeded by `seed`), and takes
+    the next `batch_size` indices of g's own `SampleOrder`. Same interface as SampleOrder
+    (`global_batch(position, size)`), for positions at batch boundaries only."""
+
+    def __init__(self, groups: np.ndarray, shares: Mapping[int, float], batch_size: int, seed: int):
+        groups = np.asarray(groups)
+        self.batch_size, self.seed = int(batch_size), int(seed)
+        keys = sorted(g for g, w in shares.items() if w > 0)
+        if not keys:
+            raise ValueError("every group has share 0: no batch to draw")
+        self.members = {g: np.flatnonzero(groups == g) for g in keys}
+        empty = [g for g, m in self.members.items() if not len(m)]
+        if empty:
+            raise ValueError(f"groups {empty} have a share but no samples")
+        self.keys = keys
+        self.cdf = np.cumsum([shares[g] for g in keys]) / sum(shares[g] for g in keys)
+        self.orders = {g: SampleOrder(len(m), self.seed + 1 + i) for i, (g, m) in enumerate(self.members.items())}
+        self._draws = np.zeros(0, dtype=np.int64)  # group index of batches 0, 1, ...
+
+    def _groups_upto(self, n: int) -> np.ndarray:
+        if len(self._draws) < n:  # the stream's first n draws do not depend on n
+            size = max(n, 2 * len(self._draws), 1024)
+            u = np.random.default_rng([self.seed, 0xF0]).random(size)
+            self._draws = np.minimum(np.searchsorted(self.cdf, u, side="right"), len(self.keys) - 1)
+        return self._draws[:n]
+
+    def global_batch(self, position: int, size: int) -> np.ndarray:
+        """Indices of the batch at stream position `position` (a multiple of batch_size): (size,) int64."""
+        if size != self.batch_size or position % size:
+            raise ValueError(f"format batches are whole batches of {self.batch_size}: got position {position}, "
+                             f"size {size}")
+        step = position // size
+        drawn = self._groups_upto(step + 1)
+        k = int(drawn[step])
+        group = self.keys[k]
+        earlier = int((drawn[:step] == k).sum())  # batches of this group before this one
+        local = self.orders[group].global_batch(earlier * size, size)
+        return self.members[group][local]
 
 
 def rank_slice(indices: np.ndarray, rank: int, world_size: int) -> np.ndarray:
@@ -296,6 +339,12 @@ class Stage1Dataset:
         if w.sum() <= 0:
             raise ValueError("all remaining stage-1 formats have weight 0")
         return w
+
+    def format_batches(self, batch_size: int, seed: int) -> FormatBatches:
+        """Batches of one format each, every format drawn with its weight as its share."""
+        kinds = sorted({s.kind for s in self.samples})
+        groups = np.array([kinds.index(s.kind) for s in self.samples])
+        return FormatBatches(groups, {i: self.format_weights[k] for i, k in enumerate(kinds)}, batch_size, seed)
 
     def texts(self) -> list[str]:
         """Every prompt and target (for training the tiny preset's tokenizer)."""

@@ -53,6 +53,12 @@ class Stage1Config(LoopConfig):
     policy_type: PolicyTypeName = "intentionvla"  # the policy type (core.policy_types)
     drop: list[str] = field(default_factory=list)  # formats to leave out (the paper's ablations): intention spatial compact
     format_weights: dict[str, float] = field(default_factory=dict)  # each format's share, e.g. intention 1 compact 2
+    # every batch holds one format (drawn by its share), so it pads only to that format's
+    # length: a compact batch is ~76 tokens, not the ~125 a mixed batch pads to
+    group_formats: bool = False
+    # keep the LM's pretrained token embeddings (and the head tied to them) frozen: no
+    # gradient for the 28 M-parameter vocabulary matrix, no optimizer state for it
+    freeze_embeddings: bool = False
     lora: bool = False  # train LoRA adapters instead of the whole VLM
     lora_rank: int = 16
     lora_alpha: int = 32
@@ -77,7 +83,9 @@ class Stage1Config(LoopConfig):
     def run_config(self) -> dict[str, Any]:
         keep = ("preset", "policy_type", "drop", "format_weights", "lora", "lora_rank", "seed",
                 "batch_size", "grad_accum", "vocab_size")
-        scale = {"adapter_lr_scale": self.adapter_lr_scale} if self.adapter_lr_scale != 1.0 else {}  # old runs resume
+        # set only when they differ from the default, so runs from before them resume
+        scale = {"adapter_lr_scale": self.adapter_lr_scale} if self.adapter_lr_scale != 1.0 else {}
+        scale.update({k: True for k in ("group_formats", "freeze_embeddings") if getattr(self, k)})
         return {"stage": 1, **{k: getattr(self, k) for k in keep}, **scale,
                 "model_overrides": set_fields(self.model_overrides)}
 
@@ -165,15 +173,18 @@ class LMObjective(nn.Module):
         return int((batch["labels"][:, 1:] != IGNORE_INDEX).sum())
 
 
-def trainable_params(policy, lora: bool) -> list[tuple[str, nn.Parameter]]:
+def trainable_params(policy, lora: bool, freeze_embeddings: bool = False) -> list[tuple[str, nn.Parameter]]:
     """Freeze everything, then unfreeze the backbone (or only its LoRA adapters and the
-    modules trained beside them, e.g. the composite's projector); frozen parts stay frozen."""
+    modules trained beside them, e.g. the composite's projector); frozen parts stay frozen,
+    and so do the token embeddings with `freeze_embeddings`."""
     policy.requires_grad_(False)
     backbone = policy.backbone
     for name, p in backbone.named_parameters():
         if name.startswith(backbone.frozen_prefixes):
             continue
         p.requires_grad_(("lora_" in name or name.startswith(backbone.adapter_prefixes)) if lora else True)
+    if freeze_embeddings:
+        backbone.token_embeddings.weight.requires_grad_(False)
     return [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
 
 
@@ -249,7 +260,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
                 _load_lora(policy, out / TRAIN_STATE_DIR / LORA_FILE)
     for text in set(dataset.texts()):  # a special token in the data fails now, not mid-run
         check_free_text(policy.processor.tokenizer, text)
-    named = trainable_params(policy, cfg.lora)
+    named = trainable_params(policy, cfg.lora, cfg.freeze_embeddings)
     lr_scales = adapter_lr_scales(policy, cfg.adapter_lr_scale)
 
     def make_batch(indices: np.ndarray) -> dict[str, torch.Tensor]:
@@ -282,7 +293,8 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
     policy.train()
     return run_training(
         config=cfg, objective=LMObjective(policy), named_params=named, lr_scales=lr_scales,
-        order=SampleOrder(len(dataset), cfg.seed, dataset.sample_weights()),
+        order=(dataset.format_batches(cfg.batch_size, cfg.seed) if cfg.group_formats
+               else SampleOrder(len(dataset), cfg.seed, dataset.sample_weights())),
         make_batch=make_batch, save_checkpoint=save_checkpoint,
         run_config=cfg.run_config(), accelerator=accelerator,
     )
