@@ -1,7 +1,8 @@
 """Training throughput of both stages and model FLOP utilization (MFU) on this machine.
 
     .venv/bin/python benchmarks/train_speed.py [--threads 2] [--steps 8] [--batch-size 8]
-        [--image-size 224] [--small] [--preset tiny|small] [--lm-layers N] [--lora] [--mixed-precision no|bf16]
+        [--image-size 224] [--small] [--preset tiny|small] [--lm-layers N] [--lora] [--freeze-embeddings]
+        [--mixed-precision no|bf16]
 
 Prints the measured matmul roofline (fp32 and bf16, at --threads), then samples/s and
 MFU (against the fp32 roofline) of: stage 1 (full fine-tune), stage 2 on cached query
@@ -65,6 +66,7 @@ def main() -> None:
     ap.add_argument("--preset", choices=("tiny", "small"), default="tiny")
     ap.add_argument("--lm-layers", type=int, default=0, help="small preset: the LM's first N layers (0: all 30)")
     ap.add_argument("--lora", action="store_true", help="stage 1 trains LoRA adapters (+ the small preset's projector)")
+    ap.add_argument("--freeze-embeddings", action="store_true", help="stage 1 leaves the token embeddings frozen")
     ap.add_argument("--mixed-precision", choices=("no", "bf16"), default="no")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -83,7 +85,8 @@ def main() -> None:
     accelerator = make_accelerator(args.mixed_precision)
 
     run_stage1(Stage1Config(out=str(tmp / "s1"), model_overrides=overrides, vocab_size=1024, preset=args.preset,
-                            lora=args.lora, **loop), dataset=s1_data, accelerator=accelerator)
+                            lora=args.lora, freeze_embeddings=args.freeze_embeddings, **loop), dataset=s1_data,
+               accelerator=accelerator)
     from intentionvla.model import load_policy
 
     policy = load_policy(tmp / "s1").policy

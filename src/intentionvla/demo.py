@@ -24,24 +24,23 @@ from intentionvla.cli import main as cli_main
 from intentionvla.core.atomic import write_json
 from intentionvla.core.run_config import command_line, parse, resolved
 from intentionvla.core.schema import IMAGE_SIZE
-from intentionvla.model.configuration_intentionvla import lm_layers_override
+from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS, lm_layers_override
 
 EVAL_SUITES = "id-direct,id-intention,unseen-instruction,novel-object,hri-static,hri-moving"
 PROG = "python -m intentionvla.demo"
 CONFIG_FILE = "demo.json"  # <out>/demo.json: the demo's resolved config and its command
-# The demo's stage 1 (docs/results.md, section 34): the LM's first 2 layers, and each format's share
-DEMO_LM_LAYERS = 2
-DEMO_FORMAT_WEIGHTS = {"intention": 0.25, "spatial": 2.0, "compact": 1.0}
+# `--config reads-scene`'s stage 1 (docs/results.md, section 34): the LM's first 2 layers, each format's share
+READS_SCENE_LM_LAYERS = 2
+READS_SCENE_FORMAT_WEIGHTS = {"intention": 0.25, "spatial": 2.0, "compact": 1.0}
 
 
 @dataclass
 class DemoConfig:
     """`make demo`: record -> annotate -> stage 1 -> stage 2 -> eval -> report, each step
     printed as the command a user would type (a recipe). `--config NAME` starts from a
-    named config (DEMO_CONFIGS: tiny, demo, paper-tiny, qwen2.5-vl); any flag then overrides it.
-    The defaults are `make demo`'s: the small preset and the ladder's rung-2 recipe, with a
-    2-layer LM and a stage 1 that reads the scene, in under 40 minutes on 2 CPU cores
-    (docs/results.md, sections 17 and 34)."""
+    named config (DEMO_CONFIGS: tiny, demo, reads-scene, paper-tiny, qwen2.5-vl); any flag then overrides it.
+    The defaults are `make demo`'s: the small preset and the ladder's rung-2 recipe in about
+    30 minutes on 2 CPU cores (docs/results.md, section 17)."""
 
     out: str = "outputs/demo"  # output root
     preset: str = "small"  # the VLM backbone: small (pretrained MobileNetV2 + SmolLM2-135M, from wheels) | tiny (random Qwen2.5-VL, fast) | qwen2.5-vl (--model-path)
@@ -53,22 +52,19 @@ class DemoConfig:
     appearances: str = "varied"
     image_size: int = IMAGE_SIZE
     workers: int = 2
-    # small preset: keep the pretrained LM's first N decoder layers (0: all 30). The demo keeps 2,
-    # with which its stage 1 reads the scene in its budget (docs/results.md, section 34); the
-    # ladder's recipe keeps CPU_LM_LAYERS (8)
-    lm_layers: int = DEMO_LM_LAYERS
+    lm_layers: int = CPU_LM_LAYERS  # small preset: keep the pretrained LM's first N decoder layers (0: all 30)
     # Where the ladder's rung 2 acts, it departs from the paper (docs/results.md, sections
     # 7-12): the action expert also reads the objects' poses, which the VLM names and a
     # localizer finds in a frozen CNN map. Off is the paper's setting (config paper-tiny).
     object_poses: bool = True  # the policy's object_poses head (off: the paper's setting)
     lora: bool = False  # stage 1 trains LoRA adapters, not the whole VLM
-    # Stage 1 is sized for the VLM to read the scene: the image probe's shuffled-frame gap >= 0.3
-    # nats/token on the compact and spatial formats (docs/results.md, section 34)
-    stage1_steps: int = 1000
-    # each stage-1 format's share of the batches (the paper's: all equal, {})
-    stage1_format_weights: dict[str, float] = field(default_factory=lambda: dict(DEMO_FORMAT_WEIGHTS))
-    stage1_group_formats: bool = True  # stage-1 batches of one format each (less padding)
-    stage1_freeze_embeddings: bool = True  # stage 1 leaves the LM's pretrained vocabulary matrix frozen
+    # The object_poses recipe names the objects from the prompt's states and locates them
+    # with its own head, so a short stage 1 is enough here (docs/results.md, section 17).
+    stage1_steps: int = 100
+    # each stage-1 format's share of the batches ({}: all equal, as the paper trains them)
+    stage1_format_weights: dict[str, float] = field(default_factory=dict)
+    stage1_group_formats: bool = False  # stage-1 batches of one format each (less padding)
+    stage1_freeze_embeddings: bool = False  # stage 1 leaves the LM's pretrained vocabulary matrix frozen
     stage2_steps: int = 2000
     stage2_batch_size: int = 64
     stage2_lr: float = 5e-4
@@ -87,25 +83,28 @@ class DemoConfig:
     ablations: bool = False  # also the paper's ablations on id-intention: stage-1 data without intention / spatial / compact, and the VLM trained jointly
 
 
-# Stage 1 as the paper trains it: every format equally often, in mixed batches, the whole LM.
-_PAPER_STAGE1 = dict(stage1_format_weights={}, stage1_group_formats=False, stage1_freeze_embeddings=False)
-
 # The paper's setting (no object_poses head, the robot state not read, one hand model) with
 # the budget rung 0 needed to act (docs/results.md, section 5), on a given backbone.
 _PAPER = dict(object_poses=False, use_state=False, appearances="fixed", stage1_steps=600, stage2_steps=5600,
-              stage2_frame_stride=1, **_PAPER_STAGE1)
+              stage2_frame_stride=1)
 
 # The named configs `--config NAME` starts from:
 #   tiny: every stage at toy scale on the tiny backbone, minutes (what the slow tests run);
 #   demo: `make demo`, the default (the small pretrained backbone, the pose head, five hands);
+#   reads-scene: the demo with a stage 1 whose VLM reads the scene (the image probe's gap >= 0.3
+#   nats/token on both formats), the LM's first 2 layers and 1,000 stage-1 steps; its policy
+#   acts less (33% on id-direct against 58%: the naming reads the scene too; section 34);
 #   paper-tiny: the paper's setting on the random tiny backbone (the demo before section 17: 0%);
 #   qwen2.5-vl: the paper's backbone and setting, bf16 (needs --model-path and a GPU; not run on
 #   this project's CPU machines).
 DEMO_CONFIGS = {
     "tiny": DemoConfig(preset="tiny", object_poses=False, use_state=False, appearances="fixed", episodes_per_task=1,
                        image_size=112, stage1_steps=2, stage2_steps=2, stage2_batch_size=4, stage2_frame_stride=1,
-                       trials=1, workers=1, **_PAPER_STAGE1),
+                       trials=1, workers=1),
     "demo": DemoConfig(),
+    "reads-scene": DemoConfig(lm_layers=READS_SCENE_LM_LAYERS, stage1_steps=1000,
+                              stage1_format_weights=dict(READS_SCENE_FORMAT_WEIGHTS), stage1_group_formats=True,
+                              stage1_freeze_embeddings=True),
     "paper-tiny": DemoConfig(preset="tiny", episodes_per_task=4, **_PAPER),
     "qwen2.5-vl": DemoConfig(preset="qwen2.5-vl", mixed_precision="bf16", lora=True, episodes_per_task=30,
                              trials=20, **{**_PAPER, "stage1_steps": 2000}),
