@@ -54,7 +54,7 @@ def test_format_batches_hold_one_format_each_at_its_share_and_resume(frames):
     assert sorted(compact[:n]) == sorted(i for i, s in enumerate(samples) if s.kind == "compact")  # an epoch each
     fresh = ds.format_batches(batch_size=4, seed=0)  # a resumed run draws the same batch at the same position
     assert np.array_equal(fresh.global_batch(4 * 650, 4), batches[650])
-    assert not all(np.array_equal(a, b) for a, b in zip(ds.format_batches(4, 1).global_batch(0, 4), batches[0]))
+    assert not np.array_equal(ds.format_batches(4, 1).global_batch(0, 4), batches[0])  # another seed, another stream
     with pytest.raises(ValueError, match="whole batches"):
         order.global_batch(2, 4)
     with pytest.raises(ValueError, match="share 0"):

@@ -165,7 +165,7 @@ class QwenVLBackbone(nn.Module):
 
     @property
     def dtype(self) -> torch.dtype:
-        return self.hf.model.language_model.embed_tokens.weight.dtype
+        return self.token_embeddings.weight.dtype
 
     @property
     def token_embeddings(self) -> nn.Embedding:

@@ -84,9 +84,9 @@ class Stage1Config(LoopConfig):
         keep = ("preset", "policy_type", "drop", "format_weights", "lora", "lora_rank", "seed",
                 "batch_size", "grad_accum", "vocab_size")
         # set only when they differ from the default, so runs from before them resume
-        scale = {"adapter_lr_scale": self.adapter_lr_scale} if self.adapter_lr_scale != 1.0 else {}
-        scale.update({k: True for k in ("group_formats", "freeze_embeddings") if getattr(self, k)})
-        return {"stage": 1, **{k: getattr(self, k) for k in keep}, **scale,
+        optional = {"adapter_lr_scale": self.adapter_lr_scale} if self.adapter_lr_scale != 1.0 else {}
+        optional.update({k: True for k in ("group_formats", "freeze_embeddings") if getattr(self, k)})
+        return {"stage": 1, **{k: getattr(self, k) for k in keep}, **optional,
                 "model_overrides": set_fields(self.model_overrides)}
 
 
