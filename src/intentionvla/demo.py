@@ -24,12 +24,13 @@ from intentionvla.cli import main as cli_main
 from intentionvla.core.atomic import write_json
 from intentionvla.core.run_config import command_line, parse, resolved
 from intentionvla.core.schema import IMAGE_SIZE
-from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS, lm_layers_override
+from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS, POSE_NAMERS, lm_layers_override
 
 EVAL_SUITES = "id-direct,id-intention,unseen-instruction,novel-object,hri-static,hri-moving"
 PROG = "python -m intentionvla.demo"
 CONFIG_FILE = "demo.json"  # <out>/demo.json: the demo's resolved config and its command
-# `--config reads-scene`'s stage 1 (docs/results.md, section 34): the LM's first 2 layers, each format's share
+# The demo's stage 1, whose VLM reads the scene (docs/results.md, sections 34-35): the LM's
+# first 2 layers and each format's share of the batches
 READS_SCENE_LM_LAYERS = 2
 READS_SCENE_FORMAT_WEIGHTS = {"intention": 0.25, "spatial": 2.0, "compact": 1.0}
 
@@ -38,9 +39,10 @@ READS_SCENE_FORMAT_WEIGHTS = {"intention": 0.25, "spatial": 2.0, "compact": 1.0}
 class DemoConfig:
     """`make demo`: record -> annotate -> stage 1 -> stage 2 -> eval -> report, each step
     printed as the command a user would type (a recipe). `--config NAME` starts from a
-    named config (DEMO_CONFIGS: tiny, demo, reads-scene, paper-tiny, qwen2.5-vl); any flag then overrides it.
-    The defaults are `make demo`'s: the small preset and the ladder's rung-2 recipe in about
-    30 minutes on 2 CPU cores (docs/results.md, section 17)."""
+    named config (DEMO_CONFIGS: tiny, demo, demo-8-layers, reads-scene, paper-tiny, qwen2.5-vl); any flag
+    then overrides it. The defaults are `make demo`'s: the small preset, a stage 1 whose VLM
+    reads the scene, and the ladder's rung-2 recipe with the objects named from the words,
+    in about 37 minutes on 2 CPU cores (docs/results.md, section 35)."""
 
     out: str = "outputs/demo"  # output root
     preset: str = "small"  # the VLM backbone: small (pretrained MobileNetV2 + SmolLM2-135M, from wheels) | tiny (random Qwen2.5-VL, fast) | qwen2.5-vl (--model-path)
@@ -52,19 +54,23 @@ class DemoConfig:
     appearances: str = "varied"
     image_size: int = IMAGE_SIZE
     workers: int = 2
-    lm_layers: int = CPU_LM_LAYERS  # small preset: keep the pretrained LM's first N decoder layers (0: all 30)
+    lm_layers: int = READS_SCENE_LM_LAYERS  # small preset: keep the pretrained LM's first N decoder layers (0: all 30)
     # Where the ladder's rung 2 acts, it departs from the paper (docs/results.md, sections
     # 7-12): the action expert also reads the objects' poses, which the VLM names and a
     # localizer finds in a frozen CNN map. Off is the paper's setting (config paper-tiny).
     object_poses: bool = True  # the policy's object_poses head (off: the paper's setting)
+    # What names the head's objects: "text", a sentence encoder's reading of the instruction,
+    # fitted in stage 2 (`train stage2 --namer text`); "vlm", a classifier over the prompt's
+    # states, which a VLM that reads the scene fills with the scene too (section 34)
+    pose_namer: str = "text"
     lora: bool = False  # stage 1 trains LoRA adapters, not the whole VLM
-    # The object_poses recipe names the objects from the prompt's states and locates them
-    # with its own head, so a short stage 1 is enough here (docs/results.md, section 17).
-    stage1_steps: int = 100
+    # 1,000 steps of the first 2 layers: the image probe's gap >= 0.3 nats/token on the compact
+    # and spatial formats (700 fall short; docs/results.md, section 34)
+    stage1_steps: int = 1000
     # each stage-1 format's share of the batches ({}: all equal, as the paper trains them)
-    stage1_format_weights: dict[str, float] = field(default_factory=dict)
-    stage1_group_formats: bool = False  # stage-1 batches of one format each (less padding)
-    stage1_freeze_embeddings: bool = False  # stage 1 leaves the LM's pretrained vocabulary matrix frozen
+    stage1_format_weights: dict[str, float] = field(default_factory=lambda: dict(READS_SCENE_FORMAT_WEIGHTS))
+    stage1_group_formats: bool = True  # stage-1 batches of one format each (less padding)
+    stage1_freeze_embeddings: bool = True  # stage 1 leaves the LM's pretrained vocabulary matrix frozen
     stage2_steps: int = 2000
     stage2_batch_size: int = 64
     stage2_lr: float = 5e-4
@@ -83,28 +89,35 @@ class DemoConfig:
     ablations: bool = False  # also the paper's ablations on id-intention: stage-1 data without intention / spatial / compact, and the VLM trained jointly
 
 
+
+
+def _paper_stage1() -> dict[str, Any]:
+    """The paper's stage 1: every format in equal share, mixed batches, the whole LM trained."""
+    return dict(stage1_format_weights={}, stage1_group_formats=False, stage1_freeze_embeddings=False)
+
+
 # The paper's setting (no object_poses head, the robot state not read, one hand model) with
 # the budget rung 0 needed to act (docs/results.md, section 5), on a given backbone.
-_PAPER = dict(object_poses=False, use_state=False, appearances="fixed", stage1_steps=600, stage2_steps=5600,
-              stage2_frame_stride=1)
+_PAPER = dict(object_poses=False, pose_namer="vlm", use_state=False, appearances="fixed", stage1_steps=600,
+              stage2_steps=5600, stage2_frame_stride=1, **_paper_stage1())
 
 # The named configs `--config NAME` starts from:
 #   tiny: every stage at toy scale on the tiny backbone, minutes (what the slow tests run);
-#   demo: `make demo`, the default (the small pretrained backbone, the pose head, five hands);
-#   reads-scene: the demo with a stage 1 whose VLM reads the scene (the image probe's gap >= 0.3
-#   nats/token on both formats), the LM's first 2 layers and 1,000 stage-1 steps; its policy
-#   acts less (33% on id-direct against 58%: the naming reads the scene too; section 34);
+#   demo: `make demo`, the default (the small pretrained backbone, a stage 1 that reads the
+#   scene, the pose head with the text namer, five hands; section 35);
+#   demo-8-layers: the default before section 35 (the LM's first 8 layers, 100 stage-1 steps
+#   of the paper's mix, the VLM's classifier names; section 17), whose VLM barely reads the scene;
+#   reads-scene: the demo with the VLM's classifier naming (section 34: 33% on id-direct);
 #   paper-tiny: the paper's setting on the random tiny backbone (the demo before section 17: 0%);
 #   qwen2.5-vl: the paper's backbone and setting, bf16 (needs --model-path and a GPU; not run on
 #   this project's CPU machines).
 DEMO_CONFIGS = {
-    "tiny": DemoConfig(preset="tiny", object_poses=False, use_state=False, appearances="fixed", episodes_per_task=1,
-                       image_size=112, stage1_steps=2, stage2_steps=2, stage2_batch_size=4, stage2_frame_stride=1,
-                       trials=1, workers=1),
+    "tiny": DemoConfig(preset="tiny", object_poses=False, pose_namer="vlm", use_state=False, appearances="fixed",
+                       episodes_per_task=1, image_size=112, stage1_steps=2, stage2_steps=2, stage2_batch_size=4,
+                       stage2_frame_stride=1, trials=1, workers=1, **_paper_stage1()),
     "demo": DemoConfig(),
-    "reads-scene": DemoConfig(lm_layers=READS_SCENE_LM_LAYERS, stage1_steps=1000,
-                              stage1_format_weights=dict(READS_SCENE_FORMAT_WEIGHTS), stage1_group_formats=True,
-                              stage1_freeze_embeddings=True),
+    "demo-8-layers": DemoConfig(lm_layers=CPU_LM_LAYERS, stage1_steps=100, pose_namer="vlm", **_paper_stage1()),
+    "reads-scene": DemoConfig(pose_namer="vlm"),
     "paper-tiny": DemoConfig(preset="tiny", episodes_per_task=4, **_PAPER),
     "qwen2.5-vl": DemoConfig(preset="qwen2.5-vl", mixed_precision="bf16", lora=True, episodes_per_task=30,
                              trials=20, **{**_PAPER, "stage1_steps": 2000}),
@@ -127,7 +140,13 @@ def _parse(argv: list[str] | None) -> DemoConfig:
             break
     if name not in DEMO_CONFIGS:
         raise SystemExit(f"{PROG}: --config must be one of {', '.join(DEMO_CONFIGS)}, got {name!r}")
-    return parse(DemoConfig, argv, f"{PROG} [--config {'|'.join(DEMO_CONFIGS)}]", default=DEMO_CONFIGS[name])
+    cfg = parse(DemoConfig, argv, f"{PROG} [--config {'|'.join(DEMO_CONFIGS)}]", default=DEMO_CONFIGS[name])
+    if cfg.pose_namer not in POSE_NAMERS:  # checked before the steps, not after stage 1
+        raise SystemExit(f"{PROG}: --pose-namer must be one of {', '.join(POSE_NAMERS)}, got {cfg.pose_namer!r}")
+    if cfg.pose_namer != "vlm" and not cfg.object_poses:
+        raise SystemExit(f"{PROG}: --pose-namer {cfg.pose_namer} names the object_poses head's objects: it needs "
+                         f"--object-poses True")
+    return cfg
 
 
 def _run(cmd: list[str]) -> None:
@@ -182,13 +201,24 @@ def _stage1_config(cfg: DemoConfig, dataset: Path, out: Path, policy_type: str, 
         freeze_embeddings=cfg.stage1_freeze_embeddings, seed=cfg.seed, resume=True)
 
 
+def _stage2_config(cfg: DemoConfig, dataset: Path, init: Path, out: Path, train_vlm: bool = False):
+    """The `train stage2` run of one of the demo's policies, from its stage-1 checkpoint `init`."""
+    from intentionvla.train.stage2 import Stage2Config
+
+    return Stage2Config(
+        out=str(out), dataset=str(dataset), init=str(init), steps=cfg.stage2_steps, train_vlm=train_vlm,
+        batch_size=cfg.stage2_batch_size, n_noise_samples=cfg.stage2_noise_samples, lr=cfg.stage2_lr,
+        warmup_steps=200, frame_stride=cfg.stage2_frame_stride, seed=cfg.seed, mixed_precision=cfg.mixed_precision,
+        namer="" if cfg.pose_namer == "vlm" else cfg.pose_namer, resume=True)
+
+
 def _train_and_eval(cfg: DemoConfig, dataset: Path, out: Path, label: str, policy_type: str, *,
                     drop: str = "", train_vlm: bool = False, ablation: str = "",
                     suites: str | None = None) -> Path:
     from intentionvla.eval.cli import run as run_eval
     from intentionvla.eval.config import EvalConfig
     from intentionvla.train.stage1 import run_stage1
-    from intentionvla.train.stage2 import Stage2Config, run_stage2
+    from intentionvla.train.stage2 import run_stage2
 
     main_policy = label == "intentionvla"
     # The joint-training ablation shares the main stage 1; the data ablations have their own.
@@ -196,11 +226,7 @@ def _train_and_eval(cfg: DemoConfig, dataset: Path, out: Path, label: str, polic
     policy = out / ("policy" if main_policy else f"policy-{label}")
     results = out / ("results.json" if main_policy else f"results-{label}.json")
     _step("intentionvla train stage1", _stage1_config(cfg, dataset, stage1, policy_type, drop), run_stage1)
-    _step("intentionvla train stage2", Stage2Config(
-        out=str(policy), dataset=str(dataset), init=str(stage1), steps=cfg.stage2_steps, train_vlm=train_vlm,
-        batch_size=cfg.stage2_batch_size, n_noise_samples=cfg.stage2_noise_samples, lr=cfg.stage2_lr,
-        warmup_steps=200, frame_stride=cfg.stage2_frame_stride, seed=cfg.seed, mixed_precision=cfg.mixed_precision,
-        resume=True), run_stage2)
+    _step("intentionvla train stage2", _stage2_config(cfg, dataset, stage1, policy, train_vlm), run_stage2)
     if results.exists():  # evaluated before: keep it (delete the file to re-run)
         print(f"\n(results exist, skipping: {results})")
         return results

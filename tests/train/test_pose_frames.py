@@ -249,6 +249,46 @@ def test_a_text_namer_is_fitted_with_the_grounding_kinds_and_the_engine_names_by
     assert info["instruction"] in engine.policy.object_poses.namer._embedded  # named by the text namer
 
 
+def test_stage2_fits_a_text_namer_over_the_datasets_objects_and_trains_its_presence_head(poses_policy, tmp_path):
+    """`train stage2 --namer text`: no grounding frames; the namer's kinds are the dataset's
+    own objects, it is fitted once (a resumed run keeps it), the presence head trains beside
+    the localizer, and the engine names by the namer."""
+    from intentionvla.infer.engine import InferenceEngine
+    from intentionvla.model import load_policy
+    from intentionvla.sim.env import IntentionSimEnv
+    from intentionvla.sim.tasks import get_task
+    from intentionvla.train.stage2 import Stage2Config, run_stage2
+
+    from tiny_fixtures import build_tiny_sentence_encoder
+
+    dataset, _, ladder = poses_policy[:3]
+    encoder = build_tiny_sentence_encoder(tmp_path / "encoder", [get_task(t).direct for t in TASKS])
+    cfg = Stage2Config(out=str(tmp_path / "named"), dataset=str(dataset), init=str(ladder / "full-stage1"), steps=2,
+                       batch_size=4, warmup_steps=0, progress=False, namer="text", text_encoder=str(encoder))
+    with pytest.raises(ValueError, match="--namer"):
+        run_stage2(dataclasses.replace(cfg, namer="vlm", out=str(tmp_path / "refused")))
+    run_stage2(dataclasses.replace(cfg, stop_after=1, save_every=1))
+    halfway = load_policy(tmp_path / "named")
+    assert run_stage2(dataclasses.replace(cfg, resume=True)).step == 2
+    after = load_policy(tmp_path / "named")
+    head, init = after.policy.object_poses, load_policy(ladder / "full-stage1").policy.object_poses
+    assert after.policy.config.pose_namer == "text" and head.namer is not None
+    assert head.objects == init.objects  # the dataset's objects only: no kinds added
+    assert after.extra["namer"]["examples"] == len(TASKS) and after.extra["namer"] == halfway.extra["namer"]
+    assert set(after.extra["namer"]["looks"]) <= set(head.objects)
+    state, half = after.policy.state_dict(), halfway.policy.state_dict()
+    assert all(torch.equal(state[k], half[k]) for k in state if k.startswith("object_poses.namer."))  # fitted once
+    assert not all(torch.equal(state[k], half[k]) for k in state if k.startswith("object_poses.presence."))
+
+    env = IntentionSimEnv(cameras=("front",), image_size=64)
+    obs, info = env.reset(seed=4, options={"task": TASKS[0]})
+    env.close()
+    engine = InferenceEngine.from_checkpoint(tmp_path / "named")
+    result = engine.infer(obs["images"]["front"], info["instruction"], obs["state"], seed=0)
+    assert result.actions.shape == (16, 7) and np.isfinite(result.actions).all()
+    assert info["instruction"] in engine.policy.object_poses.namer._embedded
+
+
 def test_the_ladder_refines_then_teaches_kinds_and_evaluates_that_policy(poses_policy, grounding_file, tmp_path):
     """--refine-readout per-object --ground-scenes N: the refinement (its readout split) goes to
     full-refined, the grounding scenes' kinds and a text namer are added on top of it into

@@ -20,8 +20,10 @@ suites at seed 1; eval uses seed 0).
 The same refinement teaches the head kinds no task moves (docs/training.md, "Finding
 objects of a kind"): with grounding frames (eval.pose_frames.collect_grounding_frames)
 and `add_objects`, their kinds join the head's objects; with `namer` "text" the head gets a
-text namer (model.namer, fitted here: fit_text_namer on namer_examples) and a presence head
-trained beside the localizer on every frame's scene (scene_labels).
+text namer (model.namer, fitted here: fit_namer on namer_examples) and a presence head
+trained beside the localizer on every frame's scene (scene_labels). Stage 2 can give a
+policy the same namer over its dataset's objects alone (`train stage2 --namer text`,
+dataset_catalog: each object its own kind), with no grounding frames.
 """
 from __future__ import annotations
 
@@ -76,6 +78,25 @@ def object_table(summaries: list[dict[str, Any]]) -> dict[str, dict[str, str]]:
     from intentionvla.core.grammar import humanize
 
     return {humanize(name): entry for summary in summaries for name, entry in summary.get("catalog", {}).items()}
+
+
+def dataset_catalog(demos: Stage2Dataset) -> dict[str, Any]:
+    """A dataset alone as a frames file's summary (its "catalog"), for a text namer fitted
+    without grounding frames: every object of its scenes is its own kind, described by its
+    name in words."""
+    from intentionvla.annotate.formats import episode_objects
+    from intentionvla.core.grammar import humanize
+
+    episodes = sorted({e for e, _ in demos.keys})
+    names = {n for e in episodes for n in demos.frames.scene_objects(e)}
+    names |= {n for pair in episode_objects(demos.frames.root).values() for n in pair}
+    return {"catalog": {n: {"kind": humanize(n), "description": humanize(n)} for n in sorted(names)}}
+
+
+def demo_scene_labels(demos: Stage2Dataset, objects: tuple[str, ...], summaries: list[dict[str, Any]]
+                      ) -> dict[str, torch.Tensor]:
+    """scene_labels of every sample of `demos` (its episode's scene, sim record's meta)."""
+    return scene_labels([demos.frames.scene_objects(e) for e, _ in demos.keys], objects, object_table(summaries))
 
 
 def _entry(table: dict[str, dict[str, str]], name: str) -> dict[str, str]:
@@ -205,10 +226,7 @@ class LocalizerObjective(nn.Module):
         maps = batch["maps"].float()
         loss = self.head.localizer.loss(maps, batch["raw_state"], self.head.selector(batch["objects"]),
                                         batch["env_state"], batch["pixels"])
-        known = batch.get("scene_known")
-        if self.head.presence is not None and known is not None and known.any():  # the text namer's
-            loss = loss + self.head.presence.loss(maps[known], batch["scene"][known])
-        return loss
+        return loss + self.head.presence_loss(maps, batch)  # the text namer's
 
 
 def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
@@ -252,10 +270,10 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
     rollouts = [indexed_by(t, summary, head.objects, f) for (t, summary), f in zip(frames, cfg.frames)]
     namer_report = {k: v for k, v in loaded.extra.get("localizer", {}).items() if k == "namer"} if resuming else {}
     if (cfg.namer == "text" or head.namer is not None) and not resuming:
-        namer_report = _fit_namer(cfg, policy, demos, summaries)
+        namer_report = fit_namer(policy, demos, summaries, cfg.text_encoder)
     if head.presence is not None:  # its labels: every frame's scene
         table = object_table(summaries)
-        labels.update(scene_labels([demos.frames.scene_objects(e) for e, _ in demos.keys], head.objects, table))
+        labels.update(demo_scene_labels(demos, head.objects, summaries))
         for rollout, summary in zip(rollouts, summaries):
             rollout.update(scene_labels(frame_scenes(summary, len(rollout["maps"])), head.objects, table))
     fingerprint = {"policy": checkpoint_fingerprint(cfg.policy), "dataset": dataset_fingerprint(cfg.dataset)}
@@ -294,12 +312,15 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
                         carry=(CACHE_DIR,))
 
 
-def _fit_namer(cfg: LocalizerConfig, policy, demos: Stage2Dataset, summaries: list[dict[str, Any]]) -> dict[str, Any]:
-    """Give the policy a text namer over its head's objects, fitted -> what the checkpoint records."""
+def fit_namer(policy, demos: Stage2Dataset, summaries: list[dict[str, Any]], text_encoder: str = "") -> dict[str, Any]:
+    """Give the policy a text namer over its head's objects (and a new presence head), the
+    namer fitted on `demos`' and the frames files' instructions (`summaries`, their catalog
+    naming every object's kind) -> what the checkpoint records. `text_encoder`: the sentence
+    encoder's folder ("": the policy's, else all-MiniLM-L6-v2 from its wheel)."""
     from intentionvla.model.text_encoder import sentence_encoder
 
     pcfg, head = policy.config, policy.object_poses
-    encoder_path = cfg.text_encoder or (pcfg.pose_text_encoder if pcfg.pose_namer == "text" else "")
+    encoder_path = text_encoder or (pcfg.pose_text_encoder if pcfg.pose_namer == "text" else "")
     encoder = sentence_encoder(encoder_path)
     pcfg.pose_namer, pcfg.pose_text_encoder, pcfg.pose_text_dim = "text", encoder_path, encoder.dim
     head.set_text_namer(encoder.dim)

@@ -36,10 +36,17 @@ from .feature_cache import (CACHE_DIR, build_or_load, build_or_load_pose_maps, c
                             samples_fingerprint)
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
 from .normalization import dataset_normalizer
+from .pose_frames import dataset_catalog, demo_scene_labels, fit_namer
 
 # Checkpoint facts that stage 2 carries over from its stage-1 init (the reasoning grammar, or
 # the free reasoning's vocabulary).
 INHERITED_EXTRA = ("reasoning_objects", "reasoning_vocabulary")
+
+
+# --namer text: the presence head trains on this many samples of each batch (drawn at random;
+# its convolutions over the 28 x 28 maps cost about 0.01 s a sample on 2 CPU cores, against
+# a 0.35 s step at batch 64; 8 samples made the step 0.42 s).
+PRESENCE_SAMPLES = 4
 
 
 @dataclass
@@ -57,6 +64,12 @@ class Stage2Config(LoopConfig):
     # (detached) estimate instead of the true poses, so the DiT learns the estimates' errors
     estimated_poses: float = 0.0
     frame_stride: int = 1  # train on every k-th frame of each episode (1: all; the caches cost k times less)
+    # object_poses: "text" names the objects from the instruction by a sentence encoder
+    # (model.namer) fitted here on the dataset's instructions, each object its own kind, and
+    # trains a presence head beside the localizer (no grounding frames); "": the VLM's
+    # classifier over the prompt's states (PolicyConfig.pose_namer "vlm")
+    namer: str = ""
+    text_encoder: str = ""  # with namer "text": the sentence encoder's folder ("": all-MiniLM-L6-v2 from its wheel)
 
     @property
     def cached(self) -> bool:
@@ -65,7 +78,9 @@ class Stage2Config(LoopConfig):
     def run_config(self) -> dict[str, Any]:
         keep = ("train_vlm", "train_queries", "n_noise_samples", "seed", "batch_size", "grad_accum",
                 "estimated_poses", "frame_stride")
-        return {"stage": 2, **{k: getattr(self, k) for k in keep}}
+        # set only when given, so runs from before them resume
+        optional = {k: getattr(self, k) for k in ("namer", "text_encoder") if getattr(self, k)}
+        return {"stage": 2, **{k: getattr(self, k) for k in keep}, **optional}
 
 
 class DiffusionObjective(nn.Module):
@@ -109,8 +124,10 @@ class DiffusionObjective(nn.Module):
         tokens = head.tokens(condition)
         loss = self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"),
                                        pose_tokens=tokens)
-        return loss + head.loss(batch["pose_maps"].float(), self.policy.selector_states(feats, prompt),
-                                batch["raw_state"], batch["env_state"], batch["pixels"], batch["objects"])
+        maps = batch["pose_maps"].float()
+        return loss + head.loss(maps, self.policy.selector_states(feats, prompt), batch["raw_state"],
+                                batch["env_state"], batch["pixels"], batch["objects"]) + head.presence_loss(
+                                    maps, batch, PRESENCE_SAMPLES)
 
 
 def object_pose_labels(dataset: Stage2Dataset, head) -> tuple[dict[str, torch.Tensor], dict]:
@@ -146,6 +163,8 @@ def select_trainable(policy, train_vlm: bool, train_queries: bool) -> list[tuple
     if policy.object_poses is not None:
         policy.object_poses.requires_grad_(True)
         policy.object_poses.trunk.requires_grad_(False)  # ImageNet's, frozen
+        if policy.object_poses.namer is not None:  # fitted before (train.pose_frames.fit_namer)
+            policy.object_poses.namer.requires_grad_(False)
     if policy.queries is not None:  # pi0's expert has none
         policy.queries.requires_grad_(train_vlm or train_queries)
     if train_vlm:
@@ -167,6 +186,9 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
         raise ValueError("--n-noise-samples and --cache-batch-size must be >= 1")
     if not 0.0 <= cfg.estimated_poses <= 1.0:
         raise ValueError(f"--estimated-poses is a share of the samples, in [0, 1]; got {cfg.estimated_poses}")
+    if cfg.namer not in ("", "text"):
+        raise ValueError(f"--namer is 'text' (a sentence encoder names the objects) or '' (the VLM's classifier), "
+                         f"got {cfg.namer!r}")
     check_out(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
     done = finished_run(cfg, cfg.run_config())
     if done is not None:
@@ -179,9 +201,10 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
                          fresh=() if resuming else (POSE_LOCALIZER,))
     policy = loaded.policy
     pcfg = policy.config
-    if cfg.estimated_poses and not pcfg.object_poses:
-        raise ValueError(f"--estimated-poses feeds the DiT the object_poses head's estimates; {cfg.init} "
-                         f"was built without object_poses")
+    for flag, given in (("--estimated-poses", cfg.estimated_poses), ("--namer", cfg.namer)):
+        if given and not pcfg.object_poses:
+            raise ValueError(f"{flag} is about the object_poses head's estimates; {cfg.init} was built without "
+                             f"object_poses")
     if cfg.train_queries and policy.uses_prefix:
         raise ValueError(f"--train-queries: {cfg.init} is a {pcfg.policy_type} policy, whose expert has no queries "
                          f"(--train-vlm trains its VLM)")
@@ -203,6 +226,9 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     texts = {dataset.frames.instruction(e) for e, _ in dataset.keys} | set((dataset.reasoning or {}).values())
     for text in texts:  # a special token in the data fails now, not mid-run
         check_free_text(policy.processor.tokenizer, text)
+    namer_report = {k: loaded.extra[k] for k in ("namer",) if k in loaded.extra} if resuming else {}
+    if cfg.namer == "text" and not resuming:  # a resumed run has it in its weights
+        namer_report = fit_namer(policy, dataset, [dataset_catalog(dataset)], cfg.text_encoder)
     named = select_trainable(policy, cfg.train_vlm, cfg.train_queries)
 
     actions = torch.from_numpy(np.stack([dataset.chunk(i) for i in range(len(dataset))]))  # (S, H, A)
@@ -225,6 +251,8 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
             policy.object_poses.set_statistics(poses["raw_state"].numpy(), poses["env_state"].numpy(),
                                                poses["pose_condition"].numpy())
             policy.object_poses.localizer.set_camera(calibration)
+        if cfg.namer == "text":  # the presence head's labels: every sample's scene
+            poses.update(demo_scene_labels(dataset, policy.object_poses.objects, [dataset_catalog(dataset)]))
 
     device = accelerator.device
 
@@ -245,7 +273,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
 
     extra = {"stage": 2, "init": str(cfg.init), "train": {k: v for k, v in asdict(cfg).items()
                                                           if not isinstance(v, (set, tuple))},
-             "command": command_line("intentionvla train stage2", cfg),
+             "command": command_line("intentionvla train stage2", cfg), **namer_report,
              **{k: loaded.extra[k] for k in INHERITED_EXTRA if k in loaded.extra}}
 
     def save_checkpoint(path: Path, write_extra) -> None:
