@@ -42,7 +42,7 @@ class DemoConfig:
     named config (DEMO_CONFIGS: tiny, demo, demo-8-layers, reads-scene, paper-tiny, qwen2.5-vl); any flag
     then overrides it. The defaults are `make demo`'s: the small preset, a stage 1 whose VLM
     reads the scene, and the ladder's rung-2 recipe with the objects named from the words,
-    in about 37 minutes on 2 CPU cores (docs/results.md, section 35)."""
+    in about 35 minutes on 2 CPU cores (docs/results.md, section 35)."""
 
     out: str = "outputs/demo"  # output root
     preset: str = "small"  # the VLM backbone: small (pretrained MobileNetV2 + SmolLM2-135M, from wheels) | tiny (random Qwen2.5-VL, fast) | qwen2.5-vl (--model-path)
@@ -71,7 +71,9 @@ class DemoConfig:
     stage1_format_weights: dict[str, float] = field(default_factory=lambda: dict(READS_SCENE_FORMAT_WEIGHTS))
     stage1_group_formats: bool = True  # stage-1 batches of one format each (less padding)
     stage1_freeze_embeddings: bool = True  # stage 1 leaves the LM's pretrained vocabulary matrix frozen
-    stage2_steps: int = 2000
+    # 1,600 stage-2 steps (section 17 trained 2,000: cut to keep the reading stage 1 inside
+    # the budget, section 35)
+    stage2_steps: int = 1600
     stage2_batch_size: int = 64
     stage2_lr: float = 5e-4
     stage2_noise_samples: int = 1
@@ -116,7 +118,8 @@ DEMO_CONFIGS = {
                        episodes_per_task=1, image_size=112, stage1_steps=2, stage2_steps=2, stage2_batch_size=4,
                        stage2_frame_stride=1, trials=1, workers=1, **_paper_stage1()),
     "demo": DemoConfig(),
-    "demo-8-layers": DemoConfig(lm_layers=CPU_LM_LAYERS, stage1_steps=100, pose_namer="vlm", **_paper_stage1()),
+    "demo-8-layers": DemoConfig(lm_layers=CPU_LM_LAYERS, stage1_steps=100, stage2_steps=2000, pose_namer="vlm",
+                                **_paper_stage1()),
     "reads-scene": DemoConfig(pose_namer="vlm"),
     "paper-tiny": DemoConfig(preset="tiny", episodes_per_task=4, **_PAPER),
     "qwen2.5-vl": DemoConfig(preset="qwen2.5-vl", mixed_precision="bf16", lora=True, episodes_per_task=30,

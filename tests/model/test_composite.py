@@ -116,33 +116,6 @@ def test_the_adapter_lr_scale_is_refused_for_a_backbone_without_an_adapter():
         adapter_lr_scales(qwen, 10.0)
 
 
-def test_remembered_cells_equal_the_cnns_and_skip_it_for_images_seen_before(policy, monkeypatch):
-    """CellMemo: the CNN's features, the CNN run on unseen images only (once for a repeat
-    within a batch), and the oldest dropped beyond its size."""
-    from intentionvla.model.composite import CellMemo
-
-    backbone = policy.backbone
-    pixels = policy.processor(_images(3), ["x"] * 3)["pixel_values"]  # (3, 3, S, S)
-    expected = backbone.cell_features(pixels)
-    backbone.remember_cells(1 << 20)
-    seen: list[int] = []
-    cnn = backbone._cnn_cells
-    monkeypatch.setattr(backbone, "_cnn_cells", lambda x: (seen.append(len(x)), cnn(x))[1])
-    # equal up to the CNN's rounding at another batch size
-    torch.testing.assert_close(backbone.cell_features(pixels[[0, 1, 0]]), expected[[0, 1, 0]], atol=1e-4, rtol=1e-4)
-    torch.testing.assert_close(backbone.cell_features(pixels[[2, 1]]), expected[[2, 1]], atol=1e-4, rtol=1e-4)
-    assert seen == [2, 1] and (backbone.cell_memo.hits, backbone.cell_memo.misses) == (2, 3)
-    backbone.remember_cells(0)  # forgotten: the CNN again
-    backbone.cell_features(pixels[:1])
-    assert backbone.cell_memo is None and seen == [2, 1, 1]
-    one = expected[0].numel() * expected.element_size()
-    small = CellMemo(2 * one)  # room for two images' cells
-    small(pixels, cnn)
-    assert small.bytes == 2 * one and len(small._cells) == 2
-    with pytest.raises(ValueError, match="positive size"):
-        CellMemo(0)
-
-
 def test_a_missing_wheel_is_named(monkeypatch):
     from intentionvla.model import BackboneConfig, PolicyConfig, build_policy
 

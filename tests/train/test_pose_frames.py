@@ -251,8 +251,8 @@ def test_a_text_namer_is_fitted_with_the_grounding_kinds_and_the_engine_names_by
 
 def test_stage2_fits_a_text_namer_over_the_datasets_objects_and_trains_its_presence_head(poses_policy, tmp_path):
     """`train stage2 --namer text`: no grounding frames; the namer's kinds are the dataset's
-    own objects, it is fitted once (a resumed run keeps it), the presence head trains beside
-    the localizer, and the engine names by the namer."""
+    own objects, it and its presence head are fitted once before the loop (a resumed run
+    keeps them), and the engine names by the namer."""
     from intentionvla.infer.engine import InferenceEngine
     from intentionvla.model import load_policy
     from intentionvla.sim.env import IntentionSimEnv
@@ -276,9 +276,11 @@ def test_stage2_fits_a_text_namer_over_the_datasets_objects_and_trains_its_prese
     assert head.objects == init.objects  # the dataset's objects only: no kinds added
     assert after.extra["namer"]["examples"] == len(TASKS) and after.extra["namer"] == halfway.extra["namer"]
     assert set(after.extra["namer"]["looks"]) <= set(head.objects)
+    assert after.extra["namer"]["presence_accuracy"] >= 0.9  # its own frames' scenes, told apart
     state, half = after.policy.state_dict(), halfway.policy.state_dict()
-    assert all(torch.equal(state[k], half[k]) for k in state if k.startswith("object_poses.namer."))  # fitted once
-    assert not all(torch.equal(state[k], half[k]) for k in state if k.startswith("object_poses.presence."))
+    fitted = [k for k in state if k.startswith(("object_poses.namer.", "object_poses.presence."))]
+    assert fitted and all(torch.equal(state[k], half[k]) for k in fitted)  # fitted once, before the loop
+    assert not all(torch.equal(state[k], half[k]) for k in state if k.startswith("object_poses.localizer."))
 
     env = IntentionSimEnv(cameras=("front",), image_size=64)
     obs, info = env.reset(seed=4, options={"task": TASKS[0]})

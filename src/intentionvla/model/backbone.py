@@ -17,9 +17,6 @@ inference engine work with any family:
         context_prefix(ctx): the same of a prefilled KV cache;  rotate(q, k, positions):
         the family's rotary embedding at text positions;  attention_layout
     frozen_prefixes / adapter_prefixes: parameters never trained / trained beside LoRA
-    remember_cells(max_bytes): remember the frozen vision's features per image for the
-        training passes that show it again (0: none; the composite's CNN; Qwen2.5-VL's
-        vision tower may train, so it keeps none)
 
 Qwen2.5-VL positions are explicit (nanoVLM style) so that a KV-cached continuation gets
 the same M-RoPE positions as a full forward: after the image, a text token at sequence
@@ -157,9 +154,6 @@ class QwenVLBackbone(nn.Module):
     def language_model(self) -> nn.Module:
         """The decoder stack LoRA adapts."""
         return self.hf.model.language_model
-
-    def remember_cells(self, max_bytes: int) -> None:
-        """The backbone interface's vision memo: none here (the vision tower may train)."""
 
     @property
     def hidden_size(self) -> int:

@@ -13,20 +13,14 @@ from pretrained parts that ship inside PyPI wheels:
 Positions are 1-D: a token's position is its index among the real (unpadded) tokens, so a
 KV-cached continuation at sequence index i gets position i, as in a full forward.
 
-The CNN is frozen, so its cell features are a function of the image alone: training can
-remember them per image (`remember_cells`, CellMemo), and a frame seen again skips the CNN
-(stage 1 visits a frame about 1.4 times in `make demo`).
-
     CompositeProcessor(tokenizer, image_size, grid)(images, text) -> input_ids, pixel_values, image_grid_thw
     build_composite_backbone(config, tokenizer) -> CompositeVLBackbone   (random or from the wheels)
     load_composite_backbone(dir, config) / CompositeVLBackbone.save_pretrained(dir)
 """
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import json
-from collections import OrderedDict
 from pathlib import Path
 from typing import Any
 
@@ -120,39 +114,6 @@ class CompositeProcessor:
         self.tokenizer.save_pretrained(str(path))
 
 
-class CellMemo:
-    """Per image (keyed by a digest of its normalized pixels) the frozen CNN's cell features
-    (g*g, F), the least recently used dropped beyond `max_bytes`."""
-
-    def __init__(self, max_bytes: int):
-        if max_bytes <= 0:
-            raise ValueError(f"a cell memo needs a positive size in bytes, got {max_bytes}")
-        self.max_bytes, self.bytes, self.hits, self.misses = max_bytes, 0, 0, 0
-        self._cells: OrderedDict[bytes, torch.Tensor] = OrderedDict()
-
-    def __call__(self, pixel_values: torch.Tensor, compute) -> torch.Tensor:
-        """(B, 3, S, S) images + compute((b, 3, S, S)) -> (b, g*g, F) -> (B, g*g, F), the CNN run
-        on the images not remembered only."""
-        keys = [hashlib.blake2b(x.detach().float().contiguous().cpu().numpy().tobytes(), digest_size=16).digest()
-                for x in pixel_values]
-        missing = list(dict.fromkeys(k for k in keys if k not in self._cells))
-        if missing:
-            first = {k: keys.index(k) for k in missing}
-            fresh = compute(pixel_values[[first[k] for k in missing]])
-            for key, cells in zip(missing, fresh):
-                self._cells[key] = cells.clone()
-                self.bytes += cells.numel() * cells.element_size()
-        self.hits += len(keys) - len(missing)
-        self.misses += len(missing)
-        out = torch.stack([self._cells[k] for k in keys])
-        for key in keys:
-            self._cells.move_to_end(key)
-        while self.bytes > self.max_bytes and len(self._cells) > 1:
-            _, dropped = self._cells.popitem(last=False)
-            self.bytes -= dropped.numel() * dropped.element_size()
-        return out
-
-
 class CompositeVLBackbone(nn.Module):
     """Frozen pretrained CNN + trained projector + causal LM, behind the backbone interface
     the policy uses (embed, batch_hidden, prefill, extend, logits)."""
@@ -171,12 +132,6 @@ class CompositeVLBackbone(nn.Module):
         d = lm.config.hidden_size
         self.projector = nn.Sequential(nn.Linear(token_features(grid, image_size, detail_layer, cell_coords), d),
                                        nn.GELU(), nn.Linear(d, d))
-        self.cell_memo: CellMemo | None = None
-
-    def remember_cells(self, max_bytes: int) -> None:
-        """Remember the frozen CNN's cell features per image, up to `max_bytes` (CellMemo; 0:
-        remember none, and forget what was)."""
-        self.cell_memo = CellMemo(max_bytes) if max_bytes else None
 
     def train(self, mode: bool = True) -> CompositeVLBackbone:
         super().train(mode)
@@ -210,12 +165,7 @@ class CompositeVLBackbone(nn.Module):
 
     def cell_features(self, pixel_values: torch.Tensor) -> torch.Tensor:
         """(B, 3, S, S) normalized images -> (B, g*g, F) what the projector reads per image cell
-        (the frozen CNN's; F = token_features(...)), rows first; remembered ones not recomputed."""
-        if self.cell_memo is not None:
-            return self.cell_memo(pixel_values, self._cnn_cells)
-        return self._cnn_cells(pixel_values)
-
-    def _cnn_cells(self, pixel_values: torch.Tensor) -> torch.Tensor:
+        (the frozen CNN's; F = token_features(...)), rows first."""
         g, trunk = self.grid, self.vision.features
         with torch.no_grad():
             x, parts = pixel_values.float(), []

@@ -496,13 +496,11 @@ class GroundedPoses(nn.Module):
         named = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), objects.reshape(-1))
         return named + self.localizer.loss(maps, state, self.selector(objects), env_state, pixels)
 
-    def presence_loss(self, maps: torch.Tensor, batch: dict[str, torch.Tensor],
-                      samples: int | None = None) -> torch.Tensor:
+    def presence_loss(self, maps: torch.Tensor, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """The presence head's loss on the frames whose scene is known (batch "scene" (B, V),
-        "scene_known" (B,); train.pose_frames.scene_labels), the first `samples` of them
-        (None: all); 0 without a presence head or such frames."""
+        "scene_known" (B,); train.pose_frames.scene_labels); 0 without a presence head or
+        such frames."""
         known = batch.get("scene_known")
         if self.presence is None or known is None or not known.any():
             return maps.new_zeros(())
-        rows = known.nonzero().squeeze(1)[:samples]
-        return self.presence.loss(maps[rows], batch["scene"][rows])
+        return self.presence.loss(maps[known], batch["scene"][known])

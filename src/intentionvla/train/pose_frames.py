@@ -329,6 +329,34 @@ def fit_namer(policy, demos: Stage2Dataset, summaries: list[dict[str, Any]], tex
     return {"namer": {"examples": len(instructions), "train_accuracy": accuracy, "looks": looks}}
 
 
+def fit_presence(head, maps: torch.Tensor, scenes: dict[str, torch.Tensor], steps: int = 200,
+                 batch_size: int = 16, lr: float = 1e-3, seed: int = 0) -> float:
+    """Fit the head's presence head (model.namer.KindPresence) on frozen pose maps (n, T, C)
+    and their scene_labels, alone (AdamW, random batches; the maps do not change as the
+    policy trains, so it need not train beside it) -> the share of frames whose every kind
+    it then tells right (in or not in the scene)."""
+    presence, known = head.presence, scenes["scene_known"]
+    rows = known.nonzero().squeeze(1)
+    if not len(rows):
+        raise ValueError("no frame's scene is known: the presence head has nothing to learn from")
+    device = next(presence.parameters()).device
+    generator = torch.Generator().manual_seed(seed)
+    optimizer = torch.optim.AdamW(presence.parameters(), lr=lr)
+    with torch.enable_grad():
+        presence.requires_grad_(True)
+        for _ in range(steps):
+            pick = rows[torch.randint(len(rows), (batch_size,), generator=generator)]
+            loss = head.presence_loss(maps[pick].to(device).float(), {k: v[pick].to(device) for k, v in scenes.items()})
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        presence.requires_grad_(False)
+    with torch.no_grad():
+        right = [((presence(maps[chunk].to(device).float()) > 0) == scenes["scene"][chunk].to(device).bool()).all(-1)
+                 for chunk in rows.split(256)]
+    return float(torch.cat(right).float().mean())
+
+
 def _same_camera(a: dict, b: dict) -> bool:
     """Two calibrations of one camera pose and field of view (at any image size)."""
     def unit_k(c: dict) -> np.ndarray:

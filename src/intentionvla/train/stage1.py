@@ -40,9 +40,6 @@ PresetName = Literal[PRESETS]  # the generated CLI offers (and checks) these cho
 OWN_FIELDS = ("policy_type", "camera", "prompt_template", "backbone.preset", "backbone.path", "backbone.dtype")
 PolicyOverrides = overrides_of(PolicyConfig, OWN_FIELDS)
 LORA_FILE = "lora.safetensors"
-# The frozen vision's features stage 1 remembers per frame (model.composite.CellMemo): the
-# small preset's 7 x 7 x 1280 cells are 251 KB a frame, so `make demo`'s 5,856 frames fit.
-CELL_MEMO_BYTES = 2 << 30
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
 
@@ -264,7 +261,6 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
     for text in set(dataset.texts()):  # a special token in the data fails now, not mid-run
         check_free_text(policy.processor.tokenizer, text)
     named = trainable_params(policy, cfg.lora, cfg.freeze_embeddings)
-    policy.backbone.remember_cells(CELL_MEMO_BYTES)  # a frame drawn again skips the frozen CNN
     lr_scales = adapter_lr_scales(policy, cfg.adapter_lr_scale)
 
     def make_batch(indices: np.ndarray) -> dict[str, torch.Tensor]:
@@ -295,16 +291,13 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
                     extra)
 
     policy.train()
-    try:
-        return run_training(
-            config=cfg, objective=LMObjective(policy), named_params=named, lr_scales=lr_scales,
-            order=(dataset.format_batches(cfg.batch_size, cfg.seed) if cfg.group_formats
-                   else SampleOrder(len(dataset), cfg.seed, dataset.sample_weights())),
-            make_batch=make_batch, save_checkpoint=save_checkpoint,
-            run_config=cfg.run_config(), accelerator=accelerator,
-        )
-    finally:
-        policy.backbone.remember_cells(0)  # its memory back to the steps after (the demo's)
+    return run_training(
+        config=cfg, objective=LMObjective(policy), named_params=named, lr_scales=lr_scales,
+        order=(dataset.format_batches(cfg.batch_size, cfg.seed) if cfg.group_formats
+               else SampleOrder(len(dataset), cfg.seed, dataset.sample_weights())),
+        make_batch=make_batch, save_checkpoint=save_checkpoint,
+        run_config=cfg.run_config(), accelerator=accelerator,
+    )
 
 
 def load_policy_normalizer(path: Path):

@@ -36,17 +36,11 @@ from .feature_cache import (CACHE_DIR, build_or_load, build_or_load_pose_maps, c
                             samples_fingerprint)
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
 from .normalization import dataset_normalizer
-from .pose_frames import dataset_catalog, demo_scene_labels, fit_namer
+from .pose_frames import dataset_catalog, demo_scene_labels, fit_namer, fit_presence
 
 # Checkpoint facts that stage 2 carries over from its stage-1 init (the reasoning grammar, or
 # the free reasoning's vocabulary).
 INHERITED_EXTRA = ("reasoning_objects", "reasoning_vocabulary")
-
-
-# --namer text: the presence head trains on this many samples of each batch (drawn at random;
-# its convolutions over the 28 x 28 maps cost about 0.01 s a sample on 2 CPU cores, against
-# a 0.35 s step at batch 64; 8 samples made the step 0.42 s).
-PRESENCE_SAMPLES = 4
 
 
 @dataclass
@@ -65,9 +59,9 @@ class Stage2Config(LoopConfig):
     estimated_poses: float = 0.0
     frame_stride: int = 1  # train on every k-th frame of each episode (1: all; the caches cost k times less)
     # object_poses: "text" names the objects from the instruction by a sentence encoder
-    # (model.namer) fitted here on the dataset's instructions, each object its own kind, and
-    # trains a presence head beside the localizer (no grounding frames); "": the VLM's
-    # classifier over the prompt's states (PolicyConfig.pose_namer "vlm")
+    # (model.namer), fitted here before the first step on the dataset's instructions (each
+    # object its own kind), with its presence head on the cached pose maps (no grounding
+    # frames); "": the VLM's classifier over the prompt's states (PolicyConfig.pose_namer "vlm")
     namer: str = ""
     text_encoder: str = ""  # with namer "text": the sentence encoder's folder ("": all-MiniLM-L6-v2 from its wheel)
 
@@ -124,10 +118,8 @@ class DiffusionObjective(nn.Module):
         tokens = head.tokens(condition)
         loss = self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"),
                                        pose_tokens=tokens)
-        maps = batch["pose_maps"].float()
-        return loss + head.loss(maps, self.policy.selector_states(feats, prompt), batch["raw_state"],
-                                batch["env_state"], batch["pixels"], batch["objects"]) + head.presence_loss(
-                                    maps, batch, PRESENCE_SAMPLES)
+        return loss + head.loss(batch["pose_maps"].float(), self.policy.selector_states(feats, prompt),
+                                batch["raw_state"], batch["env_state"], batch["pixels"], batch["objects"])
 
 
 def object_pose_labels(dataset: Stage2Dataset, head) -> tuple[dict[str, torch.Tensor], dict]:
@@ -163,8 +155,9 @@ def select_trainable(policy, train_vlm: bool, train_queries: bool) -> list[tuple
     if policy.object_poses is not None:
         policy.object_poses.requires_grad_(True)
         policy.object_poses.trunk.requires_grad_(False)  # ImageNet's, frozen
-        if policy.object_poses.namer is not None:  # fitted before (train.pose_frames.fit_namer)
+        if policy.object_poses.namer is not None:  # fitted before the loop (train.pose_frames)
             policy.object_poses.namer.requires_grad_(False)
+            policy.object_poses.presence.requires_grad_(False)
     if policy.queries is not None:  # pi0's expert has none
         policy.queries.requires_grad_(train_vlm or train_queries)
     if train_vlm:
@@ -251,8 +244,10 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
             policy.object_poses.set_statistics(poses["raw_state"].numpy(), poses["env_state"].numpy(),
                                                poses["pose_condition"].numpy())
             policy.object_poses.localizer.set_camera(calibration)
-        if cfg.namer == "text":  # the presence head's labels: every sample's scene
-            poses.update(demo_scene_labels(dataset, policy.object_poses.objects, [dataset_catalog(dataset)]))
+        if cfg.namer == "text" and not resuming:  # the presence head, on every sample's scene
+            scenes = demo_scene_labels(dataset, policy.object_poses.objects, [dataset_catalog(dataset)])
+            namer_report["namer"]["presence_accuracy"] = fit_presence(policy.object_poses, poses["pose_maps"],
+                                                                      scenes, seed=cfg.seed)
 
     device = accelerator.device
 
