@@ -109,7 +109,7 @@ _PAPER = dict(object_poses=False, pose_namer="vlm", use_state=False, appearances
 #   scene, the pose head with the text namer, five hands; section 35);
 #   demo-8-layers: the default before section 35 (the LM's first 8 layers, 100 stage-1 steps
 #   of the paper's mix, the VLM's classifier names; section 17), whose VLM barely reads the scene;
-#   reads-scene: the demo with the VLM's classifier naming (section 34: 33% on id-direct);
+#   reads-scene: section 34's demo, the VLM's classifier naming and 2,000 stage-2 steps (33% on id-direct);
 #   paper-tiny: the paper's setting on the random tiny backbone (the demo before section 17: 0%);
 #   qwen2.5-vl: the paper's backbone and setting, bf16 (needs --model-path and a GPU; not run on
 #   this project's CPU machines).
@@ -120,7 +120,7 @@ DEMO_CONFIGS = {
     "demo": DemoConfig(),
     "demo-8-layers": DemoConfig(lm_layers=CPU_LM_LAYERS, stage1_steps=100, stage2_steps=2000, pose_namer="vlm",
                                 **_paper_stage1()),
-    "reads-scene": DemoConfig(pose_namer="vlm"),
+    "reads-scene": DemoConfig(pose_namer="vlm", stage2_steps=2000),
     "paper-tiny": DemoConfig(preset="tiny", episodes_per_task=4, **_PAPER),
     "qwen2.5-vl": DemoConfig(preset="qwen2.5-vl", mixed_precision="bf16", lora=True, episodes_per_task=30,
                              trials=20, **{**_PAPER, "stage1_steps": 2000}),
