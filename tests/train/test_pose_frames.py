@@ -207,14 +207,26 @@ def test_grounding_frames_are_labelled_by_kind_with_each_scenes_instruction(grou
     assert kinds[0] == summary["episodes"][0]["objects"]
 
 
+def _acts_named_by_the_text_namer(checkpoint) -> None:
+    """The engine of a text-named checkpoint acts on a reset frame, and names by the namer."""
+    from intentionvla.infer.engine import InferenceEngine
+    from intentionvla.sim.env import IntentionSimEnv
+
+    env = IntentionSimEnv(cameras=("front",), image_size=64)
+    obs, info = env.reset(seed=4, options={"task": TASKS[0]})
+    env.close()
+    engine = InferenceEngine.from_checkpoint(checkpoint)
+    result = engine.infer(obs["images"]["front"], info["instruction"], obs["state"], seed=0)
+    assert result.actions.shape == (16, 7) and np.isfinite(result.actions).all()
+    assert info["instruction"] in engine.policy.object_poses.namer._embedded  # named by the text namer
+
+
 def test_a_text_namer_is_fitted_with_the_grounding_kinds_and_the_engine_names_by_it(poses_policy, grounding_file,
                                                                                    tmp_path):
     """--add-objects --namer text: the head learns the scenes' kinds (appended to its own),
     a text namer over them names the training instructions, every other weight outside the
     localizer and the namer is the input's, and the engine acts through the namer."""
-    from intentionvla.infer.engine import InferenceEngine
     from intentionvla.model import load_policy
-    from intentionvla.sim.env import IntentionSimEnv
     from intentionvla.sim.tasks import get_task
     from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
 
@@ -240,22 +252,14 @@ def test_a_text_namer_is_fitted_with_the_grounding_kinds_and_the_engine_names_by
     kept = [k for k in old if not k.startswith(("object_poses.localizer.", "object_poses.classifier."))]
     assert all(torch.equal(after.policy.state_dict()[k], old[k]) for k in kept)
 
-    env = IntentionSimEnv(cameras=("front",), image_size=64)
-    obs, info = env.reset(seed=4, options={"task": TASKS[0]})
-    env.close()
-    engine = InferenceEngine.from_checkpoint(tmp_path / "named")
-    result = engine.infer(obs["images"]["front"], info["instruction"], obs["state"], seed=0)
-    assert result.actions.shape == (16, 7) and np.isfinite(result.actions).all()
-    assert info["instruction"] in engine.policy.object_poses.namer._embedded  # named by the text namer
+    _acts_named_by_the_text_namer(tmp_path / "named")
 
 
 def test_stage2_fits_a_text_namer_over_the_datasets_objects_and_trains_its_presence_head(poses_policy, tmp_path):
     """`train stage2 --namer text`: no grounding frames; the namer's kinds are the dataset's
     own objects, it and its presence head are fitted once before the loop (a resumed run
     keeps them), and the engine names by the namer."""
-    from intentionvla.infer.engine import InferenceEngine
     from intentionvla.model import load_policy
-    from intentionvla.sim.env import IntentionSimEnv
     from intentionvla.sim.tasks import get_task
     from intentionvla.train.stage2 import Stage2Config, run_stage2
 
@@ -282,13 +286,7 @@ def test_stage2_fits_a_text_namer_over_the_datasets_objects_and_trains_its_prese
     assert fitted and all(torch.equal(state[k], half[k]) for k in fitted)  # fitted once, before the loop
     assert not all(torch.equal(state[k], half[k]) for k in state if k.startswith("object_poses.localizer."))
 
-    env = IntentionSimEnv(cameras=("front",), image_size=64)
-    obs, info = env.reset(seed=4, options={"task": TASKS[0]})
-    env.close()
-    engine = InferenceEngine.from_checkpoint(tmp_path / "named")
-    result = engine.infer(obs["images"]["front"], info["instruction"], obs["state"], seed=0)
-    assert result.actions.shape == (16, 7) and np.isfinite(result.actions).all()
-    assert info["instruction"] in engine.policy.object_poses.namer._embedded
+    _acts_named_by_the_text_namer(tmp_path / "named")
 
 
 def test_the_ladder_refines_then_teaches_kinds_and_evaluates_that_policy(poses_policy, grounding_file, tmp_path):
