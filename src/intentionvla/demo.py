@@ -42,7 +42,7 @@ class DemoConfig:
     named config (DEMO_CONFIGS: tiny, demo, demo-8-layers, reads-scene, paper-tiny, qwen2.5-vl); any flag
     then overrides it. The defaults are `make demo`'s: the small preset, a stage 1 whose VLM
     reads the scene, and the ladder's rung-2 recipe with the objects named from the words,
-    in about 35 minutes on 2 CPU cores (docs/results.md, section 35)."""
+    in about 38 minutes with the set-up on 2 CPU cores (docs/results.md, section 35)."""
 
     out: str = "outputs/demo"  # output root
     preset: str = "small"  # the VLM backbone: small (pretrained MobileNetV2 + SmolLM2-135M, from wheels) | tiny (random Qwen2.5-VL, fast) | qwen2.5-vl (--model-path)
