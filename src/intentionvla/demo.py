@@ -91,8 +91,6 @@ class DemoConfig:
     ablations: bool = False  # also the paper's ablations on id-intention: stage-1 data without intention / spatial / compact, and the VLM trained jointly
 
 
-
-
 def _paper_stage1() -> dict[str, Any]:
     """The paper's stage 1: every format in equal share, mixed batches, the whole LM trained."""
     return dict(stage1_format_weights={}, stage1_group_formats=False, stage1_freeze_embeddings=False)

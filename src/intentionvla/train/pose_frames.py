@@ -93,10 +93,10 @@ def dataset_catalog(demos: Stage2Dataset) -> dict[str, Any]:
     return {"catalog": {n: {"kind": humanize(n), "description": humanize(n)} for n in sorted(names)}}
 
 
-def demo_scene_labels(demos: Stage2Dataset, objects: tuple[str, ...], summaries: list[dict[str, Any]]
+def demo_scene_labels(demos: Stage2Dataset, objects: tuple[str, ...], table: dict[str, dict[str, str]]
                       ) -> dict[str, torch.Tensor]:
     """scene_labels of every sample of `demos` (its episode's scene, sim record's meta)."""
-    return scene_labels([demos.frames.scene_objects(e) for e, _ in demos.keys], objects, object_table(summaries))
+    return scene_labels([demos.frames.scene_objects(e) for e, _ in demos.keys], objects, table)
 
 
 def _entry(table: dict[str, dict[str, str]], name: str) -> dict[str, str]:
@@ -273,7 +273,7 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
         namer_report = fit_namer(policy, demos, summaries, cfg.text_encoder)
     if head.presence is not None:  # its labels: every frame's scene
         table = object_table(summaries)
-        labels.update(demo_scene_labels(demos, head.objects, summaries))
+        labels.update(demo_scene_labels(demos, head.objects, table))
         for rollout, summary in zip(rollouts, summaries):
             rollout.update(scene_labels(frame_scenes(summary, len(rollout["maps"])), head.objects, table))
     fingerprint = {"policy": checkpoint_fingerprint(cfg.policy), "dataset": dataset_fingerprint(cfg.dataset)}
@@ -327,6 +327,18 @@ def fit_namer(policy, demos: Stage2Dataset, summaries: list[dict[str, Any]], tex
     instructions, pairs, looks = namer_examples(demos, summaries)
     accuracy = fit_text_namer(head.namer, encoder, head.objects, instructions, pairs, looks)
     return {"namer": {"examples": len(instructions), "train_accuracy": accuracy, "looks": looks}}
+
+
+def fit_dataset_namer(policy, demos: Stage2Dataset, maps: torch.Tensor, text_encoder: str = "",
+                      seed: int = 0) -> dict[str, Any]:
+    """Give the policy a text namer over its dataset's own objects (dataset_catalog), fitted
+    on `demos`' instructions, and its presence head fitted on their frozen pose maps (S, T, C)
+    -> what the checkpoint records (`train stage2 --namer text`)."""
+    catalog = dataset_catalog(demos)
+    report = fit_namer(policy, demos, [catalog], text_encoder)
+    scenes = demo_scene_labels(demos, policy.object_poses.objects, object_table([catalog]))
+    report["namer"]["presence_accuracy"] = fit_presence(policy.object_poses, maps, scenes, seed=seed)
+    return report
 
 
 def fit_presence(head, maps: torch.Tensor, scenes: dict[str, torch.Tensor], steps: int = 200,

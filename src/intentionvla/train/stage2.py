@@ -36,7 +36,7 @@ from .feature_cache import (CACHE_DIR, build_or_load, build_or_load_pose_maps, c
                             samples_fingerprint)
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
 from .normalization import dataset_normalizer
-from .pose_frames import dataset_catalog, demo_scene_labels, fit_namer, fit_presence
+from .pose_frames import fit_dataset_namer
 
 # Checkpoint facts that stage 2 carries over from its stage-1 init (the reasoning grammar, or
 # the free reasoning's vocabulary).
@@ -196,8 +196,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     pcfg = policy.config
     for flag, given in (("--estimated-poses", cfg.estimated_poses), ("--namer", cfg.namer)):
         if given and not pcfg.object_poses:
-            raise ValueError(f"{flag} is about the object_poses head's estimates; {cfg.init} was built without "
-                             f"object_poses")
+            raise ValueError(f"{flag} needs the object_poses head; {cfg.init} was built without object_poses")
     if cfg.train_queries and policy.uses_prefix:
         raise ValueError(f"--train-queries: {cfg.init} is a {pcfg.policy_type} policy, whose expert has no queries "
                          f"(--train-vlm trains its VLM)")
@@ -219,9 +218,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     texts = {dataset.frames.instruction(e) for e, _ in dataset.keys} | set((dataset.reasoning or {}).values())
     for text in texts:  # a special token in the data fails now, not mid-run
         check_free_text(policy.processor.tokenizer, text)
-    namer_report = {k: loaded.extra[k] for k in ("namer",) if k in loaded.extra} if resuming else {}
-    if cfg.namer == "text" and not resuming:  # a resumed run has it in its weights
-        namer_report = fit_namer(policy, dataset, [dataset_catalog(dataset)], cfg.text_encoder)
+    namer_report = {"namer": loaded.extra["namer"]} if resuming and "namer" in loaded.extra else {}
     named = select_trainable(policy, cfg.train_vlm, cfg.train_queries)
 
     actions = torch.from_numpy(np.stack([dataset.chunk(i) for i in range(len(dataset))]))  # (S, H, A)
@@ -244,10 +241,8 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
             policy.object_poses.set_statistics(poses["raw_state"].numpy(), poses["env_state"].numpy(),
                                                poses["pose_condition"].numpy())
             policy.object_poses.localizer.set_camera(calibration)
-        if cfg.namer == "text" and not resuming:  # the presence head, on every sample's scene
-            scenes = demo_scene_labels(dataset, policy.object_poses.objects, [dataset_catalog(dataset)])
-            namer_report["namer"]["presence_accuracy"] = fit_presence(policy.object_poses, poses["pose_maps"],
-                                                                      scenes, seed=cfg.seed)
+        if cfg.namer == "text" and not resuming:  # before the first step; a resumed run has it in its weights
+            namer_report = fit_dataset_namer(policy, dataset, poses["pose_maps"], cfg.text_encoder, cfg.seed)
 
     device = accelerator.device
 
