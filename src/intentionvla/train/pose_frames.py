@@ -329,18 +329,6 @@ def fit_namer(policy, demos: Stage2Dataset, summaries: list[dict[str, Any]], tex
     return {"namer": {"examples": len(instructions), "train_accuracy": accuracy, "looks": looks}}
 
 
-def fit_dataset_namer(policy, demos: Stage2Dataset, maps: torch.Tensor, text_encoder: str = "",
-                      seed: int = 0) -> dict[str, Any]:
-    """Give the policy a text namer over its dataset's own objects (dataset_catalog), fitted
-    on `demos`' instructions, and its presence head fitted on their frozen pose maps (S, T, C)
-    -> what the checkpoint records (`train stage2 --namer text`)."""
-    catalog = dataset_catalog(demos)
-    report = fit_namer(policy, demos, [catalog], text_encoder)
-    scenes = demo_scene_labels(demos, policy.object_poses.objects, object_table([catalog]))
-    report["namer"]["presence_accuracy"] = fit_presence(policy.object_poses, maps, scenes, seed=seed)
-    return report
-
-
 def fit_presence(head, maps: torch.Tensor, scenes: dict[str, torch.Tensor], steps: int = 200,
                  batch_size: int = 16, lr: float = 1e-3, seed: int = 0) -> float:
     """Fit the head's presence head (model.namer.KindPresence) on frozen pose maps (n, T, C)

@@ -36,7 +36,7 @@ from .feature_cache import (CACHE_DIR, build_or_load, build_or_load_pose_maps, c
                             samples_fingerprint)
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
 from .normalization import dataset_normalizer
-from .pose_frames import fit_dataset_namer
+from .pose_frames import dataset_catalog, demo_scene_labels, fit_namer, fit_presence, object_table
 
 # Checkpoint facts that stage 2 carries over from its stage-1 init (the reasoning grammar, or
 # the free reasoning's vocabulary).
@@ -219,6 +219,11 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     for text in texts:  # a special token in the data fails now, not mid-run
         check_free_text(policy.processor.tokenizer, text)
     namer_report = {"namer": loaded.extra["namer"]} if resuming and "namer" in loaded.extra else {}
+    # --namer text, fitted before the first step (a resumed run has it in its weights): the
+    # namer here, its presence head once the pose maps are cached
+    catalog = [dataset_catalog(dataset)] if cfg.namer == "text" and not resuming else None
+    if catalog:
+        namer_report = fit_namer(policy, dataset, catalog, cfg.text_encoder)
     named = select_trainable(policy, cfg.train_vlm, cfg.train_queries)
 
     actions = torch.from_numpy(np.stack([dataset.chunk(i) for i in range(len(dataset))]))  # (S, H, A)
@@ -241,8 +246,10 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
             policy.object_poses.set_statistics(poses["raw_state"].numpy(), poses["env_state"].numpy(),
                                                poses["pose_condition"].numpy())
             policy.object_poses.localizer.set_camera(calibration)
-        if cfg.namer == "text" and not resuming:  # before the first step; a resumed run has it in its weights
-            namer_report = fit_dataset_namer(policy, dataset, poses["pose_maps"], cfg.text_encoder, cfg.seed)
+        if catalog:
+            scenes = demo_scene_labels(dataset, policy.object_poses.objects, object_table(catalog))
+            namer_report["namer"]["presence_accuracy"] = fit_presence(policy.object_poses, poses["pose_maps"],
+                                                                      scenes, seed=cfg.seed)
 
     device = accelerator.device
 
