@@ -5,8 +5,10 @@ b"dtype": dtype.str, b"shape": [..]}`` and a numpy scalar as ``{b"__npgeneric__"
 b"data": <python value>, b"dtype": dtype.str}``; everything else is plain msgpack.
 
 `unpack` is the hardened side: it never executes anything (no pickle, no ext types),
-bounds the message size, nesting depth, container lengths and array sizes, accepts only
-boolean / integer / float dtypes, and turns every malformed input into a
+bounds the message size, nesting depth, container lengths, the items of all lists and
+maps together (counted while msgpack builds them, so a wide message of millions of small
+items is refused after the first `max_items`, in about a millisecond) and array sizes,
+accepts only boolean / integer / float dtypes, and turns every malformed input into a
 `ProtocolError` that says what was wrong.
 """
 from __future__ import annotations
@@ -38,6 +40,9 @@ class DecodeLimits:
     max_message_bytes: int = 16 * 2**20
     max_depth: int = 8  # nesting of maps/lists; an array counts as one level
     max_container_len: int = 1024  # items in one map or list
+    # items of all maps and lists of one message together (an ndarray's map counts 4): an
+    # observation is a few fields, its images and arrays travel as ndarrays, never as lists
+    max_items: int = 2**16
     max_array_elements: int = 4 * 2**20  # elements in one array (4 M = 1024x1024x4)
     max_array_ndim: int = 8
     max_string_bytes: int = 2**16
@@ -71,6 +76,22 @@ def _reject_ext(code: int, data: bytes) -> Any:
     raise ProtocolError(f"msgpack extension type {code} is not accepted")
 
 
+class _ItemBudget:
+    """msgpack's list/object hook: counts the items of each container as it is built and
+    stops the decode once the message's lists and maps hold more than `limit` together."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit, self.left = limit, limit
+
+    def __call__(self, container: Any) -> Any:
+        self.left -= len(container)
+        if self.left < 0:
+            raise ProtocolError(
+                f"message holds more than {self.limit} list and map items: send images and other "
+                "arrays as numpy arrays (msgpack-numpy), not as nested lists")
+        return container
+
+
 def unpack(data: bytes, limits: DecodeLimits = DEFAULT_LIMITS) -> Any:
     """Decode one message; raise `ProtocolError` naming the problem on any bad input."""
     if not isinstance(data, (bytes, bytearray, memoryview)):
@@ -79,9 +100,12 @@ def unpack(data: bytes, limits: DecodeLimits = DEFAULT_LIMITS) -> Any:
         raise ProtocolError(
             f"message is {len(data)} bytes, over the limit of {limits.max_message_bytes}"
         )
+    budget = _ItemBudget(limits.max_items)
     try:
         raw = msgpack.unpackb(
             data,
+            list_hook=budget,
+            object_hook=budget,
             raw=False,
             use_list=True,
             strict_map_key=True,
@@ -156,6 +180,11 @@ def _decode_array(obj: dict, limits: DecodeLimits, path: str) -> np.ndarray:
     ):
         raise ProtocolError(
             f"{path}: shape must be a list of at most {limits.max_array_ndim} non-negative ints"
+        )
+    if any(n > limits.max_array_elements for n in shape):  # e.g. (2**63, 0, 3): no elements, no sense
+        raise ProtocolError(
+            f"{path}: array of shape {tuple(shape)} has a dimension over the limit of "
+            f"{limits.max_array_elements}"
         )
     count = math.prod(shape)
     if count > limits.max_array_elements:

@@ -9,9 +9,12 @@ back the measured position), or with one TEXT frame
 `"error: <what was wrong>"` (openpi's convention for a failed request); the connection
 stays open after an error. `GET /healthz` answers 200. See docs/serving.md.
 
-Inference runs on one worker thread (requests from all clients queue in FIFO order), so
-the event loop keeps accepting, decoding and validating while the policy computes, and
-no two requests share the policy at once.
+Decoding and validating a request run on a small pool of decode threads and inference on
+one policy thread (requests from all clients queue in FIFO order), so the event loop only
+moves frames: it keeps accepting clients, answering /healthz and keepalive pings and
+timing idle connections while a message is decoded or the policy computes, and no two
+requests share the policy at once. A message's decoding is bounded (`protocol.DecodeLimits`:
+bytes, items, depth, array sizes), so every request is answered or refused in bounded time.
 """
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ from intentionvla.core.policy import check_reply, noise_seed
 from intentionvla.serve import protocol, safety, schema
 
 log = logging.getLogger(__name__)
+DECODE_THREADS = 2  # requests of different clients decode side by side, off the event loop
 
 
 class Policy(Protocol):
@@ -65,6 +69,10 @@ class ServerConfig:
             raise ValueError(f"idle timeout must be a positive number of seconds (None: never), got {timeout}")
         if self.max_connections < 1:
             raise ValueError(f"max_connections must be >= 1, got {self.max_connections}")
+        if self.max_message_bytes < 1:  # 0 or less would refuse every request
+            raise ValueError(f"max_message_bytes must be a positive number of bytes, got {self.max_message_bytes}")
+        if not 0 <= self.port <= 65535:
+            raise ValueError(f"port must be in 0..65535 (0: any free port), got {self.port}")
 
     def decode_limits(self) -> protocol.DecodeLimits:
         return protocol.DecodeLimits(max_message_bytes=self.max_message_bytes)
@@ -99,6 +107,7 @@ class PolicyServer:
         self._aliases = schema.aliases_for(self._schema)
         self._limits = config.decode_limits()
         self._worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="policy")
+        self._decoder = concurrent.futures.ThreadPoolExecutor(DECODE_THREADS, thread_name_prefix="decode")
         self._connections = 0
         self._server: Any = None
         self.metadata = {
@@ -186,20 +195,16 @@ class PolicyServer:
         return text
 
     async def _infer_reply(self, message: bytes | str, state: ConnectionState) -> bytes:
-        t0 = time.perf_counter()
         if isinstance(message, str):
             raise RequestError("expected a binary msgpack frame, got a text frame")
-        obs = protocol.unpack(message, self._limits)
-        t1 = time.perf_counter()
-        obs = self._schema.validate(schema.resolve_aliases(obs, self._aliases))
-        t2 = time.perf_counter()
+        loop = asyncio.get_running_loop()
+        obs, unpack_s, validate_s = await loop.run_in_executor(self._decoder, self._checked_observation, message)
         # this connection's last reasoning, not the policy's (clients share the policy)
         if obs.get("reasoning") is None and obs.pop("reuse_reasoning", False):
             obs["reasoning"] = state.last_reasoning
         obs.pop("reuse_reasoning", None)
         if obs.get("seed") is None:  # this connection's n-th request, whatever other clients send
             obs["seed"] = noise_seed(0, state.requests)
-        loop = asyncio.get_running_loop()
         result, queue_s, infer_s = await loop.run_in_executor(
             self._worker, _timed_infer, self.policy, obs, time.perf_counter())
         t3 = time.perf_counter()
@@ -213,7 +218,7 @@ class PolicyServer:
             "timing": {k: float(v) for k, v in dict(result.get("timing", {})).items()},
             "safety": report.to_json(),
             "server_timing": {
-                "unpack_ms": (t1 - t0) * 1e3, "validate_ms": (t2 - t1) * 1e3,
+                "unpack_ms": unpack_s * 1e3, "validate_ms": validate_s * 1e3,
                 "queue_ms": queue_s * 1e3, "infer_ms": infer_s * 1e3,
                 "safety_ms": (time.perf_counter() - t3) * 1e3,
             },
@@ -230,6 +235,14 @@ class PolicyServer:
         state.prev_pack_ms = (time.perf_counter() - t4) * 1e3
         return packed
 
+    def _checked_observation(self, message: bytes) -> tuple[dict[str, Any], float, float]:
+        """On a decode thread: the decoded, validated observation, seconds decoding, seconds validating."""
+        t0 = time.perf_counter()
+        obs = protocol.unpack(message, self._limits)
+        t1 = time.perf_counter()
+        obs = self._schema.validate(schema.resolve_aliases(obs, self._aliases))
+        return obs, t1 - t0, time.perf_counter() - t1
+
     # -- lifecycle ---------------------------------------------------------------------
     async def run(self, ready: threading.Event | None = None,
                   stop: asyncio.Event | None = None) -> None:
@@ -243,6 +256,7 @@ class PolicyServer:
                 ready.set()
             await (stop.wait() if stop is not None else asyncio.Future())
         self._worker.shutdown(wait=False, cancel_futures=True)
+        self._decoder.shutdown(wait=False, cancel_futures=True)
 
 
 def _timed_infer(policy: Policy, observation: dict, submitted: float) -> tuple[dict, float, float]:
