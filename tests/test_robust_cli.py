@@ -121,3 +121,68 @@ def test_interrupted_recording_without_mujoco_gl_resumes_exactly(tmp_path):
     keys = [ds.episode_meta(e)["episode_key"] for e in range(ds.num_episodes)]
     assert ds.num_episodes == 6 and len(set(keys)) == 6
     assert ds.num_frames == sum(ds.episode_length(e) for e in range(ds.num_episodes))
+
+
+# -- issue 45, item 7: start-up and usage ---------------------------------------------------
+def _cli(*args: str, **env: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "intentionvla.cli", *args], env={**_env_without_gl(), **env},
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_a_bogus_mujoco_gl_is_one_line_even_for_help():
+    out = _cli("--help", MUJOCO_GL="bogus")
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert out.stderr.splitlines() == ["error: MUJOCO_GL='bogus' is not a MuJoCo rendering backend: use egl or "
+                                       "osmesa (offscreen), glfw or glx (a display), or unset it to pick one"]
+
+
+@pytest.mark.parametrize(("env", "backend", "note"), [
+    ({"PYOPENGL_PLATFORM": "glx"}, "egl", "PYOPENGL_PLATFORM=glx does not fit offscreen rendering"),
+    ({"MUJOCO_GL": ""}, "egl", None),  # empty: as unset, not mujoco's windowed GLFW
+    ({"MUJOCO_GL": " EGL "}, "egl", None),
+    ({}, "egl", None),
+])
+def test_the_gl_backend_is_settled_before_mujoco_is_imported(env, backend, note):
+    from intentionvla.core.gl import resolve_gl_backend
+
+    environ = dict(env)
+    said = resolve_gl_backend(environ)
+    assert environ["MUJOCO_GL"] == environ["PYOPENGL_PLATFORM"] == backend
+    assert (said is None) if note is None else (note in said and said.startswith("note: "))
+
+
+def test_conflicting_gl_settings_are_refused_in_one_line():
+    from intentionvla.core.gl import GLSettingError, resolve_gl_backend
+
+    with pytest.raises(GLSettingError, match="MUJOCO_GL=egl but PYOPENGL_PLATFORM=osmesa: they must agree"):
+        resolve_gl_backend({"MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "osmesa"})
+    out = _cli("sim", "tasks", MUJOCO_GL="egl", PYOPENGL_PLATFORM="osmesa")
+    assert out.returncode == 2 and len(out.stderr.splitlines()) == 1 and out.stderr.startswith("error: MUJOCO_GL")
+
+
+def test_a_conflicting_pyopengl_platform_is_corrected_and_renders():
+    """The report: MUJOCO_GL unset, PYOPENGL_PLATFORM=glx: EGL was picked, glx kept, rendering failed."""
+    code = ("from intentionvla.cli import use_offscreen_gl; use_offscreen_gl(); import mujoco; "
+            f"m = mujoco.MjModel.from_xml_string('{SCENE}'); r = mujoco.Renderer(m, 8, 8); "
+            "r.update_scene(mujoco.MjData(m)); print(r.render().shape)")
+    out = subprocess.run([sys.executable, "-c", code], env={**_env_without_gl(), "PYOPENGL_PLATFORM": "glx"},
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.strip() == "(8, 8, 3)", out.stderr[-2000:]
+    assert out.stderr.startswith("note: PYOPENGL_PLATFORM=glx")
+
+
+@pytest.mark.parametrize(("argv", "words"), [
+    (["train", "stage1", "--dataset", "d"], "intentionvla train stage1: missing --out STR"),
+    (["train", "stage1", "--out", "o", "--bogus", "1"], "Unrecognized options: --bogus, 1"),
+    (["train", "stage1", "--out", "o", "--steps", "abc"], "Error parsing --steps"),
+    (["eval", "--policy", "expert"], "intentionvla eval: missing --suite"),
+    (["serve"], "intentionvla serve: the following arguments are required: --policy"),
+    (["serve", "--policy", "p", "--port", "x"], "argument --port: invalid int value: 'x'"),
+    (["sim", "record", "--nope"], "intentionvla sim record: "),
+    (["no-such-command"], "argument COMMAND: invalid choice: 'no-such-command'"),
+])
+def test_every_usage_error_is_one_error_line(argv, words, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and words in err, err
+    assert "--help')" in err

@@ -11,13 +11,15 @@ from __future__ import annotations
 import _thread
 import argparse
 import contextlib
-import ctypes.util
 import importlib
 import os
 import signal
 import sys
 import threading
 from collections.abc import Iterator
+
+from intentionvla.core.gl import GLSettingError, resolve_gl_backend
+from intentionvla.core.usage import OneLineParser
 
 # (package module, group name or None for top-level commands)
 _COMMAND_MODULES = (
@@ -32,7 +34,7 @@ _COMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="intentionvla",
         description="IntentionVLA: simulate, annotate, train, infer, evaluate and serve "
         "reasoning-guided VLA policies.",
@@ -59,12 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
 def use_offscreen_gl() -> None:
     """MuJoCo renders offscreen; left to itself it asks for a windowed GLFW context, which a
     headless machine cannot give ("an OpenGL platform library has not been loaded"). Pick
-    EGL (or OSMesa when only that is installed) unless the user chose a backend."""
-    if "MUJOCO_GL" not in os.environ:
-        osmesa_only = not ctypes.util.find_library("EGL") and ctypes.util.find_library("OSMesa")
-        os.environ["MUJOCO_GL"] = "osmesa" if osmesa_only else "egl"
-    if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
-        os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+    EGL (or OSMesa when only that is installed) unless the user chose a backend, before
+    anything imports mujoco (core.gl); a setting mujoco would fail on raises GLSettingError."""
+    note = resolve_gl_backend()
+    if note:
+        print(note, file=sys.stderr)
 
 
 REDELIVER_S = 0.05  # a Ctrl-C that lands in a finalizer is delivered again this much later
@@ -123,9 +124,16 @@ def _close_progress_bars() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    use_offscreen_gl()
+    try:
+        use_offscreen_gl()  # before the parser is built: building it imports mujoco
+    except GLSettingError as exc:
+        print(error_line(exc), file=sys.stderr)
+        return 2
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # -h (0), or a usage error already said in one line (2)
+        return exc.code if isinstance(exc.code, int) else 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -102,11 +102,29 @@ def test_infer_json_is_standard_json_when_actions_are_nan(dataset_and_policy, tm
     weights = load_file(str(broken / "model.safetensors"))
     save_file({k: v.fill_(float("nan")) for k, v in weights.items()}, str(broken / "model.safetensors"))
     assert main(["infer", "--policy", str(broken), "--dataset", str(ds), "--reasoning", "move up to phone",
-                 "--json"]) == 0
-    line = capsys.readouterr().out.strip().splitlines()[-1]
+                 "--json"]) == 1  # issue 45: printed for a look, but never a success
+    out = capsys.readouterr()
+    line = out.out.strip().splitlines()[-1]
+    assert out.err.strip().splitlines()[-1] == ("error: the policy produced a non-finite action (NaN or inf): the "
+                                                "checkpoint's weights or normalization are broken")
 
     def refuse(token):
         raise AssertionError(f"non-standard JSON token {token}")
 
     report = json.loads(line, parse_constant=refuse)
     assert report["actions"][0][0] is None
+
+
+def test_a_normalization_range_of_1e308_is_refused(dataset_and_policy, tmp_path, capsys):
+    """Issue 45, item 7: +-1e308 is finite, so it passed, and its range overflowed to inf."""
+    import shutil
+
+    ds, ck, _ = dataset_and_policy
+    broken = shutil.copytree(ck, tmp_path / "huge_ck")
+    stats = json.loads((broken / "normalization.json").read_text())
+    dims = len(stats["features"]["action"]["min"])
+    stats["features"]["action"].update(min=[-1e308] * dims, max=[1e308] * dims)
+    (broken / "normalization.json").write_text(json.dumps(stats))
+    assert main(["infer", "--policy", str(broken), "--dataset", str(ds), "--reasoning", "move up to phone"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("error: normalization stats for 'action' reach 1e+308, beyond the bound"), err

@@ -32,6 +32,8 @@ import tyro
 import tyro._docstrings
 import tyro.constructors
 
+from intentionvla.core.usage import parse_quietly
+
 Config = TypeVar("Config")
 
 
@@ -124,10 +126,12 @@ def _spec(hint: Any) -> tyro.constructors.PrimitiveConstructorSpec | None:
 def parse(cls: type[Config], argv: Sequence[str], prog: str, description: str | None = None,
           default: Config | None = None) -> Config:
     """The CLI generated from `cls` applied to `argv` (`default`: an instance whose values
-    are the defaults, a named preset). `-h` prints the help and a bad flag the usage and
-    the problem; both leave through SystemExit (0 and 2), as argparse does."""
-    return tyro.cli(cls, args=list(argv), prog=prog, description=description or (cls.__doc__ or "").strip(),
-                    **({} if default is None else {"default": default}))
+    are the defaults, a named preset). `-h` prints the help and a bad flag one `error:`
+    line naming the problem (core.usage); both leave through SystemExit (0 and 2), as
+    argparse does."""
+    return parse_quietly(lambda: tyro.cli(cls, args=list(argv), prog=prog,
+                                          description=description or (cls.__doc__ or "").strip(),
+                                          **({} if default is None else {"default": default})), prog)
 
 
 def _flag(prefix: str, name: str) -> str:

@@ -9,6 +9,7 @@ the command runs, so `intentionvla --help` stays fast.
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from intentionvla.core.schema import CAMERA
@@ -39,6 +40,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from intentionvla.core.atomic import strict_json
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
@@ -79,6 +82,10 @@ def run(args: argparse.Namespace) -> int:
         "timing": result.timing,
     }
     print(strict_json(report) if args.json else _as_text(report))
+    if not np.isfinite(np.asarray(report["actions"], dtype=np.float64)).all():  # printed for a look, never a success
+        print("error: the policy produced a non-finite action (NaN or inf): the checkpoint's weights or "
+              "normalization are broken", file=sys.stderr)
+        return 1
     return 0
 
 

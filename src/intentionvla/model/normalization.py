@@ -29,6 +29,7 @@ Array = np.ndarray | torch.Tensor
 LEROBOT_KEYS = {"action": "action", "state": "observation.state"}
 DEFAULT_MIN_SCALE = {"state": 0.05}  # m for positions, rad for angles, opening fraction
 DEFAULT_CLIP = {"state": 3.0}
+STATS_LIMIT = 1e6  # |min|, |max|, |mean|, std of any dimension (robot units: m, rad, opening)
 
 
 @dataclass
@@ -55,6 +56,12 @@ class FeatureStats:
             raise ValueError(f"normalization stats for {name!r} have inconsistent shapes")
         if not all(np.isfinite(a).all() for a in arrays.values()):
             raise ValueError(f"normalization stats for {name!r} contain NaN or inf")
+        worst = max(float(np.abs(a).max(initial=0.0)) for a in arrays.values())
+        if worst > STATS_LIMIT:  # +-1e308 is finite, but its range overflows to inf
+            raise ValueError(f"normalization stats for {name!r} reach {worst:g}, beyond the bound of "
+                             f"{STATS_LIMIT:g}: the range would overflow (a corrupt or foreign normalization file?)")
+        if (arrays["std"] < 0).any() or (arrays["max"] < arrays["min"]).any():
+            raise ValueError(f"normalization stats for {name!r} have a negative std or max below min")
         return cls(**arrays)
 
     @classmethod
