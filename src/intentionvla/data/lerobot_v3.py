@@ -15,10 +15,17 @@ written to temporaries and moved into place, then the episodes file is rewritten
 atomically; that rewrite is the commit. A re-run opens the same root, deletes files of
 uncommitted episodes, and goes on. `LeRobotV3Dataset` reads this layout and also
 multi-episode files written by lerobot itself.
+
+Integrity: each episode row records the SHA-256 of its videos (`videos/<key>/sha256`),
+which the reader verifies once per file before decoding (an MP4 with flipped bits decodes
+to smeared frames without an error); parquet pages carry CRCs; info.json's total_frames
+and each episode's frame_index (0..length-1, each once) are checked on read. The writer
+never writes, nor deletes, through a link that leads out of the dataset folder.
 """
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import json
 import os
 import string
@@ -29,7 +36,9 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from intentionvla.core.atomic import read_json, read_parquet, remove_stale_tmp_files, write_json, write_parquet
+from intentionvla.core.atomic import (
+    TMP_MARK, read_json, read_parquet, remove_stale_tmp_files, write_json, write_parquet,
+)
 from intentionvla.core.schema import CAMERA, CONTROL_FPS, IMAGE_SIZE, ROBOT_FEATURES, FeatureSpec
 from intentionvla.core.video import decode_video, encode_video, video_info
 from intentionvla.data import stats as st
@@ -76,6 +85,36 @@ _META_ARROW = {
     "calibration": pa.string(), "seed": pa.int64(), "episode_index": pa.int64(),
     "tasks": pa.list_(pa.string()), "length": pa.int64(),
 }
+SHA256_COLUMN = "videos/{video_key}/sha256"
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def content_fingerprint(root: str | os.PathLike) -> str:
+    """SHA-256 over what a dataset holds: every file under meta/ and data/ and the
+    annotation sidecars (annotations/, its cache/ aside) byte for byte, and its videos by
+    the checksums meta/ records (by name and size where none is recorded, e.g. lerobot's
+    own). Moving or copying the dataset keeps it; changing any frame, action, task,
+    annotation or video changes it."""
+    root = Path(root)
+    digest = hashlib.sha256()
+    for top in ("meta", "data", "annotations", "videos"):
+        for path in sorted(p for p in (root / top).rglob("*") if p.is_file()):
+            rel = path.relative_to(root).as_posix()
+            if rel.startswith("annotations/cache/") or TMP_MARK in path.name:
+                continue
+            digest.update(rel.encode() + b"\0")
+            if top == "videos":
+                digest.update(str(path.stat().st_size).encode())
+            else:
+                digest.update(file_sha256(path).encode())
+    return digest.hexdigest()
 
 
 def episode_key(meta: Mapping[str, Any]) -> str:
@@ -202,7 +241,8 @@ def _read_episode_rows(root: Path) -> list[dict]:
     files = sorted((root / EPISODES_DIR).glob("*/*.parquet"))
     if not files:
         raise FileNotFoundError(f"dataset has no episode metadata under {root / EPISODES_DIR}")
-    rows = [row for f in files for row in read_parquet(f).to_pylist()]
+    rows = [{k: v for k, v in row.items() if v is not None or not k.endswith("/sha256")}  # rows of older versions
+            for f in files for row in read_parquet(f).to_pylist()]
     rows.sort(key=lambda r: r["episode_index"])
     if [r["episode_index"] for r in rows] != list(range(len(rows))):
         raise ValueError(f"{root / EPISODES_DIR}: episode_index values are not 0..{len(rows) - 1}")
@@ -282,6 +322,7 @@ class LeRobotV3Writer:
         self._lock: int | None = self._acquire_lock()
         self.tasks: list[str] = []
         self.rows: list[dict] = []
+        self._real_root = self.root.resolve()
         self._info = self._new_info()
         try:
             remove_stale_tmp_files(self.root)
@@ -362,13 +403,30 @@ class LeRobotV3Writer:
         return [DATA_PATH.format(**cf)] + [VIDEO_PATH.format(video_key=k, **cf) for k in self.video_keys]
 
     def _drop_uncommitted_files(self) -> None:
-        """Delete data/video files of episodes that a crash left uncommitted."""
+        """Delete data/video files of episodes that a crash left uncommitted (never a file
+        reached through a link out of the dataset)."""
         n = len(self.rows)
         for path in list((self.root / "data").glob("*/*.parquet")) + list((self.root / "videos").glob("*/*/*.mp4")):
             chunk, file = path.parent.name, path.stem
             if chunk.startswith("chunk-") and file.startswith("file-"):
                 if int(chunk[6:]) * CHUNKS_SIZE + int(file[5:]) >= n:
-                    path.unlink()
+                    self._path(path.relative_to(self.root).as_posix()).unlink()
+
+    def _path(self, rel: str) -> Path:
+        """`root / rel`, refused (ValueError) when a link on the way leads out of the
+        dataset: a write or delete there would land in someone else's folder."""
+        path = self.root / rel
+        existing = path.parent
+        while not existing.exists() and existing != self.root:
+            existing = existing.parent
+        real = existing.resolve()
+        if path.is_symlink():
+            real = path.resolve()
+        if real != self._real_root and self._real_root not in real.parents:
+            link = next((p for p in [path, *path.parents] if p.is_symlink()), existing)
+            raise ValueError(f"refusing to write {rel} into {self.root}: {link} is a link to {link.resolve()}, "
+                             f"outside the dataset (remove the link, or record into another folder)")
+        return path
 
     # -- queries ------------------------------------------------------------------------
     @property
@@ -463,11 +521,15 @@ class LeRobotV3Writer:
             raise ValueError(f"episode {key!r} is already recorded in {self.root}")
         index = self.num_episodes
         start = self.num_frames
+        cf = _chunk_file(index)
+        data_path = self._path(DATA_PATH.format(**cf))  # every target checked before anything is written
+        video_paths = {vk: self._path(VIDEO_PATH.format(video_key=vk, **cf)) for vk in videos}
+        for rel in (TASKS_PATH, EPISODES_PATH.format(chunk_index=0, file_index=0), INFO_PATH, STATS_PATH):
+            self._path(rel)
         if task not in self.tasks:  # tasks may run ahead of the commit; never behind it
             self.tasks.append(task)
-            write_parquet(self.root / TASKS_PATH, _tasks_table(self.tasks))
+            write_parquet(self._path(TASKS_PATH), _tasks_table(self.tasks))
 
-        cf = _chunk_file(index)
         bookkeeping = {
             "timestamp": (np.arange(length) / self.fps).astype(np.float32),
             "frame_index": np.arange(length, dtype=np.int64),
@@ -478,9 +540,9 @@ class LeRobotV3Writer:
         columns = {**frames, **bookkeeping}
         specs = {**self.frame_features, **INDEX_FEATURES}
         table = pa.table({k: _arrow_column(v, specs[k]) for k, v in columns.items()})
-        write_parquet(self.root / DATA_PATH.format(**cf), table)
+        write_parquet(data_path, table)
         for vk, v in videos.items():
-            encode_video(self.root / VIDEO_PATH.format(video_key=vk, **cf), v, self.fps)
+            encode_video(video_paths[vk], v, self.fps)
 
         row: dict[str, Any] = {
             "episode_index": index, "tasks": [task], "length": length,
@@ -489,7 +551,8 @@ class LeRobotV3Writer:
         }
         for vk in self.video_keys:
             row |= {f"videos/{vk}/chunk_index": cf["chunk_index"], f"videos/{vk}/file_index": cf["file_index"],
-                    f"videos/{vk}/from_timestamp": 0.0, f"videos/{vk}/to_timestamp": length / self.fps}
+                    f"videos/{vk}/from_timestamp": 0.0, f"videos/{vk}/to_timestamp": length / self.fps,
+                    SHA256_COLUMN.format(video_key=vk): file_sha256(video_paths[vk])}
         row |= {"meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0, "episode_key": key, **meta}
         ep_stats = {k: st.feature_stats(v) for k, v in columns.items()}
         ep_stats |= {vk: st.image_stats(v) for vk, v in videos.items()}
@@ -503,13 +566,14 @@ class LeRobotV3Writer:
             self.rows.pop()
             raise
         self._write_info()
-        write_json(self.root / STATS_PATH, st.stats_to_json(self._aggregated_stats()))
+        write_json(self._path(STATS_PATH), st.stats_to_json(self._aggregated_stats()))
         return index
 
     def _write_episodes(self) -> None:
-        names = list(self.rows[0])
-        table = pa.table({n: pa.array([r[n] for r in self.rows], type=_META_ARROW.get(n)) for n in names})
-        write_parquet(self.root / EPISODES_PATH.format(chunk_index=0, file_index=0), table)
+        names = list(dict.fromkeys(n for r in self.rows for n in r))  # rows of an older version lack checksums
+        types = {n: _META_ARROW.get(n, pa.string() if n.endswith("/sha256") else None) for n in names}
+        table = pa.table({n: pa.array([r.get(n) for r in self.rows], type=types[n]) for n in names})
+        write_parquet(self._path(EPISODES_PATH.format(chunk_index=0, file_index=0)), table)
 
     def _write_info(self) -> None:
         info = self._info
@@ -520,7 +584,7 @@ class LeRobotV3Writer:
         for vk in self.video_keys:
             if self.rows and "info" not in info["features"][vk]:
                 info["features"][vk]["info"] = video_info(self.root / VIDEO_PATH.format(video_key=vk, **_chunk_file(0)))
-        write_json(self.root / INFO_PATH, info)
+        write_json(self._path(INFO_PATH), info)
 
     def _aggregated_stats(self) -> dict[str, st.Stats]:
         feats = [*self.video_keys, *self.frame_features, *INDEX_FEATURES]
@@ -538,7 +602,7 @@ class LeRobotV3Writer:
         table = pa.concat_tables(tables)
         for k, spec in numeric.items():
             stats[k] = st.feature_stats(_column_to_numpy(table[k], spec.shape))
-        write_json(self.root / STATS_PATH, st.stats_to_json(stats))
+        write_json(self._path(STATS_PATH), st.stats_to_json(stats))
         self._write_info()
         return dict(self._info)
 
@@ -561,6 +625,11 @@ class LeRobotV3Dataset:
         if len(self._rows) != self.info["total_episodes"]:
             raise ValueError(f"{self.root}: info.json says {self.info['total_episodes']} episodes, "
                              f"episode metadata has {len(self._rows)}")
+        held = sum(int(r["length"]) for r in self._rows)
+        if held != self.info["total_frames"]:
+            raise ValueError(f"{self.root}: info.json says total_frames {self.info['total_frames']}, its "
+                             f"{len(self._rows)} episodes hold {held} frames: the metadata is corrupt")
+        self._verified: set[Path] = set()  # video files whose checksum matched
         stats_path = self.root / STATS_PATH
         try:
             self.stats = st.stats_from_json(json.loads(stats_path.read_text())) if stats_path.is_file() else {}
@@ -641,7 +710,14 @@ class LeRobotV3Dataset:
             missing = [k for k in keys if k not in table.column_names]
             if missing:
                 raise ValueError(f"{path} lacks feature columns {missing}")
-            order = np.argsort(table["frame_index"].to_numpy())
+            index = table["frame_index"].to_numpy()
+            order = np.argsort(index, kind="stable")
+            if not np.array_equal(index[order], np.arange(len(index))):
+                values, counts = np.unique(index, return_counts=True)
+                detail = (f"frame_index {int(values[counts > 1][0])} appears {int(counts.max())} times"
+                          if (counts > 1).any() else f"frame_index runs {int(index.min())}..{int(index.max())}")
+                raise ValueError(f"{path}: episode {e}: {detail}, expected each of 0..{len(index) - 1} once: "
+                                 f"the file is corrupt")
             frames = {k: _column_to_numpy(table[k], self.features[k]["shape"])[order] for k in keys}
             _check_against_stats(path, e, frames, row)
             self._cached_frames = frames
@@ -657,11 +733,23 @@ class LeRobotV3Dataset:
         if vk not in self._cached_videos:
             path = self._file("video_path", video_key=vk, chunk_index=row[f"videos/{vk}/chunk_index"],
                               file_index=row[f"videos/{vk}/file_index"])
+            self._verify(path, row.get(SHA256_COLUMN.format(video_key=vk)), e)
             frames, _ = decode_video(path, row[f"videos/{vk}/from_timestamp"], row[f"videos/{vk}/to_timestamp"])
             if len(frames) != row["length"]:
                 raise ValueError(f"{path}: decoded {len(frames)} frames for episode {e}, metadata says {row['length']}")
             self._cached_videos[vk] = frames
         return self._cached_videos[vk]
+
+    def _verify(self, path: Path, recorded: str | None, e: int) -> None:
+        """The file's SHA-256 against the one recorded when it was written (once per file)."""
+        if recorded is None or path in self._verified:
+            return
+        if not path.is_file():
+            raise FileNotFoundError(f"dataset file missing: {path}")
+        if file_sha256(path) != recorded:
+            raise ValueError(f"{path}: its SHA-256 differs from the one recorded when episode {e} was written: "
+                             f"the video is corrupt (restore the file, or record the episode again)")
+        self._verified.add(path)
 
     def frame(self, e: int, i: int) -> dict[str, Any]:
         """Frame i of episode e: every feature by its key (videos as (H, W, 3) uint8) + "task"."""
