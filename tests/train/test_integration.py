@@ -97,3 +97,22 @@ def test_frame_cache_evicts_by_size_and_returns_the_same_frames(annotated):
         np.testing.assert_array_equal(tight.image(episode, frame), roomy.image(episode, frame))
         assert list(tight._videos) == [episode]  # over budget: only the last episode is kept
     assert len(roomy._videos) == 2
+
+
+def test_train_resume_refuses_a_changed_dataset(annotated, tmp_path, capsys):
+    """Issue 45, item 3: stage 1's run config kept neither the dataset nor a fingerprint."""
+    import shutil
+
+    data, out = shutil.copytree(annotated, tmp_path / "ds"), tmp_path / "s1"
+    assert main(["train", "stage1", "--dataset", str(data), "--out", str(out), "--steps", "2", "--batch-size", "4",
+                 "--save-every", "1", "--stop-after", "1", "--log-every", "1", "--no-progress", "--vocab-size", "400",
+                 *model_override_flags(TINY_OVERRIDES)]) == 0
+    saved = json.loads((out / "train_state" / "trainer.json").read_text())["run_config"]
+    assert saved["dataset"] == str(data.resolve()) and len(saved["dataset_fingerprint"]) == 64
+    info = json.loads((data / "meta" / "info.json").read_text())
+    (data / "meta" / "info.json").write_text(json.dumps({**info, "robot_type": "another robot"}))
+    capsys.readouterr()
+    assert main(["train", "resume", "--out", str(out), "--no-progress"]) == 2
+    assert "error: cannot resume: the dataset changed since the run started" in capsys.readouterr().err
+    assert main(["train", "resume", "--out", str(out), "--no-progress", "--allow-dataset-change"]) == 0
+    assert [r["step"] for r in read_log(out)] == [1, 2]

@@ -9,6 +9,13 @@
       tokenizer.json, tokenizer_config.json, processor_config.json
       normalization.json   action / state statistics (see normalization.Normalizer)
       train_state/         optional, written by the trainer through `write_extra`
+      intentionvla_checkpoint.json   the marker: {"marker", "kind" (stage1, stage2, localizer,
+                           policy, ...), "files": every file the checkpoint was written with};
+                           written last, before the swap (`checkpoint_dir`)
+
+Only what a marker lists (or what the replacement holds too) is ever deleted: replacing
+a folder that holds anything else (a user's eval_results.json, videos/, a Hugging Face
+model's notes) raises ValueError and leaves the folder as it was.
 
     save_policy(policy, out_dir, normalizer, extra_config=None, write_extra=None)
     load_policy(path, device="cpu", dtype=None, expected_policy_type=None) -> LoadedPolicy
@@ -46,6 +53,8 @@ CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 BACKBONE_DIR = "backbone"
 NORMALIZATION_FILE = "normalization.json"
+MARKER_FILE = "intentionvla_checkpoint.json"
+MARKER = "intentionvla checkpoint"
 
 
 @dataclass
@@ -80,7 +89,7 @@ def save_policy(
     extra_config = dict(extra_config or {})
     json.dumps(extra_config)  # fail early on non-JSON extra config
     out = Path(out_dir)
-    with checkpoint_dir(out) as tmp:
+    with checkpoint_dir(out, checkpoint_kind(extra_config.get("stage"))) as tmp:
         config = {
             "format_version": FORMAT_VERSION,
             "policy_type": policy.config.policy_type,
@@ -98,37 +107,79 @@ def save_policy(
     return out
 
 
+def checkpoint_kind(stage: Any) -> str:
+    """The marker's kind of a checkpoint trained by `stage` (1, 2, "localizer"; None: "policy")."""
+    if stage is None or stage == "":
+        return "policy"
+    return f"stage{stage}" if isinstance(stage, int) else str(stage)
+
+
+def files_under(folder: Path) -> list[str]:
+    """Every file (or link) under `folder`, as sorted relative POSIX paths."""
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*") if not p.is_dir() or p.is_symlink())
+
+
+def read_marker(folder: str | os.PathLike) -> dict[str, Any] | None:
+    """`folder`'s checkpoint marker ({"kind", "files", ...}), or None when it has no valid one."""
+    path = Path(folder) / MARKER_FILE
+    try:
+        marker = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not (isinstance(marker, dict) and marker.get("marker") == MARKER and isinstance(marker.get("kind"), str)
+            and isinstance(marker.get("files"), list)):
+        return None
+    return marker
+
+
+def _write_marker(tmp: Path, kind: str) -> None:
+    files = [f for f in files_under(tmp) if f != MARKER_FILE] + [MARKER_FILE]
+    (tmp / MARKER_FILE).write_text(json.dumps({"marker": MARKER, "format_version": FORMAT_VERSION,
+                                               "kind": kind, "files": files}, indent=1))
+
+
 @contextmanager
-def checkpoint_dir(out: Path) -> Iterator[Path]:
-    """A temporary sibling folder of `out` to write a checkpoint into: swapped into place
-    (`swap_into_place`) when the block ends, removed if it raises."""
+def checkpoint_dir(out: Path, kind: str = "policy") -> Iterator[Path]:
+    """A temporary sibling folder of `out` to write a checkpoint into: marked as a checkpoint
+    of `kind` and swapped into place (`swap_into_place`) when the block ends, removed if it raises."""
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     try:
         yield tmp
+        _write_marker(tmp, kind)
         swap_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 
-def swap_into_place(tmp: Path, out: Path) -> None:
-    """Atomic rename of tmp onto out; a previous checkpoint is moved aside, then deleted.
+def check_replaceable(out: Path, tmp: Path) -> None:
+    """Raise ValueError unless replacing `out` by `tmp` deletes only files this project
+    wrote: those its marker lists, or that `tmp` holds too (the run's own files carried over;
+    an unmarked folder of an older version holds only such files). A marked checkpoint is
+    replaced only by one of the same kind."""
+    if not out.is_dir():
+        raise ValueError(f"cannot write a checkpoint to {out}: it exists and is not a folder")
+    marker, new = read_marker(out), read_marker(tmp)
+    if marker is not None and new is not None and marker["kind"] != new["kind"]:
+        raise ValueError(f"refusing to replace {out}: it holds a {marker['kind']} checkpoint, this is a "
+                         f"{new['kind']} one")
+    listed = set(marker["files"]) if marker is not None else set()
+    foreign = [f for f in files_under(out) if f not in listed and not (tmp / f).exists()]
+    if foreign:
+        what = "a checkpoint" if marker is not None else "not a checkpoint this project marked"
+        raise ValueError(f"refusing to replace {out}: it is {what} and holds files this project did not write: "
+                         f"{foreign[:5]}{' ...' if len(foreign) > 5 else ''} (move them out, or choose another folder)")
 
-    Only a checkpoint is ever deleted: an existing `out` must be a policy checkpoint (it
-    holds config.json) or hold nothing that `tmp` does not hold too (the run's own files
-    carried over, an empty folder); anything else raises ValueError and stays as it was."""
+
+def swap_into_place(tmp: Path, out: Path) -> None:
+    """Atomic rename of tmp onto out; a previous checkpoint is moved aside, then deleted,
+    only when `check_replaceable` allows it (else ValueError, `out` untouched)."""
     old = out.parent / f".{out.name}.old-{os.getpid()}"
-    if out.exists():
-        if not out.is_dir():
-            raise ValueError(f"cannot write a checkpoint to {out}: it exists and is not a folder")
-        if not (out / CONFIG_FILE).is_file():
-            foreign = sorted(p.name for p in out.iterdir() if not (tmp / p.name).exists())
-            if foreign:
-                raise ValueError(f"refusing to replace {out}: it is not a checkpoint and holds "
-                                 f"{foreign[:5]}{' ...' if len(foreign) > 5 else ''}")
+    if out.exists() or out.is_symlink():
+        check_replaceable(out, tmp)
         os.replace(out, old)
     os.replace(tmp, out)
     shutil.rmtree(old, ignore_errors=True)

@@ -42,6 +42,7 @@ class ResumeConfig:
     out: str  # the run's checkpoint dir
     steps: int | None = None  # a new total number of steps (None: the run's own)
     progress: bool = True  # progress bars
+    allow_dataset_change: bool = False  # go on although the dataset's content changed since the run started
 
 
 def _resume(argv: list[str]) -> int:
@@ -63,7 +64,8 @@ def _resume(argv: list[str]) -> int:
                          f"not a checkpoint `intentionvla train` wrote")
     cls, run = (Stage1Config, run_stage1) if stage == 1 else (Stage2Config, run_stage2)
     cfg = from_dict(cls, {**saved, "out": args.out, "resume": True, "overwrite": False, "stop_after": None,
-                          "progress": args.progress, **({"steps": args.steps} if args.steps is not None else {})})
+                          "progress": args.progress, "allow_dataset_change": args.allow_dataset_change,
+                          **({"steps": args.steps} if args.steps is not None else {})})
     print(f"resuming: {command_line(f'intentionvla train stage{stage}', cfg)}")
     return _report(stage, run(cfg))
 

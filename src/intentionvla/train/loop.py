@@ -16,6 +16,7 @@ accumulation.
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 from contextlib import nullcontext
@@ -32,7 +33,8 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from intentionvla.core.atomic import read_json
-from intentionvla.model.checkpoint import CONFIG_FILE
+from intentionvla.core.locks import exclusive_writer
+from intentionvla.model.checkpoint import CONFIG_FILE, MARKER_FILE, checkpoint_kind, files_under, read_marker
 
 from .checkpointing import (
     TRAIN_STATE_DIR,
@@ -69,7 +71,8 @@ class LoopConfig:
     log_every: int = 10
     save_every: int = 0  # checkpoint every N steps (0: only at the end)
     resume: bool = False  # continue the run in --out exactly (`intentionvla train resume --out DIR` needs no other flag)
-    overwrite: bool = False  # start over in an --out that holds a checkpoint (never replaces other folders)
+    overwrite: bool = False  # start over in an --out that holds a checkpoint of this stage (never replaces other folders, nor files training did not write)
+    allow_dataset_change: bool = False  # --resume on a dataset whose content changed since the run started
     stop_after: int | None = None  # leave after this many steps (as if interrupted)
     tensorboard: bool = False  # also log to <out>/tensorboard
     wandb: bool = False  # also log to Weights & Biases (if installed)
@@ -188,7 +191,7 @@ def run_training(
         recover_interrupted_swap(out)
         if has_train_state(out):
             state = load_train_state(out, param_order)
-            _check_same_run(state.run_config, run_config)
+            _check_same_run(state.run_config, run_config, config.allow_dataset_change)
             optimizer.load_state_dict(state.optimizer)
             scheduler.load_state_dict(state.scheduler)
             restore_rng(state.rng)
@@ -262,8 +265,10 @@ def check_out(config: LoopConfig, run_config: dict[str, Any], own: tuple[str, ..
     """Refuse an --out that this run would damage, before any work: inside (or holding)
     --dataset; not a folder; a folder that is no checkpoint and holds more than the run's
     own files (its log, tensorboard/, `own` such as a feature cache); a checkpoint of
-    another kind, or any checkpoint without --resume, unless --overwrite. The checkpoint
-    swap (`model.checkpoint.swap_into_place`) re-checks the last case on its own."""
+    another stage, or any checkpoint without --resume. --overwrite replaces only a folder
+    that this project's marker (model.checkpoint.MARKER_FILE) names a checkpoint of this
+    run's kind and that holds nothing the marker does not list. The checkpoint swap
+    (`model.checkpoint.swap_into_place`) re-checks the last cases on its own."""
     out = Path(config.out)
     if dataset:
         data, where = Path(dataset).resolve(), out.resolve()
@@ -274,27 +279,44 @@ def check_out(config: LoopConfig, run_config: dict[str, Any], own: tuple[str, ..
         return
     if not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a folder")
+    if config.overwrite and (has_train_state(out) or (out / CONFIG_FILE).is_file()):
+        _check_overwrite(out, checkpoint_kind(run_config.get("stage")), (LOG_FILE, "tensorboard", *own))
+        return
     if has_train_state(out):
         saved = read_json(out / TRAIN_STATE_DIR / TRAINER_JSON, "train state").get("run_config", {})
-        if config.overwrite:
-            return
         if saved.get("stage") != run_config.get("stage"):
             raise ValueError(f"--out {out} holds a stage-{saved.get('stage')} checkpoint, this is stage "
-                             f"{run_config.get('stage')}: choose another --out (or --overwrite to replace it)")
+                             f"{run_config.get('stage')}: choose another --out")
         if not config.resume:
             raise ValueError(f"{out} already holds a training checkpoint: pass --resume to continue "
                              f"it, --overwrite to start over, or choose another --out")
         return
     if (out / CONFIG_FILE).is_file():
-        if not config.overwrite:
-            raise ValueError(f"--out {out} holds a policy checkpoint that training did not write: "
-                             f"choose another --out (or --overwrite to replace it)")
-        return
+        raise ValueError(f"--out {out} holds a policy checkpoint that training did not write: "
+                         f"choose another --out")
     foreign = sorted(p.name for p in out.iterdir() if p.name not in (LOG_FILE, "tensorboard", *own))
     if foreign:
         raise ValueError(f"--out {out} is not a checkpoint and holds {foreign[:5]}"
                          f"{' ...' if len(foreign) > 5 else ''}: training would replace the folder; "
                          f"choose another --out (an empty or new folder)")
+
+
+def _check_overwrite(out: Path, kind: str, own: tuple[str, ...]) -> None:
+    """--overwrite: `out` must be marked as a `kind` checkpoint and hold only what its
+    marker lists and the run's `own` top-level names."""
+    marker = read_marker(out)
+    if marker is None:
+        raise ValueError(f"--overwrite replaces only a checkpoint this project marked as its own "
+                         f"({MARKER_FILE}); {out} has no marker (not written by intentionvla, or by a version "
+                         f"before markers): delete it yourself if it is yours, or choose another --out")
+    if marker["kind"] != kind:
+        raise ValueError(f"--overwrite: {out} holds a {marker['kind']} checkpoint, this run writes a {kind} one; "
+                         f"choose another --out")
+    listed = set(marker["files"])
+    foreign = [f for f in files_under(out) if f not in listed and f.split("/", 1)[0] not in own]
+    if foreign:
+        raise ValueError(f"--overwrite would delete files that training did not write: {foreign[:5]}"
+                         f"{' ...' if len(foreign) > 5 else ''} in {out}; move them out, or choose another --out")
 
 
 def finished_run(config: LoopConfig, run_config: dict[str, Any]) -> LoopResult | None:
@@ -307,7 +329,7 @@ def finished_run(config: LoopConfig, run_config: dict[str, Any]) -> LoopResult |
     saved = read_json(out / TRAIN_STATE_DIR / TRAINER_JSON, "train state")
     if int(saved.get("step", 0)) < config.steps:
         return None
-    _check_same_run(saved.get("run_config", {}), run_config)
+    _check_same_run(saved.get("run_config", {}), run_config, config.allow_dataset_change)
     print(f"{out} is already trained to step {saved['step']} (--steps {config.steps}): nothing to do")
     return LoopResult(step=int(saved["step"]))
 
@@ -331,16 +353,45 @@ def _reseed_other_ranks(seed: int, rank: int, step: int) -> None:
 
 # Settings that must not change when resuming (others, like --steps, may).
 _RESUME_KEYS = ("stage", "batch_size", "grad_accum", "seed", "policy_type", "preset", "lora",
-                "train_vlm", "train_queries", "drop", "format_weights", "dataset_fingerprint", "action_space",
+                "train_vlm", "train_queries", "drop", "format_weights", "action_space",
                 "ddim_init_noise", "vision_layer", "vision_head", "estimated_poses", "frame_stride")
 
 
-def _check_same_run(saved: dict, now: dict) -> None:
+def _check_same_run(saved: dict, now: dict, allow_dataset_change: bool = False) -> None:
     changed = [k for k in _RESUME_KEYS if k in saved and k in now and saved[k] != now[k]]
     if changed:
         detail = ", ".join(f"{k}: {saved[k]!r} -> {now[k]!r}" for k in changed)
         raise ValueError(f"--resume with different settings than the checkpoint ({detail}); "
                          f"use the original settings or a new --out")
+    key = "dataset_fingerprint"  # a run of an older version saved none: nothing to compare
+    if key in saved and key in now and saved[key] != now[key] and not allow_dataset_change:
+        raise ValueError(f"cannot resume: the dataset changed since the run started ({saved.get('dataset', '?')} "
+                         f"was {str(saved[key])[:12]}, {now.get('dataset', '?')} is {str(now[key])[:12]}); the "
+                         f"steps so far trained on other data. Resume on the original dataset, start over with "
+                         f"--overwrite, or pass --allow-dataset-change to go on with this one")
+
+
+def with_dataset(run_config: dict[str, Any], dataset: str | os.PathLike | None) -> dict[str, Any]:
+    """`run_config` plus the dataset it trains on: its path and content fingerprint
+    (data.lerobot_v3.content_fingerprint), which a resume compares."""
+    if not dataset or not (Path(dataset) / "meta").is_dir():
+        return run_config
+    from intentionvla.data.lerobot_v3 import content_fingerprint
+
+    return {**run_config, "dataset": str(Path(dataset).resolve()), "dataset_fingerprint": content_fingerprint(dataset)}
+
+
+def one_writer(run: Callable[..., LoopResult]) -> Callable[..., LoopResult]:
+    """Decorate a stage's `run(cfg, ...)`: it holds `cfg.out`'s writer lock (core.locks)
+    for the whole run, so a second run on the same --out fails at once with a clear error.
+    Under DDP only rank 0 (environment RANK) takes it."""
+    @functools.wraps(run)
+    def locked(cfg, *args, **kwargs):
+        if int(os.environ.get("RANK", "0") or 0) != 0:
+            return run(cfg, *args, **kwargs)
+        with exclusive_writer(cfg.out):
+            return run(cfg, *args, **kwargs)
+    return locked
 
 
 class _Logger:

@@ -41,7 +41,7 @@ from intentionvla.data.pose_frames import read_pose_frames
 from .checkpointing import has_train_state
 from .data import SampleOrder, Stage2Dataset, dataset_fingerprint
 from .feature_cache import CACHE_DIR, build_or_load_pose_maps, checkpoint_fingerprint
-from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
+from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, one_writer, run_training, with_dataset
 
 
 def read_training_frames(path: str | Path, calibration: dict) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -229,6 +229,7 @@ class LocalizerObjective(nn.Module):
         return loss + self.head.presence_loss(maps, batch)  # the text namer's
 
 
+@one_writer
 def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
     """Fine-tune `cfg.policy`'s localizer and write the policy to `cfg.out`."""
     from intentionvla.model import load_policy, save_policy
@@ -245,7 +246,8 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
         raise ValueError(f"--namer is 'text' (a sentence encoder names the objects) or '' (keep the policy's), "
                          f"got {cfg.namer!r}")
     check_out(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
-    done = finished_run(cfg, cfg.run_config())
+    run_config = with_dataset(cfg.run_config(), cfg.dataset)
+    done = finished_run(cfg, run_config)
     if done is not None:
         return done
     accelerator = make_accelerator(cfg.mixed_precision)
@@ -308,7 +310,7 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
     head.localizer.train()
     return run_training(config=cfg, objective=LocalizerObjective(head), named_params=named,
                         order=SampleOrder(len(weights), cfg.seed, weights), make_batch=make_batch,
-                        save_checkpoint=save_checkpoint, run_config=cfg.run_config(), accelerator=accelerator,
+                        save_checkpoint=save_checkpoint, run_config=run_config, accelerator=accelerator,
                         carry=(CACHE_DIR,))
 
 

@@ -31,7 +31,10 @@ from intentionvla.model.tokenizer import train_tokenizer
 
 from .checkpointing import TRAIN_STATE_DIR, has_train_state
 from .data import FrameSource, SampleOrder, Stage1Dataset, parse_format_weights
-from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training, seed_everything
+from .loop import (
+    LoopConfig, LoopResult, check_out, finished_run, make_accelerator, one_writer, run_training, seed_everything,
+    with_dataset,
+)
 from .normalization import dataset_normalizer
 
 PresetName = Literal[PRESETS]  # the generated CLI offers (and checks) these choices
@@ -223,6 +226,7 @@ def reasoning_vocabulary(tokenizer, targets) -> list[int]:
 # ----------------------------------------------------------------------------- run
 
 
+@one_writer
 def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelerator=None) -> LoopResult:
     """Train stage 1 and write the checkpoint to `cfg.out`. `dataset` overrides reading
     `cfg.dataset` (tests, in-memory data)."""
@@ -233,7 +237,8 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
         raise ValueError("--preset qwen2.5-vl needs --model-path (a local Hugging Face checkpoint dir)")
     weights = parse_format_weights(cfg.format_weights)
     check_out(cfg, cfg.run_config(), dataset=cfg.dataset)
-    done = finished_run(cfg, cfg.run_config())
+    run_config = with_dataset(cfg.run_config(), cfg.dataset)
+    done = finished_run(cfg, run_config)
     if done is not None:
         return done
     if dataset is None:
@@ -296,7 +301,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
         order=(dataset.format_batches(cfg.batch_size, cfg.seed) if cfg.group_formats
                else SampleOrder(len(dataset), cfg.seed, dataset.sample_weights())),
         make_batch=make_batch, save_checkpoint=save_checkpoint,
-        run_config=cfg.run_config(), accelerator=accelerator,
+        run_config=run_config, accelerator=accelerator,
     )
 
 

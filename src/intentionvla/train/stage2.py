@@ -34,7 +34,7 @@ from intentionvla.core.run_config import command_line
 
 from .feature_cache import (CACHE_DIR, build_or_load, build_or_load_pose_maps, checkpoint_fingerprint,
                             samples_fingerprint)
-from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, run_training
+from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, one_writer, run_training, with_dataset
 from .normalization import dataset_normalizer
 from .pose_frames import dataset_catalog, demo_scene_labels, fit_namer, fit_presence, object_table
 
@@ -169,6 +169,7 @@ def select_trainable(policy, train_vlm: bool, train_queries: bool) -> list[tuple
     return [(n, p) for n, p in policy.named_parameters() if p.requires_grad]
 
 
+@one_writer
 def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normalizer=None,
                accelerator=None) -> LoopResult:
     """Train stage 2 from `cfg.init` and write the checkpoint to `cfg.out`. `dataset` and
@@ -183,7 +184,8 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
         raise ValueError(f"--namer is 'text' (a sentence encoder names the objects) or '' (the VLM's classifier), "
                          f"got {cfg.namer!r}")
     check_out(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
-    done = finished_run(cfg, cfg.run_config())
+    run_config = with_dataset(cfg.run_config(), cfg.dataset)
+    done = finished_run(cfg, run_config)
     if done is not None:
         return done
     accelerator = accelerator or make_accelerator(cfg.mixed_precision)
@@ -281,6 +283,6 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
         config=cfg, objective=DiffusionObjective(policy, cfg.n_noise_samples, not cfg.train_vlm,
                                                           cfg.estimated_poses), named_params=named,
         order=SampleOrder(len(dataset), cfg.seed), make_batch=make_batch,
-        save_checkpoint=save_checkpoint, run_config={**cfg.run_config(), "cache": fingerprint["samples"]},
+        save_checkpoint=save_checkpoint, run_config={**run_config, "cache": fingerprint["samples"]},
         accelerator=accelerator, carry=(CACHE_DIR,),
     )
