@@ -300,8 +300,10 @@ def _run_in_pool(policy_spec: PolicySpec, plan: list[TrialSpec], settings: Rollo
     """Spawned worker processes, each with its own policy and env. A worker that dies
     (e.g. a crash in native code) raises BrokenProcessPool instead of hanging."""
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
-                             initargs=(policy_spec, settings, env_kwargs)) as pool:
+    from intentionvla.core.workers import init_watched  # workers end with this process, however it ends
+
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=init_watched,
+                             initargs=(os.getpid(), _worker_init, policy_spec, settings, env_kwargs)) as pool:
         futures = [pool.submit(_worker_run, spec) for spec in plan]
         try:
             for future in as_completed(futures):
