@@ -6,7 +6,11 @@ and kills at random points of record / annotate / train followed by a resume.
 Targets (issue 12): every hostile input gets a one-line `error:` reply, 0 hangs, 0
 crashes, the server alive; within the slot limit 0 errors, beyond it a clean 503, idle
 connections closed; every corrupted-file kind detected; after a kill and a resume 0 lost
-or duplicated frames and training at identical weights. Traffic goes to 127.0.0.1 only;
+or duplicated frames and training at identical weights. Issue 45: wide and deep payloads
+answered within a second while /healthz and another client stay fast; video bit flips,
+a too-large total_frames and a duplicated frame_index detected; of two concurrent
+writers on one --out exactly one runs; a resume on a changed dataset refused; no rollout
+worker outlives a killed `eval --workers 2`. Traffic goes to 127.0.0.1 only;
 every wait is bounded (about 3 minutes in all on a loaded 2-core machine).
 """
 from __future__ import annotations
@@ -192,6 +196,42 @@ def bench_concurrency(engine, clients: int = 8, requests: int = 3) -> dict:
             "idle_slots_freed": freed, "idle_freed_after_s": round(freed_s, 2), "idle_timeout_s": 1.0}
 
 
+def bench_wide(engine, clients: int = 4) -> dict:
+    """Issue 45, item 1: messages inside every byte limit but of millions of small items
+    (the report's 15.7 MB), and a deeply nested one; their answer times, and /healthz and a
+    normal client's round trip while `clients` wide messages are in flight."""
+    wide = msgpack.packb({"image": [[[1] * 14] * 1024] * 1024})
+    deep = msgpack.packb({"image": None})[:-1] + b"\x91" * 5000 + b"\x90"
+
+    def answer(url: str, message: bytes) -> tuple[float, str]:
+        with connect(url, compression=None, max_size=None, open_timeout=60) as ws:
+            ws.recv(timeout=60)
+            start = time.perf_counter()
+            ws.send(message)
+            reply = ws.recv(timeout=REPLY_TIMEOUT_S)
+            return time.perf_counter() - start, reply if isinstance(reply, str) else "a binary reply"
+
+    with ServerThread(CheckpointPolicy(engine), ServerConfig(port=0, idle_timeout_s=3.0)) as server:
+        alone_s, alone = answer(server.url, wide)
+        deep_s, deep_reply = answer(server.url, deep)
+        with concurrent.futures.ThreadPoolExecutor(clients) as pool:
+            flight = [pool.submit(answer, server.url, wide) for _ in range(clients)]
+            time.sleep(0.3)
+            start = time.perf_counter()
+            health = healthz(server.url)
+            health_s = time.perf_counter() - start
+            with PolicyClient(server.url, timeout_s=REPLY_TIMEOUT_S) as client:
+                client.infer(observation(reasoning="move up to phone"))
+                normal_s = client.last_roundtrip_s
+            answered = [f.result(timeout=REPLY_TIMEOUT_S) for f in flight]
+    refused = sum("list and map items" in text for _, text in answered)
+    return {"wide_bytes": len(wide), "wide_answer_s": round(alone_s, 3), "wide_reply": alone[:90],
+            "deep_levels": 5000, "deep_answer_s": round(deep_s, 3), "deep_reply": deep_reply[:90],
+            "clients": clients, "refused_with_error": refused, "slowest_wide_answer_s":
+            round(max(t for t, _ in answered), 3), "healthz_s": round(health_s, 3), "healthz_ok": health,
+            "normal_client_s": round(normal_s, 3)}
+
+
 # --------------------------------------------------------------------- corrupted files
 def write_dataset(root: Path, lengths=(9, 300), seed: int = 0) -> None:
     from intentionvla.data.lerobot_v3 import LeRobotV3Writer
@@ -225,6 +265,24 @@ def _flip_bytes(path: Path, rng) -> None:
     at = int(rng.integers(len(data) // 4, 3 * len(data) // 4))
     data[at : at + 64] = rng.integers(0, 256, 64, dtype=np.uint8).tobytes()
     path.write_bytes(bytes(data))
+
+
+def _flip_picture_data(path: Path, where: float) -> None:
+    """XOR 8 bytes at `where` (0..1) of the MP4's mdat payload: it still decodes, to other pixels."""
+    data = bytearray(path.read_bytes())
+    at = data.index(b"mdat")
+    pos = at + 4 + int(int.from_bytes(data[at - 4 : at], "big") * where)
+    for i in range(pos, pos + 8):
+        data[i] ^= 0x55
+    path.write_bytes(bytes(data))
+
+
+def _duplicate_frame_index(path: Path) -> None:
+    table = pq.read_table(path)
+    index = table["frame_index"].to_pylist()
+    index[4] = index[3]
+    i = table.schema.get_field_index("frame_index")
+    pq.write_table(table.set_column(i, "frame_index", pa.array(index, table.schema.field(i).type)), path)
 
 
 def _truncate(path: Path) -> None:
@@ -268,6 +326,11 @@ def bench_corruption(work: Path, seed: int) -> dict:
         "../ in data_path": [lambda r: _edit_json(r / info, data_path="../{chunk_index}/{file_index}.parquet")],
         "attribute access in data_path": [lambda r: _edit_json(r / info, data_path="data/{chunk_index.__class__}.parquet")],
         "stats.json not JSON": [lambda r: (r / "meta/stats.json").write_text("[")],
+        "8 flipped bytes in a video's picture data (x4)": [
+            lambda r, w=w: _flip_picture_data(r / "videos/observation.images.front/chunk-000/file-001.mp4", w)
+            for w in (0.2, 0.4, 0.6, 0.8)],
+        "info.json total_frames larger than the data": [lambda r: _edit_json(r / info, total_frames=10_000)],
+        "duplicated frame_index": [lambda r: _duplicate_frame_index(r / data)],
     }
     ckpt = save_tiny_checkpoint(work / "clean_ck", "intentionvla")
     checkpoint_kinds = {
@@ -346,7 +409,7 @@ def bench_kills(work: Path, seed: int) -> dict:
     rng = np.random.default_rng(seed)
     rows = {}
     # record: a reference run, then a run killed at a random point and resumed
-    record = ("sim", "record", "--suite", "train", "--tasks", TASKS, "--episodes-per-task", "2", "--image-size", "32")
+    record = ("sim", "record", "--suite", "train", "--only-tasks", TASKS, "--episodes-per-task", "2", "--image-size", "32")
     ref, cut = work / "rec_ref", work / "rec_cut"
     _run(_cli(*record, "--out", str(ref)))
     what = _kill_when(_cli(*record, "--out", str(cut)), cut / "meta" / "episodes", float(rng.uniform(0, 1.5)))
@@ -383,7 +446,55 @@ def bench_kills(work: Path, seed: int) -> dict:
     wa, wb = _weights(t_ref), _weights(t_cut)
     same = wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
     rows["train stage 1"] = {"kill": what, "identical_weights": same}
+
+    # two runs on one --out at once: exactly one may run
+    both = work / "train_both"
+    procs = [subprocess.Popen(_cli(*train, "--out", str(both)), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    ends = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    refused = [err.strip().splitlines()[-1] for rc, err in ends if rc != 0]
+    steps = [r["step"] for r in map(json.loads, (both / "train_log.jsonl").read_text().splitlines())]
+    rows["concurrent writers"] = {"ran": sum(rc == 0 for rc, _ in ends), "refused": len(refused),
+                                  "log_steps": steps, "message": refused[0][:110] if refused else "-"}
+
+    # resume on a changed dataset: refused, then allowed with --allow-dataset-change
+    changed, run = shutil.copytree(ann_ref, work / "ann_changed"), work / "train_changed"
+    cut_train = [a if a != str(ann_ref) else str(changed) for a in train]
+    _run(_cli(*cut_train, "--out", str(run), "--stop-after", "2"))
+    _edit_json(changed / "meta/info.json", robot_type="another robot")
+    resume = subprocess.run(_cli("train", "resume", "--out", str(run), "--no-progress"), capture_output=True,
+                            text=True, timeout=300)
+    allowed = subprocess.run(_cli("train", "resume", "--out", str(run), "--no-progress", "--allow-dataset-change"),
+                             capture_output=True, text=True, timeout=300)
+    rows["dataset change"] = {"resume_refused": resume.returncode != 0,
+                              "message": (resume.stderr.strip().splitlines() or ["-"])[-1][:100],
+                              "allowed_resume_ok": allowed.returncode == 0}
+    rows["orphaned workers"] = bench_orphans(work)
     return rows
+
+
+def bench_orphans(work: Path) -> dict:
+    """`intentionvla eval --workers 2` ended by each signal: rollout workers left after 10 s."""
+    import psutil
+
+    left = {}
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGKILL):
+        cmd = _cli("eval", "--policy", "expert", "--suite", "id-direct", "--trials", "20", "--workers", "2",
+                   "--json", str(work / f"orphans_{sig.name}.json"), "--no-progress")
+        parent = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        workers, deadline = [], time.monotonic() + 120
+        while len(workers) < 2 and time.monotonic() < deadline:
+            workers = [c for c in psutil.Process(parent.pid).children() if "spawn_main" in " ".join(c.cmdline())]
+            time.sleep(0.2)
+        time.sleep(3)
+        parent.send_signal(sig)
+        parent.wait(timeout=120)
+        start = time.perf_counter()
+        _, alive = psutil.wait_procs(workers, timeout=10)
+        left[sig.name] = f"{len(alive)} of {len(workers)} left (gone in {time.perf_counter() - start:.1f} s)"
+        for p in alive:
+            p.kill()
+    return left
 
 
 def main() -> int:
@@ -415,6 +526,13 @@ def main() -> int:
               f"{c['errors']} errors; client {c['clients'] + 1}: {c['beyond_limit']}; {c['clients']} idle "
               f"connections freed: {c['idle_slots_freed']} after {c['idle_freed_after_s']} s "
               f"(idle timeout {c['idle_timeout_s']:g} s)")
+        figures["wide_payloads"] = w = bench_wide(engine)
+        print(f"wide payload ({w['wide_bytes'] / 1e6:.1f} MB of small items): answered in {w['wide_answer_s']} s: "
+              f"{w['wide_reply']!r}")
+        print(f"deep payload ({w['deep_levels']} levels): answered in {w['deep_answer_s']} s: {w['deep_reply']!r}")
+        print(f"{w['clients']} wide clients at once: {w['refused_with_error']} refused with an error, slowest "
+              f"{w['slowest_wide_answer_s']} s; meanwhile /healthz {w['healthz_s']} s (ok: {w['healthz_ok']}), "
+              f"a normal request {w['normal_client_s']} s")
         figures["corrupted_files"] = f = bench_corruption(work, args.seed)
         print(f"corrupted files: {f['kinds']} kinds tried, {f['detected']} detected"
               + (f", missed: {f['missed']}" if f["missed"] else ""))

@@ -9,10 +9,11 @@ from intentionvla.demo import EVAL_SUITES, main
 
 @pytest.mark.slow
 def test_demo_runs_every_stage_and_resumes(tmp_path, capsys):
-    args = ["--config", "tiny", "--out", str(tmp_path)]
+    args = ["--config", "tiny", "--out", str(tmp_path), "--test-suites", "hri-static-test", "--test-trials", "1"]
     assert main(args) == 0
     results = json.loads((tmp_path / "results.json").read_text())
-    assert set(results["suites"]) == set(EVAL_SUITES.split(","))
+    assert set(results["suites"]) == set(EVAL_SUITES.split(",")) | {"hri-static-test"}  # dev and test together
+    assert results["suites"]["hri-static-test"]["trials"] == 3 and "interval95" in results["suites"]["id-direct"]
     for entry in results["suites"].values():
         assert 0.0 <= entry["success_rate"] <= 1.0 and entry["trials"] >= 1
     assert (tmp_path / "policy" / "model.safetensors").is_file()
@@ -39,6 +40,19 @@ def test_demo_baselines_are_trained_and_evaluated_on_the_same_suites(tmp_path):
     assert set(json.loads((tmp_path / "results.json").read_text())["suites"]) == {"id-direct"}
     report = (tmp_path / "report" / "report.md").read_text()
     assert all(label in report for label in ("intentionvla", "ecot", "action-only", "pi0"))
+
+
+def test_dev_and_test_results_merge_into_one_file():
+    from intentionvla.demo import merge_results
+
+    dev = {"suites": {"id-direct": {"trials": 4}}, "trials": [{"suite": "id-direct"}],
+           "config": {"label": "x", "suites": ["id-direct"], "trials": 4, "seed": 0}}
+    test = {"suites": {"id-direct-test": {"trials": 10}}, "trials": [{"suite": "id-direct-test"}] * 2,
+            "config": {"label": "x", "suites": ["id-direct-test"], "trials": 10, "seed": 0}}
+    merged = merge_results([dev, test])
+    assert list(merged["suites"]) == ["id-direct", "id-direct-test"] and len(merged["trials"]) == 3
+    assert merged["config"]["suites"] == ["id-direct", "id-direct-test"]
+    assert [p["trials"] for p in merged["config"]["parts"]] == [4, 10]
 
 
 def test_the_demo_flags_reach_the_stage1_model_config():

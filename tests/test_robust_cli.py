@@ -101,7 +101,7 @@ def test_interrupted_recording_without_mujoco_gl_resumes_exactly(tmp_path):
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
     out = tmp_path / "ds"
-    cmd = [sys.executable, "-m", "intentionvla.cli", "sim", "record", "--suite", "train", "--tasks",
+    cmd = [sys.executable, "-m", "intentionvla.cli", "sim", "record", "--suite", "train", "--only-tasks",
            "gluestick_on_hand,phone_on_hand", "--episodes-per-task", "3", "--out", str(out),
            "--image-size", "32"]
     proc = subprocess.Popen(cmd, env=_env_without_gl(), stderr=subprocess.PIPE, text=True)

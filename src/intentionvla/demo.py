@@ -21,7 +21,7 @@ from typing import Any, Callable
 
 from intentionvla.cli import error_line
 from intentionvla.cli import main as cli_main
-from intentionvla.core.atomic import write_json
+from intentionvla.core.atomic import read_json, write_json
 from intentionvla.core.run_config import command_line, parse, resolved
 from intentionvla.core.schema import IMAGE_SIZE
 from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS, POSE_NAMERS, lm_layers_override
@@ -78,8 +78,10 @@ class DemoConfig:
     stage2_lr: float = 5e-4
     stage2_noise_samples: int = 1
     stage2_frame_stride: int = 2  # stage 2 trains on every k-th frame of each episode (the caches cost k times less)
-    trials: int = 4  # rollouts per task per suite
-    suites: str = EVAL_SUITES  # comma list: the suites the policy and the baselines are evaluated on (the ablations: id-intention)
+    trials: int = 4  # rollouts per task per dev suite
+    suites: str = EVAL_SUITES  # comma list: the dev suites the policy and the baselines are evaluated on (the ablations: id-intention)
+    test_suites: str = "all-test"  # the frozen test suites the main policy is also evaluated on, once ("": none; docs/evaluation.md)
+    test_trials: int = 10  # rollouts per task per test suite
     steps_per_chunk: int = 8  # actions executed from each predicted chunk before re-planning
     seed: int = 0
     use_state: bool = True  # condition the action expert on the robot state (proprioception) too
@@ -114,7 +116,7 @@ _PAPER = dict(object_poses=False, pose_namer="vlm", use_state=False, appearances
 DEMO_CONFIGS = {
     "tiny": DemoConfig(preset="tiny", object_poses=False, pose_namer="vlm", use_state=False, appearances="fixed",
                        episodes_per_task=1, image_size=112, stage1_steps=2, stage2_steps=2, stage2_batch_size=4,
-                       stage2_frame_stride=1, trials=1, workers=1, **_paper_stage1()),
+                       stage2_frame_stride=1, trials=1, workers=1, test_suites="", **_paper_stage1()),
     "demo": DemoConfig(),
     "demo-8-layers": DemoConfig(lm_layers=CPU_LM_LAYERS, stage1_steps=100, stage2_steps=2000, pose_namer="vlm",
                                 **_paper_stage1()),
@@ -231,11 +233,28 @@ def _train_and_eval(cfg: DemoConfig, dataset: Path, out: Path, label: str, polic
     if results.exists():  # evaluated before: keep it (delete the file to re-run)
         print(f"\n(results exist, skipping: {results})")
         return results
-    _step("intentionvla eval", EvalConfig(
-        policy=str(policy), suite=suites or cfg.suites, trials=cfg.trials, seed=cfg.seed,
-        steps_per_chunk=cfg.steps_per_chunk, ablation=ablation or None, workers=cfg.workers, label=label,
-        json=str(results)), run_eval)
+    runs = [(suites or cfg.suites, cfg.trials, results.with_name(results.stem + "-dev.json"))]
+    if main_policy and cfg.test_suites:
+        runs.append((cfg.test_suites, cfg.test_trials, results.with_name(results.stem + "-test.json")))
+    for suite, trials, path in runs:
+        if not path.exists():
+            _step("intentionvla eval", EvalConfig(
+                policy=str(policy), suite=suite, trials=trials, seed=cfg.seed, steps_per_chunk=cfg.steps_per_chunk,
+                ablation=ablation or None, workers=cfg.workers, label=label, json=str(path)), run_eval)
+    write_json(results, merge_results([read_json(path, "results file") for _, _, path in runs]))
     return results
+
+
+def merge_results(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """One results file from evaluations of one policy on other suites (dev, then test):
+    the suites and trials of each, the first one's config with every part's under `parts`."""
+    merged = {"suites": {}, "trials": [], "config": dict(parts[0]["config"])}
+    for part in parts:
+        merged["suites"].update(part["suites"])
+        merged["trials"] += part.get("trials", [])
+    merged["config"]["suites"] = list(merged["suites"])
+    merged["config"]["parts"] = [{k: part["config"].get(k) for k in ("suites", "trials", "seed")} for part in parts]
+    return merged
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -66,7 +66,13 @@ def test_tables_markdown_csv_and_chart(results_files: list[Path], tmp_path: Path
                          "Intention: IntentionVLA", "Intention: ecot", "Intention: w/o intention"]
     assert table1[1] == ["Phone on hand", "60.0", "20.0", "", "70.0", "", "30.0"]
     assert table1[-1] == ["Average success rate", "50.0", "25.0", "", "50.0", "", "35.0"]
-    assert "| Phone on hand | **60.0** | 20.0 | - | **70.0** | - | 30.0 |" in markdown
+    assert ("| Phone on hand | **60.0 [31.3-83.2] (10)** | 20.0 [5.7-51.0] (10) | - | **70.0 [39.7-89.2] (10)** "
+            "| - | 30.0 [10.8-60.3] (10) |") in markdown
+
+    # Dev and test side by side: no test results yet, so every test column is "-".
+    splits = _csv(out / "dev_and_test.csv")
+    assert splits[0][:2] == ["Suite", "Dev: IntentionVLA"] and splits[0][4] == "Test: IntentionVLA"
+    assert splits[1] == ["id-direct", "50.0", "25.0", "", "", "", ""]
 
     # Unseen instructions: the chart exists and is a real PNG; its data table too.
     with Image.open(out / "unseen_instruction.png") as img:
@@ -94,7 +100,7 @@ def test_tables_markdown_csv_and_chart(results_files: list[Path], tmp_path: Path
     assert fine[-1] == ["Average success rate", "", "50.0"]
 
     assert (out / "report.md").read_text() == markdown
-    assert "Success rate (%) over 10 trials per task." in markdown
+    assert "Success rate (%) [95% Wilson interval] (trials) over 10 trials per task." in markdown
     assert "from `" in markdown and "ours.json" in markdown  # provenance section
 
 
@@ -104,7 +110,7 @@ def test_missing_suites_do_not_crash_and_no_chart_without_data(tmp_path: Path) -
     assert not (tmp_path / "out" / "unseen_instruction.png").exists()
     assert "No results for suite(s) unseen-instruction." in markdown
     assert _csv(tmp_path / "out" / "hri.csv")[1] == ["A", "", "", ""]
-    assert "| Average success rate | 100.0 | - |" in markdown  # no bold with a single value
+    assert "| Average success rate | 100.0 [34.2-100.0] (2) | - |" in markdown  # no bold with a single value
 
 
 def test_same_label_files_merge(tmp_path: Path) -> None:
@@ -163,7 +169,8 @@ def test_progress_table_from_trial_records(tmp_path: Path) -> None:
     assert new["id-direct"]["placed_rate"] == pytest.approx(2 / 3)
     assert new["id-direct"]["closest_approach_m"] == pytest.approx(0.02)  # median of 0.02, 0.30, 0.01
     assert new["id-direct"]["tasks"]["t1"] == {"success_rate": 0.0, "grasp_rate": 0.5, "placed_rate": 0.5,
-                                               "closest_approach_m": pytest.approx(0.16), "trials": 2}
+                                               "closest_approach_m": pytest.approx(0.16), "trials": 2,
+                                               "successes": 0, "interval95": [0.0, pytest.approx(0.6576, abs=1e-4)]}
     old = summarize_trials([_trial("id-direct", "t1", True, None)])  # written before progress tracking
     assert not {"grasp_rate", "placed_rate", "closest_approach_m"} & set(old["id-direct"])
     # records from before the placed flag keep their grasp rate and get no placed rate

@@ -33,7 +33,8 @@ def test_results_schema(tiny_results: dict, tiny_checkpoint: Path) -> None:
         assert set(suite) >= {"success_rate", "trials", "mean_inference_s", "tasks"}
         assert suite["trials"] == 2 and 0.0 <= suite["success_rate"] <= 1.0
         assert suite["mean_inference_s"] > 0
-        assert all(set(t) == {"success_rate", "grasp_rate", "placed_rate", "closest_approach_m", "trials"}
+        assert all(set(t) == {"success_rate", "grasp_rate", "placed_rate", "closest_approach_m", "trials",
+                              "successes", "interval95"}
                    and t["trials"] == 2
                    for t in suite["tasks"].values())
     assert len(tiny_results["trials"]) == 4

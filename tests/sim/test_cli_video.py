@@ -18,7 +18,9 @@ def test_mp4_round_trip(tmp_path):
 def test_sim_tasks_json(capsys):
     assert main(["sim", "tasks", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert len(data["tasks"]) == 11 and "train" in data["suites"]
+    assert len(data["tasks"]) == 20 and "train" in data["suites"]
+    assert data["suite_splits"]["novel-object-test"] == "test" and data["suite_splits"]["novel-object"] == "dev"
+    assert {r["split"] for r in data["tasks"] if r["group"].endswith("_test")} == {"test"}
 
 
 def test_expert_eval_writes_json(tmp_path, capsys):

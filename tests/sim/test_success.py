@@ -73,11 +73,11 @@ def test_moving_hand_moves_once():
     _, info = env.reset(seed=2, options={"task": "phone_on_moving_hand"})
     start = info["object_poses"]["moving_hand"][:2].copy()
     positions = []
-    for _ in range(env.hand_move.step + 15):
+    for _ in range(env.hand_moves[0].step + 15):
         _, _, _, _, info = env.step(np.array([0, 0, 0, 0, 0, 0, 1.0]))
         positions.append(info["object_poses"]["moving_hand"][:2].copy())
     positions = np.array(positions)
     assert np.linalg.norm(positions[-1] - start) > 0.05
-    assert np.allclose(positions[: env.hand_move.step - 1], start)
+    assert np.allclose(positions[: env.hand_moves[0].step - 1], start)
     assert np.allclose(positions[-3:], positions[-1])  # then it stays
     env.close()

@@ -40,7 +40,10 @@ def test_unseen_instructions_never_in_train():
 def test_suite_kinds_and_all():
     assert all(e.instruction_kind == "unseen" for e in get_suite("unseen-instruction"))
     assert len(get_suite("unseen-instruction")) == 30
-    assert {e.task_id for e in get_suite("all")} == set(list_tasks())
+    dev = {t for t in list_tasks() if not get_task(t).is_test}
+    assert {e.task_id for e in get_suite("all")} == dev
+    assert {e.task_id for e in get_suite("all-test")} == (set(list_tasks()) - dev) | {
+        t for t in dev if get_task(t).group == "in_distribution"}
     assert set(list_suites()) >= {"id-direct", "id-intention", "unseen-instruction", "novel-object",
                                   "hri-static", "hri-moving", "train", "all"}
 

@@ -28,6 +28,9 @@ class EvalConfig:
     label: str | None = None  # the model's name in reports (None: its policy type)
     ablation: str | None = None  # report tags, comma separated: full, no-intention, no-spatial, no-compact, vlm-and-expert, expert-only
     progress: bool = True  # a progress bar
+    objects: str | None = None  # YAML objects file merged over sim/objects.yaml (new objects, or new looks of existing ones)
+    tasks: str | None = None  # YAML tasks file merged over sim/tasks.yaml (new tasks and suites, or changed ones)
+    randomize: str | None = None  # scene variation drawn per trial from its seed, comma separated: lighting,texture,camera
 
     def validate(self) -> None:
         for name in ("trials", "workers", "steps_per_chunk", "refresh_every", "max_steps", "settle_steps"):

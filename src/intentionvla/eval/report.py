@@ -24,9 +24,11 @@ from intentionvla.eval.results import (
     EVAL_SUITES,
     FINETUNE_ABLATIONS,
     PRETRAIN_ABLATIONS,
+    TEST_SUFFIX,
     load_results,
     parse_ablation_tags,
     summarize_trials,
+    wilson_interval,
 )
 
 ID_DIRECT, ID_INTENTION = "id-direct", "id-intention"
@@ -35,7 +37,23 @@ HRI_STATIC, HRI_MOVING = "hri-static", "hri-moving"
 ABLATION_SUITE = ID_INTENTION
 MISSING = "-"
 
-Cell = float | str | None  # float: a number to format; str: a row name; None: missing
+
+
+class Rate(float):
+    """A success rate in percent that carries its 95% interval (percent) and trial count;
+    Markdown shows `66.7 [46.7-82.0] (24)`, CSV the rate alone."""
+
+    low: float
+    high: float
+    trials: int
+
+    def __new__(cls, percent: float, low: float, high: float, trials: int) -> Rate:
+        rate = super().__new__(cls, percent)
+        rate.low, rate.high, rate.trials = low, high, trials
+        return rate
+
+
+Cell = float | str | None  # float: a number to format (a Rate: with its interval); str: a row name; None: missing
 
 
 @dataclass
@@ -56,9 +74,17 @@ class Model:
         return None if entry is None or key not in entry else float(entry[key])
 
     def rate(self, suite: str, task: str | None = None, metric: str = "success_rate") -> float | None:
-        """`metric` (success_rate, grasp_rate or placed_rate) in percent, or None (see `value`)."""
+        """`metric` (success_rate, grasp_rate or placed_rate) in percent, or None (see `value`);
+        a success rate is a Rate with its interval and trial count."""
         value = self.value(suite, metric, task)
-        return None if value is None else 100.0 * value
+        if value is None:
+            return None
+        entry = self.suites[suite] if task is None else self.suites[suite]["tasks"][task]
+        if metric == "success_rate" and "trials" in entry:
+            trials = int(entry["trials"])
+            low, high = wilson_interval(round(value * trials), trials)
+            return Rate(100.0 * value, 100.0 * low, 100.0 * high, trials)
+        return 100.0 * value
 
 
 @dataclass
@@ -77,7 +103,10 @@ class Table:
             return MISSING
         if isinstance(value, str):
             return value
-        return format(value, self.formats.get(col, ".1f"))
+        text = format(value, self.formats.get(col, ".1f"))
+        if isinstance(value, Rate):
+            text += f" [{value.low:.1f}-{value.high:.1f}] ({value.trials})"
+        return text
 
     def _bold_cells(self) -> set[tuple[int, int]]:
         groups = [[(r, c) for c in cols] for r in range(len(self.rows)) for cols in self.bold_in_row]
@@ -107,7 +136,7 @@ class Table:
         writer = csv.writer(buf, lineterminator="\n")
         writer.writerow(self.header)
         for row in self.rows:
-            writer.writerow(["" if v is None else round(v, 4) if isinstance(v, float) else v for v in row])
+            writer.writerow(["" if v is None else round(float(v), 4) if isinstance(v, float) else v for v in row])
         return buf.getvalue()
 
 
@@ -183,8 +212,10 @@ def _trials_note(models: Sequence[Model], suites: Sequence[str]) -> str:
     text = {k: str(v[0]) if len(v) == 1 else f"{v[0]}-{v[-1]}" for k, v in counts.items()}
     if len(set(text.values())) == 1:
         n = next(iter(text.values()))
-        return f"Success rate (%) over {n} trial{'' if n == '1' else 's'} per task."
-    return "Success rate (%); trials per task: " + ", ".join(f"{k} {v}" for k, v in text.items()) + "."
+        return (f"Success rate (%) [95% Wilson interval] (trials) over {n} trial{'' if n == '1' else 's'} "
+                "per task.")
+    return ("Success rate (%) [95% Wilson interval] (trials); trials per task: "
+            + ", ".join(f"{k} {v}" for k, v in text.items()) + ".")
 
 
 def _task_rows(models: Sequence[Model], columns: Sequence[tuple[Model, str]], suites: Sequence[str]) -> list[list[Cell]]:
@@ -256,6 +287,20 @@ def table_hri(models: Sequence[Model]) -> Table:
     )
 
 
+def table_splits(models: Sequence[Model]) -> Table:
+    """Each suite's dev and test success rates side by side (docs/evaluation.md)."""
+    n = len(models)
+    return Table(
+        name="dev_and_test",
+        title="Dev and test splits",
+        header=["Suite"] + [f"Dev: {m.label}" for m in models] + [f"Test: {m.label}" for m in models],
+        rows=[[s] + [m.rate(s) for m in models] + [m.rate(s + TEST_SUFFIX) for m in models] for s in EVAL_SUITES],
+        bold_in_row=[list(range(1, n + 1)), list(range(n + 1, 2 * n + 1))],
+        notes=["Success rate (%) [95% Wilson interval] (trials). Dev suites are the ones every design "
+               "choice was made on; test suites are frozen and never tuned on (docs/evaluation.md)."],
+    )
+
+
 def table_progress(models: Sequence[Model]) -> Table:
     suites = [s for s in EVAL_SUITES if any(s in m.suites for m in models)]
 
@@ -310,6 +355,7 @@ def table_ablation(models: Sequence[Model], tags: dict[str, str], name: str, tit
 
 def build_tables(models: Sequence[Model]) -> list[Table]:
     return [
+        table_splits(models),
         table_in_distribution(models),
         table_unseen(models),
         table_novel(models),

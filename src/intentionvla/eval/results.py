@@ -2,10 +2,12 @@
 
 Schema (JSON)::
 
-    {"suites": {suite: {"success_rate": float, "grasp_rate": float, "placed_rate": float,
+    {"suites": {suite: {"success_rate": float, "interval95": [low, high], "successes": int,
+                        "grasp_rate": float, "placed_rate": float,
                         "closest_approach_m": float, "trials": int,
                         "mean_inference_s": float,
-                        "tasks": {task_id: {"success_rate": float, "grasp_rate": float,
+                        "tasks": {task_id: {"success_rate": float, "interval95": [low, high],
+                                            "successes": int, "grasp_rate": float,
                                             "placed_rate": float, "closest_approach_m": float,
                                             "trials": int}}}},
      "config": {"label", "policy", "policy_type", "ablation", "suites", "trials", "seed",
@@ -18,7 +20,7 @@ Schema (JSON)::
                  "final_state" (7,)}, ...]}
 
 Success, grasp and placed rates are fractions in [0, 1]; the report shows them as
-percentages. The grasp rate (target grasped at some point of the trial) and the placed
+percentages. `interval95` is the success rate's 95% Wilson score interval. The grasp rate (target grasped at some point of the trial) and the placed
 rate (target on / in the placement object at some point, released or not) measure partial
 progress; files written before they existed lack them, and the report shows "-" for them.
 """
@@ -33,8 +35,23 @@ import numpy as np
 from intentionvla.core.atomic import read_json, write_json
 
 # The evaluation suites of the paper's layout, in report order; `all` expands to them so
-# that results stay per suite.
+# that results stay per suite. Each has a frozen test twin (`<suite>-test`, `all-test`).
 EVAL_SUITES = ("id-direct", "id-intention", "unseen-instruction", "novel-object", "hri-static", "hri-moving")
+TEST_SUFFIX = "-test"
+TEST_SUITES = tuple(s + TEST_SUFFIX for s in EVAL_SUITES)
+WILSON_Z = 1.959964  # the normal quantile of a two-sided 95% interval
+
+
+def wilson_interval(successes: int, trials: int, z: float = WILSON_Z) -> list[float]:
+    """The Wilson score interval [low, high] of a success fraction (fractions in [0, 1])."""
+    if trials < 1 or not 0 <= successes <= trials:
+        raise ValueError(f"need 0 <= successes <= trials and trials >= 1, got {successes}/{trials}")
+    p, n = successes / trials, trials
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    low = 0.0 if successes == 0 else float(max(0.0, centre - half))
+    high = 1.0 if successes == trials else float(min(1.0, centre + half))
+    return [low, high]
 
 # Ablation tags a results file may carry in config["ablation"] (see report.py).
 PRETRAIN_ABLATIONS = {
@@ -104,7 +121,8 @@ def _counts() -> dict[str, Any]:
 
 def _rates(acc: dict[str, Any]) -> dict[str, Any]:
     """Rates of one accumulator; a progress metric only where every trial reports it."""
-    rates = {"success_rate": acc["successes"] / acc["trials"], "trials": acc["trials"]}
+    rates = {"success_rate": acc["successes"] / acc["trials"], "trials": acc["trials"],
+             "successes": acc["successes"], "interval95": wilson_interval(acc["successes"], acc["trials"])}
     for flag, rate in (("grasped", "grasp_rate"), ("placed", "placed_rate")):
         if len(acc[flag]) == acc["trials"]:
             rates[rate] = float(np.mean(acc[flag]))

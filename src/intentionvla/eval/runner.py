@@ -38,7 +38,7 @@ from intentionvla.eval.policy import (
     load_policy,
     remote_metadata,
 )
-from intentionvla.eval.results import EVAL_SUITES, parse_ablation_tags, summarize_trials
+from intentionvla.eval.results import EVAL_SUITES, TEST_SUITES, parse_ablation_tags, summarize_trials
 
 
 @dataclass(frozen=True)
@@ -71,15 +71,25 @@ class RolloutSettings:
 
 
 # ----------------------------------------------------------------------------- planning
+# The test split's scene draws: seeds from 2^32 up, a range no dev trial (< 2^31), recording
+# (sim.record: < 2^32) or grounding scene uses, whatever base seed a run takes.
+TEST_SEED_OFFSET = 2**32
+
+
 def trial_seed(seed: int, suite: str, task: str, trial: int) -> int:
-    """A 31-bit seed that depends only on its arguments (stable across runs and machines)."""
+    """A seed that depends only on its arguments (stable across runs and machines): 31 bits,
+    plus TEST_SEED_OFFSET for a suite of the frozen test split."""
+    from intentionvla.sim.tasks import list_suites, suite_split
+
     digest = hashlib.sha256(f"{seed}/{suite}/{task}/{trial}".encode()).digest()
-    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+    value = int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+    return value + TEST_SEED_OFFSET if suite in list_suites() and suite_split(suite) == "test" else value
 
 
 def parse_suites(suites: str | Sequence[str]) -> list[str]:
     """'id-direct,id-intention' or a list -> validated suite names (unknown names raise);
-    `all` stands for every evaluation suite (results.EVAL_SUITES), each reported apart."""
+    `all` stands for every dev evaluation suite (results.EVAL_SUITES) and `all-test` for
+    every test one (results.TEST_SUITES), each reported apart."""
     from intentionvla.sim.tasks import list_suites
 
     names = [s.strip() for s in (suites.split(",") if isinstance(suites, str) else suites)]
@@ -90,7 +100,8 @@ def parse_suites(suites: str | Sequence[str]) -> list[str]:
     unknown = [s for s in names if s not in known]
     if unknown:
         raise ValueError(f"unknown suite(s) {unknown}; choose from {', '.join(known)}")
-    expanded = [part for s in names for part in (EVAL_SUITES if s == "all" else (s,))]
+    groups = {"all": EVAL_SUITES, "all-test": TEST_SUITES}
+    expanded = [part for s in names for part in groups.get(s, (s,))]
     return list(dict.fromkeys(expanded))
 
 
@@ -212,6 +223,7 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
     obs, info = env.reset(seed=spec.seed, options={"task": spec.task, "instruction": spec.instruction,
                                                     "instruction_kind": spec.instruction_kind})
     policy.reset(spec.seed)
+    scene_variation = info.get("scene_variation") or {}
     scheduler = settings.scheduler()
     frames = [obs["images"][CAMERA]] if settings.video_dir else []
     infer_s: list[float] = []
@@ -252,6 +264,7 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
         "reasoning": reasoning,
         **progress.record(),
         "final_state": [round(float(x), 6) for x in obs["state"]],  # (7,) end-effector pose, for audits
+        **({"scene_variation": scene_variation} if scene_variation else {}),
         **({"settle_waits": scheduler.settle_waits} if settings.settle_m is not None else {}),
     }
 
@@ -431,6 +444,9 @@ def evaluate(
     env_kwargs: Mapping[str, Any] | None = None,
     resume_log: str | os.PathLike | None = None,
     progress: bool = True,
+    objects: str | os.PathLike | None = None,
+    tasks: str | os.PathLike | None = None,
+    randomize: str | Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Run `trials` rollouts per task of each suite; return the results dict (results.py).
 
@@ -449,7 +465,13 @@ def evaluate(
     ablation: report tags (results.ABLATION_TAGS); default: the checkpoint's
     config.json `extra.ablation` if the trainer wrote one.
     resume_log: a JSON-lines file of finished trials; an interrupted run restarts there.
+    objects, tasks: your own objects / tasks files (sim.catalog_files; the run's files when
+    None); the results record each file's sha256. randomize: scene factors drawn per trial
+    from its seed (sim.variation.FACTORS: "lighting,texture,camera"), recorded per trial.
     """
+    from intentionvla.sim.catalog_files import catalog_digests, use_catalog_files
+    from intentionvla.sim.variation import parse_factors
+
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if max_steps is not None and max_steps < 1:
@@ -461,6 +483,10 @@ def evaluate(
                                str(video_dir) if video_dir else None, refresh_every, given_reasoning, settle_m,
                                settle_steps)
     settings.scheduler()  # validates the settings
+    if objects is not None or tasks is not None:
+        use_catalog_files(objects, tasks)
+    factors = parse_factors(randomize)
+    env_kwargs = {**dict(env_kwargs or {}), **({"randomize": factors} if factors else {})}
     suite_names = parse_suites(suites)
     ckpt = checkpoint_config(policy) if is_path else {}
     extra = ckpt.get("extra") if isinstance(ckpt.get("extra"), dict) else {}
@@ -470,6 +496,8 @@ def evaluate(
     served = remote_metadata(policy) if is_remote(policy) else None  # what the server says it serves
     identity = {"policy": describe_policy(policy), "checkpoint": _checkpoint_stamp(policy), **asdict(settings),
                 "env": dict(env_kwargs or {}), "served": served}
+    if catalog_digests():  # runs on the packaged catalog keep their fingerprint (and resume logs)
+        identity["catalog_files"] = catalog_digests()
     identity.pop("video_dir")
     for option in ("given_reasoning", "settle_m", "settle_steps"):  # runs before the option keep their fingerprint (and resume logs)
         if identity[option] is None:
@@ -503,6 +531,8 @@ def evaluate(
         "max_steps": max_steps,
         "step_limits": {spec.task: _step_limit(spec.task, settings) for spec in plan},
         "env_kwargs": dict(env_kwargs or {}),
+        "randomize": list(factors),
+        "catalog_files": catalog_digests(),
         "video_dir": settings.video_dir,
         **environment_info(),
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),

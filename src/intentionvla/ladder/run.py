@@ -109,6 +109,8 @@ class LadderConfig:
     vision_layer: int = 6  # rung 1: the frozen MobileNetV2 block read (6: stride 8, with the localizer head refined in block 3; 18: 1280 channels at stride 32)
     vision_head: str = "localizer"  # rung 1: localizer (poses estimated by a head trained on the true poses, read as rung 0 reads them) | attention | keypoints
     json: str | None = None  # write the ladder report here
+    objects: str | None = None  # YAML objects file merged over sim/objects.yaml for recording and evaluation
+    tasks: str | None = None  # YAML tasks file merged over sim/tasks.yaml for recording and evaluation
 
     def validate(self) -> None:
         from intentionvla.model.action_space import ACTION_SPACES
@@ -378,15 +380,19 @@ def ensure_dataset(cfg: LadderConfig) -> Path:
 
 def run_ladder(cfg: LadderConfig) -> dict[str, Any]:
     """Every rung of `cfg`; the report is written to `cfg.json` (if set) after each."""
+    from intentionvla.eval.runner import environment_info
+    from intentionvla.sim.catalog_files import use_catalog_files
+
     cfg.validate()
     rungs = check_rungs(cfg.rungs)
+    catalog_files = use_catalog_files(cfg.objects, cfg.tasks)  # for the recording and every rung's eval
     dataset = ensure_dataset(cfg)
-    from intentionvla.eval.runner import environment_info
 
     source = read_json(dataset / "meta" / "info.json", "dataset info").get("source")
     report: dict[str, Any] = {"rungs": {}, "config": {**asdict(cfg), "dataset": str(dataset),
                                                       "command": command_line("intentionvla ladder", cfg),
-                                                      "dataset_source": source, **environment_info()}}
+                                                      "dataset_source": source, "catalog_files": catalog_files,
+                                                      **environment_info()}}
     for rung in rungs:
         checkpoint = Path(cfg.out) / rung
         train = train_rung(cfg, rung, dataset, checkpoint)

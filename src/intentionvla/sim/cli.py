@@ -10,23 +10,28 @@ from intentionvla.core.schema import CAMERA, CAMERAS, CONTROL_FPS, IMAGE_SIZE
 
 
 def _tasks(args) -> int:
-    from intentionvla.sim.tasks import get_suite, get_task, list_suites, list_tasks
+    from intentionvla.sim.tasks import get_suite, get_task, list_suites, list_tasks, suite_split
 
     rows = []
     for tid in list_tasks():
         t = get_task(tid)
-        rows.append({"task_id": tid, "group": t.group, "target": t.target, "placement": t.placement,
+        rows.append({"task_id": tid, "group": t.group, "split": "test" if t.is_test else "dev",
+                     "target": t.target, "placement": t.placement,
                      "relation": t.relation, "distractors": list(t.distractors), "time_limit": t.time_limit,
-                     "direct": t.direct, "intention": list(t.intention), "unseen": list(t.unseen)})
+                     "direct": t.direct, "intention": list(t.intention), "unseen": list(t.unseen),
+                     "test": list(t.test)})
     if args.json:
         suites = {s: [e.__dict__ for e in get_suite(s)] for s in list_suites()}
-        print(json.dumps({"tasks": rows, "suites": suites}, indent=2))
+        splits = {s: suite_split(s) for s in list_suites()}
+        print(json.dumps({"tasks": rows, "suites": suites, "suite_splits": splits}, indent=2))
         return 0
-    print(f"{'task':26} {'group':16} {'target -> placement':34} {'#int':>4} {'#unseen':>7}")
+    print(f"{'task':30} {'group':16} {'target -> placement':38} {'#int':>4} {'#unseen':>7} {'#test':>5}")
     for r in rows:
         move = f"{r['target']} {r['relation']} {r['placement']}"
-        print(f"{r['task_id']:26} {r['group']:16} {move:34} {len(r['intention']):4d} {len(r['unseen']):7d}")
-    print("suites:", ", ".join(f"{s} ({len(get_suite(s))})" for s in list_suites()))
+        print(f"{r['task_id']:30} {r['group']:16} {move:38} {len(r['intention']):4d} {len(r['unseen']):7d} "
+              f"{len(r['test']):5d}")
+    for split in ("dev", "test"):
+        print(f"{split} suites:", ", ".join(f"{s} ({len(get_suite(s))})" for s in list_suites() if suite_split(s) == split))
     return 0
 
 
@@ -94,7 +99,7 @@ def _record(args) -> int:
     from intentionvla.sim.record import record_dataset
     from intentionvla.sim.tasks import load_instruction_file
 
-    tasks = [t for t in args.tasks.split(",") if t] if args.tasks else None
+    tasks = [t for t in args.only_tasks.split(",") if t] if args.only_tasks else None
     instructions = load_instruction_file(args.instructions) if args.instructions else None
     cameras = tuple(c for c in args.cameras.split(",") if c)
     summary = record_dataset(args.suite, args.episodes_per_task, args.out, seed=args.seed, workers=args.workers,
@@ -117,6 +122,27 @@ def add_expert_arguments(parser) -> None:
                              "(0 = none)")
 
 
+def add_catalog_arguments(parser) -> None:
+    """`--objects FILE` and `--tasks FILE`: your own objects and tasks (sim.catalog_files)."""
+    parser.add_argument("--objects", metavar="FILE",
+                        help="YAML objects file in sim/objects.yaml's format: new names add objects, existing "
+                             "names replace their keys (look and geometry; `like:` copies follow)")
+    parser.add_argument("--tasks", metavar="FILE",
+                        help="YAML tasks file in sim/tasks.yaml's format (tasks:, optional suites:): new names add "
+                             "tasks (each with a suite of its name unless a suite names it), existing names "
+                             "replace their keys")
+
+
+def _with_catalog(func):
+    """Run `func(args)` on the catalog with the run's --objects / --tasks files merged in."""
+    def run(args) -> int:
+        from intentionvla.sim.catalog_files import catalog_files
+
+        with catalog_files(args.objects, args.tasks):
+            return func(args)
+    return run
+
+
 def register(subparsers) -> dict:
     sim = subparsers.add_parser("sim", help="IntentionSim: tasks, scripted expert, videos, datasets, rollouts")
     sub = sim.add_subparsers(dest="sim_command", metavar="SIM_COMMAND")
@@ -124,7 +150,8 @@ def register(subparsers) -> dict:
 
     p = sub.add_parser("tasks", help="list tasks, instructions and suites")
     p.add_argument("--json", action="store_true", help="print the full registry as JSON")
-    p.set_defaults(func=_tasks)
+    add_catalog_arguments(p)
+    p.set_defaults(func=_with_catalog(_tasks))
 
     p = sub.add_parser("expert-eval", help="success rate of the scripted expert per task")
     p.add_argument("--suite", default="all")
@@ -133,7 +160,8 @@ def register(subparsers) -> dict:
     p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
     p.add_argument("--json", help="write {'tasks': {task_id: {'success_rate', 'episodes'}}} here")
     add_expert_arguments(p)
-    p.set_defaults(func=_expert_eval)
+    add_catalog_arguments(p)
+    p.set_defaults(func=_with_catalog(_expert_eval))
 
     p = sub.add_parser("video", help="render one scripted-expert episode to MP4")
     p.add_argument("--task", required=True)
@@ -143,7 +171,8 @@ def register(subparsers) -> dict:
     p.add_argument("--camera", default=CAMERA, choices=CAMERAS)
     p.add_argument("--image-size", type=int, default=IMAGE_SIZE)
     p.add_argument("--shadows", action="store_true")
-    p.set_defaults(func=_video)
+    add_catalog_arguments(p)
+    p.set_defaults(func=_with_catalog(_video))
 
     p = sub.add_parser("record", help="record scripted-expert demonstrations as a LeRobot v3.0 dataset")
     p.add_argument("--suite", default="train")
@@ -151,7 +180,7 @@ def register(subparsers) -> dict:
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--tasks", help="comma-separated subset of the suite's tasks")
+    p.add_argument("--only-tasks", help="comma-separated subset of the suite's tasks")
     p.add_argument("--image-size", type=int, default=IMAGE_SIZE)
     p.add_argument("--cameras", default=CAMERA, help="comma-separated: front[,wrist]")
     p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
@@ -165,5 +194,6 @@ def register(subparsers) -> dict:
                    help="'varied': the hand takes one of its appearances in objects.yaml per episode (other "
                         "people's hands: skin tone, left / right, finger pose, a sleeved forearm); 'fixed': "
                         "always the first")
-    p.set_defaults(func=_record)
+    add_catalog_arguments(p)
+    p.set_defaults(func=_with_catalog(_record))
     return {"sim": sub}  # `sim rollout` is eval's episode through a server (eval.cli.extend)

@@ -2,6 +2,7 @@
 gymnasium environment (10 Hz end-effector delta control, 5 objects per episode)."""
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -12,7 +13,7 @@ import mujoco
 import numpy as np
 
 from intentionvla.core.schema import CAMERA, CAMERAS, IMAGE_SIZE
-from intentionvla.sim import robot, scene
+from intentionvla.sim import robot, scene, variation
 from intentionvla.sim.calibration import camera_calibration
 from intentionvla.sim.objects import (
     APPEARANCES,
@@ -30,7 +31,9 @@ from intentionvla.sim.tasks import Task, get_task
 NUM_OBJECTS = 5  # the task's two + three distractors
 NUM_DISTRACTORS = NUM_OBJECTS - 2
 START_EE = np.array([0.22, 0.0, 0.17])  # mean start position of the gripper (m)
-MOVE_STEPS = (10, 35)  # the moving hand starts its one move in this step range
+MOVE_STEPS = (10, 35)  # a moving hand's "reach" move starts in this step range
+CARRY_DELAY = (3, 10)  # its "carry" move starts this many steps after the held target leaves the table
+LIFTED_Z = 0.03  # m: the target's height above the table at which it counts as carried
 MOVE_DURATION = 8  # control steps the move takes
 MOVE_DISTANCE = (0.06, 0.2)  # m
 MOVE_MARGIN = 0.012  # m of free space kept around objects by the moving hand
@@ -50,7 +53,9 @@ ACTION_HIGH = np.array([robot.MAX_DPOS] * 3 + [robot.MAX_DROT] * 3 + [1.0], dtyp
 class HandMove:
     """One kinematic glide of a mocap body from `start` to `end` (x, y, yaw)."""
 
-    step: int  # control step at which the move starts
+    step: int | None  # control step at which the move starts (None: not triggered yet)
+    phase: str = "reach"  # objects.MOVE_PHASES
+    delay: int = 0  # "carry": steps from the target's lift-off to the move's start
     start: np.ndarray | None = None
     end: np.ndarray | None = None
     done: bool = False
@@ -96,7 +101,8 @@ class IntentionSimEnv(gym.Env):
     def __init__(self, cameras: tuple[str, ...] = (CAMERA,), image_size: int | tuple[int, int] = IMAGE_SIZE,
                  gt_boxes: bool = False, depth: bool = False, shadows: bool = False,
                  task: str | None = None, render_mode: str | None = "rgb_array",
-                 success_config: SuccessConfig | None = None, appearances: str = "fixed"):
+                 success_config: SuccessConfig | None = None, appearances: str = "fixed",
+                 randomize: tuple[str, ...] = ()):
         unknown = [c for c in cameras if c not in CAMERAS]
         if unknown:  # cameras=() renders nothing (fast expert evaluation)
             raise ValueError(f"unknown cameras {unknown}; valid: {', '.join(CAMERAS)}")
@@ -108,6 +114,7 @@ class IntentionSimEnv(gym.Env):
         if appearances not in APPEARANCES:
             raise ValueError(f"appearances must be one of {list(APPEARANCES)}, got {appearances!r}")
         self.vary_appearances = appearances == "varied"
+        self.randomize = variation.parse_factors(randomize)
         self.success_config = success_config or SuccessConfig()
         if task is not None:
             get_task(task)
@@ -145,6 +152,11 @@ class IntentionSimEnv(gym.Env):
         self.specs = [spec.appearance(k) for spec, k in zip(self.specs, self.appearances)]
         self.model = scene.build_model(tuple(self.object_names), self.width, self.height, self.shadows,
                                        self.appearances)
+        self.variation = variation.draw(self.randomize, seed if seed is not None else int(rng.integers(2**31)),
+                                        self.model) if self.randomize else {}
+        if self.variation:  # vary a copy: the cached model stays as compiled
+            self.model = copy.deepcopy(self.model)
+            variation.apply(self.model, self.variation)
         self.data = mujoco.MjData(self.model)
         self.controller = robot.WidowXController(self.model, self.data)
         self.renderer = self._renderers.get(self.model, self.height, self.width)
@@ -163,7 +175,9 @@ class IntentionSimEnv(gym.Env):
         self.data.time = 0.0
 
         placement = get_object(self.task.placement)
-        self.hand_move = HandMove(step=int(rng.integers(*MOVE_STEPS))) if placement.moving else None
+        self.hand_moves = [HandMove(step=int(rng.integers(*MOVE_STEPS))) if phase == "reach"
+                           else HandMove(step=None, phase=phase, delay=int(rng.integers(*CARRY_DELAY)))
+                           for phase in placement.moves]
         self.success = SuccessChecker(self.model, get_object(self.task.target), placement,
                                       self.task.relation, self.success_config)
         self.steps, self.last_action = 0, np.zeros(7, dtype=np.float32)
@@ -219,9 +233,27 @@ class IntentionSimEnv(gym.Env):
         truncated = self.steps >= self.task.time_limit and not terminated
         return self._observation(), float(state.success), terminated, truncated, self._info(state)
 
+    def _active_move(self) -> HandMove | None:
+        """The placement's move under way at this step, if any (one at a time, the one under
+        way or due first). A "carry" move is due `delay` steps after the held target leaves
+        the table, and is dropped if the target is no longer held when it would start."""
+        held = self.success.state.grasped
+        lifted = self.data.xpos[self._body_ids[self.task.target]][2] > LIFTED_Z
+        for m in self.hand_moves:
+            if m.phase == "carry" and m.step is None and held and lifted:
+                m.step = self.steps + m.delay
+        due = [m for m in self.hand_moves if not m.done and m.step is not None and self.steps >= m.step]
+        if not due:
+            return None
+        move = min(due, key=lambda m: (m.start is None, m.step))
+        if move.phase == "carry" and move.start is None and not held:
+            move.done = True  # let go before the move: nothing is carried any more
+            return None
+        return move
+
     def _simulate(self) -> None:
-        move = self.hand_move
-        if move is None or move.done or self.steps < move.step:
+        move = self._active_move()
+        if move is None:
             mujoco.mj_step(self.model, self.data, nstep=robot.SUBSTEPS)
             return
         spec = get_object(self.task.placement)
@@ -244,7 +276,7 @@ class IntentionSimEnv(gym.Env):
         others = [footprint_corners(s, *self._pose2d(s), bounds.margin)
                   for s in self.specs if s.name not in (spec.name, self.task.target)]
         target = get_object(self.task.target)
-        if self.data.xpos[self._body_ids[target.name]][2] < 0.03:  # still on the table
+        if self.data.xpos[self._body_ids[target.name]][2] < LIFTED_Z:  # still on the table
             others.append(footprint_corners(target, *self._pose2d(target), bounds.margin))
         rng = self.np_random
         for _ in range(500):
@@ -325,6 +357,7 @@ class IntentionSimEnv(gym.Env):
             "commanded_rpy": self.controller.commanded_rpy(),
             "environment_state": self.environment_state(),
             "time_limit": self.task.time_limit,
+            "scene_variation": self.variation,
         }
 
     def render(self):

@@ -31,6 +31,7 @@ POS_TOL = 0.006  # m: a waypoint counts as reached
 GRASP_TOL = 0.0025  # m: tighter for the grasp point
 YAW_TOL = 0.06  # rad
 PHASE_TIMEOUT = 45  # control steps before a phase gives up waiting
+MOVING_M = 0.002  # the placement moved more than this since the last call: it is moving
 MAX_ACCEL = 0.012  # m per step^2: change of the position delta between steps (smooth starts/stops)
 EXPERT_VERSION = 3  # 2: deterministic, commanded-orientation deltas; 3: yaw nearest the current one
 VARIATIONS = ("none", "random")
@@ -126,6 +127,7 @@ class ScriptedExpert:
         self.params = ExpertParams.sample(self.rng) if self.variation == "random" else ExpertParams.nominal()
         self.plan = _Plan()
         self.last_dpos = np.zeros(3)
+        self.last_placement: np.ndarray | None = None  # the placement's pose at the previous call
 
     # -- geometry from observations ------------------------------------------------------
     def _plan_grasp(self, pose: np.ndarray, ee_yaw: float) -> None:
@@ -188,6 +190,10 @@ class ScriptedExpert:
         plan.phase_steps += 1
         timeout = plan.phase_steps > PHASE_TIMEOUT
         target_pose = poses[self.target.name]
+        placement_pose = np.asarray(poses[self.placement.name][:3], dtype=np.float64)
+        placement_moving = (self.last_placement is not None
+                            and np.linalg.norm(placement_pose - self.last_placement) > MOVING_M)
+        self.last_placement = placement_pose
         if plan.phase in ("approach", "descend"):
             self._plan_grasp(target_pose, self.command_rpy[2])
         if plan.phase == "approach":
@@ -232,7 +238,7 @@ class ScriptedExpert:
             if np.linalg.norm(goal[:2] - state[:2]) > 0.025:  # the placement moved: re-target
                 self._next("carry")
             action, reached = self._drive(state, goal, yaw, 0.0)
-            if reached or timeout:
+            if (reached and not placement_moving) or timeout:  # a moving hand: hold on until it stops
                 self._next("release")
             return action
         if plan.phase == "release":

@@ -9,6 +9,7 @@ from importlib import resources
 import numpy as np
 import yaml
 
+from intentionvla.sim.catalog_files import check_keys
 from intentionvla.sim.rotations import euler_to_mat, euler_to_quat
 
 from intentionvla.core.grammar import humanize
@@ -18,6 +19,8 @@ BODY_PREFIX = "obj/"
 # (the hand) takes one at random per episode (training data of several people)
 APPEARANCES = ("fixed", "varied")
 _GEOM_TYPES = ("box", "cylinder", "capsule", "sphere", "ellipsoid")
+MOVE_PHASES = ("reach", "carry")  # when a moving object moves: before the grasp / while the target is carried
+SPLITS = ("", "test")  # "": any use; "test": the frozen test split only
 
 
 @dataclass(frozen=True)
@@ -34,10 +37,15 @@ class ObjectSpec:
     grasp_width: float = 0.0
     surface: dict | None = None  # {"center": (2,), "half": (2,), "top": float}
     container: dict | None = None  # {"half": (2,), "floor": float, "rim": float}
-    moving: bool = False
+    moves: tuple[str, ...] = ()  # the phases it moves in, once each (MOVE_PHASES); () = static
     appearances: tuple[tuple[dict, ...], ...] = ()  # other geom sets of the same object (appearance 1, 2, ...)
     kind: str = ""  # what sort of object it is (objects.yaml `kind`; default its own name)
     grounding: bool = False  # only for the localizer's grounding scenes (objects.yaml `grounding`)
+    split: str = ""  # "test": an object of the frozen test split (objects.yaml `split`)
+
+    @property
+    def moving(self) -> bool:
+        return bool(self.moves)
 
     @property
     def body(self) -> str:
@@ -82,47 +90,151 @@ def _bounding_box(geoms: list[dict]) -> tuple[np.ndarray, np.ndarray]:
     return (lo + hi) / 2, (hi - lo) / 2
 
 
-def _parse(name: str, raw: dict, catalog: dict) -> ObjectSpec:
-    if "like" in raw:
-        base = dict(catalog[raw["like"]])
-        base.update({k: v for k, v in raw.items() if k != "like"})
-        raw = base
-    geoms = _checked_geoms(name, raw.get("geoms"))
-    appearances = tuple(tuple(_checked_geoms(f"{name}' appearance {k + 1} '", a.get("geoms")))
-                        for k, a in enumerate(raw.get("appearances") or ()))
-    center, half = _bounding_box(geoms)
-    grasp = raw.get("grasp") or {}
-    return ObjectSpec(
-        name=name, description=raw.get("description", name), movable=bool(raw["movable"]),
-        geoms=tuple(geoms), box_center=center, box_half=half,
-        yaw_range=tuple(raw.get("yaw", (-np.pi, np.pi))), mass=float(raw.get("mass", 0.1)),
-        grasp_height=float(grasp.get("height", 0.0)), grasp_width=float(grasp.get("width", 0.0)),
-        surface=raw.get("surface"), container=raw.get("container"), moving=bool(raw.get("moving", False)),
-        appearances=appearances, kind=str(raw.get("kind") or name), grounding=bool(raw.get("grounding", False)),
-    )
+OBJECT_KEYS = ("description", "movable", "mass", "grasp", "yaw", "geoms", "surface", "container", "moving",
+               "like", "kind", "grounding", "split", "appearances")
+GEOM_KEYS = ("type", "size", "pos", "euler", "rgba")
+_SIZE_LENGTH = {"box": 3, "ellipsoid": 3, "sphere": 1, "cylinder": 2, "capsule": 2}
 
 
-def _checked_geoms(name: str, geoms: list[dict] | None) -> list[dict]:
-    if not geoms:
-        raise ValueError(f"object '{name}' has no geoms")
-    for geom in geoms:
+def _numbers(where: str, key: str, value, length: int, positive: bool = False, unit: bool = False) -> list[float]:
+    """`value` as `length` finite numbers (positive ones, or ones in [0, 1]) or a clear error."""
+    ok = (isinstance(value, list) and len(value) == length
+          and all(isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) for v in value))
+    if ok and positive:
+        ok = all(v > 0 for v in value)
+    if ok and unit:
+        ok = all(0 <= v <= 1 for v in value)
+    if not ok:
+        what = "positive " if positive else "in [0, 1] " if unit else ""
+        raise ValueError(f"{where}: key '{key}' must be a list of {length} finite numbers {what}".rstrip()
+                         + f", got {value!r}")
+    return [float(v) for v in value]
+
+
+def _number(where: str, key: str, value, positive: bool = False) -> float:
+    return _numbers(where, key, [value] if not isinstance(value, list) else value, 1, positive)[0]
+
+
+def _checked_geoms(where: str, geoms) -> list[dict]:
+    if not geoms or not isinstance(geoms, list):
+        raise ValueError(f"{where}: key 'geoms' must be a non-empty list of primitives, got {geoms!r}")
+    for n, geom in enumerate(geoms):
+        at = f"{where} geom {n}"
+        check_keys(at, geom, GEOM_KEYS)
         if geom.get("type") not in _GEOM_TYPES:
-            raise ValueError(f"object '{name}': geom type must be one of {_GEOM_TYPES}, got {geom.get('type')!r}")
+            raise ValueError(f"{at}: key 'type' must be one of {list(_GEOM_TYPES)}, got {geom.get('type')!r}")
+        for key in ("size", "pos", "rgba"):
+            if key not in geom:
+                raise ValueError(f"{at}: missing key '{key}'")
+        _numbers(at, "size", geom["size"], _SIZE_LENGTH[geom["type"]], positive=True)
+        _numbers(at, "pos", geom["pos"], 3)
+        _numbers(at, "rgba", geom["rgba"], 4, unit=True)
+        if "euler" in geom:
+            _numbers(at, "euler", geom["euler"], 3)
     return geoms
 
 
-@lru_cache(maxsize=1)
+def _check_places(where: str, raw: dict) -> None:
+    surface, container = raw.get("surface"), raw.get("container")
+    if surface is not None:
+        if not isinstance(surface, dict) or set(surface) != {"center", "half", "top"}:
+            raise ValueError(f"{where}: key 'surface' must be {{center: [x, y], half: [hx, hy], top: z}}, got {surface!r}")
+        _numbers(where, "surface.center", surface["center"], 2)
+        _numbers(where, "surface.half", surface["half"], 2, positive=True)
+        _number(where, "surface.top", surface["top"])
+    if container is not None:
+        if not isinstance(container, dict) or set(container) != {"half", "floor", "rim"}:
+            raise ValueError(f"{where}: key 'container' must be {{half: [hx, hy], floor: z, rim: z}}, "
+                             f"got {container!r}")
+        _numbers(where, "container.half", container["half"], 2, positive=True)
+        if _number(where, "container.rim", container["rim"]) <= _number(where, "container.floor", container["floor"]):
+            raise ValueError(f"{where}: key 'container.rim' must lie above 'container.floor', got {container!r}")
+
+
+def _parse(name: str, raw: dict, catalog: dict, source: str = "objects.yaml") -> ObjectSpec:
+    """One catalog entry (`catalog`: every raw entry, for `like:`), checked key by key;
+    errors name `source`, the entry and the key."""
+    where = f"{source}: object '{name}'"
+    check_keys(where, raw, OBJECT_KEYS)
+    if "like" in raw:
+        if raw["like"] not in catalog or raw["like"] == name:
+            raise ValueError(f"{where}: key 'like' names no other object: {raw['like']!r}")
+        base = dict(catalog[raw["like"]])
+        base.update({k: v for k, v in raw.items() if k != "like"})
+        raw = base
+    if "movable" not in raw or not isinstance(raw["movable"], bool):
+        raise ValueError(f"{where}: key 'movable' must be true or false, got {raw.get('movable')!r}")
+    geoms = _checked_geoms(where, raw.get("geoms"))
+    appearances = tuple(tuple(_checked_geoms(f"{where} appearance {k + 1}", a.get("geoms") if isinstance(a, dict) else a))
+                        for k, a in enumerate(raw.get("appearances") or ()))
+    _check_places(where, raw)
+    yaw = _numbers(where, "yaw", raw.get("yaw", [-np.pi, np.pi]), 2)
+    if yaw[0] > yaw[1]:
+        raise ValueError(f"{where}: key 'yaw' must be [low, high] with low <= high, got {yaw}")
+    grasp = raw.get("grasp") or {}
+    if not isinstance(grasp, dict) or set(grasp) - {"height", "width"}:
+        raise ValueError(f"{where}: key 'grasp' must be {{height: m, width: m}}, got {grasp!r}")
+    center, half = _bounding_box(geoms)
+    return ObjectSpec(
+        name=name, description=str(raw.get("description", name)), movable=raw["movable"],
+        geoms=tuple(geoms), box_center=center, box_half=half, yaw_range=tuple(yaw),
+        mass=_number(where, "mass", raw.get("mass", 0.1), positive=True),
+        grasp_height=_number(where, "grasp.height", grasp.get("height", 0.0)),
+        grasp_width=_number(where, "grasp.width", grasp.get("width", 0.0)),
+        surface=raw.get("surface"), container=raw.get("container"), moves=_moves(where, raw.get("moving", False)),
+        appearances=appearances, kind=str(raw.get("kind") or name), grounding=bool(raw.get("grounding", False)),
+        split=_split(where, raw.get("split", "")),
+    )
+
+
+def _moves(where: str, value) -> tuple[str, ...]:
+    """objects.yaml `moving`: true (one move before the grasp), false, or a list of phases."""
+    if isinstance(value, bool):
+        return ("reach",) if value else ()
+    phases = tuple(value) if isinstance(value, list) else None
+    if not phases or any(p not in MOVE_PHASES for p in phases) or len(set(phases)) != len(phases):
+        raise ValueError(f"{where}: key 'moving' must be true, false or a list of distinct phases "
+                         f"from {list(MOVE_PHASES)}, got {value!r}")
+    return phases
+
+
+def _split(where: str, value) -> str:
+    if value not in SPLITS:
+        raise ValueError(f"{where}: key 'split' must be 'test' or absent, got {value!r}")
+    return value
+
+
 def load_catalog() -> dict[str, ObjectSpec]:
-    """All objects of objects.yaml, by name."""
+    """All objects of objects.yaml, by name, with the run's user objects file merged over
+    them (sim.catalog_files: `--objects FILE`)."""
+    from intentionvla.sim.catalog_files import objects_file
+
+    return _load_catalog(objects_file())
+
+
+@lru_cache(maxsize=4)
+def _load_catalog(user_file: str | None) -> dict[str, ObjectSpec]:
+    from intentionvla.sim.catalog_files import merge_entries, read_catalog_file
+
     raw = yaml.safe_load(resources.files("intentionvla.sim").joinpath("objects.yaml").read_text())
-    return {name: _parse(name, entry, raw) for name, entry in raw.items()}
+    sources = dict.fromkeys(raw, "objects.yaml")
+    if user_file is not None:
+        user = read_catalog_file(user_file, "objects")
+        raw = merge_entries(raw, user)
+        sources.update(dict.fromkeys(user, user_file))
+    catalog = {name: _parse(name, entry, raw, sources[name]) for name, entry in raw.items()}
+    both = sorted(n for n, spec in catalog.items() if spec.grounding and spec.split == "test")
+    if both:
+        raise ValueError(f"objects {both} are both grounding objects and test-split objects")
+    return catalog
 
 
 def catalog_names() -> list[str]:
     """Every task object's name in words (core.grammar.humanize), sorted: what a simulator
     recording declares it can ask about (its object vocabulary). Grounding objects are left
-    out: no task uses them."""
-    return sorted({humanize(name) for name, spec in load_catalog().items() if not spec.grounding})
+    out (no task uses them), and so are the test split's (no training data may name them)."""
+    return sorted({humanize(name) for name, spec in load_catalog().items()
+                   if not spec.grounding and spec.split != "test"})
 
 
 def spec_of(name: str) -> ObjectSpec:

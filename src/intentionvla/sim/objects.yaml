@@ -8,7 +8,10 @@
 #   surface    "on" placement: footprint centre + half sizes (local frame) and top height
 #   container  "in" placement: inner half sizes, floor height and rim height
 #   yaw        sampling range of the heading (rad) around the table's x axis
-#   moving     moves once during the episode (a mocap glide to a new pose)
+#   moving     true: moves once during the episode (a mocap glide to a new pose) before the
+#              grasp; or a list of the phases it moves in, once each: reach (before the
+#              grasp), carry (a few steps after the target leaves the table)
+#   split      test: an object of the frozen test split only (never recorded, never grounded)
 #   like       copy every key of another entry, then override
 #   kind       what sort of object it is (default: its own name): the object_poses head
 #              finds objects by kind (a person's hand is a hand, a white plate a plate)
@@ -468,3 +471,133 @@ mat_blue:
   geoms:
     - {type: box, size: [0.08, 0.06, 0.002], pos: [0, 0, 0.002], rgba: [0.22, 0.38, 0.8, 1]}
 
+# ---- the frozen test split (docs/evaluation.md): the destinations and hands of the
+# `*-test` suites. Written once, in one commit, before any run on them. `split: test`
+# keeps them out of every recording's object vocabulary and of the grounding scenes; each
+# shares no geometry with any other entry (tests/sim/test_splits.py: the near-copy check of
+# sim.novelty), and no colour with the training and grounding objects.
+
+fruit_bowl:
+  description: round teal bowl
+  split: test
+  movable: false
+  container: {half: [0.046, 0.046], floor: 0.006, rim: 0.047}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.062, 0.003], pos: [0, 0, 0.003], rgba: [0.0, 0.44, 0.46, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [0.07, 0.0, 0.025], euler: [0.0, 0.0, 0.0], rgba: [0.0, 0.5, 0.52, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [0.0606, 0.035, 0.025], euler: [0.0, 0.0, 0.5236], rgba: [0.0, 0.5, 0.52, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [0.035, 0.0606, 0.025], euler: [0.0, 0.0, 1.0472], rgba: [0.0, 0.5, 0.52, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [0.0, 0.07, 0.025], euler: [0.0, 0.0, 1.5708], rgba: [0.0, 0.5, 0.52, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [-0.035, 0.0606, 0.025], euler: [0.0, 0.0, 2.0944], rgba: [0.0, 0.5, 0.52, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [-0.0606, 0.035, 0.025], euler: [0.0, 0.0, 2.618], rgba: [0.0, 0.5, 0.52, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [-0.07, 0.0, 0.025], euler: [0.0, 0.0, 3.1416], rgba: [0.0, 0.5, 0.52, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [-0.0606, -0.035, 0.025], euler: [0.0, 0.0, 3.6652], rgba: [0.0, 0.5, 0.52, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [-0.035, -0.0606, 0.025], euler: [0.0, 0.0, 4.1888], rgba: [0.0, 0.5, 0.52, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [-0.0, -0.07, 0.025], euler: [0.0, 0.0, 4.7124], rgba: [0.0, 0.5, 0.52, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [0.035, -0.0606, 0.025], euler: [0.0, 0.0, 5.236], rgba: [0.0, 0.5, 0.52, 1]}
+    - {type: box, size: [0.004, 0.0195, 0.022], pos: [0.0606, -0.035, 0.025], euler: [0.0, 0.0, 5.7596], rgba: [0.0, 0.5, 0.52, 1]}
+
+cutting_board:
+  description: pink cutting board with a handle
+  split: test
+  movable: false
+  surface: {center: [0, 0], half: [0.085, 0.05], top: 0.014}
+  yaw: [-0.6, 0.6]
+  geoms:
+    - {type: box, size: [0.1, 0.065, 0.007], pos: [0, 0, 0.007], rgba: [0.93, 0.45, 0.62, 1]}
+    - {type: box, size: [0.03, 0.028, 0.006], pos: [0.128, 0, 0.006], rgba: [0.93, 0.45, 0.62, 1]}
+    - {type: cylinder, size: [0.009, 0.0005], pos: [0.138, 0, 0.0125], rgba: [0.35, 0.15, 0.22, 1]}
+    - {type: box, size: [0.09, 0.002, 0.0005], pos: [0, 0.055, 0.0142], rgba: [0.97, 0.62, 0.74, 1]}
+    - {type: box, size: [0.09, 0.002, 0.0005], pos: [0, -0.055, 0.0142], rgba: [0.97, 0.62, 0.74, 1]}
+    - {type: box, size: [0.002, 0.055, 0.0005], pos: [0.09, 0, 0.0142], rgba: [0.97, 0.62, 0.74, 1]}
+    - {type: box, size: [0.002, 0.055, 0.0005], pos: [-0.09, 0, 0.0142], rgba: [0.97, 0.62, 0.74, 1]}
+
+wire_basket:
+  description: olive wire basket
+  split: test
+  movable: false
+  container: {half: [0.088, 0.05], floor: 0.004, rim: 0.06}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.1, 0.062, 0.002], pos: [0, 0, 0.002], rgba: [0.42, 0.44, 0.13, 1]}
+    - {type: capsule, size: [0.0045, 0.027], pos: [-0.1, -0.062, 0.031], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.0045, 0.027], pos: [-0.1, 0.062, 0.031], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.0045, 0.027], pos: [0.1, -0.062, 0.031], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.0045, 0.027], pos: [0.1, 0.062, 0.031], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.1], pos: [0, -0.062, 0.014], euler: [0, 1.5708, 0], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.1], pos: [0, 0.062, 0.014], euler: [0, 1.5708, 0], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.062], pos: [-0.1, 0, 0.014], euler: [1.5708, 0, 0], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.062], pos: [0.1, 0, 0.014], euler: [1.5708, 0, 0], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.1], pos: [0, -0.062, 0.036], euler: [0, 1.5708, 0], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.1], pos: [0, 0.062, 0.036], euler: [0, 1.5708, 0], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.062], pos: [-0.1, 0, 0.036], euler: [1.5708, 0, 0], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.062], pos: [0.1, 0, 0.036], euler: [1.5708, 0, 0], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.1], pos: [0, -0.062, 0.058], euler: [0, 1.5708, 0], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.1], pos: [0, 0.062, 0.058], euler: [0, 1.5708, 0], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.062], pos: [-0.1, 0, 0.058], euler: [1.5708, 0, 0], rgba: [0.5, 0.52, 0.16, 1]}
+    - {type: capsule, size: [0.004, 0.062], pos: [0.1, 0, 0.058], euler: [1.5708, 0, 0], rgba: [0.5, 0.52, 0.16, 1]}
+
+hand_wide:
+  description: a person's large open hand, fingers spread, teal sleeve
+  kind: hand
+  split: test
+  movable: false
+  surface: {center: [-0.0027, 0.0168], half: [0.037, 0.037], top: 0.0255}
+  yaw: [2.55, 3.75]
+  geoms:
+    - {type: box, size: [0.0534, 0.0499, 0.0128], pos: [-0.0027, 0.0168, 0.0128], euler: [0.0, 0.0, 0.32], rgba: [0.98, 0.83, 0.77, 1]}
+    - {type: capsule, size: [0.0102, 0.0278], pos: [0.057, 0.0947, 0.0102], euler: [0.0, 1.5708, 0.77], rgba: [0.98, 0.83, 0.77, 1]}
+    - {type: capsule, size: [0.0107, 0.0336], pos: [0.0757, 0.0652, 0.0107], euler: [0.0, 1.5708, 0.49], rgba: [0.98, 0.83, 0.77, 1]}
+    - {type: capsule, size: [0.0107, 0.0313], pos: [0.0858, 0.0283, 0.0107], euler: [0.0, 1.5708, 0.2], rgba: [0.98, 0.83, 0.77, 1]}
+    - {type: capsule, size: [0.0095, 0.0244], pos: [0.0871, -0.0055, 0.0095], euler: [0.0, 1.5708, -0.1], rgba: [0.98, 0.83, 0.77, 1]}
+    - {type: capsule, size: [0.011, 0.0255], pos: [-0.0241, 0.1028, 0.011], euler: [0.0, 1.5708, 1.37], rgba: [0.98, 0.83, 0.77, 1]}
+    - {type: capsule, size: [0.0244, 0.04], pos: [-0.108, 0.0, 0.0244], euler: [0, 1.5708, 0], rgba: [0.98, 0.83, 0.77, 1]}
+    - {type: capsule, size: [0.0292, 0.045], pos: [-0.1784, 0.0, 0.0292], euler: [0, 1.5708, 0], rgba: [0.05, 0.48, 0.5, 1]}
+
+hand_small:
+  description: a person's small hand with slightly curled fingers, wrist bent, burgundy sleeve
+  kind: hand
+  split: test
+  movable: false
+  surface: {center: [-0.0156, -0.0113], half: [0.028, 0.028], top: 0.0172}
+  yaw: [2.55, 3.75]
+  geoms:
+    - {type: ellipsoid, size: [0.041, 0.0377, 0.0086], pos: [-0.0156, -0.0113, 0.0086], euler: [0.0, 0.0, -0.28], rgba: [0.26, 0.16, 0.11, 1]}
+    - {type: capsule, size: [0.007, 0.018], pos: [0.0505, -0.001, 0.0102], euler: [0.0, 1.3908, -0.18], rgba: [0.26, 0.16, 0.11, 1]}
+    - {type: capsule, size: [0.0074, 0.0213], pos: [0.0487, -0.0197, 0.0112], euler: [0.0, 1.3908, -0.25], rgba: [0.26, 0.16, 0.11, 1]}
+    - {type: capsule, size: [0.0074, 0.0205], pos: [0.0428, -0.0374, 0.0111], euler: [0.0, 1.3908, -0.31], rgba: [0.26, 0.16, 0.11, 1]}
+    - {type: capsule, size: [0.0066, 0.0156], pos: [0.033, -0.0527, 0.0093], euler: [0.0, 1.3908, -0.38], rgba: [0.26, 0.16, 0.11, 1]}
+    - {type: capsule, size: [0.0078, 0.0172], pos: [-0.0245, -0.0766, 0.0078], euler: [0.0, 1.5708, -1.13], rgba: [0.26, 0.16, 0.11, 1]}
+    - {type: capsule, size: [0.0172, 0.05], pos: [-0.1153, 0.0, 0.0172], euler: [0, 1.5708, 0], rgba: [0.26, 0.16, 0.11, 1]}
+    - {type: capsule, size: [0.0207, 0.045], pos: [-0.2, 0.0, 0.0207], euler: [0, 1.5708, 0], rgba: [0.5, 0.1, 0.2, 1]}
+
+hand_gloved:
+  description: a person's hand in a light-blue glove, fingers together, white cuff
+  kind: hand
+  split: test
+  movable: false
+  surface: {center: [0.0088, -0.0076], half: [0.03, 0.03], top: 0.024}
+  yaw: [2.55, 3.75]
+  geoms:
+    - {type: box, size: [0.05, 0.04, 0.012], pos: [0.0088, -0.0076, 0.012], euler: [0.0, 0.0, -0.36], rgba: [0.45, 0.7, 0.92, 1]}
+    - {type: capsule, size: [0.0095, 0.025], pos: [0.0912, -0.0098, 0.0095], euler: [0.0, 1.5708, -0.36], rgba: [0.45, 0.7, 0.92, 1]}
+    - {type: capsule, size: [0.0095, 0.03], pos: [0.0895, -0.0284, 0.0095], euler: [0.0, 1.5708, -0.36], rgba: [0.45, 0.7, 0.92, 1]}
+    - {type: capsule, size: [0.0095, 0.028], pos: [0.0813, -0.0445, 0.0095], euler: [0.0, 1.5708, -0.36], rgba: [0.45, 0.7, 0.92, 1]}
+    - {type: capsule, size: [0.009, 0.023], pos: [0.0701, -0.0596, 0.009], euler: [0.0, 1.5708, -0.36], rgba: [0.45, 0.7, 0.92, 1]}
+    - {type: capsule, size: [0.0105, 0.022], pos: [0.0478, 0.0377, 0.0105], euler: [0.0, 1.5708, -0.01], rgba: [0.45, 0.7, 0.92, 1]}
+    - {type: capsule, size: [0.021, 0.035], pos: [-0.0856, 0.01, 0.021], euler: [0, 1.5708, 0], rgba: [0.45, 0.7, 0.92, 1]}
+    - {type: capsule, size: [0.0252, 0.045], pos: [-0.153, 0.01, 0.0252], euler: [0, 1.5708, 0], rgba: [0.95, 0.95, 0.93, 1]}
+    - {type: cylinder, size: [0.0242, 0.006], pos: [-0.05, 0.01, 0.021], euler: [0, 1.5708, 0], rgba: [0.3, 0.52, 0.8, 1]}
+
+moving_hand_wide:
+  like: hand_wide
+  moving: [reach, carry]  # moves before the grasp and again while the object is carried
+
+moving_hand_small:
+  like: hand_small
+  moving: [reach, carry]  # moves before the grasp and again while the object is carried
+
+moving_hand_gloved:
+  like: hand_gloved
+  moving: [reach, carry]  # moves before the grasp and again while the object is carried

@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from intentionvla.core.schema import CAMERA, CONTROL_FPS, IMAGE_SIZE, OBJECT_VOCABULARY, ROBOT_FEATURES, FeatureSpec
 from intentionvla.data.lerobot_v3 import LeRobotV3Writer
-from intentionvla.sim.tasks import SuiteEntry, get_suite, load_instruction_file
+from intentionvla.sim.tasks import SuiteEntry, get_suite, load_instruction_file, suite_split
 
 MAX_ATTEMPTS = 5
 SIM_VERSION = 2  # 2: orientation deltas relative to the commanded orientation (sim/robot.py)
@@ -76,7 +76,9 @@ def sim_source(demonstrator: Demonstrator) -> dict:
     """The dataset's `source` entry in info.json: which simulator and expert made it, and
     the objects an instruction in it may name (every evaluation suite's: a policy trained
     on it decodes its reasoning under this vocabulary, in eval and on the server alike).
-    Settings at their defaults are left out, so older datasets keep their source."""
+    Settings at their defaults are left out, so older datasets keep their source; user
+    object / task files (sim.catalog_files) are recorded with their sha256."""
+    from intentionvla.sim.catalog_files import catalog_digests
     from intentionvla.sim.expert import EXPERT_VERSION
     from intentionvla.sim.objects import catalog_names
 
@@ -86,6 +88,7 @@ def sim_source(demonstrator: Demonstrator) -> dict:
                        **({"action_noise": d.action_noise} if d.action_noise else {}),
                        **({"grasp_dwell": d.grasp_dwell} if d.grasp_dwell else {})},
             **({"appearances": d.appearances} if d.appearances != "fixed" else {}),
+            **({"catalog_files": catalog_digests()} if catalog_digests() else {}),
             OBJECT_VOCABULARY: catalog_names()}
 
 
@@ -258,6 +261,9 @@ def record_dataset(
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
     demonstrator = Demonstrator(variation, float(action_noise), appearances, grasp_dwell)  # checks them all
+    if suite_split(suite) == "test":
+        raise ValueError(f"suite '{suite}' belongs to the frozen test split: no training data is recorded "
+                         "from it (docs/evaluation.md); record a dev suite such as 'train'")
     if isinstance(instructions, str | os.PathLike):
         instructions = load_instruction_file(instructions)
     entries = get_suite(suite, instructions)

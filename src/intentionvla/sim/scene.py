@@ -11,6 +11,7 @@ import numpy as np
 from intentionvla.core.schema import CAMERA, IMAGE_SIZE
 from intentionvla.sim import objects as objects_mod
 from intentionvla.sim import robot
+from intentionvla.sim.catalog_files import objects_file
 
 TABLE_HALF = (0.45, 0.65)  # x, y half sizes of the desk top (m)
 TABLE_CENTER_X = 0.32
@@ -59,6 +60,10 @@ def _room_xml() -> str:
 _ASSETS = """
     <texture name="desk" type="2d" builtin="flat" rgb1="0.62 0.45 0.30" rgb2="0.5 0.36 0.24" mark="random" random="0.08" width="256" height="256"/>
     <material name="desk" texture="desk" texrepeat="3 3" specular="0.15" shininess="0.2"/>
+    <texture name="desk_laminate" type="2d" builtin="checker" rgb1="0.82 0.80 0.74" rgb2="0.78 0.76 0.70" width="256" height="256"/>
+    <material name="desk_laminate" texture="desk_laminate" texrepeat="6 6" specular="0.3" shininess="0.4"/>
+    <texture name="desk_grain" type="2d" builtin="gradient" rgb1="0.42 0.28 0.18" rgb2="0.30 0.19 0.12" mark="random" random="0.2" width="256" height="256"/>
+    <material name="desk_grain" texture="desk_grain" texrepeat="2 5" specular="0.1" shininess="0.1"/>
     <texture name="floor" type="2d" builtin="checker" rgb1="0.45 0.45 0.48" rgb2="0.40 0.40 0.43" width="256" height="256"/>
     <material name="floor" texture="floor" texrepeat="8 8"/>
     <material name="wall" rgba="0.86 0.85 0.80 1"/>
@@ -105,10 +110,16 @@ def scene_xml(object_names: tuple[str, ...], width: int = IMAGE_SIZE, height: in
 </mujoco>"""
 
 
-@lru_cache(maxsize=24)
 def build_model(object_names: tuple[str, ...], width: int = IMAGE_SIZE, height: int = IMAGE_SIZE,
                 shadows: bool = False, appearances: tuple[int, ...] = ()) -> mujoco.MjModel:
-    """Compiled model (cached per object set, appearances and image size); gravity compensation on."""
+    """Compiled model (cached per object set, appearances, image size and user objects
+    file); gravity compensation on."""
+    return _build_model(tuple(object_names), width, height, shadows, tuple(appearances), objects_file())
+
+
+@lru_cache(maxsize=24)
+def _build_model(object_names: tuple[str, ...], width: int, height: int, shadows: bool,
+                 appearances: tuple[int, ...], _objects: str | None) -> mujoco.MjModel:
     spec = mujoco.MjSpec.from_string(scene_xml(object_names, width, height, shadows, appearances))
     robot.enable_gravity_compensation(spec)
     model = spec.compile()

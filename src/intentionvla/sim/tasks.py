@@ -1,7 +1,10 @@
 """The task registry (tasks.yaml): tasks, their instructions and the evaluation suites.
 
 `train` holds only in-distribution tasks with their direct and training intention
-instructions; unseen instructions are checked at load time never to appear in it."""
+instructions; unseen and test instructions are checked at load time never to appear in
+it. Suites marked `split: test` form the frozen test split (docs/evaluation.md): their
+tasks' groups end in `_test`, only they use the catalog's test objects, and no
+recording is made of them."""
 from __future__ import annotations
 
 import json
@@ -12,16 +15,19 @@ from pathlib import Path
 
 import yaml
 
-from intentionvla.sim.objects import get_object
+from intentionvla.sim.catalog_files import check_keys, merge_entries, objects_file, read_catalog_file, tasks_file
+from intentionvla.sim.objects import load_catalog
 
-INSTRUCTION_KINDS = ("direct", "intention", "unseen")
+INSTRUCTION_KINDS = ("direct", "intention", "unseen", "test")
 RELATIONS = ("on", "in")
+SPLITS = ("dev", "test")
+TEST_GROUP_SUFFIX = "_test"  # task groups of the test split (novel_test, hri_static_test, ...)
 
 
 @dataclass(frozen=True)
 class Task:
     task_id: str
-    group: str  # in_distribution | novel | hri
+    group: str  # in_distribution | novel | hri | *_test (the test split's)
     target: str  # object to pick
     placement: str  # object to put it on / in
     relation: str  # "on" | "in"
@@ -30,6 +36,11 @@ class Task:
     direct: str
     intention: tuple[str, ...]
     unseen: tuple[str, ...]
+    test: tuple[str, ...] = ()  # held-out instructions of the frozen test split
+
+    @property
+    def is_test(self) -> bool:
+        return self.group.endswith(TEST_GROUP_SUFFIX)
 
     def instructions(self, kind: str) -> tuple[str, ...]:
         if kind not in INSTRUCTION_KINDS:
@@ -51,33 +62,122 @@ class SuiteEntry:
     instruction_kind: str  # direct | intention | unseen
 
 
-def _task(task_id: str, raw: dict) -> Task:
+TASK_KEYS = ("group", "target", "placement", "relation", "distractors", "time_limit", "direct", "intention",
+             "unseen", "test")
+SUITE_KEYS = ("groups", "tasks", "kinds", "suites", "split")
+_REQUIRED = ("group", "target", "placement", "relation", "distractors", "time_limit", "direct")
+
+
+def _strings(where: str, key: str, value) -> tuple[str, ...]:
+    if not isinstance(value, list) or not all(isinstance(v, str) and v.strip() for v in value):
+        raise ValueError(f"{where}: key '{key}' must be a list of non-empty strings, got {value!r}")
+    return tuple(value)
+
+
+def _task(task_id: str, raw: dict, source: str = "tasks.yaml") -> Task:
+    """One registry entry, checked key by key; errors name `source`, the task and the key."""
+    where = f"{source}: task '{task_id}'"
+    check_keys(where, raw, TASK_KEYS)
+    missing = [k for k in _REQUIRED if k not in raw]
+    if missing:
+        raise ValueError(f"{where}: missing key '{missing[0]}'")
+    limit = raw["time_limit"]
+    if not isinstance(limit, int) or isinstance(limit, bool) or limit < 1:
+        raise ValueError(f"{where}: key 'time_limit' must be a positive whole number of control steps, got {limit!r}")
+    for key in ("group", "target", "placement", "direct"):
+        if not isinstance(raw[key], str) or not raw[key].strip():
+            raise ValueError(f"{where}: key '{key}' must be a non-empty string, got {raw[key]!r}")
     task = Task(
         task_id=task_id, group=raw["group"], target=raw["target"], placement=raw["placement"],
-        relation=str(raw["relation"]), distractors=tuple(raw["distractors"]),
-        time_limit=int(raw["time_limit"]), direct=raw["direct"],
-        intention=tuple(raw.get("intention", ())), unseen=tuple(raw.get("unseen", ())),
+        relation=str(raw["relation"]), distractors=_strings(where, "distractors", raw["distractors"]),
+        time_limit=limit, direct=raw["direct"],
+        intention=_strings(where, "intention", raw.get("intention", [])),
+        unseen=_strings(where, "unseen", raw.get("unseen", [])), test=_strings(where, "test", raw.get("test", [])),
     )
     if task.relation not in RELATIONS:
-        raise ValueError(f"task '{task_id}': relation must be one of {RELATIONS}, got '{task.relation}'")
-    for name in (task.target, task.placement, *task.distractors):
-        get_object(name)  # raises on unknown objects
+        raise ValueError(f"{where}: key 'relation' must be one of {list(RELATIONS)}, got '{task.relation}'")
+    catalog = load_catalog()
+    for key, names in (("target", [task.target]), ("placement", [task.placement]), ("distractors", task.distractors)):
+        for name in names:
+            if name not in catalog:
+                raise ValueError(f"{where}: key '{key}' names an unknown object '{name}'; known objects: "
+                                 f"{', '.join(sorted(catalog))}")
+    place = catalog[task.placement]
+    if task.relation == "on" and place.surface is None:
+        raise ValueError(f"{where}: key 'placement': '{task.placement}' has no surface for relation 'on'")
+    if task.relation == "in" and place.container is None:
+        raise ValueError(f"{where}: key 'placement': '{task.placement}' is no container for relation 'in'")
+    if not catalog[task.target].movable:
+        raise ValueError(f"{where}: key 'target': '{task.target}' is not movable")
     if len(task.distractors) < 3:
-        raise ValueError(f"task '{task_id}' needs at least 3 distractors, has {len(task.distractors)}")
+        raise ValueError(f"{where}: key 'distractors' needs at least 3 objects, has {len(task.distractors)}")
     if task.target in task.distractors or task.placement in task.distractors:
-        raise ValueError(f"task '{task_id}': target/placement must not be distractors")
+        raise ValueError(f"{where}: key 'distractors' must not hold the target or the placement")
+    test_objects = [n for n in (task.target, task.placement, *task.distractors) if catalog[n].split == "test"]
+    if test_objects and not task.is_test:
+        raise ValueError(f"{where}: uses test-split objects {test_objects} in group {task.group}; "
+                         f"only groups ending in '{TEST_GROUP_SUFFIX}' may")
     return task
 
 
-@lru_cache(maxsize=1)
 def _registry() -> tuple[dict[str, Task], dict[str, dict]]:
+    return _load_registry(tasks_file(), objects_file())
+
+
+@lru_cache(maxsize=4)
+def _load_registry(user_file: str | None, _objects: str | None) -> tuple[dict[str, Task], dict[str, dict]]:
+    """The packaged registry with the run's user tasks file merged over it (`_objects`: the
+    objects file in use, part of the cache key since tasks are checked against it)."""
     raw = yaml.safe_load(resources.files("intentionvla.sim").joinpath("tasks.yaml").read_text())
-    tasks = {tid: _task(tid, entry) for tid, entry in raw["tasks"].items()}
-    suites = raw["suites"]
+    raw_tasks, suites = raw["tasks"], dict(raw["suites"])
+    sources = dict.fromkeys(raw_tasks, "tasks.yaml")
+    user_suites: dict = {}
+    if user_file is not None:
+        user = read_catalog_file(user_file, "tasks")
+        unknown = sorted(set(user) - {"tasks", "suites"})
+        if unknown or not isinstance(user.get("tasks", {}), dict) or not isinstance(user.get("suites", {}), dict):
+            raise ValueError(f"{user_file}: must hold `tasks: {{id: {{keys}}}}` and optionally "
+                             f"`suites: {{name: {{keys}}}}`" + (f"; unknown key '{unknown[0]}'" if unknown else ""))
+        new_ids = [t for t in user.get("tasks", {}) if t not in raw_tasks]
+        raw_tasks = merge_entries(raw_tasks, user.get("tasks", {}))
+        user_suites = user.get("suites", {})
+        suites = merge_entries(suites, user_suites)
+        sources.update(dict.fromkeys(user.get("tasks", {}), user_file))
+        named = {t for spec in suites.values() if isinstance(spec, dict) for t in spec.get("tasks", ())}
+        grouped = {g for spec in suites.values() if isinstance(spec, dict) for g in spec.get("groups", ())}
+        for tid in new_ids:
+            entry = raw_tasks[tid]
+            if tid in named or tid in suites:
+                continue
+            if isinstance(entry, dict) and entry.get("group") not in grouped:
+                kinds = [k for k in INSTRUCTION_KINDS if k == "direct" or entry.get(k)]
+                suites[tid] = {"tasks": [tid], "kinds": kinds}
+    tasks = {tid: _task(tid, entry, sources[tid]) for tid, entry in raw_tasks.items()}
+    for name, spec in suites.items():
+        where = f"{user_file if name in user_suites else 'tasks.yaml'}: suite '{name}'"
+        check_keys(where, spec, SUITE_KEYS)
+        for t in spec.get("tasks", ()):
+            if t not in tasks:
+                raise ValueError(f"{where}: key 'tasks' names an unknown task '{t}'")
+        for k in spec.get("kinds", ()):
+            if k not in INSTRUCTION_KINDS:
+                raise ValueError(f"{where}: key 'kinds' must hold kinds from {list(INSTRUCTION_KINDS)}, got '{k}'")
     trained = {i for t in tasks.values() if t.group == "in_distribution" for i in (t.direct, *t.intention)}
     leaked = sorted({i for t in tasks.values() for i in t.unseen} & trained)
     if leaked:
         raise ValueError(f"unseen instructions also appear in training pools: {leaked}")
+    held_out = {i for t in tasks.values() for i in t.test}
+    leaked = sorted(held_out & (trained | {i for t in tasks.values() for i in t.unseen}))
+    if leaked:
+        raise ValueError(f"test instructions also appear in training or dev pools: {leaked}")
+    for name, spec in suites.items():
+        split = spec.get("split", "dev")
+        if split not in SPLITS:
+            raise ValueError(f"suite '{name}': split must be one of {SPLITS}, got {split!r}")
+        members = [t for t in tasks.values() if t.task_id in spec.get("tasks", ()) or t.group in spec.get("groups", ())]
+        if split == "dev" and any(t.is_test for t in members):
+            raise ValueError(f"suite '{name}' is not marked `split: test` but holds test-split tasks "
+                             f"{[t.task_id for t in members if t.is_test]}")
     return tasks, suites
 
 
@@ -87,6 +187,14 @@ def list_tasks() -> list[str]:
 
 def list_suites() -> list[str]:
     return list(_registry()[1])
+
+
+def suite_split(name: str) -> str:
+    """"test" for a suite of the frozen test split, else "dev"."""
+    suites = _registry()[1]
+    if name not in suites:
+        raise ValueError(f"unknown suite '{name}'; valid suites: {', '.join(suites)}")
+    return suites[name].get("split", "dev")
 
 
 def get_task(task_id: str) -> Task:
