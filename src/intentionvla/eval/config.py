@@ -25,6 +25,7 @@ class EvalConfig:
     max_steps: int | None = None  # step limit per rollout (None, and at most: the task's time limit)
     settle_m: float | None = None  # a gripper change waits until the arm is within this many metres of its step's target (relative policies)
     settle_steps: int | None = None  # the most control steps a settling gripper change waits (None: the executor's 10; needs --settle-m); with --settle-m 0 every change waits exactly this many
+    intervene_object: str | None = None  # "distractor": at every call the object the decoded reasoning names is swapped for a distractor in the scene; results gain followed_rate (the share of rollouts whose first grasp is that distractor)
     label: str | None = None  # the model's name in reports (None: its policy type)
     ablation: str | None = None  # report tags, comma separated: full, no-intention, no-spatial, no-compact, vlm-and-expert, expert-only
     progress: bool = True  # a progress bar

@@ -15,9 +15,14 @@ Schema (JSON)::
                 "hardware", "date", ...},
      "trials": [{"suite", "task", "instruction", "instruction_kind", "trial", "seed",
                  "success", "steps", "inference_calls", "mean_inference_s",
-                 "reasoning" (the first chunk's), "grasped", "min_target_distance_m",
+                 "reasoning" (the first chunk's), "grasped", "first_grasp" (the first object
+                 held between both fingers, or null), "min_target_distance_m",
                  "start_target_distance_m", "placed", "final_placement_distance_m",
                  "final_state" (7,)}, ...]}
+
+With `eval --intervene-object`, each trial also has "intervention" {"kind", "substitute",
+"decoded"} and each suite "followed_rate": the share of its rollouts whose first grasp is
+the substitute (eval.intervention).
 
 Success, grasp and placed rates are fractions in [0, 1]; the report shows them as
 percentages. `interval95` is the success rate's 95% Wilson score interval. The grasp rate (target grasped at some point of the trial) and the placed
@@ -33,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from intentionvla.core.atomic import read_json, write_json
+from intentionvla.eval.intervention import followed_rate
 
 # The evaluation suites of the paper's layout, in report order; `all` expands to them so
 # that results stay per suite. Each has a frozen test twin (`<suite>-test`, `all-test`).
@@ -104,7 +110,7 @@ def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
                 acc["closest"].append(float(rec["min_target_distance_m"]))
         s["infer_s"] += rec["mean_inference_s"] * rec["inference_calls"]
         s["calls"] += rec["inference_calls"]
-    return {
+    summary = {
         name: {
             **_rates(s),
             "mean_inference_s": s["infer_s"] / s["calls"] if s["calls"] else 0.0,
@@ -113,6 +119,11 @@ def summarize_trials(trials: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         }
         for name, s in suites.items()
     }
+    for name, entry in summary.items():  # intervened rollouts: does the arm follow the reasoning?
+        followed = followed_rate([r for r in trials if r["suite"] == name])
+        if followed is not None:
+            entry["followed_rate"] = followed
+    return summary
 
 
 def _counts() -> dict[str, Any]:

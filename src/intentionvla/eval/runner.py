@@ -26,6 +26,7 @@ from tqdm.auto import tqdm
 from intentionvla.core.atomic import atomic_path
 from intentionvla.core.schema import CAMERA, CONTROL_FPS
 from intentionvla.eval.execution import ActionScheduler
+from intentionvla.eval.intervention import check_intervention, intervened_reply, pick_substitute
 from intentionvla.eval.policy import (
     EXPERT_NAMES,
     ExpertPolicy,
@@ -63,9 +64,14 @@ class RolloutSettings:
     given_reasoning: str | None = None  # every call conditions on this text, nothing decoded ("": no reasoning)
     settle_m: float | None = None  # a gripper change waits for its position target (execution.ActionScheduler)
     settle_steps: int | None = None  # the most steps such a change waits (None: execution.SETTLE_STEPS)
+    intervene_object: str | None = None  # "distractor": the reasoning's object swapped at every call (eval.intervention)
 
     def scheduler(self) -> ActionScheduler:
         """A fresh chunk executor with these settings (raises on invalid ones)."""
+        check_intervention(self.intervene_object)
+        if self.intervene_object and self.given_reasoning is not None:
+            raise ValueError("--intervene-object edits the decoded reasoning; --given-reasoning decodes none: "
+                             "use one of them")
         return ActionScheduler(self.steps_per_chunk, self.temporal_ensemble, self.ensemble_decay,
                                self.refresh_every, self.settle_m, self.settle_steps)
 
@@ -154,6 +160,7 @@ class Progress:
 
     def __init__(self) -> None:
         self.grasped = False
+        self.first_grasp: str | None = None  # the first object held between both fingers
         self.placed = False
         self.start_distance: float | None = None  # None until the env reports a target pose
         self.min_distance: float | None = None
@@ -161,6 +168,7 @@ class Progress:
 
     def update(self, obs: Mapping[str, Any], info: Mapping[str, Any]) -> None:
         self.grasped = self.grasped or bool(info.get("grasped", False))
+        self.first_grasp = self.first_grasp or info.get("held_object")
         self.placed = self.placed or bool(info.get("placed", False))
         poses = info.get("object_poses", {})
         pose = poses.get(info.get("target_object"))
@@ -176,7 +184,8 @@ class Progress:
         """The trial record's progress fields (distances None for an env without object poses)."""
         rounded = lambda d: None if d is None else round(d, 4)
         final = None if self._last_xy is None else float(np.linalg.norm(self._last_xy[0] - self._last_xy[1]))
-        return {"grasped": self.grasped, "min_target_distance_m": rounded(self.min_distance),
+        return {"grasped": self.grasped, "first_grasp": self.first_grasp,
+                "min_target_distance_m": rounded(self.min_distance),
                 "start_target_distance_m": rounded(self.start_distance), "placed": self.placed,
                 "final_placement_distance_m": rounded(final)}
 
@@ -198,6 +207,13 @@ def _step_limit(task: str, settings: RolloutSettings) -> int:
 
     limit = get_task(task).time_limit
     return min(settings.max_steps, limit) if settings.max_steps else limit
+
+
+def _substitute(info: Mapping[str, Any], seed: int) -> str:
+    from intentionvla.sim.objects import get_object
+
+    names = info["object_names"]
+    return pick_substitute(names, [get_object(n).movable for n in names], seed)
 
 
 def observation_for(policy: Policy, obs: Mapping[str, Any], info: Mapping[str, Any], instruction: str) -> dict[str, Any]:
@@ -224,10 +240,11 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
                                                     "instruction_kind": spec.instruction_kind})
     policy.reset(spec.seed)
     scene_variation = info.get("scene_variation") or {}
+    substitute = _substitute(info, spec.seed) if settings.intervene_object else None
     scheduler = settings.scheduler()
     frames = [obs["images"][CAMERA]] if settings.video_dir else []
     infer_s: list[float] = []
-    reasoning = ""
+    reasoning, decoded_first = "", ""
     success, steps = bool(info.get("success", False)), 0
     progress = Progress()
     progress.update(obs, info)
@@ -238,7 +255,13 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
             if settings.given_reasoning is not None:
                 observation["reasoning"] = settings.given_reasoning
             start = time.perf_counter()
-            reply = scheduler.add_reply(steps, policy.infer(observation))
+            if substitute is None:
+                reply = scheduler.add_reply(steps, policy.infer(observation))
+            else:
+                acting, decoded = intervened_reply(policy, observation, info["target_object"], substitute,
+                                                   info["placement_object"])
+                reply = scheduler.add_reply(steps, acting)
+                decoded_first = decoded_first or decoded
             infer_s.append(time.perf_counter() - start)
             reasoning = reasoning or reply["reasoning"]
         obs, _, terminated, truncated, info = env.step(scheduler.action(steps, obs["state"][:3]))
@@ -265,6 +288,8 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
         **progress.record(),
         "final_state": [round(float(x), 6) for x in obs["state"]],  # (7,) end-effector pose, for audits
         **({"scene_variation": scene_variation} if scene_variation else {}),
+        **({"intervention": {"kind": settings.intervene_object, "substitute": substitute,
+                             "decoded": decoded_first}} if substitute else {}),
         **({"settle_waits": scheduler.settle_waits} if settings.settle_m is not None else {}),
     }
 
@@ -439,6 +464,7 @@ def evaluate(
     given_reasoning: str | None = None,
     settle_m: float | None = None,
     settle_steps: int | None = None,
+    intervene_object: str | None = None,
     label: str | None = None,
     ablation: str | Iterable[str] | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
@@ -465,6 +491,9 @@ def evaluate(
     ablation: report tags (results.ABLATION_TAGS); default: the checkpoint's
     config.json `extra.ablation` if the trainer wrote one.
     resume_log: a JSON-lines file of finished trials; an interrupted run restarts there.
+    intervene_object: "distractor" swaps the object the decoded reasoning sends the arm to
+    for a distractor of the scene at every call (eval.intervention); the results gain
+    `followed_rate`, the share of rollouts whose first grasp is that distractor.
     objects, tasks: your own objects / tasks files (sim.catalog_files; the run's files when
     None); the results record each file's sha256. randomize: scene factors drawn per trial
     from its seed (sim.variation.FACTORS: "lighting,texture,camera"), recorded per trial.
@@ -481,7 +510,7 @@ def evaluate(
         raise FileNotFoundError(f"policy checkpoint folder not found: {policy} (or use 'expert' or a ws:// address)")
     settings = RolloutSettings(steps_per_chunk, temporal_ensemble, ensemble_decay, max_steps,
                                str(video_dir) if video_dir else None, refresh_every, given_reasoning, settle_m,
-                               settle_steps)
+                               settle_steps, intervene_object)
     settings.scheduler()  # validates the settings
     if objects is not None or tasks is not None:
         use_catalog_files(objects, tasks)
@@ -499,7 +528,7 @@ def evaluate(
     if catalog_digests():  # runs on the packaged catalog keep their fingerprint (and resume logs)
         identity["catalog_files"] = catalog_digests()
     identity.pop("video_dir")
-    for option in ("given_reasoning", "settle_m", "settle_steps"):  # runs before the option keep their fingerprint (and resume logs)
+    for option in ("given_reasoning", "settle_m", "settle_steps", "intervene_object"):  # runs before the option keep their fingerprint (and resume logs)
         if identity[option] is None:
             identity.pop(option)
     fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()
@@ -526,6 +555,7 @@ def evaluate(
         "given_reasoning": given_reasoning,
         "settle_m": settle_m,
         "settle_steps": settle_steps,
+        "intervene_object": intervene_object,
         "temporal_ensemble": temporal_ensemble,
         "ensemble_decay": ensemble_decay if temporal_ensemble else None,
         "max_steps": max_steps,

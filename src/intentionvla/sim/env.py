@@ -202,6 +202,19 @@ class IntentionSimEnv(gym.Env):
         self._geom_object = np.full(m.ngeom, -1, dtype=np.int64)  # geom id -> object index
         for k, spec in enumerate(self.specs):
             self._geom_object[m.geom_bodyid == self._body_ids[spec.name]] = k
+        self._pads = (m.geom("left_finger_pad").id, m.geom("right_finger_pad").id)
+
+    def held_object(self) -> str | None:
+        """The object held between both finger pads now (the first found), or None."""
+        if self.data.ncon == 0:
+            return None
+        pairs = self.data.contact.geom[: self.data.ncon]  # (ncon, 2) geom ids
+        touched = []
+        for pad in self._pads:
+            other = np.where(pairs[:, 0] == pad, pairs[:, 1], np.where(pairs[:, 1] == pad, pairs[:, 0], -1))
+            touched.append({int(k) for k in self._geom_object[other[other >= 0]] if k >= 0})
+        both = sorted(touched[0] & touched[1])
+        return self.object_names[both[0]] if both else None
 
     def _set_object_pose(self, spec: ObjectSpec, pos: np.ndarray, yaw: float) -> None:
         body = self.model.body(spec.body)
@@ -353,7 +366,8 @@ class IntentionSimEnv(gym.Env):
             "gt_boxes": self.gt_boxes() if self.want_boxes else {},
             "target_object": self.task.target, "placement_object": self.task.placement,
             "relation": self.task.relation, "success": bool(state.success), "grasped": bool(state.grasped),
-            "placed": bool(state.placed), "applied_action": self.last_action.copy(),
+            "placed": bool(state.placed), "held_object": self.held_object(),
+            "applied_action": self.last_action.copy(),
             "commanded_rpy": self.controller.commanded_rpy(),
             "environment_state": self.environment_state(),
             "time_limit": self.task.time_limit,
