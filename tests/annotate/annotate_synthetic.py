@@ -57,15 +57,17 @@ def synthetic_episode(calib: dict, seed: int):
     phone = np.where((grip < 0.5)[:, None], pos, pos[21])  # carried once grasped
     boxes = np.full((T, 6, 4), np.nan, np.float32)
     video = np.zeros((T, H, W, 3), np.uint8)
+    hand = np.array([0.45, -0.2, 0.02])  # where the phone is carried to
     for t in range(T):
         boxes[t, 0] = box_around(calib, phone[t])
+        boxes[t, 2] = box_around(calib, hand, half=0.05)
         x1, y1, x2, y2 = boxes[t, 0].astype(int)
         video[t, y1:y2, x1:x2] = (200, 60, 60)
     frames = {"observation.state": state, "observation.joints": np.zeros((T, 8), np.float32),
               "action": action, "observation.gt_boxes": boxes}
     meta = {"task_id": "phone_in_hand", "instruction": f"I want to call my friend ({seed})",
             "instruction_kind": "intention", "target_object": "phone", "placement_object": "hand",
-            "object_names": ["phone", "rag"], "calibration": {"front": calib}, "seed": seed}
+            "object_names": ["phone", "rag", "hand"], "calibration": {"front": calib}, "seed": seed}
     return frames, video, meta
 
 

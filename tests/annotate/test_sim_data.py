@@ -52,6 +52,12 @@ def test_pipeline_on_a_recording(recorded):
             assert x1 - 6 <= u <= x2 + 6 and y1 - 6 <= v <= y2 + 6, (r["frame_index"], r["ee_uv"], r["target_box"])
         if held:
             assert ep[-1]["compact_reasoning"].endswith(" hand")
+        # the placement's box is detected too: the recorded segmentation box of the hand
+        assert {r["placement_name"] for r in ep} == {meta["placement_object"].replace("_", " ")}
+        gt = np.asarray(ds.episode_frames(e)["observation.gt_boxes"], dtype=np.float32)
+        hand = gt[:, list(meta["object_names"]).index(meta["placement_object"])]
+        seen = np.isfinite(hand).all(axis=1)
+        assert seen.any() and np.allclose(np.asarray([r["placement_box"] for r in ep])[seen], hand[seen], atol=0.5)
     samples = render_stage1_samples(recorded, drop=["intention"])
     assert len(samples) == 2 * s["frames"]
     assert len(reasoning_for(recorded, "compact")) == s["frames"]

@@ -182,17 +182,23 @@ class ObjectModule:
     def __init__(self, detector: Detector, max_jump: float = 0.25):
         self.detector, self.max_jump = detector, max_jump
 
-    def fingerprint(self) -> str:
-        return f"{self.detector.name}|{getattr(self.detector, 'path', '')}|jump={self.max_jump}"
+    def fingerprint(self) -> str:  # v2: the placement's boxes too
+        return f"{self.detector.name}|{getattr(self.detector, 'path', '')}|jump={self.max_jump}|v2"
 
     def run(self, ep: EpisodeData) -> dict:
+        """The target's and the placement's boxes per frame, each detected by its name and
+        repaired (interpolated where missing)."""
         meta, calib = ep.meta(), ep.calibration()
-        target = str(meta["target_object"])
-        raw = self.detector.detect(ep, humanize(target), target)
-        if len(raw) != ep.num_frames():
-            raise ValueError(f"detector returned {len(raw)} boxes for {ep.num_frames()} frames")
-        boxes, interpolated = repair_boxes(raw, calib["width"], calib["height"], max_jump=self.max_jump)
-        return {"target": humanize(target), "boxes": boxes.tolist(), "interpolated": interpolated.tolist()}
+        out = {}
+        for role in ("target", "placement"):
+            name = str(meta[f"{role}_object"])
+            raw = self.detector.detect(ep, humanize(name), name)
+            if len(raw) != ep.num_frames():
+                raise ValueError(f"detector returned {len(raw)} {role} boxes for {ep.num_frames()} frames")
+            boxes, interpolated = repair_boxes(raw, calib["width"], calib["height"], max_jump=self.max_jump)
+            out[role] = {"name": humanize(name), "boxes": boxes.tolist(), "interpolated": interpolated.tolist()}
+        return {"target": out["target"]["name"], "boxes": out["target"]["boxes"],
+                "interpolated": out["target"]["interpolated"], "placement": out["placement"]}
 
 
 class MotionModule:
@@ -366,6 +372,9 @@ class AnnotationPipeline:
             columns["target_name"] += [res["objects"]["target"]] * n
             columns["target_box"] += res["objects"]["boxes"]
             columns["box_interpolated"] += res["objects"]["interpolated"]
+            columns["placement_name"] += [res["objects"]["placement"]["name"]] * n
+            columns["placement_box"] += res["objects"]["placement"]["boxes"]
+            columns["placement_box_interpolated"] += res["objects"]["placement"]["interpolated"]
             columns["delta_tokens"] += res["motion"]["delta_tokens"]
             columns["compact_reasoning"] += res["motion"]["compact"]
             columns["grasped"] += res["motion"]["grasped"]
@@ -412,6 +421,9 @@ SIDECAR_SCHEMA = pa.schema([
     ("target_name", pa.string()),
     ("target_box", pa.list_(pa.float32(), 4)),  # pixel xyxy, NaN when never detected
     ("box_interpolated", pa.bool_()),
+    ("placement_name", pa.string()),
+    ("placement_box", pa.list_(pa.float32(), 4)),  # pixel xyxy of where the target goes, NaN when never detected
+    ("placement_box_interpolated", pa.bool_()),
     ("delta_tokens", pa.list_(pa.int8(), 6)),
     ("compact_reasoning", pa.string()),
     ("grasped", pa.bool_()),
