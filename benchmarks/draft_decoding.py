@@ -45,15 +45,18 @@ class _Recording:
 
 
 def record_calls(policy_path: str, suites: list[str], trials: int, seed: int):
-    """The eval plan's first `trials` per task rolled out -> (engine, episodes of observations)."""
+    """The eval plan's first `trials` per task rolled out (the checkpoint's steps per chunk, as
+    eval executes it) -> (engine, episodes of observations)."""
+    from intentionvla.eval.policy import checkpoint_steps_per_chunk
     from intentionvla.eval.runner import RolloutSettings, make_env, parse_suites, plan_trials, run_trial
     from intentionvla.infer.policy import CheckpointPolicy
 
     policy = _Recording(CheckpointPolicy.from_checkpoint(policy_path))
+    settings = RolloutSettings(steps_per_chunk=checkpoint_steps_per_chunk(policy_path))
     env = make_env({"cameras": (policy.camera,)})
     try:
         for spec in plan_trials(parse_suites(suites), trials, seed):
-            run_trial(policy, env, spec, RolloutSettings())
+            run_trial(policy, env, spec, settings)
     finally:
         env.close()
     return policy.policy.engine, policy.episodes

@@ -203,8 +203,10 @@ def failure_stage(record: dict, target_cm: float, placement_cm: float, held: lis
 
 def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, steps_per_chunk: int | None,
                  oracle_poses: bool = False) -> dict:
-    """The eval plan rolled out by the policy -> {"stages": {suite: {stage: count}}, "trials": [...]}.
+    """The eval plan rolled out by the policy -> {"stages": {suite: {stage: count}}, "trials": [...],
+    "steps_per_chunk", "steps_per_chunk_from"}. steps_per_chunk None: the checkpoint's, as eval's.
     oracle_poses: the action expert reads the true poses instead of the head's estimate."""
+    from intentionvla.eval.policy import steps_per_chunk_for
     from intentionvla.eval.runner import RolloutSettings, make_env, parse_suites, plan_trials, run_trial
     from intentionvla.infer.policy import CheckpointPolicy
 
@@ -223,6 +225,7 @@ def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, st
         return torch.from_numpy(truth[None]).to(poses) if oracle_poses else poses
 
     head.estimate = recorded
+    steps_per_chunk, steps_from = steps_per_chunk_for(policy_path, steps_per_chunk)
     stages: dict[str, Counter] = defaultdict(Counter)
     rows = []
     try:
@@ -244,7 +247,8 @@ def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, st
     finally:
         head.estimate = estimate
         env.close()
-    return {"stages": {suite: dict(c) for suite, c in stages.items()}, "trials": rows}
+    return {"stages": {suite: dict(c) for suite, c in stages.items()}, "trials": rows,
+            "steps_per_chunk": steps_per_chunk, "steps_per_chunk_from": steps_from}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -257,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="also: the localizer's error along N expert episodes per task, by phase")
     parser.add_argument("--along-policy", action="store_true",
                         help="also: roll the trials out with the policy and put each failure at its stage")
-    parser.add_argument("--steps-per-chunk", type=int, default=8, help="--along-policy: as eval's flag")
+    parser.add_argument("--steps-per-chunk", type=int, default=None,
+                        help="--along-policy: as eval's flag (default: the checkpoint's, else the whole chunk)")
     parser.add_argument("--oracle-poses", action="store_true",
                         help="--along-policy: the action expert reads the true poses, not the head's estimate")
     parser.add_argument("--json", default=None)

@@ -101,6 +101,14 @@ def test_the_pose_namer_reaches_stage2_and_is_checked_before_any_step(tmp_path):
         _parse(["--config", "paper-tiny", "--pose-namer", "text"])
 
 
+def test_the_demos_steps_per_chunk_reaches_stage2_which_records_it_in_the_policy(tmp_path):
+    from intentionvla.demo import _parse, _stage2_config
+
+    for argv, executed in (([], 8), (["--steps-per-chunk", "4"], 4)):
+        stage2 = _stage2_config(_parse(argv), tmp_path / "ds", tmp_path / "s1", tmp_path / "p")
+        assert stage2.steps_per_chunk == executed
+
+
 def test_a_named_config_sets_the_defaults_and_flags_override_it():
     from intentionvla.demo import DEMO_CONFIGS, _parse
 

@@ -212,7 +212,7 @@ def _stage2_config(cfg: DemoConfig, dataset: Path, init: Path, out: Path, train_
         out=str(out), dataset=str(dataset), init=str(init), steps=cfg.stage2_steps, train_vlm=train_vlm,
         batch_size=cfg.stage2_batch_size, n_noise_samples=cfg.stage2_noise_samples, lr=cfg.stage2_lr,
         warmup_steps=200, frame_stride=cfg.stage2_frame_stride, seed=cfg.seed, mixed_precision=cfg.mixed_precision,
-        namer="" if cfg.pose_namer == "vlm" else cfg.pose_namer, resume=True)
+        namer="" if cfg.pose_namer == "vlm" else cfg.pose_namer, steps_per_chunk=cfg.steps_per_chunk, resume=True)
 
 
 def _train_and_eval(cfg: DemoConfig, dataset: Path, out: Path, label: str, policy_type: str, *,

@@ -1,4 +1,4 @@
-"""A random-init tiny checkpoint for harness tests (built once per session, seconds)."""
+"""Random-init tiny checkpoints for harness tests (built once per session, seconds)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,9 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-
-@pytest.fixture(scope="session")
-def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def _save_tiny(out: Path, extra: dict | None = None) -> Path:
     from intentionvla.model.checkpoint import save_policy
     from intentionvla.model.normalization import FeatureStats, Normalizer
     from intentionvla.model.presets import build_tiny_policy
@@ -17,4 +15,18 @@ def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     rng = np.random.default_rng(0)
     actions = np.concatenate([rng.uniform(-0.01, 0.01, (64, 6)), rng.uniform(0, 1, (64, 1))], axis=1)  # (64, 7)
     normalizer = Normalizer({"action": FeatureStats.from_data(actions)})
-    return save_policy(policy, tmp_path_factory.mktemp("tiny") / "policy", normalizer)
+    return save_policy(policy, out, normalizer, extra)
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Saved without a recommended execution, as checkpoints before it were: the whole chunk."""
+    return _save_tiny(tmp_path_factory.mktemp("tiny") / "policy")
+
+
+@pytest.fixture(scope="session")
+def executing_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same policy, recommending 2 actions of each 4-step chunk (as stage 2 records it)."""
+    from intentionvla.model.checkpoint import execution_extra
+
+    return _save_tiny(tmp_path_factory.mktemp("tiny") / "executing", execution_extra(2))

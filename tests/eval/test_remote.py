@@ -46,3 +46,44 @@ def test_one_seed_through_eval_and_through_the_server_runs_the_same_episode(samp
 def test_a_missing_server_is_named(tmp_path):
     with pytest.raises(ConnectionError, match="cannot reach a policy server"):
         evaluate("ws://127.0.0.1:9", "id-direct", trials=1, max_steps=1, progress=False)
+
+
+def test_a_remote_eval_executes_the_steps_per_chunk_the_server_recommends(executing_checkpoint):
+    """The server's metadata carries the checkpoint's steps per chunk; eval through it
+    executes that many unless told otherwise, as eval of the checkpoint in process does."""
+    from intentionvla.serve.client import PolicyClient
+    from intentionvla.serve.server import checkpoint_metadata
+
+    settings = dict(suites="hri-static", trials=1, max_steps=6, progress=False)
+    local = evaluate(str(executing_checkpoint), **settings)
+    served = CheckpointPolicy.from_checkpoint(executing_checkpoint)
+    with ServerThread(served, ServerConfig(port=0), checkpoint_metadata(executing_checkpoint)) as server:
+        with PolicyClient(server.url) as client:
+            assert client.metadata["policy"]["steps_per_chunk"] == 2
+        remote = evaluate(server.url, **settings)
+        told = evaluate(server.url, steps_per_chunk=3, **settings)
+    assert (local["config"]["steps_per_chunk"], local["config"]["steps_per_chunk_from"]) == (2, "checkpoint")
+    assert (remote["config"]["steps_per_chunk"], remote["config"]["steps_per_chunk_from"]) == (2, "server")
+    assert local["trials"][0]["inference_calls"] == remote["trials"][0]["inference_calls"] == 3  # steps 0, 2, 4
+    assert (told["config"]["steps_per_chunk_from"], told["trials"][0]["inference_calls"]) == ("given", 2)
+
+
+def test_serve_puts_the_checkpoints_steps_per_chunk_in_its_metadata(executing_checkpoint, tiny_checkpoint,
+                                                                     monkeypatch):
+    import argparse
+
+    from intentionvla.serve import cli
+    from intentionvla.serve.server import PolicyServer
+
+    metadata = []
+
+    class Started(PolicyServer):  # records the metadata `intentionvla serve` would send, serves nothing
+        async def run(self):
+            metadata.append(self.metadata)
+
+    monkeypatch.setattr(cli, "PolicyServer", Started)
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    for checkpoint in (executing_checkpoint, tiny_checkpoint):
+        assert cli.run_serve(parser.parse_args(["serve", "--policy", str(checkpoint), "--port", "0"])) == 0
+    assert [m["policy"]["steps_per_chunk"] for m in metadata] == [2, None]  # None: the whole chunk

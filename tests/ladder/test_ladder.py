@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from intentionvla.eval.policy import checkpoint_steps_per_chunk
 from intentionvla.eval.runner import observation_for
 from intentionvla.ladder.conditions import ENV_STATE_NAMES, check_rungs, privileged_condition, privileged_names
 from intentionvla.ladder.rung import RungPolicy, load_rung
@@ -265,6 +266,7 @@ def test_the_full_rung_runs_the_real_pipeline(camera_dataset, tmp_path):
     assert (dataset / "annotations" / "reasoning.parquet").is_file()
     assert (tmp_path / "ladder" / "full-stage1" / "config.json").is_file()
     assert rung["train_s"] > 0
+    assert checkpoint_steps_per_chunk(tmp_path / "ladder" / "full") == 8  # the recipe's, for eval and serve
     assert run_ladder(cfg)["rungs"]["full"]["success_rate"] == rung["success_rate"]
     # a baseline runs the same recipe: --policy-type reaches both stages (pi0: its own
     # expert on the cached prefix, then the same evaluation harness)

@@ -54,6 +54,21 @@ def test_rollout_closes_the_loop_through_the_server(tmp_path):
     assert np.linalg.norm(final_state[:3] - TARGET) < 0.03
 
 
+def test_rollout_executes_the_steps_per_chunk_the_server_recommends(tmp_path):
+    """Without --steps-per-chunk the rollout executes what the server's metadata says (the
+    checkpoint's, serve.server.checkpoint_metadata); a server that says nothing: the whole chunk."""
+    runs = {}
+    for name, metadata, extra in (("recommended", {"steps_per_chunk": 2}, ()),
+                                  ("told", {"steps_per_chunk": 2}, ("--steps-per-chunk", "4")),
+                                  ("silent", None, ())):
+        with ServerThread(GoToPolicy(), ServerConfig(port=0), metadata) as server:
+            out = tmp_path / f"{name}.json"
+            assert rollout.main(parse(server.url, "--max-steps", "8", "--json", str(out), *extra)) == 0
+        runs[name] = json.loads(out.read_text())
+    got = {name: (r["steps_per_chunk"], r["steps_per_chunk_from"], r["inference_calls"]) for name, r in runs.items()}
+    assert got == {"recommended": (2, "server", 4), "told": (4, "given", 2), "silent": (None, "default", 1)}
+
+
 def test_rollout_reports_a_refused_connection(capsys):
     with ServerThread(ScriptedPolicy(), ServerConfig(port=0, api_key="k")) as server:
         assert rollout.main(parse(server.url, "--max-steps", "2")) == 1

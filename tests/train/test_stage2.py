@@ -101,6 +101,30 @@ def test_estimated_poses_needs_the_head_and_a_resume_keeps_its_share(stage1_run,
         run_stage2(_config(init, tmp_path / "b", steps=2, resume=True, estimated_poses=0.5), dataset=stage2_dataset)
 
 
+def test_the_checkpoint_records_the_steps_per_chunk_it_is_meant_for(stage1_run, stage2_dataset, tmp_path):
+    """Stage 2 writes how the checkpoint's chunks are meant to be executed (extra.execution,
+    what eval and serve read; at most the chunk, the recipe's 8 by default); a run resumed
+    from a checkpoint saved before that existed goes on and records it."""
+    import json
+
+    from intentionvla.eval.policy import checkpoint_steps_per_chunk
+
+    init, _ = stage1_run
+    with pytest.raises(ValueError, match="--steps-per-chunk must be >= 1"):
+        run_stage2(_config(init, tmp_path / "none", steps=2, steps_per_chunk=0), dataset=stage2_dataset)
+    run_stage2(_config(init, tmp_path / "three", steps=2, steps_per_chunk=3), dataset=stage2_dataset)
+    assert checkpoint_steps_per_chunk(tmp_path / "three") == 3
+    old = tmp_path / "old"
+    run_stage2(_config(init, old, steps=2), dataset=stage2_dataset)
+    assert checkpoint_steps_per_chunk(old) == 4  # 8 of 4-step chunks: the whole chunk
+    config = json.loads((old / "config.json").read_text())
+    del config["extra"]["execution"], config["extra"]["train"]["steps_per_chunk"]  # as saved before them
+    (old / "config.json").write_text(json.dumps(config))
+    assert checkpoint_steps_per_chunk(old) is None
+    result = run_stage2(_config(init, old, steps=3, resume=True), dataset=stage2_dataset)
+    assert result.step == 3 and checkpoint_steps_per_chunk(old) == 4
+
+
 def test_a_localizer_saved_before_the_refinement_is_refused_or_reinitialized(tmp_path):
     """A checkpoint whose object_poses localizer predates the cell-centre fix and the stride-4
     refinement (no `coords`, no fine head, a narrower MLP) cannot be used as a policy (a clear

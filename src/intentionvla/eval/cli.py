@@ -44,6 +44,9 @@ def run(cfg) -> int:
     for suite, entry in results["suites"].items():
         print(f"{suite}: success {100 * entry['success_rate']:.1f}% over {entry['trials']} trials, "
               f"{entry['mean_inference_s']:.3f} s per policy call")
+    config = results["config"]
+    executed = config["steps_per_chunk"] or (1 if config["temporal_ensemble"] else "the whole chunk")
+    print(f"steps per chunk: {executed} ({config['steps_per_chunk_from']})")
     print(f"wrote {out}")
     return 0
 

@@ -17,7 +17,7 @@ class EvalConfig:
     workers: int = 1  # parallel rollout processes
     instructions: str | None = None  # YAML/JSON instruction file replacing the suite's instructions
     video_dir: str | None = None  # write one mp4 per rollout here
-    steps_per_chunk: int | None = None  # actions executed per policy call (None: the whole chunk; 1 with ensembling)
+    steps_per_chunk: int | None = None  # actions executed per policy call (None: the checkpoint's or server's recommendation, else the whole chunk; 1 with ensembling)
     temporal_ensemble: bool = False  # average overlapping chunks with exponential weights (ACT)
     ensemble_decay: float = 0.01  # weight decay of temporal ensembling
     refresh_every: int | None = None  # fresh reasoning every K control steps, the last reused in between (None: every chunk)

@@ -70,13 +70,49 @@ def checkpoint_policy_type(path: str | os.PathLike) -> str:
     return "unknown"
 
 
+def checkpoint_steps_per_chunk(path: str | os.PathLike) -> int | None:
+    """The actions a policy checkpoint is meant to execute from each chunk before the next
+    call, as its recipe measured them: config.json's extra.execution.steps_per_chunk
+    (model.checkpoint.execution_extra; read here without loading the model). None for a
+    checkpoint saved without it: the whole chunk."""
+    execution = (checkpoint_config(path).get("extra") or {}).get("execution") or {}
+    return _checked_steps(execution.get("steps_per_chunk"), f"{Path(path) / 'config.json'} extra.execution")
+
+
+def _checked_steps(value: Any, where: str) -> int | None:
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+        raise ValueError(f"{where}: steps_per_chunk must be an integer >= 1 (or absent), got {value!r}")
+    return value
+
+
+def steps_per_chunk_for(spec: PolicySpec, given: int | None, temporal_ensemble: bool = False,
+                        served: Mapping[str, Any] | None = None) -> tuple[int | None, str]:
+    """(actions executed per call of `spec`, where the number comes from): `given` ("given",
+    a flag); else, without temporal ensembling (which asks every step), what a policy server
+    recommends (`served`: its metadata's "policy" section; "server") or a checkpoint folder
+    ("checkpoint", checkpoint_steps_per_chunk); else None ("default": the whole chunk, or
+    1 with temporal ensembling)."""
+    if given is not None:
+        return given, "given"
+    if temporal_ensemble:
+        return None, "default"
+    if served is not None:
+        recommended, source = _checked_steps(served.get("steps_per_chunk"), "the policy server's metadata"), "server"
+    elif isinstance(spec, (str, os.PathLike)) and not is_remote(spec) and str(spec) not in EXPERT_NAMES:
+        recommended, source = checkpoint_steps_per_chunk(spec), "checkpoint"
+    else:
+        recommended = None
+    return (None, "default") if recommended is None else (recommended, source)
+
+
 def is_remote(spec: PolicySpec) -> bool:
     return isinstance(spec, str) and spec.startswith(REMOTE_PREFIXES)
 
 
 def remote_metadata(url: str) -> dict[str, Any]:
-    """What a policy server says it serves (its metadata's "policy": type, camera, schema),
-    read over one short connection (a ConnectionError names an unreachable server)."""
+    """What a policy server says it serves (its metadata's "policy": type, camera, schema,
+    steps per chunk), read over one short connection (a ConnectionError names an
+    unreachable server)."""
     from intentionvla.serve.client import PolicyClient
 
     with PolicyClient(url, api_key=os.environ.get("INTENTIONVLA_API_KEY")) as client:

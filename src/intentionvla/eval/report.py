@@ -394,7 +394,7 @@ def plot_grouped_bars(table: Table, title: str) -> bytes:
 
 # ----------------------------------------------------------------------------- report
 def _sources_markdown(models: Sequence[Model]) -> str:
-    keys = ("policy", "policy_type", "suites", "trials", "seed", "steps_per_chunk",
+    keys = ("policy", "policy_type", "suites", "trials", "seed", "steps_per_chunk", "steps_per_chunk_from",
             "temporal_ensemble", "max_steps", "instructions", "date", "command")
     lines = ["### Sources", ""]
     for m in models:

@@ -11,7 +11,8 @@ Schema (JSON)::
                                             "placed_rate": float, "closest_approach_m": float,
                                             "trials": int}}}},
      "config": {"label", "policy", "policy_type", "ablation", "suites", "trials", "seed",
-                "steps_per_chunk", "temporal_ensemble", "max_steps", "versions",
+                "steps_per_chunk", "steps_per_chunk_from" (given, checkpoint, server
+                or default), "temporal_ensemble", "max_steps", "versions",
                 "hardware", "date", ...},
      "trials": [{"suite", "task", "instruction", "instruction_kind", "trial", "seed",
                  "success", "steps", "inference_calls", "mean_inference_s",

@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", required=True, help="task id (see `intentionvla sim tasks`)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps-per-chunk", type=int, default=None,
-                        help="actions executed from each chunk before asking again (default: all)")
+                        help="actions executed from each chunk before asking again (default: what the "
+                        "server recommends, its checkpoint's; else the whole chunk)")
     parser.add_argument("--refresh-every", type=int, default=None,
                         help="decode fresh reasoning only every K control steps, reusing the last "
                         "one in between (default: every chunk)")
@@ -37,13 +38,17 @@ def run_episode(policy: RemotePolicy, task: str, seed: int = 0, steps_per_chunk:
                 refresh_every: int | None = None, max_steps: int | None = None,
                 instruction: str | None = None, video_dir: str | None = None) -> dict[str, Any]:
     """One episode of a policy server on `task` with env seed `seed`; returns eval's trial
-    record plus the request timing and what the server says it serves."""
+    record plus the request timing and what the server says it serves. steps_per_chunk
+    None: the server's recommendation (eval.policy.steps_per_chunk_for)."""
+    from intentionvla.eval.policy import steps_per_chunk_for
     from intentionvla.eval.runner import RolloutSettings, TrialSpec, make_env, run_trial
     from intentionvla.sim.tasks import get_task
 
     entry = get_task(task)
     text = instruction or entry.direct
     spec = TrialSpec(0, "rollout", task, text, entry.kind_of(text) or "unseen", 0, seed)
+    served = policy.client.metadata.get("policy", {})
+    steps_per_chunk, steps_from = steps_per_chunk_for(policy.name, steps_per_chunk, served=served)
     settings = RolloutSettings(steps_per_chunk=steps_per_chunk, max_steps=max_steps, video_dir=video_dir,
                                refresh_every=refresh_every)
     env = make_env()
@@ -54,10 +59,11 @@ def run_episode(policy: RemotePolicy, task: str, seed: int = 0, steps_per_chunk:
         env.close()
     roundtrip = np.asarray(policy.roundtrip_s or [0.0])
     return {**record, "wall_s": time.perf_counter() - start, "steps_per_chunk": steps_per_chunk,
-            "refresh_every": refresh_every, "request_p50_s": float(np.percentile(roundtrip, 50)),
+            "steps_per_chunk_from": steps_from, "refresh_every": refresh_every,
+            "request_p50_s": float(np.percentile(roundtrip, 50)),
             "mean_step_s": float(roundtrip.sum() / max(record["steps"], 1)),
             "request_p95_s": float(np.percentile(roundtrip, 95)),
-            "server": policy.client.metadata.get("policy", {})}
+            "server": served}
 
 
 def main(args: argparse.Namespace) -> int:
@@ -84,11 +90,13 @@ def main(args: argparse.Namespace) -> int:
                 made = Path(videos) / video_name("rollout", args.task, args.seed, summary["success"])
                 Path(args.video).parent.mkdir(parents=True, exist_ok=True)
                 shutil.move(made, args.video)
-    except (ConnectionError, ServerError, RuntimeError) as exc:
+    except (ConnectionError, ServerError, RuntimeError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    executed = f"{summary['steps_per_chunk']} steps per chunk" if summary["steps_per_chunk"] else "whole chunks"
     print(f"{summary['task']} seed {summary['seed']}: {'success' if summary['success'] else 'failure'} "
-          f"after {summary['steps']} steps, {summary['inference_calls']} requests "
+          f"after {summary['steps']} steps of {executed} ({summary['steps_per_chunk_from']}), "
+          f"{summary['inference_calls']} requests "
           f"({summary['fresh_reasonings']} fresh reasonings), request p50 "
           f"{summary['request_p50_s'] * 1e3:.1f} ms, p95 {summary['request_p95_s'] * 1e3:.1f} ms")
     if args.video:

@@ -15,7 +15,7 @@ import platform
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -38,6 +38,7 @@ from intentionvla.eval.policy import (
     is_remote,
     load_policy,
     remote_metadata,
+    steps_per_chunk_for,
 )
 from intentionvla.eval.results import EVAL_SUITES, TEST_SUITES, parse_ablation_tags, summarize_trials
 
@@ -480,10 +481,12 @@ def evaluate(
     address (the same episodes through the network) or a picklable factory.
     instructions: an instruction file (or {task_id: [instruction, ...]}) replacing the
     suites' instructions for the tasks it names.
-    steps_per_chunk: actions executed per policy call (None: the whole chunk; with
-    temporal_ensemble: 1). max_steps: step limit per rollout (None, and at most: the
-    task's time limit). refresh_every: fresh reasoning every K control steps, the last
-    one reused in between (None: every chunk). given_reasoning: every call conditions on
+    steps_per_chunk: actions executed per policy call (None: what the checkpoint or the
+    server recommends, else the whole chunk; with temporal_ensemble: 1; the results'
+    config names the source, `steps_per_chunk_from`: policy.steps_per_chunk_for).
+    max_steps: step limit per rollout (None, and at most: the task's time limit).
+    refresh_every: fresh reasoning every K control steps, the last one reused in between
+    (None: every chunk). given_reasoning: every call conditions on
     this reasoning text instead of decoding one ("": none; what the reasoning adds).
     settle_m: a gripper change waits until the arm is within this distance of its step's
     position target (relative policies; execution.ActionScheduler), at most settle_steps
@@ -523,6 +526,8 @@ def evaluate(
     plan = plan_trials(suite_names, trials, seed, load_instructions(instructions) if instructions else None)
 
     served = remote_metadata(policy) if is_remote(policy) else None  # what the server says it serves
+    steps_per_chunk, steps_from = steps_per_chunk_for(policy, steps_per_chunk, temporal_ensemble, served)
+    settings = replace(settings, steps_per_chunk=steps_per_chunk)
     identity = {"policy": describe_policy(policy), "checkpoint": _checkpoint_stamp(policy), **asdict(settings),
                 "env": dict(env_kwargs or {}), "served": served}
     if catalog_digests():  # runs on the packaged catalog keep their fingerprint (and resume logs)
@@ -551,6 +556,7 @@ def evaluate(
         "instructions": None if instructions is None else
         str(instructions) if isinstance(instructions, (str, os.PathLike)) else "inline",
         "steps_per_chunk": steps_per_chunk,
+        "steps_per_chunk_from": steps_from,
         "refresh_every": refresh_every,
         "given_reasoning": given_reasoning,
         "settle_m": settle_m,

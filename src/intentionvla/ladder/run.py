@@ -70,7 +70,7 @@ class LadderConfig:
     n_noise_samples: int = 1
     action_space: str = "relative"  # what a chunk step means: relative targets (measured best) or the paper's per-step delta (model.action_space)
     ddim_init_noise: float = 0.0  # scale of the noise DDIM starts from: 0 deterministic (measured best), 1 samples as the paper
-    steps_per_chunk: int = 8  # actions executed per policy call (the demo's)
+    steps_per_chunk: int = 8  # actions executed per policy call (the demo's); rung 2's checkpoint records it for eval and serve
     max_steps: int | None = None  # cap on each rollout's control steps, evaluation and refine_localizer's alike (None: the task's limit)
     curve_steps: comma_separated(int) = field(default_factory=list)  # also evaluate the rung after these many steps (snapshots taken while training)
     curve_chunks: comma_separated(int) = field(default_factory=list)  # also evaluate at these steps per chunk

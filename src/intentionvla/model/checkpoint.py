@@ -1,7 +1,9 @@
 """Policy checkpoints: one directory, written atomically, loaded without unpickling.
 
     CKPT/
-      config.json          {"format_version", "policy_type", "policy": PolicyConfig, "extra": {...}, "versions"}
+      config.json          {"format_version", "policy_type", "policy": PolicyConfig, "extra": {...}, "versions"};
+                           extra["execution"] = {"steps_per_chunk": N}: the actions to execute from each
+                           chunk before the next call, as the recipe measured them (stage 2 writes it)
       model.safetensors    learnable queries + action expert (connector, DiT, state token), fp32
       backbone/            the backbone's save_pretrained: Qwen2.5-VL config.json + model.safetensors
                            (sharded with model.safetensors.index.json when large); the composite
@@ -55,6 +57,7 @@ BACKBONE_DIR = "backbone"
 NORMALIZATION_FILE = "normalization.json"
 MARKER_FILE = "intentionvla_checkpoint.json"
 MARKER = "intentionvla checkpoint"
+EXECUTION = "execution"  # extra: how the checkpoint's chunks are meant to be executed
 
 
 @dataclass
@@ -183,6 +186,12 @@ def swap_into_place(tmp: Path, out: Path) -> None:
         os.replace(out, old)
     os.replace(tmp, out)
     shutil.rmtree(old, ignore_errors=True)
+
+
+def execution_extra(steps_per_chunk: int) -> dict[str, Any]:
+    """The `extra` entry of a checkpoint meant to execute `steps_per_chunk` actions of each
+    chunk before the next call (read by eval.policy.checkpoint_steps_per_chunk)."""
+    return {EXECUTION: {"steps_per_chunk": int(steps_per_chunk)}}
 
 
 def read_config(path: str | Path) -> tuple[PolicyConfig, dict[str, Any]]:

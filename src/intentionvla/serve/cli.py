@@ -8,7 +8,7 @@ import os
 import sys
 
 from intentionvla.serve.safety import SafetyLimits
-from intentionvla.serve.server import PolicyServer, ServerConfig
+from intentionvla.serve.server import PolicyServer, ServerConfig, checkpoint_metadata
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -61,9 +61,10 @@ def run_serve(args: argparse.Namespace) -> int:
     if args.host not in ("127.0.0.1", "localhost", "::1") and not args.api_key:
         print(f"warning: serving on {args.host} without --api-key: anyone who can reach it can "
               "command the robot", file=sys.stderr)
+    metadata = checkpoint_metadata(args.policy)  # the steps per chunk its clients should execute
     policy = CheckpointPolicy.from_checkpoint(args.policy, device=args.device)  # as `eval` loads it
     try:
-        asyncio.run(PolicyServer(policy, config).run())
+        asyncio.run(PolicyServer(policy, config, metadata).run())
     except KeyboardInterrupt:
         pass
     return 0

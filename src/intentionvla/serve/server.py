@@ -23,6 +23,7 @@ import concurrent.futures
 import hmac
 import http
 import logging
+import os
 import threading
 import time
 import traceback
@@ -276,12 +277,22 @@ def _timed_infer(policy: Policy, observation: dict, submitted: float) -> tuple[d
     return result, start - submitted, time.perf_counter() - start
 
 
+def checkpoint_metadata(path: str | os.PathLike) -> dict[str, Any]:
+    """What a server of the checkpoint at `path` tells clients beside the policy's schema (the
+    metadata's "policy" section): `steps_per_chunk`, the actions to execute from each chunk
+    before asking again, as its recipe measured them (None: the whole chunk)."""
+    from intentionvla.eval.policy import checkpoint_steps_per_chunk
+
+    return {"steps_per_chunk": checkpoint_steps_per_chunk(path)}
+
+
 class ServerThread:
     """A `PolicyServer` on a background thread with its own event loop (tests, benchmarks,
     in-process demos). Use as a context manager; `url` is ws://host:port."""
 
-    def __init__(self, policy: Policy, config: ServerConfig = ServerConfig(port=0)) -> None:
-        self.server = PolicyServer(policy, config)
+    def __init__(self, policy: Policy, config: ServerConfig = ServerConfig(port=0),
+                 metadata: dict | None = None) -> None:
+        self.server = PolicyServer(policy, config, metadata)
         self._ready = threading.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None

@@ -24,7 +24,7 @@ import torch
 from torch import nn
 
 from intentionvla.model import load_policy, save_policy
-from intentionvla.model.checkpoint import POSE_LOCALIZER
+from intentionvla.model.checkpoint import POSE_LOCALIZER, execution_extra
 from intentionvla.model.inputs import check_free_text
 from intentionvla.model.object_poses import pose_condition
 
@@ -64,6 +64,10 @@ class Stage2Config(LoopConfig):
     # frames); "": the VLM's classifier over the prompt's states (PolicyConfig.pose_namer "vlm")
     namer: str = ""
     text_encoder: str = ""  # with namer "text": the sentence encoder's folder ("": all-MiniLM-L6-v2 from its wheel)
+    # actions to execute from each chunk before the next call, recorded in the checkpoint
+    # (extra.execution; at most the chunk): eval, serve and sim rollout execute that many
+    # unless told otherwise. 8 of 16: the demo's and the ladder's recipe
+    steps_per_chunk: int = 8
 
     @property
     def cached(self) -> bool:
@@ -180,6 +184,8 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
         raise ValueError("--n-noise-samples and --cache-batch-size must be >= 1")
     if not 0.0 <= cfg.estimated_poses <= 1.0:
         raise ValueError(f"--estimated-poses is a share of the samples, in [0, 1]; got {cfg.estimated_poses}")
+    if cfg.steps_per_chunk < 1:
+        raise ValueError(f"--steps-per-chunk must be >= 1, got {cfg.steps_per_chunk}")
     if cfg.namer not in ("", "text"):
         raise ValueError(f"--namer is 'text' (a sentence encoder names the objects) or '' (the VLM's classifier), "
                          f"got {cfg.namer!r}")
@@ -273,6 +279,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     extra = {"stage": 2, "init": str(cfg.init), "train": {k: v for k, v in asdict(cfg).items()
                                                           if not isinstance(v, (set, tuple))},
              "command": command_line("intentionvla train stage2", cfg), **namer_report,
+             **execution_extra(min(cfg.steps_per_chunk, pcfg.chunk_size)),
              **{k: loaded.extra[k] for k in INHERITED_EXTRA if k in loaded.extra}}
 
     def save_checkpoint(path: Path, write_extra) -> None:
