@@ -172,7 +172,7 @@ def test_stage1_samples_and_ablation_switches(synthetic):
     assert any("gripper out of view." in s.target for s in spatial)
     assert any(s.target.count("(") == 1 and "phone [" in s.target for s in spatial)
     compact = reasoning_for(synthetic, "compact")
-    assert len(compact) == 165 and compact[(0, 0)] == "move forward left down to phone"
+    assert len(compact) == 165 and compact[(0, 0)] == "phone to hand: move forward left down to phone"  # the pair leads
     ecot = reasoning_for(synthetic, "ecot")
     assert ecot[(1, 3)].startswith('1. The user says: "I want to call my friend (1)"') and "actions" in ecot[(1, 3)]
     sample = full[0]

@@ -27,6 +27,6 @@ def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def executing_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The same policy, recommending 2 actions of each 4-step chunk (as stage 2 records it)."""
-    from intentionvla.model.checkpoint import execution_extra
+    from intentionvla.core.execution import execution_extra
 
     return _save_tiny(tmp_path_factory.mktemp("tiny") / "executing", execution_extra(2))

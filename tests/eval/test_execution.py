@@ -99,7 +99,7 @@ def test_settling_at_zero_delays_every_gripper_change_by_settle_steps() -> None:
 def test_eval_decodes_under_the_vocabulary_the_server_does(tmp_path):
     """The checkpoint's object vocabulary is what eval and the server both decode under
     (eval once widened it to the simulator's catalog, so its numbers were not the server's)."""
-    from intentionvla.core.grammar import compact_phrases
+    from intentionvla.core.grammar import paired_phrases
     from intentionvla.infer.policy import CheckpointPolicy
     from intentionvla.infer import InferenceEngine
     from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
@@ -110,5 +110,5 @@ def test_eval_decodes_under_the_vocabulary_the_server_does(tmp_path):
     served = InferenceEngine.from_checkpoint(tmp_path / "ck")  # what `intentionvla serve` loads
     assert evaluated.engine.constrained and served.constrained
     assert evaluated.engine.constraint.trie == served.constraint.trie
-    assert evaluated.engine.constraint.num_phrases == len(compact_phrases(["phone", "hand"]))
+    assert evaluated.engine.constraint.num_phrases == len(paired_phrases(["phone", "hand"]))
     assert evaluated.camera == policy.config.camera == "front"  # the checkpoint's camera

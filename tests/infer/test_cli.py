@@ -53,14 +53,14 @@ def test_infer_prints_text_and_reuses_reasoning(dataset_and_policy, capsys):
 
 
 def test_infer_decodes_under_the_grammar_of_given_objects(dataset_and_policy, capsys):
-    from intentionvla.core.grammar import is_compact
+    from intentionvla.core.grammar import named_pair
 
     ds, ck, _ = dataset_and_policy
     assert main(["infer", "--policy", str(ck), "--dataset", str(ds), "--objects", "phone, hand", "--json"]) == 0
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert report["constrained"] and is_compact(report["reasoning"])
+    assert report["constrained"] and named_pair(report["reasoning"]) in (("phone", "hand"), ("hand", "phone"))
     assert report["reasoning"].endswith((" phone", " hand")) and report["stop_reason"] == "end_token"
-    assert main(["infer", "--policy", str(ck), "--dataset", str(ds), "--objects", "phone", "--free-decoding",
+    assert main(["infer", "--policy", str(ck), "--dataset", str(ds), "--objects", "phone,hand", "--free-decoding",
                  "--json"]) == 0
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert not report["constrained"] and report["stop_reason"] == "max_tokens"

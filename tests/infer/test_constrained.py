@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from intentionvla.core.grammar import compact_phrases, is_compact
+from intentionvla.core.grammar import compact_phrases, is_compact, named_pair, pair_phrase, paired_phrases
 from intentionvla.infer import InferenceEngine
 from intentionvla.infer.constrained import PhraseConstraint
 from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
@@ -14,6 +14,7 @@ from tiny_fixtures import TEXTS, overfit_lm
 
 OBJECTS = ["phone", "cup", "pencil_box", "hand", "marker"]
 PHRASES = compact_phrases(OBJECTS)
+PAIRED = paired_phrases(OBJECTS)  # what an engine given reasoning_objects decodes: the pair, then the phrase
 INSTRUCTION = "I need to call my mom"
 
 
@@ -30,7 +31,7 @@ class ForwardCounter:
 
 @pytest.fixture(scope="module")
 def policy():
-    return build_tiny_policy("intentionvla", TEXTS + PHRASES, vocab_size=512, seed=1)
+    return build_tiny_policy("intentionvla", TEXTS + PAIRED, vocab_size=512, seed=1)
 
 
 def _images(n: int) -> list[np.ndarray]:
@@ -46,16 +47,25 @@ def test_compact_phrases_follow_the_annotation_grammar():
         compact_phrases([])
 
 
+def test_paired_phrases_lead_each_phrase_by_two_distinct_objects():
+    assert len(PAIRED) == len(OBJECTS) * (len(OBJECTS) - 1) * 2 * 27 and len(set(PAIRED)) == len(PAIRED)
+    assert "marker to pencil box: move forward left up to pencil box" in PAIRED
+    assert all(named_pair(p) and is_compact(pair_phrase(p)) for p in PAIRED)
+    assert named_pair("move left to phone") is None and named_pair("phone to hand: fly away") is None
+    with pytest.raises(ValueError, match="two or more objects"):
+        paired_phrases(["phone"])
+
+
 def test_random_model_always_decodes_a_phrase_in_few_steps(policy):
     engine = InferenceEngine(policy, default_action_stats(), reasoning_objects=OBJECTS)
-    assert engine.constrained and engine.constraint.num_phrases == len(PHRASES)
+    assert engine.constrained and engine.constraint.num_phrases == len(PAIRED)
     bound = engine.constraint.max_decode_steps
     assert bound < engine.constraint.max_phrase_tokens  # forced tokens cost no model step
     counter = ForwardCounter(policy.backbone)
     for k, image in enumerate(_images(4)):
         counter.calls = 0
         result = engine.infer(image, f"{INSTRUCTION} {k}", seed=k)
-        assert result.reasoning in PHRASES and is_compact(result.reasoning)
+        assert result.reasoning in PAIRED and named_pair(result.reasoning) is not None
         assert result.stop_reason == "end_token" and result.decode_steps <= bound
         assert counter.calls == 1 + result.decode_steps + 1  # prefill, decode steps, query pass
         assert result.decode_steps < len(result.reasoning_ids)
@@ -63,8 +73,8 @@ def test_random_model_always_decodes_a_phrase_in_few_steps(policy):
 
 def test_constrained_equals_greedy_on_a_trained_model(policy):
     """Overfit stage 1 on two frames: constrained decoding returns greedy's text, cheaper."""
-    images, targets = _images(2), ["move forward left up to pencil box", "stay at cup"]
-    trained = build_tiny_policy("intentionvla", TEXTS + PHRASES, vocab_size=512, seed=1)
+    images, targets = _images(2), ["marker to pencil box: move forward left up to pencil box", "cup to hand: stay at cup"]
+    trained = build_tiny_policy("intentionvla", TEXTS + PAIRED, vocab_size=512, seed=1)
     batch = trained.build_lm_batch(images, [trained.user_text(INSTRUCTION)] * 2, targets)
     torch.manual_seed(0)
     assert overfit_lm(trained, batch, steps=60) < 0.05
@@ -127,7 +137,7 @@ def test_defaults_flags_and_errors(policy, tmp_path):
     assert engine.observation_schema["max_reasoning_tokens"] == engine.constraint.max_phrase_tokens
     save_policy(policy, tmp_path / "ck", stats, {"reasoning_objects": OBJECTS})
     loaded = InferenceEngine.from_checkpoint(tmp_path / "ck")
-    assert loaded.constrained and loaded.constraint.num_phrases == len(PHRASES)
+    assert loaded.constrained and loaded.constraint.num_phrases == len(PAIRED)
     assert not InferenceEngine.from_checkpoint(tmp_path / "ck", constrained=False).constrained
 
 

@@ -213,3 +213,34 @@ def test_the_prompt_mean_selector_pools_the_prompt_text_only(image):
     both = posed.action_states(posed.build_action_batch([image, image], texts, ["stay at phone"] * 2))[1]
     alone = [posed.action_states(posed.build_action_batch([image], [t], ["stay at phone"]))[1][0] for t in texts]
     torch.testing.assert_close(both, torch.stack(alone), atol=1e-4, rtol=0)
+
+
+def test_the_pair_the_reasoning_names_drives_the_pose_condition(image):
+    """pose_namer "reasoning": the localizer is told the (target, destination) the reasoning
+    names and nothing else; another pair moves the pose tokens, no pair (or no reasoning)
+    tells it no object, and the instruction plays no part."""
+    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True, pose_objects=["phone", "hand", "marker"],
+                              pose_namer="reasoning")
+    feats, prompt = posed.action_states(_batch(posed, image))
+    state = np.zeros((1, 7), np.float32)
+    pixels = image[None]
+
+    def tokens(reasoning: str, instruction: str = "give me the phone") -> torch.Tensor:
+        return posed.pose_tokens(pixels, feats[:1], state, prompt[:1], [instruction], [reasoning])
+
+    phone = tokens("phone to hand: move left to phone")
+    assert torch.equal(phone, tokens("phone to hand: move up to hand", instruction="I need to write"))
+    marker = tokens("marker to hand: move left to marker")
+    assert not torch.allclose(phone, marker, atol=1e-4)  # the reasoning's target moves the condition
+    head = posed.object_poses
+    assert head.pair_selector([("marker", "hand")]).view(2, 3).tolist() == [[0, 0, 1], [0, 1, 0]]
+    assert head.pair_selector([None]).abs().sum() == 0
+    unnamed = tokens("move left to phone")  # no pair: the localizer is told no object
+    told_nothing = posed._pose_condition_tokens(state, head.localizer.predict(
+        head.maps(pixels), torch.from_numpy(state), torch.zeros(1, 6)))
+    assert torch.equal(unnamed, told_nothing) and not torch.allclose(unnamed, phone, atol=1e-4)
+    with pytest.raises(ValueError, match="pass one reasoning text per image"):
+        posed.pose_tokens(pixels, feats[:1], state, prompt[:1], ["give me the phone"])
+    with pytest.raises(ValueError, match="reads the pair the compact reasoning names"):
+        build_tiny_policy("action-only", TEXTS, object_poses=True, pose_objects=["phone", "hand"],
+                          pose_namer="reasoning")

@@ -6,7 +6,8 @@ Every sample is (image, prompt) -> target, the image being the frame's front cam
 
 - intention: ``1. <said>\\n2. <meant>\\n3. <object>\\n4. <goal>``
 - spatial:   ``<summary> gripper (u, v). <target> [x1, y1, x2, y2]. actions t t t t t t``
-- compact:   ``move <direction> to <object>`` / ``stay at <object>`` (core.grammar)
+- compact:   ``<target> to <destination>: move <direction> to <object>`` (the sidecar's compact
+  phrase, ``move ...`` / ``stay at <object>``, led by the pair the episode moves; core.grammar)
 - ecot:      the intention chain, then the spatial line
 """
 from __future__ import annotations
@@ -17,8 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
+import numpy as np
+
 from intentionvla.core.atomic import read_parquet
-from intentionvla.core.grammar import compact_object
+from intentionvla.core.grammar import compact_object, paired_text
 from intentionvla.core.policy_types import STAGE1_FORMATS
 from intentionvla.core.prompts import prompt_for
 
@@ -57,8 +60,16 @@ def ecot_text(row: dict) -> str:
     return f"{intention_text(row)}\n{spatial_text(row)}"
 
 
-_RENDER = {"intention": intention_text, "spatial": spatial_text,
-           "compact": lambda row: row["compact_reasoning"], "ecot": ecot_text}
+def compact_text_of(row: dict) -> str:
+    """The compact reasoning a policy writes: the pair (what moves, where it goes), then the
+    sidecar's phrase; a clear error for a sidecar annotated before the placement's name."""
+    if "placement_name" not in row:
+        raise ValueError("the reasoning sidecar has no placement_name (annotated by an older version): re-run "
+                         "`intentionvla annotate DATASET`")
+    return paired_text(row["target_name"], row["placement_name"], row["compact_reasoning"])
+
+
+_RENDER = {"intention": intention_text, "spatial": spatial_text, "compact": compact_text_of, "ecot": ecot_text}
 REASONING_FORMATS = tuple(_RENDER)  # the formats that render (core.prompts.PROMPTS has their prompts)
 
 
@@ -94,6 +105,19 @@ def reasoning_for(dataset_root: str | Path, kind: str = "compact") -> dict[tuple
     if kind not in _RENDER:
         raise ValueError(f"unknown reasoning format {kind!r} (one of {sorted(_RENDER)})")
     return {(int(r["episode_index"]), int(r["frame_index"])): _RENDER[kind](r) for r in load_reasoning(dataset_root)}
+
+
+def annotated_object_poses(dataset_root: str | Path) -> dict[int, np.ndarray]:
+    """{episode_index: (T, 10) float32}: the sidecar's hindsight object poses
+    (annotate.motion.hindsight_poses), a clear error for a sidecar annotated without them."""
+    rows = load_reasoning(dataset_root)
+    if rows and "object_poses" not in rows[0]:
+        raise ValueError(f"the reasoning sidecar of {dataset_root} has no object_poses (annotated by an older "
+                         f"version): re-run `intentionvla annotate {dataset_root}`")
+    poses: dict[int, list] = {}
+    for r in rows:
+        poses.setdefault(int(r["episode_index"]), []).append(r["object_poses"])
+    return {e: np.asarray(p, dtype=np.float32) for e, p in poses.items()}
 
 
 def episode_objects(dataset_root: str | Path) -> dict[int, tuple[str, str]]:

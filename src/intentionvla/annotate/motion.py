@@ -10,6 +10,14 @@ end effector does not move; the grammar: `intentionvla.core.grammar`). Direction
 simulator is the base frame; for another robot pass ``base_rotation`` (world -> base).
 The object follows task progress (:func:`gripper_signal`): before the first grasp the
 target object, while grasped and after release the placement goal.
+
+Object poses in hindsight (:func:`hindsight_poses`): what the demonstration itself says
+about where its two objects are, from the robot state alone. The gripper site's pose when
+the last grasp closes is the target's grasp pose (the target rests there until then, then
+moves with the gripper, then rests where it was released); its pose at the release is
+where the placement takes it. Laid out as model.object_poses.ENV_STATE_NAMES (x, y, z and
+the doubled yaw's cos / sin per object), so a pose head learns from any dataset with
+robot state and a gripper signal, the simulator's true poses not needed.
 """
 from __future__ import annotations
 
@@ -142,6 +150,44 @@ def grasp_phases(gripper: np.ndarray, closed_below: float = 0.5) -> np.ndarray:
     closing on; a later release keeps the placement goal as the object)."""
     closed = np.asarray(gripper, dtype=np.float64) < closed_below
     return np.maximum.accumulate(closed)
+
+
+def _pose_row(state: np.ndarray) -> np.ndarray:
+    """(..., 7) end-effector state -> (..., 5) x, y, z, cos 2yaw, sin 2yaw."""
+    yaw = 2.0 * np.asarray(state[..., 5], dtype=np.float64)
+    return np.concatenate([state[..., :3], np.cos(yaw)[..., None], np.sin(yaw)[..., None]], axis=-1)
+
+
+def hindsight_poses(state: np.ndarray, gripper: np.ndarray, closed_below: float = 0.5,
+                    min_grasp: int = 3) -> np.ndarray:
+    """(T, 7) end-effector state + (T,) gripper opening (1 = open) -> (T, 10) float32 object
+    poses (target then placement; the module doc). The last closed span of at least
+    `min_grasp` frames is the carry (an earlier, missed closing is not): the target's pose
+    is the gripper's at the span's first frame before it, the gripper's own during it and
+    the gripper's at the release after it; the placement's is the gripper's at the release.
+    NaN where the episode does not tell: no carry at all, or no release (the placement)."""
+    state = np.asarray(state, dtype=np.float64)
+    closed = np.asarray(gripper, dtype=np.float64) < closed_below
+    out = np.full((len(state), 10), np.nan)
+    spans, start = [], None
+    for t, c in enumerate([*closed, False]):
+        if c and start is None:
+            start = t
+        elif not c and start is not None:
+            spans.append((start, t))  # [grasp, release)
+            start = None
+    spans = [(a, b) for a, b in spans if b - a >= min_grasp]
+    if not spans:
+        return out.astype(np.float32)
+    grasp, release = spans[-1]
+    rows = _pose_row(state)  # (T, 5)
+    target = out[:, :5]
+    target[:grasp] = rows[grasp]
+    target[grasp:release] = rows[grasp:release]
+    if release < len(state):
+        target[release:] = rows[release]
+        out[:, 5:] = rows[release]
+    return out.astype(np.float32)
 
 
 def compact_reasoning(

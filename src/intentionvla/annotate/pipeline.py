@@ -31,7 +31,7 @@ from intentionvla.core.grammar import humanize
 
 from .grounding import Detector, SimDetector, ground_end_effector, parse_calibration, repair_boxes
 from .intention import Reasoner, TaskContext, TemplateReasoner
-from .motion import DeltaBins, compact_reasoning, episode_deltas, gripper_signal
+from .motion import DeltaBins, compact_reasoning, episode_deltas, gripper_signal, hindsight_poses
 
 SIDECAR = "reasoning.parquet"
 PROVENANCE = "provenance.json"
@@ -207,16 +207,19 @@ class MotionModule:
     def __init__(self, bins: DeltaBins, horizon: int = 5, dead_zone: float = 0.01):
         self.bins, self.horizon, self.dead_zone = bins, horizon, dead_zone
 
-    def fingerprint(self) -> str:
-        return f"bins={self.bins.fingerprint()}|h={self.horizon}|dz={self.dead_zone}"
+    def fingerprint(self) -> str:  # v2: the objects' hindsight poses too
+        return f"bins={self.bins.fingerprint()}|h={self.horizon}|dz={self.dead_zone}|v2"
 
     def run(self, ep: EpisodeData) -> dict:
         state, meta, action = ep.state(), ep.meta(), ep.frames().get("action")
         tokens = self.bins.encode(episode_deltas(state, action))
+        gripper = gripper_signal(state, action)
         texts, grasped = compact_reasoning(
-            state[:, :3], gripper_signal(state, action), humanize(meta["target_object"]),
+            state[:, :3], gripper, humanize(meta["target_object"]),
             humanize(meta["placement_object"]), self.horizon, self.dead_zone)
-        return {"delta_tokens": tokens.tolist(), "compact": texts, "grasped": grasped.tolist()}
+        poses = hindsight_poses(state, gripper)  # (T, 10), NaN where the episode does not tell
+        return {"delta_tokens": tokens.tolist(), "compact": texts, "grasped": grasped.tolist(),
+                "object_poses": [[None if np.isnan(v) else float(v) for v in row] for row in poses]}
 
 
 # ----------------------------------------------------------------------------- pipeline
@@ -378,6 +381,7 @@ class AnnotationPipeline:
             columns["delta_tokens"] += res["motion"]["delta_tokens"]
             columns["compact_reasoning"] += res["motion"]["compact"]
             columns["grasped"] += res["motion"]["grasped"]
+            columns["object_poses"] += [[np.nan if v is None else v for v in row] for row in res["motion"]["object_poses"]]
         table = pa.table(columns, schema=SIDECAR_SCHEMA)
         out = self.out_dir / SIDECAR
         # unchanged: the file is kept with its mtime, which the stage-2 caches' fingerprints read
@@ -402,7 +406,9 @@ class AnnotationPipeline:
             "delta_bins": BINS,
             "motion": {"horizon": self.horizon, "dead_zone_m": self.dead_zone,
                        "axes": "robot base frame: +x forward, +y left, +z up",
-                       "grasp": "commanded gripper action[6] < 0.5 (else state[6])"},
+                       "grasp": "commanded gripper action[6] < 0.5 (else state[6])",
+                       "object_poses": "hindsight: the gripper site's pose at the last grasp (target) and at its "
+                                       "release (placement)"},
             "fingerprints": {m.name: m.fingerprint() for m in modules},
             "code_version": code_version(),
         }
@@ -427,6 +433,9 @@ SIDECAR_SCHEMA = pa.schema([
     ("delta_tokens", pa.list_(pa.int8(), 6)),
     ("compact_reasoning", pa.string()),
     ("grasped", pa.bool_()),
+    # the target's and the placement's poses in hindsight (annotate.motion.hindsight_poses;
+    # model.object_poses.ENV_STATE_NAMES), NaN where the episode does not tell
+    ("object_poses", pa.list_(pa.float32(), 10)),
 ])
 
 

@@ -5,6 +5,12 @@ the constrained decoder's), so the three cannot drift apart.
     move <direction> to <object>    <direction>: [forward|backward] [left|right] [up|down], >= 1 word
     stay at <object>                 the end effector does not move
 
+A policy whose pose head finds the objects its reasoning names (PolicyConfig.pose_namer
+"reasoning") writes the pair first, what moves and where it goes:
+
+    <target> to <destination>: move <direction> to <object>      (`paired_text`, `named_pair`,
+                                                                   `paired_phrases`)
+
 Directions are in the robot base frame (REP-103: +x forward, +y left, +z up). Objects are
 named in words, lower case (`humanize`: "pencil_box" -> "pencil box").
 """
@@ -22,6 +28,8 @@ DIRECTIONS = tuple(" ".join(w for w in words if w)
 OBJECT_PATTERN = "[a-z0-9]+(?: [a-z0-9]+)*"
 _PHRASE = re.compile(rf"^(?:move (?:{'|'.join(sorted(DIRECTIONS, key=len, reverse=True))}) to "
                      rf"(?P<moved>{OBJECT_PATTERN})|stay at (?P<stayed>{OBJECT_PATTERN}))$")
+PAIR_SEPARATOR = ": "
+_PAIR = re.compile(rf"^(?P<target>{OBJECT_PATTERN}) to (?P<destination>{OBJECT_PATTERN}){PAIR_SEPARATOR}(?P<phrase>.*)$")
 
 
 def humanize(name: str) -> str:
@@ -42,8 +50,9 @@ def is_compact(text: str) -> bool:
 
 
 def compact_object(text: str) -> str:
-    """The object a compact reasoning names: "move forward left to pencil box" -> "pencil box"."""
-    match = _PHRASE.match(text)
+    """The object a compact reasoning names: "move forward left to pencil box" -> "pencil box"
+    (a paired reasoning's phrase's: "rag to hand: move down to hand" -> "hand")."""
+    match = _PHRASE.match(pair_phrase(text))
     if match is None:
         raise ValueError(f"not a compact reasoning (expected 'move <direction> to <object>' or "
                          f"'stay at <object>'): {text!r}")
@@ -58,3 +67,34 @@ def compact_phrases(objects: Iterable[str]) -> list[str]:
     if not names or not all(re.fullmatch(OBJECT_PATTERN, n) for n in names):
         raise ValueError(f"need one or more object names of letters, digits and spaces, got {objects!r}")
     return [compact_text(d, obj) for obj in names for d in (*DIRECTIONS, "")]
+
+
+def paired_text(target: str, destination: str, phrase: str) -> str:
+    """A compact phrase led by the pair it serves: "phone to hand: move left to phone"."""
+    if not is_compact(phrase):
+        raise ValueError(f"not a compact reasoning: {phrase!r}")
+    return f"{humanize(target)} to {humanize(destination)}{PAIR_SEPARATOR}{phrase}"
+
+
+def named_pair(text: str) -> tuple[str, str] | None:
+    """(target, destination) a paired reasoning names, or None for any other text."""
+    match = _PAIR.match(text)
+    if match is None or not is_compact(match["phrase"]):
+        return None
+    return match["target"], match["destination"]
+
+
+def pair_phrase(text: str) -> str:
+    """The compact phrase of a paired reasoning (the text itself when it has no pair)."""
+    match = _PAIR.match(text)
+    return match["phrase"] if match is not None and is_compact(match["phrase"]) else text
+
+
+def paired_phrases(objects: Iterable[str]) -> list[str]:
+    """Every paired phrase for these objects: each ordered pair of two of them, then each
+    compact phrase naming one of the two."""
+    names = list(dict.fromkeys(humanize(o) for o in objects))
+    if len(names) < 2:
+        raise ValueError(f"a paired reasoning needs two or more objects, got {names}")
+    return [f"{t} to {d}{PAIR_SEPARATOR}{phrase}" for t in names for d in names if t != d
+            for phrase in compact_phrases([t, d])]

@@ -100,14 +100,16 @@ def content_fingerprint(root: str | os.PathLike) -> str:
     """SHA-256 over what a dataset holds: every file under meta/ and data/ and the
     annotation sidecars (annotations/, its cache/ aside) byte for byte, and its videos by
     the checksums meta/ records (by name and size where none is recorded, e.g. lerobot's
-    own). Moving or copying the dataset keeps it; changing any frame, action, task,
+    own); annotations/provenance.json aside, which records the code version. Moving or copying the dataset keeps it; changing any frame, action, task,
     annotation or video changes it."""
     root = Path(root)
     digest = hashlib.sha256()
     for top in ("meta", "data", "annotations", "videos"):
         for path in sorted(p for p in (root / top).rglob("*") if p.is_file()):
             rel = path.relative_to(root).as_posix()
-            if rel.startswith("annotations/cache/") or TMP_MARK in path.name:
+            # the annotation's cache, and its provenance (which names the code version that
+            # wrote it: a re-annotation by a newer commit is the same content)
+            if rel.startswith("annotations/cache/") or rel == "annotations/provenance.json" or TMP_MARK in path.name:
                 continue
             digest.update(rel.encode() + b"\0")
             if top == "videos":

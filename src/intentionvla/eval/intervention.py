@@ -3,8 +3,10 @@ after ECoT's interventions on the reasoning.)
 
 At every policy call the policy first decodes its reasoning; the object that reasoning
 names as where the arm goes (a compact phrase's object, unless it is the task's
-placement; in a free-form chain every mention of the task's target) is replaced by a
-distractor present in the scene, the rest kept, and the policy acts on the edited text.
+placement, and a paired reasoning's target; in a free-form chain every mention of the
+task's target) is replaced by a distractor present in the scene, the rest kept, and the
+policy acts on the edited text. Each call is two policy calls (decode, then act on the
+edit); a policy whose noise follows its call count draws other noise than unedited.
 The rollout records which object the gripper grasps first; a policy that follows its
 reasoning grasps the substituted distractor (`followed_rate` in the results).
 """
@@ -16,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from intentionvla.core.grammar import compact_object, compact_text, humanize, is_compact
+from intentionvla.core.grammar import (compact_object, compact_text, humanize, is_compact, named_pair, pair_phrase,
+                                       paired_text)
 
 INTERVENTIONS = ("distractor",)
 SUBSTITUTE_STREAM = 0x696E  # the substitute's draw: a stream of the trial's seed of its own
@@ -38,8 +41,13 @@ def pick_substitute(object_names: Sequence[str], movable: Sequence[bool], seed: 
 
 
 def edit_reasoning(text: str, target: str, substitute: str, placement: str) -> str:
-    """`text` with the object it sends the arm to (see the module doc) named `substitute`."""
+    """`text` with the object it sends the arm to (see the module doc) named `substitute`;
+    a paired reasoning ("phone to hand: move ... to phone") also gets it as its target."""
     target, substitute, placement = humanize(target), humanize(substitute), humanize(placement)
+    pair = named_pair(text)
+    if pair is not None:
+        moved = pair[0] if pair[0] == placement else substitute
+        return paired_text(moved, pair[1], edit_reasoning(pair_phrase(text), pair[0], substitute, placement))
     if is_compact(text):
         named = compact_object(text)
         if named == placement:

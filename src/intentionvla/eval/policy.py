@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from intentionvla.core.execution import checked_steps, checkpoint_steps_per_chunk
 from intentionvla.core.policy import Policy
 
 EXPERT_NAMES = ("expert", "scripted-expert")
@@ -70,21 +71,6 @@ def checkpoint_policy_type(path: str | os.PathLike) -> str:
     return "unknown"
 
 
-def checkpoint_steps_per_chunk(path: str | os.PathLike) -> int | None:
-    """The actions a policy checkpoint is meant to execute from each chunk before the next
-    call, as its recipe measured them: config.json's extra.execution.steps_per_chunk
-    (model.checkpoint.execution_extra; read here without loading the model). None for a
-    checkpoint saved without it: the whole chunk."""
-    execution = (checkpoint_config(path).get("extra") or {}).get("execution") or {}
-    return _checked_steps(execution.get("steps_per_chunk"), f"{Path(path) / 'config.json'} extra.execution")
-
-
-def _checked_steps(value: Any, where: str) -> int | None:
-    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-        raise ValueError(f"{where}: steps_per_chunk must be an integer >= 1 (or absent), got {value!r}")
-    return value
-
-
 def steps_per_chunk_for(spec: PolicySpec, given: int | None, temporal_ensemble: bool = False,
                         served: Mapping[str, Any] | None = None) -> tuple[int | None, str]:
     """(actions executed per call of `spec`, where the number comes from): `given` ("given",
@@ -97,7 +83,7 @@ def steps_per_chunk_for(spec: PolicySpec, given: int | None, temporal_ensemble: 
     if temporal_ensemble:
         return None, "default"
     if served is not None:
-        recommended, source = _checked_steps(served.get("steps_per_chunk"), "the policy server's metadata"), "server"
+        recommended, source = checked_steps(served.get("steps_per_chunk"), "the policy server's metadata"), "server"
     elif isinstance(spec, (str, os.PathLike)) and not is_remote(spec) and str(spec) not in EXPERT_NAMES:
         recommended, source = checkpoint_steps_per_chunk(spec), "checkpoint"
     else:

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..core.grammar import compact_phrases
+from ..core.grammar import paired_phrases
 from ..model.action_head import snap_gripper
 from ..model.action_space import world_targets
 from ..model.backbone import ExpertPrefix, KVContext
@@ -84,7 +84,7 @@ class InferenceEngine:
     engine's generator (`seed` at construction) or, with seed=None, torch's global RNG.
 
     Reasoning grammar, first found: `reasoning_choices` (phrases), `reasoning_objects`
-    (object names -> `compact_phrases`), the config's `reasoning_choices`, and (from_checkpoint)
+    (object names -> `paired_phrases`), the config's `reasoning_choices`, and (from_checkpoint)
     the checkpoint's `extra["reasoning_objects"]`.
     `constrained`: None (default) decodes under the grammar for intentionvla policies when
     there is one; False: free greedy decoding (`stop_ids` end it); True: under the grammar
@@ -121,8 +121,8 @@ class InferenceEngine:
             reasoning_vocabulary, self.stop_ids, len(tok), policy.device)  # (K,) sorted token ids, or None
         if reasoning_choices is not None and reasoning_objects is not None:
             raise ValueError("pass reasoning_choices or reasoning_objects, not both")
-        if reasoning_objects is not None:
-            reasoning_choices = compact_phrases(reasoning_objects)
+        if reasoning_objects is not None:  # the pair, then the phrase (annotate.formats: the compact format)
+            reasoning_choices = paired_phrases(reasoning_objects)
         choices = reasoning_choices if reasoning_choices is not None else policy.config.reasoning_choices
         self.constraint = PhraseConstraint(choices, tok, end_id) if choices is not None else None
         self._explicit_budget = max_reasoning_tokens is not None  # the config's is a free-decoding budget
@@ -213,7 +213,7 @@ class InferenceEngine:
             if self.config.object_poses:  # the objects the VLM names, located in the image
                 pixels = np.asarray(image.convert("RGB") if hasattr(image, "convert") else image, dtype=np.uint8)
                 poses = self.policy.pose_tokens(pixels[None], vlm.features, state[None], vlm.prompt_state,
-                                                [instruction])
+                                                [instruction], [vlm.reasoning])
             normalized = self.policy.sample_actions(vlm.features, self.num_inference_steps, state_t, generator, poses)
             actions = self.normalizer.unnormalize("action", normalized[0].float().cpu().numpy())
             if self.config.binary_gripper:

@@ -74,7 +74,9 @@ def train_full(cfg: Any, dataset: Path, out: Path) -> dict[str, Any]:
     _timed(times, "stage2_s", lambda: run_stage2(Stage2Config(
         out=str(stage2), dataset=str(dataset), init=str(stage1), steps=cfg.steps, batch_size=cfg.batch_size,
         lr=cfg.lr, warmup_steps=cfg.warmup_steps, n_noise_samples=cfg.n_noise_samples,
-        estimated_poses=cfg.estimated_poses, steps_per_chunk=cfg.steps_per_chunk, **loop)))
+        estimated_poses=cfg.estimated_poses, steps_per_chunk=cfg.steps_per_chunk,
+        pose_labels="environment_state",  # the diagnostic rung (and its refinement on rollouts) reads the true poses
+        **loop)))
     write_json(times_file, times)
     if cfg.refine_localizer:
         refine(cfg, dataset, stage2, out, times, loop)

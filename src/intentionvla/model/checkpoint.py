@@ -57,7 +57,6 @@ BACKBONE_DIR = "backbone"
 NORMALIZATION_FILE = "normalization.json"
 MARKER_FILE = "intentionvla_checkpoint.json"
 MARKER = "intentionvla checkpoint"
-EXECUTION = "execution"  # extra: how the checkpoint's chunks are meant to be executed
 
 
 @dataclass
@@ -186,12 +185,6 @@ def swap_into_place(tmp: Path, out: Path) -> None:
         os.replace(out, old)
     os.replace(tmp, out)
     shutil.rmtree(old, ignore_errors=True)
-
-
-def execution_extra(steps_per_chunk: int) -> dict[str, Any]:
-    """The `extra` entry of a checkpoint meant to execute `steps_per_chunk` actions of each
-    chunk before the next call (read by eval.policy.checkpoint_steps_per_chunk)."""
-    return {EXECUTION: {"steps_per_chunk": int(steps_per_chunk)}}
 
 
 def read_config(path: str | Path) -> tuple[PolicyConfig, dict[str, Any]]:

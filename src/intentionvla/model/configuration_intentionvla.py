@@ -29,7 +29,7 @@ POSE_READOUTS = ("joint", "per-object")
 # What names the objects the object_poses localizer is told (model.localizer.GroundedPoses):
 # "vlm", its classifier over the VLM's selector states, or "text", a namer over a pretrained
 # sentence encoder's embedding of the instruction (model.namer; `train localizer --namer text`).
-POSE_NAMERS = ("vlm", "text")
+POSE_NAMERS = ("vlm", "text", "reasoning")
 
 
 @dataclass
@@ -163,7 +163,9 @@ class PolicyConfig:
     # What the localizer reads an object's height and yaw from (POSE_READOUTS); checkpoints
     # saved before this field existed read "joint".
     pose_readout: str = "joint"
-    # What names the objects (POSE_NAMERS): the VLM's classifier or a text namer.
+    # What names the objects (POSE_NAMERS): the VLM's classifier over its prompt states, a
+    # text namer over the instruction, or the pair the policy's own decoded reasoning names
+    # ("<target> to <destination>: ...", core.grammar.named_pair; nothing else picks them).
     pose_namer: str = "vlm"
     # With pose_namer "text": the sentence encoder's folder ("": all-MiniLM-L6-v2 from its wheel).
     pose_text_encoder: str = ""
@@ -219,8 +221,11 @@ class PolicyConfig:
         _check_choice("pose_selector", self.pose_selector, POSE_SELECTORS)
         _check_choice("pose_readout", self.pose_readout, POSE_READOUTS)
         _check_choice("pose_namer", self.pose_namer, POSE_NAMERS)
-        if self.pose_namer == "text" and not self.object_poses:
-            raise ValueError("pose_namer 'text' names the object_poses head's objects: it needs object_poses")
+        if self.pose_namer != "vlm" and not self.object_poses:
+            raise ValueError(f"pose_namer {self.pose_namer!r} names the object_poses head's objects: it needs object_poses")
+        if self.pose_namer == "reasoning" and get_policy_type(self.policy_type).reasoning != "compact":
+            raise ValueError(f"pose_namer 'reasoning' reads the pair the compact reasoning names; a "
+                             f"{self.policy_type} policy decodes none")
         for name in ("num_queries", "chunk_size", "action_dim", "state_dim", "diffusion_hidden",
                      "connector_layers", "dit_layers", "num_heads", "num_train_timesteps",
                      "num_inference_steps"):

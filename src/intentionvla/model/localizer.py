@@ -438,6 +438,17 @@ class GroundedPoses(nn.Module):
         """(B, 2) object indices -> (B, 2V) the localizer's selector (two one-hots)."""
         return F.one_hot(index, len(self.objects)).float().flatten(1)
 
+    def pair_selector(self, pairs: list[tuple[str, str] | None]) -> torch.Tensor:
+        """Per sample the (target, destination) a reasoning names, or None -> (B, 2V) selector:
+        the pair's one-hots, zeros for a name the head does not know or for no pair (the
+        localizer is then told no object: nothing else picks one)."""
+        select = torch.zeros(len(pairs), 2, len(self.objects))
+        for row, pair in enumerate(pairs):
+            for k, name in enumerate(pair or ()):
+                if name in self.objects:
+                    select[row, k, self.objects.index(name)] = 1.0
+        return select.flatten(1)
+
     def estimate(self, maps: torch.Tensor, states: torch.Tensor, state: torch.Tensor,
                  named: torch.Tensor | None = None) -> torch.Tensor:
         """maps (B, T, 128), selector states (B, K, D), raw state (B, 7) -> estimated raw

@@ -33,6 +33,7 @@ Inference-facing API (one KV cache from the image to the queries; infer.engine d
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -255,12 +256,13 @@ class IntentionVLAPolicy(nn.Module):
 
     @torch.no_grad()
     def pose_tokens(self, images, query_feats: torch.Tensor, state, prompt_states: torch.Tensor | None = None,
-                    instructions: list[str] | None = None) -> torch.Tensor:
+                    instructions: list[str] | None = None, reasonings: list[str] | None = None) -> torch.Tensor:
         """object_poses: images (B, H, W, 3) uint8, query states (B, N, D), raw end-effector
         state (B, 7), prompt states (B, D) (pose_selector "prompt*"), the instructions (B,)
-        (pose_namer "text") -> the DiT's pose tokens (B, N, D_diff) from the poses estimated
-        in the image."""
-        from .object_poses import check_state, pose_condition
+        (pose_namer "text"), the reasoning texts (B,) the queries followed (pose_namer
+        "reasoning") -> the DiT's pose tokens (B, N, D_diff) from the poses estimated in the
+        image of the objects they name."""
+        from .object_poses import check_state
 
         head = self.object_poses
         if head is None:
@@ -268,6 +270,15 @@ class IntentionVLAPolicy(nn.Module):
         state = check_state(state)
         maps = head.maps(images)  # (B, T, 128)
         named = None
+        if self.config.pose_namer == "reasoning":
+            from intentionvla.core.grammar import named_pair
+
+            if reasonings is None or len(reasonings) != len(state):
+                raise ValueError("this policy's reasoning names its objects (pose_namer 'reasoning'): pass one "
+                                 "reasoning text per image")
+            select = head.pair_selector([named_pair(text) for text in reasonings])  # (B, 2V)
+            poses = head.localizer.predict(maps, torch.from_numpy(state).to(maps.device), select.to(maps.device))
+            return self._pose_condition_tokens(state, poses)
         if head.namer is not None:
             from .text_encoder import sentence_encoder
 
@@ -277,7 +288,13 @@ class IntentionVLAPolicy(nn.Module):
             named = head.name_objects(maps, list(instructions), sentence_encoder(self.config.pose_text_encoder))
         selector = None if named is not None else self.selector_states(query_feats, prompt_states)
         poses = head.estimate(maps, selector, torch.from_numpy(state).to(maps.device), named)  # (B, 10)
+        return self._pose_condition_tokens(state, poses)
+
+    def _pose_condition_tokens(self, state: np.ndarray, poses: torch.Tensor) -> torch.Tensor:
+        """Raw state (B, 7) + estimated raw poses (B, 10) -> pose tokens (B, N, D_diff)."""
+        from .object_poses import pose_condition
+
         condition = torch.from_numpy(pose_condition(state, poses.cpu().numpy()))  # (B, 25)
         if not torch.isfinite(condition).all():
             raise FloatingPointError("the object localizer produced non-finite poses")
-        return self.object_poses.tokens(condition.to(maps.device))
+        return self.object_poses.tokens(condition.to(poses.device))

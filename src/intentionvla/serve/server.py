@@ -281,7 +281,7 @@ def checkpoint_metadata(path: str | os.PathLike) -> dict[str, Any]:
     """What a server of the checkpoint at `path` tells clients beside the policy's schema (the
     metadata's "policy" section): `steps_per_chunk`, the actions to execute from each chunk
     before asking again, as its recipe measured them (None: the whole chunk)."""
-    from intentionvla.eval.policy import checkpoint_steps_per_chunk
+    from intentionvla.core.execution import checkpoint_steps_per_chunk
 
     return {"steps_per_chunk": checkpoint_steps_per_chunk(path)}
 

@@ -172,6 +172,9 @@ class InMemoryFrames:
         return np.asarray(self._states[episode], dtype=np.float32)
 
 
+POSE_LABEL_SOURCES = ("annotation", "environment_state")
+
+
 class LeRobotFrames:
     """A `FrameSource` over a LeRobot v3.0 dataset; decoded episode videos are kept in
     an LRU of at most `cache_bytes` of frames (decoding a whole episode once is much
@@ -245,6 +248,28 @@ class LeRobotFrames:
                              f"learns from; record the dataset with `intentionvla sim record`")
         check_env_state_names(feature.get("names"), str(self.dataset.root))
         return np.asarray(self._episode_frames(episode)[ENV_STATE_KEY], dtype=np.float32)
+
+    def object_pose_labels(self, episode: int, source: str) -> np.ndarray:
+        """(T, 10) float32 object poses (model.object_poses layout) a pose head learns from:
+        POSE_LABEL_SOURCES "annotation" (the sidecar's, from the robot state: any dataset) or
+        "environment_state" (the simulator's true poses)."""
+        if source == "environment_state":
+            return self.environment_states(episode)
+        if source != "annotation":
+            raise ValueError(f"pose labels must come from one of {POSE_LABEL_SOURCES}, got {source!r}")
+        if not hasattr(self, "_annotated_poses"):
+            from intentionvla.annotate.formats import annotated_object_poses
+
+            self._annotated_poses = annotated_object_poses(self.root)
+        poses = self._annotated_poses.get(episode)
+        if poses is None or len(poses) != self.num_frames(episode):
+            raise ValueError(f"the reasoning sidecar of {self.root} does not cover episode {episode}: re-run "
+                             f"`intentionvla annotate {self.root}`")
+        if not np.isfinite(poses).all():
+            raise ValueError(f"episode {episode} of {self.root} has no grasp and release the object poses can be read "
+                             f"from (the sidecar's object_poses are NaN): the pose head learns from demonstrations "
+                             f"that carry the target to its place")
+        return poses
 
     def calibration(self) -> dict:
         """The camera's calibration, the same in every episode (model.object_poses.fixed_calibration)."""

@@ -262,7 +262,15 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
         pcfg.pose_readout = cfg.readout
     demos = Stage2Dataset.from_dataset(cfg.dataset, pcfg.policy_type, pcfg.chunk_size, loaded.normalizer,
                                        pcfg.camera, pcfg.use_state, pcfg.action_space)
-    labels, calibration = object_pose_labels(demos, head)
+    # the rollout frames carry the simulator's true poses: the demonstrations' labels must be
+    # the same kind, the ones the policy's stage 2 learned from
+    source = (loaded.extra.get("train") or {}).get("pose_labels", "environment_state")
+    if source != "environment_state":
+        raise ValueError(f"{cfg.policy}'s pose head learned the annotation's object poses (train stage2 "
+                         f"--pose-labels {source}); refining it on rollout frames labelled with the simulator's "
+                         f"true poses would mix two kinds of label: train stage 2 with --pose-labels "
+                         f"environment_state to refine it")
+    labels, calibration = object_pose_labels(demos, head, source)
     labels.pop("pose_condition")
     frames = [read_training_frames(f, calibration) for f in cfg.frames]  # checked before the caching
     summaries = [summary for _, summary in frames]

@@ -209,10 +209,11 @@ def reasoning_objects(dataset_root: str | Path) -> list[str]:
     engine decodes under it, in eval and on the server alike."""
     from intentionvla.annotate.formats import reasoning_for
     from intentionvla.core.atomic import read_json
-    from intentionvla.core.grammar import compact_object, humanize
+    from intentionvla.core.grammar import compact_object, humanize, named_pair, pair_phrase
     from intentionvla.core.schema import declared_objects
 
-    named = {compact_object(text) for text in reasoning_for(dataset_root, "compact").values()}
+    texts = reasoning_for(dataset_root, "compact").values()
+    named = {compact_object(pair_phrase(text)) for text in texts} | {n for t in texts for n in named_pair(t) or ()}
     declared = declared_objects(read_json(Path(dataset_root) / "meta" / "info.json", "dataset info"))
     return sorted(named | {humanize(name) for name in declared})
 

@@ -24,7 +24,8 @@ import torch
 from torch import nn
 
 from intentionvla.model import load_policy, save_policy
-from intentionvla.model.checkpoint import POSE_LOCALIZER, execution_extra
+from intentionvla.core.execution import execution_extra
+from intentionvla.model.checkpoint import POSE_LOCALIZER
 from intentionvla.model.inputs import check_free_text
 from intentionvla.model.object_poses import pose_condition
 
@@ -61,9 +62,15 @@ class Stage2Config(LoopConfig):
     # object_poses: "text" names the objects from the instruction by a sentence encoder
     # (model.namer), fitted here before the first step on the dataset's instructions (each
     # object its own kind), with its presence head on the cached pose maps (no grounding
-    # frames); "": the VLM's classifier over the prompt's states (PolicyConfig.pose_namer "vlm")
+    # frames); "reasoning": the pair the policy's own reasoning names, decoded at inference
+    # and the annotation's in training (no module to fit); "": the VLM's classifier over the
+    # prompt's states (PolicyConfig.pose_namer "vlm")
     namer: str = ""
     text_encoder: str = ""  # with namer "text": the sentence encoder's folder ("": all-MiniLM-L6-v2 from its wheel)
+    # object_poses: where the head's pose labels come from: "annotation", the annotation
+    # sidecar's object poses read from the robot state in hindsight (any LeRobot dataset);
+    # "environment_state", the simulator's true poses (observation.environment_state)
+    pose_labels: str = "annotation"
     # actions to execute from each chunk before the next call, recorded in the checkpoint
     # (extra.execution; at most the chunk): eval, serve and sim rollout execute that many
     # unless told otherwise. 8 of 16: the demo's and the ladder's recipe
@@ -78,6 +85,8 @@ class Stage2Config(LoopConfig):
                 "estimated_poses", "frame_stride")
         # set only when given, so runs from before them resume
         optional = {k: getattr(self, k) for k in ("namer", "text_encoder") if getattr(self, k)}
+        if self.pose_labels != "environment_state":  # runs from before the option read the true poses
+            optional["pose_labels"] = self.pose_labels
         return {"stage": 2, **{k: getattr(self, k) for k in keep}, **optional}
 
 
@@ -126,16 +135,17 @@ class DiffusionObjective(nn.Module):
                                 batch["raw_state"], batch["env_state"], batch["pixels"], batch["objects"])
 
 
-def object_pose_labels(dataset: Stage2Dataset, head) -> tuple[dict[str, torch.Tensor], dict]:
-    """object_poses: per sample the raw state (S, 7), the true poses (S, 10), their image
-    positions (S, 2, 2), the pose condition (S, 25) and the indices of the object and its
-    destination among the head's objects (S, 2) (the annotation's); and the camera calibration."""
+def object_pose_labels(dataset: Stage2Dataset, head, source: str = "annotation") -> tuple[dict[str, torch.Tensor], dict]:
+    """object_poses: per sample the raw state (S, 7), the objects' poses (S, 10) from
+    `source` (Stage2Config.pose_labels), their image positions (S, 2, 2), the pose condition
+    (S, 25) and the indices of the object and its destination among the head's objects
+    (S, 2) (the annotation's); and the camera calibration."""
     from intentionvla.annotate.formats import episode_objects
     from intentionvla.model.object_poses import image_positions
 
     frames = dataset.frames
-    if not hasattr(frames, "environment_states"):
-        raise ValueError("object_poses trains on a recorded LeRobot dataset (true object poses + camera "
+    if not hasattr(frames, "object_pose_labels"):
+        raise ValueError("object_poses trains on a LeRobot dataset (its annotated object poses + camera "
                          "calibration); these frames have neither")
     calibration = frames.calibration()
     episodes = sorted({e for e, _ in dataset.keys})
@@ -143,7 +153,7 @@ def object_pose_labels(dataset: Stage2Dataset, head) -> tuple[dict[str, torch.Te
     objects = dict(zip(episodes, head.object_index([named[e] for e in episodes])))  # e -> (2,)
     per_episode = {}
     for e in episodes:
-        state, env = frames.states(e), frames.environment_states(e)
+        state, env = frames.states(e), frames.object_pose_labels(e, source)
         per_episode[e] = (state, env, image_positions(env, calibration), pose_condition(state, env))
     rows = [[per_episode[e][k][i] for e, i in dataset.keys] for k in range(4)]
     labels = {name: torch.from_numpy(np.stack(r).astype(np.float32))
@@ -186,8 +196,9 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
         raise ValueError(f"--estimated-poses is a share of the samples, in [0, 1]; got {cfg.estimated_poses}")
     if cfg.steps_per_chunk < 1:
         raise ValueError(f"--steps-per-chunk must be >= 1, got {cfg.steps_per_chunk}")
-    if cfg.namer not in ("", "text"):
-        raise ValueError(f"--namer is 'text' (a sentence encoder names the objects) or '' (the VLM's classifier), "
+    if cfg.namer not in ("", "text", "reasoning"):
+        raise ValueError(f"--namer is 'reasoning' (the pair the policy's decoded reasoning names), 'text' (a "
+                         f"sentence encoder names the objects from the instruction) or '' (the VLM's classifier), "
                          f"got {cfg.namer!r}")
     check_out(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
     run_config = with_dataset(cfg.run_config(), cfg.dataset)
@@ -232,6 +243,9 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     catalog = [dataset_catalog(dataset)] if cfg.namer == "text" and not resuming else None
     if catalog:
         namer_report = fit_namer(policy, dataset, catalog, cfg.text_encoder)
+    if cfg.namer == "reasoning":  # nothing to fit: the pose head reads the reasoning's pair
+        pcfg.pose_namer = "reasoning"
+        pcfg.validate()
     named = select_trainable(policy, cfg.train_vlm, cfg.train_queries)
 
     actions = torch.from_numpy(np.stack([dataset.chunk(i) for i in range(len(dataset))]))  # (S, H, A)
@@ -247,7 +261,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
 
     poses: dict[str, torch.Tensor] = {}
     if pcfg.object_poses:
-        poses, calibration = object_pose_labels(dataset, policy.object_poses)
+        poses, calibration = object_pose_labels(dataset, policy.object_poses, cfg.pose_labels)
         poses["pose_maps"] = build_or_load_pose_maps(out / CACHE_DIR, fingerprint, policy.object_poses, dataset,
                                                      progress=cfg.progress)
         if not resuming:  # a resumed run has them in its weights
