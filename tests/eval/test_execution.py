@@ -105,7 +105,8 @@ def test_eval_decodes_under_the_vocabulary_the_server_does(tmp_path):
     from intentionvla.model import build_tiny_policy, default_action_stats, save_policy
 
     policy = build_tiny_policy("intentionvla", ["move left to phone", "stay at hand"], vocab_size=300)
-    save_policy(policy, tmp_path / "ck", default_action_stats(), {"reasoning_objects": ["phone", "hand"]})
+    save_policy(policy, tmp_path / "ck", default_action_stats(), {"reasoning_objects": ["phone", "hand"],
+                                                                   "reasoning_grammar": "paired"})
     evaluated = CheckpointPolicy.from_checkpoint(tmp_path / "ck")
     served = InferenceEngine.from_checkpoint(tmp_path / "ck")  # what `intentionvla serve` loads
     assert evaluated.engine.constrained and served.constrained

@@ -135,9 +135,11 @@ def test_defaults_flags_and_errors(policy, tmp_path):
         InferenceEngine(policy, stats, reasoning_objects=OBJECTS, max_reasoning_tokens=2)
     engine = InferenceEngine(policy, stats, reasoning_objects=OBJECTS)
     assert engine.observation_schema["max_reasoning_tokens"] == engine.constraint.max_phrase_tokens
-    save_policy(policy, tmp_path / "ck", stats, {"reasoning_objects": OBJECTS})
+    save_policy(policy, tmp_path / "ck", stats, {"reasoning_objects": OBJECTS, "reasoning_grammar": "paired"})
     loaded = InferenceEngine.from_checkpoint(tmp_path / "ck")
     assert loaded.constrained and loaded.constraint.num_phrases == len(PAIRED)
+    save_policy(policy, tmp_path / "old", stats, {"reasoning_objects": OBJECTS})  # trained before the pair
+    assert InferenceEngine.from_checkpoint(tmp_path / "old").constraint.num_phrases == len(PHRASES)
     assert not InferenceEngine.from_checkpoint(tmp_path / "ck", constrained=False).constrained
 
 

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..core.grammar import paired_phrases
+from ..core.grammar import compact_phrases, paired_phrases
 from ..model.action_head import snap_gripper
 from ..model.action_space import world_targets
 from ..model.backbone import ExpertPrefix, KVContext
@@ -139,7 +139,10 @@ class InferenceEngine:
             kwargs["reasoning_vocabulary"] = loaded.extra["reasoning_vocabulary"]
         if (objects and loaded.policy.config.reasoning_choices is None
                 and not {"reasoning_choices", "reasoning_objects"} & set(kwargs)):
-            kwargs["reasoning_objects"] = objects
+            if loaded.extra.get("reasoning_grammar") == "paired":
+                kwargs["reasoning_objects"] = objects
+            else:  # trained before the pair led the phrase: its own grammar
+                kwargs["reasoning_choices"] = compact_phrases(objects)
         return cls(loaded.policy, loaded.normalizer, **kwargs)
 
     @property

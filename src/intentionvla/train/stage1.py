@@ -279,7 +279,8 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
     kind = get_policy_type(cfg.policy_type)
     decoding = {}
     if kind.grammar and cfg.dataset:
-        decoding = {"reasoning_objects": reasoning_objects(cfg.dataset)}
+        # "paired": trained on the compact reasoning led by its pair (core.grammar.paired_text)
+        decoding = {"reasoning_objects": reasoning_objects(cfg.dataset), "reasoning_grammar": "paired"}
     elif kind.uses_reasoning and not kind.grammar:
         targets = [s.target for s in dataset.samples]
         decoding = {"reasoning_vocabulary": reasoning_vocabulary(policy.tokenizer, targets)}

@@ -41,7 +41,7 @@ from .pose_frames import dataset_catalog, demo_scene_labels, fit_namer, fit_pres
 
 # Checkpoint facts that stage 2 carries over from its stage-1 init (the reasoning grammar, or
 # the free reasoning's vocabulary).
-INHERITED_EXTRA = ("reasoning_objects", "reasoning_vocabulary")
+INHERITED_EXTRA = ("reasoning_objects", "reasoning_grammar", "reasoning_vocabulary")
 
 
 @dataclass
