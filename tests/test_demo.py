@@ -91,10 +91,10 @@ def test_the_pose_namer_reaches_stage2_and_is_checked_before_any_step(tmp_path):
     from intentionvla.demo import _parse, _stage2_config
 
     default = _stage2_config(_parse([]), tmp_path / "ds", tmp_path / "s1", tmp_path / "policy")
-    assert default.namer == "reasoning" and default.run_config()["namer"] == "reasoning"  # the reasoning names them
-    assert default.init == str(tmp_path / "s1") and default.pose_labels == "annotation"
-    text = _stage2_config(_parse(["--config", "text-namer"]), tmp_path / "ds", tmp_path / "s1", tmp_path / "p")
-    assert text.namer == "text"
+    assert default.namer == "text" and default.run_config()["namer"] == "text"
+    assert default.init == str(tmp_path / "s1") and default.pose_labels == "annotation"  # no simulator truth
+    named = _stage2_config(_parse(["--config", "reasoning-names"]), tmp_path / "ds", tmp_path / "s1", tmp_path / "p")
+    assert named.namer == "reasoning"  # the pose head reads the decoded pair
     for name in ("demo-8-layers", "reads-scene", "paper-tiny"):  # the VLM's classifier names
         classifier = _stage2_config(_parse(["--config", name]), tmp_path / "ds", tmp_path / "s1", tmp_path / "p")
         assert classifier.namer == "" and "namer" not in classifier.run_config()  # runs from before the flag resume
@@ -122,5 +122,5 @@ def test_a_named_config_sets_the_defaults_and_flags_override_it():
     assert _parse([]) == DEMO_CONFIGS["demo"] and _parse(["--preset", "tiny"]).episodes_per_task == 20  # backbone only
     assert (_parse([]).stage2_steps, _parse(["--config", "demo-8-layers"]).stage2_steps) == (1600, 2000)
     assert _parse([]).appearances == "varied" and _parse([]).stage2_frame_stride == 2
-    with pytest.raises(SystemExit, match="--config must be one of tiny, demo, text-namer, demo-8-layers, reads-scene, paper-tiny, qwen2.5-vl"):
+    with pytest.raises(SystemExit, match="--config must be one of tiny, demo, reasoning-names, demo-8-layers, reads-scene, paper-tiny, qwen2.5-vl"):
         _parse(["--config", "huge"])

@@ -39,11 +39,11 @@ READS_SCENE_FORMAT_WEIGHTS = {"intention": 0.25, "spatial": 2.0, "compact": 1.0}
 class DemoConfig:
     """`make demo`: record -> annotate -> stage 1 -> stage 2 -> eval -> report, each step
     printed as the command a user would type (a recipe). `--config NAME` starts from a
-    named config (DEMO_CONFIGS: tiny, demo, text-namer, demo-8-layers, reads-scene, paper-tiny, qwen2.5-vl); any flag
+    named config (DEMO_CONFIGS: tiny, demo, reasoning-names, demo-8-layers, reads-scene, paper-tiny, qwen2.5-vl); any flag
     then overrides it. The defaults are `make demo`'s: the small preset, a stage 1 whose VLM
-    reads the scene, the object-pose head locating the objects the policy's own reasoning
-    names and learning their poses from the annotation (no simulator truth), evaluated on
-    the dev and the test suites (docs/results.md has its time and rates)."""
+    reads the scene, the object-pose head learning the objects' poses from the annotation
+    (no simulator truth) and told them by a text namer, evaluated on the dev and the test
+    suites (docs/results.md has its time and rates)."""
 
     out: str = "outputs/demo"  # output root
     preset: str = "small"  # the VLM backbone: small (pretrained MobileNetV2 + SmolLM2-135M, from wheels) | tiny (random Qwen2.5-VL, fast) | qwen2.5-vl (--model-path)
@@ -60,11 +60,12 @@ class DemoConfig:
     # 7-12): the action expert also reads the objects' poses, which the VLM names and a
     # localizer finds in a frozen CNN map. Off is the paper's setting (config paper-tiny).
     object_poses: bool = True  # the policy's object_poses head (off: the paper's setting)
-    # What names the head's objects: "reasoning", the pair the policy's own decoded reasoning
-    # names ("phone to hand: move ..."; nothing else picks them, so an edited reasoning moves
-    # the arm); "text", a sentence encoder's reading of the instruction, fitted in stage 2
-    # (config text-namer); "vlm", a classifier over the prompt's states (config reads-scene)
-    pose_namer: str = "reasoning"
+    # What names the head's objects: "text", a sentence encoder's reading of the instruction,
+    # fitted in stage 2; "reasoning", the pair the policy's own decoded reasoning names
+    # ("phone to hand: move ..."; config reasoning-names: its 2-layer VLM names the pair right
+    # on 9 of 24 first id-direct calls and it acts on 12.5%, docs/results.md, so it is not the
+    # default yet); "vlm", a classifier over the prompt's states (config reads-scene)
+    pose_namer: str = "text"
     lora: bool = False  # stage 1 trains LoRA adapters, not the whole VLM
     # 1,000 steps of the first 2 layers: the image probe's gap >= 0.3 nats/token on the compact
     # and spatial formats (700 fall short; docs/results.md, section 34)
@@ -108,9 +109,9 @@ _PAPER = dict(object_poses=False, pose_namer="vlm", use_state=False, appearances
 # The named configs `--config NAME` starts from:
 #   tiny: every stage at toy scale on the tiny backbone, minutes (what the slow tests run);
 #   demo: `make demo`, the default (the small pretrained backbone, a stage 1 that reads the
-#   scene, the pose head finding the objects the policy's reasoning names, five hands);
-#   text-namer: the default before, its objects named from the instruction by a sentence
-#   encoder (66.7% on id-direct at 4 trials a task, docs/results.md);
+#   scene, the pose head with the text namer, its poses learned from the annotation, five hands);
+#   reasoning-names: the same, the pose head finding the objects the policy's own decoded
+#   reasoning names (IntentionVLA as the paper means it; 12.5% on id-direct, docs/results.md);
 #   demo-8-layers: the default before section 35 (the LM's first 8 layers, 100 stage-1 steps
 #   of the paper's mix, the VLM's classifier names; section 17), whose VLM barely reads the scene;
 #   reads-scene: section 34's demo, the VLM's classifier naming and 2,000 stage-2 steps (33% on id-direct);
@@ -122,7 +123,7 @@ DEMO_CONFIGS = {
                        episodes_per_task=1, image_size=112, stage1_steps=2, stage2_steps=2, stage2_batch_size=4,
                        stage2_frame_stride=1, trials=1, workers=1, test_suites="", **_paper_stage1()),
     "demo": DemoConfig(),
-    "text-namer": DemoConfig(pose_namer="text"),
+    "reasoning-names": DemoConfig(pose_namer="reasoning"),
     "demo-8-layers": DemoConfig(lm_layers=CPU_LM_LAYERS, stage1_steps=100, stage2_steps=2000, pose_namer="vlm",
                                 **_paper_stage1()),
     "reads-scene": DemoConfig(pose_namer="vlm", stage2_steps=2000),
