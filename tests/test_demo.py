@@ -55,66 +55,13 @@ def test_dev_and_test_results_merge_into_one_file():
     assert [p["trials"] for p in merged["config"]["parts"]] == [4, 10]
 
 
-def test_the_demo_flags_reach_the_stage1_model_config():
-    from intentionvla.demo import READS_SCENE_LM_LAYERS, _model_config, _parse
-    from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS
-
-    default = _model_config(_parse([]))  # make demo: the small preset with the pose head and the state
-    assert default["object_poses"] is True and default["use_state"] is True
-    assert default["backbone"] == {"small": {"lm_layers": READS_SCENE_LM_LAYERS}}
-    assert _model_config(_parse(["--config", "demo-8-layers"]))["backbone"] == {"small": {"lm_layers": CPU_LM_LAYERS}}
-    paper = _model_config(_parse(["--config", "paper-tiny"]))
-    assert paper["object_poses"] is False and "backbone" not in paper and "use_state" not in paper
-    small = _model_config(_parse(["--lm-layers", "6", "--no-use-state"]))
-    assert small["backbone"] == {"small": {"lm_layers": 6}} and "use_state" not in small
-
-
-def test_the_reading_stage1_reaches_the_stage1_run_and_the_others_keep_the_papers(tmp_path):
-    from intentionvla.demo import READS_SCENE_FORMAT_WEIGHTS, _parse, _stage1_config
-
-    for name in ("demo", "reads-scene"):  # make demo's stage 1, whose VLM reads the scene
-        run = _stage1_config(_parse(["--config", name]), tmp_path / "ds", tmp_path / "s1", "intentionvla")
-        assert run.format_weights == READS_SCENE_FORMAT_WEIGHTS and run.group_formats and run.freeze_embeddings
-        assert run.run_config()["group_formats"] and run.steps == 1000
-    flags = _parse(["--stage1-format-weights.spatial", "3", "--no-stage1-freeze-embeddings", "--stage1-steps", "7"])
-    changed = _stage1_config(flags, tmp_path / "ds", tmp_path / "s1", "ecot", drop="compact")
-    assert changed.format_weights["spatial"] == 3.0 and not changed.freeze_embeddings and changed.steps == 7
-    assert changed.drop == ["compact"] and changed.policy_type == "ecot"
-    assert _parse([]).stage1_format_weights == READS_SCENE_FORMAT_WEIGHTS  # the flag changed a copy
-    for name in ("demo-8-layers", "tiny", "paper-tiny", "qwen2.5-vl"):  # the paper's: an equal mix, the whole LM
-        paper = _stage1_config(_parse(["--config", name]), tmp_path / "ds", tmp_path / "s1", "intentionvla")
-        assert paper.format_weights == {} and not paper.group_formats and not paper.freeze_embeddings
-        assert "group_formats" not in paper.run_config()
-
-
-def test_the_pose_namer_reaches_stage2_and_is_checked_before_any_step(tmp_path):
-    from intentionvla.demo import _parse, _stage2_config
-
-    default = _stage2_config(_parse([]), tmp_path / "ds", tmp_path / "s1", tmp_path / "policy")
-    assert default.namer == "text" and default.run_config()["namer"] == "text"
-    assert default.init == str(tmp_path / "s1") and default.pose_labels == "annotation"  # no simulator truth
-    named = _stage2_config(_parse(["--config", "reasoning-names"]), tmp_path / "ds", tmp_path / "s1", tmp_path / "p")
-    assert named.namer == "reasoning"  # the pose head reads the decoded pair
-    for name in ("demo-8-layers", "reads-scene", "paper-tiny"):  # the VLM's classifier names
-        classifier = _stage2_config(_parse(["--config", name]), tmp_path / "ds", tmp_path / "s1", tmp_path / "p")
-        assert classifier.namer == "" and "namer" not in classifier.run_config()  # runs from before the flag resume
-    with pytest.raises(SystemExit, match="--pose-namer must be one of vlm, text, reasoning"):
-        _parse(["--pose-namer", "llm"])
-    with pytest.raises(SystemExit, match="needs --object-poses"):
-        _parse(["--config", "paper-tiny", "--pose-namer", "text"])
-
-
-def test_the_demos_steps_per_chunk_reaches_stage2_which_records_it_in_the_policy(tmp_path):
-    from intentionvla.demo import _parse, _stage2_config
-
-    for argv, executed in (([], 8), (["--steps-per-chunk", "4"], 4)):
-        stage2 = _stage2_config(_parse(argv), tmp_path / "ds", tmp_path / "s1", tmp_path / "p")
-        assert stage2.steps_per_chunk == executed
-
-
 def test_a_named_config_sets_the_defaults_and_flags_override_it():
     from intentionvla.demo import DEMO_CONFIGS, _parse
+    from intentionvla.train.recipe import RECIPES, recipe_fields
 
+    assert set(DEMO_CONFIGS) == set(RECIPES)  # every recipe has its demo
+    for name, demo in DEMO_CONFIGS.items():
+        assert recipe_fields(demo) == RECIPES[name]  # the demo trains the recipe of its name
     paper = _parse(["--config", "paper-tiny"])
     assert paper == DEMO_CONFIGS["paper-tiny"] and paper.preset == "tiny" and not paper.object_poses
     tuned = _parse(["--config=paper-tiny", "--stage2-steps", "100", "--object-poses"])
@@ -122,5 +69,12 @@ def test_a_named_config_sets_the_defaults_and_flags_override_it():
     assert _parse([]) == DEMO_CONFIGS["demo"] and _parse(["--preset", "tiny"]).episodes_per_task == 20  # backbone only
     assert (_parse([]).stage2_steps, _parse(["--config", "demo-8-layers"]).stage2_steps) == (1600, 2000)
     assert _parse([]).appearances == "varied" and _parse([]).stage2_frame_stride == 2
-    with pytest.raises(SystemExit, match="--config must be one of tiny, demo, reasoning-names, demo-8-layers, reads-scene, paper-tiny, qwen2.5-vl"):
+    assert _parse(["--stage1-format-weights.spatial", "3"]).stage1_format_weights["spatial"] == 3.0
+    assert _parse([]).stage1_format_weights["spatial"] == 2.0  # the flag changed a copy
+    with pytest.raises(SystemExit, match="--config must be one of tiny, demo, reasoning-names, demo-8-layers, "
+                                         "reads-scene, sim-best, paper, paper-tiny, qwen2.5-vl"):
         _parse(["--config", "huge"])
+    with pytest.raises(SystemExit, match="--pose-namer must be one of 'vlm', 'text', 'reasoning'"):
+        _parse(["--pose-namer", "llm"])  # checked before any step
+    with pytest.raises(SystemExit, match="needs --object-poses"):
+        _parse(["--config", "paper-tiny", "--pose-namer", "text"])

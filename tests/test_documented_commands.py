@@ -1,4 +1,4 @@
-"""Every `intentionvla eval | ladder | train stage1 | train stage2` command the README and
+"""Every `intentionvla eval | ladder | train | train stage1 | train stage2` command the README and
 docs/ show parses with the CLI generated from its run config (core.run_config), so the
 documented recipes keep working as the configs change."""
 from __future__ import annotations
@@ -9,21 +9,22 @@ from pathlib import Path
 
 import pytest
 
-from intentionvla.core.run_config import parse
+from intentionvla.core.run_config import parse, pop_config
 
 ROOT = Path(__file__).resolve().parents[1]
 PLACEHOLDER = re.compile(r"(?:^|\s)[A-Z][A-Z0-9_]*(?:\s|$)")  # a word like DS or TYPE
-COMMAND = re.compile(r"^\s*(?:\$ )?intentionvla (eval|ladder|train stage1|train stage2) ")
+COMMAND = re.compile(r"^\s*(?:\$ )?intentionvla (eval|ladder|train stage1|train stage2|train(?= --config)) ")
 
 
 def _config(command: str):
     from intentionvla.eval.config import EvalConfig
     from intentionvla.ladder.run import LadderConfig
     from intentionvla.train.stage1 import Stage1Config
+    from intentionvla.train.recipe import TrainConfig
     from intentionvla.train.stage2 import Stage2Config
 
     return {"eval": EvalConfig, "ladder": LadderConfig, "train stage1": Stage1Config,
-            "train stage2": Stage2Config}[command]
+            "train stage2": Stage2Config, "train": TrainConfig}[command]
 
 
 def documented_commands() -> list[tuple[str, str, str]]:
@@ -50,12 +51,17 @@ COMMANDS = documented_commands()
 
 
 def test_the_docs_show_commands_of_every_kind():
-    assert {kind for _, kind, _ in COMMANDS} == {"eval", "ladder", "train stage1", "train stage2"}
+    assert {kind for _, kind, _ in COMMANDS} == {"eval", "ladder", "train", "train stage1", "train stage2"}
 
 
 @pytest.mark.parametrize(("where", "kind", "rest"), COMMANDS, ids=[w for w, _, _ in COMMANDS])
 def test_a_documented_command_parses(where, kind, rest):
+    from intentionvla.train.recipe import RECIPES
+
+    words = shlex.split(rest)
     try:
-        parse(_config(kind), shlex.split(rest), f"intentionvla {kind}")
+        if kind in ("train", "ladder"):  # a named recipe: --config NAME, then its overrides
+            words = pop_config(words, RECIPES)[1]
+        parse(_config(kind), words, f"intentionvla {kind}")
     except SystemExit as exc:
         pytest.fail(f"{where}: `intentionvla {kind}{rest}` does not parse (exit {exc.code})")

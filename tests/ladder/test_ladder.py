@@ -13,6 +13,7 @@ from intentionvla.ladder.rung import RungPolicy, load_rung
 from intentionvla.ladder.run import IMAGE_CACHE, LadderConfig, load_rung_data, run_ladder
 from intentionvla.sim.record import record_dataset
 from intentionvla.sim.tasks import suite_tasks
+from intentionvla.train.recipe import RECIPES
 
 TASKS = suite_tasks("id-direct")
 
@@ -257,9 +258,9 @@ def test_the_full_rung_runs_the_real_pipeline(camera_dataset, tmp_path):
 
     dataset = tmp_path / "dataset"
     shutil.copytree(camera_dataset, dataset)  # annotation writes into the dataset
-    cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(dataset), rungs=["full"], preset="tiny",
-                       stage1_steps=2, stage1_batch_size=2, steps=2, batch_size=4, warmup_steps=0, trials=1,
-                       suites=["id-direct"], workers=1, progress=False)
+    recipe = dataclasses.replace(RECIPES["tiny"], stage1_batch_size=2)  # rung 2 trains a named recipe
+    cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(dataset), rungs=["full"], config="tiny",
+                       recipe=recipe, trials=1, suites=["id-direct"], workers=1, progress=False)
     report = run_ladder(cfg)
     rung = report["rungs"]["full"]
     assert rung["trials"] == len(TASKS) and rung["train_steps"] == 2
@@ -441,9 +442,9 @@ def test_the_full_rung_with_object_poses_locates_what_its_queries_name(camera_da
 
     dataset = tmp_path / "dataset"
     shutil.copytree(camera_dataset, dataset)
-    cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(dataset), rungs=["full"], preset="tiny",
-                       stage1_steps=2, stage1_batch_size=2, steps=3, batch_size=4, warmup_steps=0, trials=1,
-                       suites=["id-direct"], workers=1, progress=False, object_poses=True)
+    recipe = dataclasses.replace(RECIPES["tiny"], stage1_batch_size=2, stage2_steps=3, object_poses=True)
+    cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(dataset), rungs=["full"], config="tiny",
+                       recipe=recipe, trials=1, suites=["id-direct"], workers=1, progress=False)
     assert run_ladder(cfg)["rungs"]["full"]["trials"] == len(TASKS)
     loaded = load_policy(tmp_path / "ladder" / "full")
     head = loaded.policy.object_poses
@@ -482,7 +483,9 @@ def test_the_ladder_cli_refuses_bad_settings_before_any_work(tmp_path, capsys):
     assert "--trials must be >= 1" in capsys.readouterr().err
     assert main(["ladder", "--out", str(out), "--vision-head", "eyes"]) == 2
     assert "--vision-head must be one of attention, keypoints, localizer" in capsys.readouterr().err
-    assert main(["ladder", "--out", str(out), "--rungs", "full", "--refine-localizer"]) == 2
-    assert "add --object-poses" in capsys.readouterr().err
+    assert main(["ladder", "--out", str(out), "--rungs", "full", "--recipe.no-object-poses"]) == 2
+    assert "add --object-poses" in capsys.readouterr().err  # sim-best refines its localizer
+    assert main(["ladder", "--out", str(out), "--rungs", "full", "--config", "paper", "--recipe.stage2-steps", "0"]) == 2
+    assert "--stage2-steps must be >= 1" in capsys.readouterr().err
     assert main(["ladder", "--out", str(out), "--no-such-flag"]) == 2  # the generated parser says why
     assert not out.exists()

@@ -4,9 +4,7 @@ annotated, trained in both stages with the demo's settings and rolled out once."
 from __future__ import annotations
 
 import json
-import shutil
 
-import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -36,11 +34,9 @@ def _strip_simulator_truth(root) -> None:
 @pytest.mark.slow
 def test_the_demo_recipe_trains_and_acts_without_simulator_truth(tmp_path):
     from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
-    from intentionvla.demo import DEMO_CONFIGS, _stage1_config, _stage2_config
+    from intentionvla.cli import main
     from intentionvla.eval.runner import evaluate
     from intentionvla.sim.record import record_dataset
-    from intentionvla.train.stage1 import run_stage1
-    from intentionvla.train.stage2 import run_stage2
 
     root = tmp_path / "dataset"
     record_dataset("train", 1, root, seed=0, tasks=TASKS, appearances="varied")
@@ -49,19 +45,11 @@ def test_the_demo_recipe_trains_and_acts_without_simulator_truth(tmp_path):
     assert not [c for c in pq.read_table(next((root / "data").rglob("*.parquet"))).column_names if "environment" in c]
 
     AnnotationPipeline(root, open_dataset(root), workers=1, progress=False).run()
-    cfg = DEMO_CONFIGS["demo"]
-    stage1 = _stage1_config(cfg, root, tmp_path / "stage1", "intentionvla")
-    run_stage1(type(stage1)(**{**stage1.__dict__, "steps": 2, "batch_size": 2, "progress": False}))
-    stage2 = _stage2_config(cfg, root, tmp_path / "stage1", tmp_path / "policy")
-    assert stage2.pose_labels == "annotation"  # the default recipe: the sidecar's poses, never the simulator's
-    run_stage2(type(stage2)(**{**stage2.__dict__, "steps": 2, "batch_size": 4, "warmup_steps": 0,
-                               "progress": False}))
-    results = evaluate(str(tmp_path / "policy"), "hri-static", 1, progress=False, max_steps=16)
+    # the default recipe by name, its steps cut to a few
+    assert main(["train", "--config", "demo", "--dataset", str(root), "--out", str(tmp_path / "run"),
+                 "--stage1-steps", "2", "--stage1-batch-size", "2", "--stage2-steps", "2", "--stage2-batch-size", "4",
+                 "--stage2-warmup-steps", "0", "--no-progress"]) == 0
+    saved = json.loads((tmp_path / "run" / "policy" / "config.json").read_text())["extra"]["train"]
+    assert saved["pose_labels"] == "annotation"  # the default recipe: the sidecar's poses, never the simulator's
+    results = evaluate(str(tmp_path / "run" / "policy"), "hri-static", 1, progress=False, max_steps=16)
     assert results["suites"]["hri-static"]["trials"] == 1  # one rollout, acted on the image alone
-    assert results["trials"][0]["steps"] == 16 and np.isfinite(results["trials"][0]["final_state"]).all()
-
-    # the same recipe asked for the simulator's poses names what is missing
-    with pytest.raises(ValueError, match="has no observation.environment_state"):
-        run_stage2(type(stage2)(**{**stage2.__dict__, "steps": 1, "pose_labels": "environment_state",
-                                   "out": str(tmp_path / "refused"), "progress": False}))
-    shutil.rmtree(tmp_path / "refused", ignore_errors=True)

@@ -15,8 +15,15 @@ from safetensors.torch import save_file
 
 from intentionvla.sim.record import record_dataset
 from intentionvla.sim.tasks import suite_tasks
+from intentionvla.train.recipe import RECIPES
 
 TASKS = suite_tasks("id-direct")
+
+
+# the tiny recipe with the pose head, its localizer refined on one rollout per task
+REFINED_TINY = dataclasses.replace(RECIPES["tiny"], stage1_batch_size=2, object_poses=True,
+                                   pose_labels="environment_state", refine_localizer=True, refine_trials=1,
+                                   refine_steps=2)
 
 
 @pytest.fixture(scope="module")
@@ -29,10 +36,8 @@ def poses_policy(tmp_path_factory):
     root = tmp_path_factory.mktemp("pose-frames")
     dataset = root / "dataset"
     record_dataset("train", 1, dataset, seed=0, cameras=("front",), image_size=64, tasks=TASKS)
-    cfg = LadderConfig(out=str(root / "ladder"), dataset=str(dataset), rungs=["full"], preset="tiny",
-                       stage1_steps=2, stage1_batch_size=2, steps=2, batch_size=4, warmup_steps=0, trials=1,
-                       suites=["hri-static"], workers=1, progress=False, object_poses=True,
-                       refine_localizer=True, refine_trials=1, refine_steps=2, max_steps=8)
+    cfg = LadderConfig(out=str(root / "ladder"), dataset=str(dataset), rungs=["full"], config="tiny",
+                       recipe=REFINED_TINY, trials=1, suites=["hri-static"], workers=1, progress=False, max_steps=8)
     report = run_ladder(cfg)
     return dataset, root / "ladder" / "full-stage2", root / "ladder", report
 
@@ -305,11 +310,9 @@ def test_the_ladder_refines_then_teaches_kinds_and_evaluates_that_policy(poses_p
     rollouts = (copy / "full-rollout-poses.safetensors").stat().st_mtime_ns
     texts = [get_task(t).direct for t in TASKS] + [i for s in grounding_file[1]["episodes"] for i in s["instructions"]]
     encoder = build_tiny_sentence_encoder(tmp_path / "encoder", texts)
-    cfg = LadderConfig(out=str(copy), dataset=str(dataset), rungs=["full"], preset="tiny", stage1_steps=2,
-                       stage1_batch_size=2, steps=2, batch_size=4, warmup_steps=0, trials=1, suites=["hri-static"],
-                       workers=1, progress=False, object_poses=True, refine_localizer=True, refine_trials=1,
-                       refine_steps=2, max_steps=8, refine_readout="per-object", ground_scenes=1,
-                       text_encoder=str(encoder))
+    recipe = dataclasses.replace(REFINED_TINY, refine_readout="per-object", ground_scenes=1, text_encoder=str(encoder))
+    cfg = LadderConfig(out=str(copy), dataset=str(dataset), rungs=["full"], config="tiny", recipe=recipe, trials=1,
+                       suites=["hri-static"], workers=1, progress=False, max_steps=8)
     report = run_ladder(cfg)
     refined, grounded = load_policy(copy / "full-refined"), load_policy(copy / "full")
     assert refined.policy.config.pose_readout == "per-object" and refined.policy.object_poses.namer is None
@@ -321,7 +324,8 @@ def test_the_ladder_refines_then_teaches_kinds_and_evaluates_that_policy(poses_p
     assert {"collect_grounding_s", "grounding_s"} <= set(times)
     assert report["rungs"]["full"]["trials"] == 1
     with pytest.raises(ValueError, match="--refine-localizer"):
-        LadderConfig(out=str(copy), rungs=["full"], object_poses=True, ground_scenes=1).validate()
+        LadderConfig(out=str(copy), rungs=["full"], recipe=dataclasses.replace(REFINED_TINY, refine_localizer=False,
+                                                                                 ground_scenes=1)).validate()
 
 
 def test_scene_labels_mark_the_kinds_a_frame_holds_and_unknown_scenes():

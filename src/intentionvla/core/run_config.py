@@ -146,17 +146,19 @@ def _values(value: Any) -> list[str]:
     return [str(value)]  # None prints as "None", which the generated CLI reads back as None
 
 
-def to_argv(cfg: Any, prefix: str = "") -> list[str]:
+def to_argv(cfg: Any, prefix: str = "", base: Any = None) -> list[str]:
     """The flags that set every field of a dataclass instance that differs from its default
-    (and every field without one); nested dataclasses as --outer.inner."""
+    (or from `base`'s value: a named config's) and every field without one; nested
+    dataclasses as --outer.inner."""
     argv: list[str] = []
     hints = typing.get_type_hints(type(cfg), include_extras=True)
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
         if dataclasses.is_dataclass(value):
-            argv += to_argv(value, f"{prefix}{f.name.replace('_', '-')}.")
+            argv += to_argv(value, f"{prefix}{f.name.replace('_', '-')}.",
+                            None if base is None else getattr(base, f.name))
             continue
-        if value == _default(f):
+        if value == (_default(f) if base is None else getattr(base, f.name)):
             continue
         spec = _spec(hints[f.name])
         if isinstance(value, bool) and hints[f.name] is bool:  # a flag pair; `bool | None` takes a value
@@ -191,9 +193,32 @@ def from_dict(cls: type[Config], data: Mapping[str, Any]) -> Config:
     return cls(**values)
 
 
-def command_line(prog: str, cfg: Any) -> str:
-    """The shell command that re-runs `cfg` (prog: the command's own words)."""
-    return shlex.join([*shlex.split(prog), *to_argv(cfg)])
+def pop_config(argv: Sequence[str], named: Mapping[str, Any], default: str = "demo") -> tuple[str, list[str]]:
+    """(name, the other words) for `--config NAME` (or --config=NAME) in `argv`: the named
+    config gives the defaults the other flags then override (`parse(..., default=)`). A
+    missing or unknown name is a ValueError listing `named`."""
+    argv, name = list(argv), default
+    for i, word in enumerate(argv):
+        if word == "--config":
+            if i + 1 >= len(argv):
+                raise ValueError(f"--config needs a name: {', '.join(named)}")
+            name = argv[i + 1]
+            del argv[i:i + 2]
+            break
+        if word.startswith("--config="):
+            name = word.split("=", 1)[1]
+            del argv[i]
+            break
+    if name not in named:
+        raise ValueError(f"--config must be one of {', '.join(named)}, got {name!r}")
+    return name, argv
+
+
+def command_line(prog: str, cfg: Any, config: str = "", base: Any = None) -> str:
+    """The shell command that re-runs `cfg` (prog: the command's own words); with a named
+    config `config` whose values are `base`: `--config NAME` and the flags that differ."""
+    named = ["--config", config] if config else []
+    return shlex.join([*shlex.split(prog), *named, *to_argv(cfg, base=base)])
 
 
 def resolved(cfg: Any) -> dict[str, Any]:

@@ -3,7 +3,9 @@ diagnostic ladder (privileged state -> frozen vision -> full policy) on the same
 action expert and evaluation harness, and write one JSON."""
 from __future__ import annotations
 
-from intentionvla.core.run_config import add_command, parse
+import dataclasses
+
+from intentionvla.core.run_config import add_command, parse, pop_config
 
 
 def register(subparsers) -> None:
@@ -11,8 +13,15 @@ def register(subparsers) -> None:
 
 
 def run(argv: list[str]) -> int:
+    from intentionvla.train.recipe import RECIPES
+
     from .run import LadderConfig, format_report, run_ladder
 
-    report = run_ladder(parse(LadderConfig, argv, "intentionvla ladder"))
+    name, argv = pop_config(argv, RECIPES, default="sim-best")  # rung 2's recipe; --recipe.FIELD overrides it
+    default = LadderConfig(out="", config=name, recipe=dataclasses.replace(RECIPES[name]))
+    cfg = parse(LadderConfig, argv, f"intentionvla ladder [--config {'|'.join(RECIPES)}]", default=default)
+    if not cfg.out:
+        raise ValueError("--out is required (the folder for the dataset, the rungs and their logs)")
+    report = run_ladder(cfg)
     print(format_report(report))
     return 0

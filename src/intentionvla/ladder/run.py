@@ -13,6 +13,7 @@ import functools
 import math
 import shutil
 import time
+import dataclasses
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,13 +24,13 @@ import torch
 from intentionvla.core.atomic import read_json, write_json
 from intentionvla.core.policy_types import POLICY_TYPES, PolicyTypeName
 from intentionvla.core.run_config import command_line, comma_separated
-from intentionvla.model.configuration_intentionvla import CPU_LM_LAYERS, PolicyConfig
+from intentionvla.model.configuration_intentionvla import PolicyConfig
 from intentionvla.model.normalization import FeatureStats, Normalizer
 from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON
+from intentionvla.train.recipe import RECIPES, Recipe, beside
 
 from .conditions import (ENV_STATE_KEY, check_env_state_names, check_rungs, privileged_condition, privileged_names,
                          vision_condition, vision_names)
-from .full import beside
 from .rung import (RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, read_rung_config,
                    rung_env_kwargs, rung_extra, save_rung)
 from .vision import FINAL_LAYER, refines
@@ -82,28 +83,11 @@ class LadderConfig:
     workers: int = 2  # evaluation processes
     record_workers: int = 2  # recording processes
     progress: bool = True  # progress bars
-    # rung 2 (full): the backbone preset and its stage 1 (stage 2 uses the fields above)
-    preset: str = "small"  # rung 2's VLM backbone: tiny | small
+    # rung 2 (full): the real pipeline trains a named recipe (train.recipe.RECIPES; --config
+    # NAME picks it, --recipe.FIELD overrides one of its settings)
+    config: str = "sim-best"
+    recipe: Recipe = field(default_factory=lambda: dataclasses.replace(RECIPES["sim-best"]))
     policy_type: PolicyTypeName = "intentionvla"  # rung 2's policy type: intentionvla, or a baseline by the same recipe
-    stage1_steps: int = 600  # rung 2: stage-1 steps
-    stage1_batch_size: int = 8
-    stage1_lr: float = 1e-4
-    lm_layers: int = CPU_LM_LAYERS  # rung 2, small preset: keep the pretrained LM's first N decoder layers (0: all 30)
-    lora: bool = False  # rung 2: stage 1 trains LoRA adapters, not the whole LM
-    mixed_precision: str = "no"  # rung 2's training: no | bf16 (autocast, fast on CPUs with AMX)
-    use_state: bool = True  # rung 2: the robot state to the DiT, as rungs 0 and 1 read it
-    object_poses: bool = False  # rung 2: the object_poses head (PolicyConfig.object_poses; not in the paper)
-    estimated_poses: float = 0.0  # rung 2 with object_poses: share of stage-2 samples whose DiT reads the localizer's estimate
-    refine_localizer: bool = False  # rung 2 with object_poses: refine its localizer on its own rollouts (train.pose_frames)
-    refine_trials: int = 6  # with refine_localizer: rollouts per in-distribution task and suite, at seed + 1
-    refine_steps: int = 1200  # with refine_localizer: the localizer's fine-tuning steps (batches of 64)
-    refine_readout: str = ""  # with refine_localizer: "per-object" splits a joint readout as it refines (section 29's policy); "": keep it
-    # with refine_localizer: then teach the pose head object kinds from this many scripted
-    # grounding scenes and name objects by a text namer (novel objects; 0: not)
-    ground_scenes: int = 0
-    text_encoder: str = ""  # with ground_scenes: the text namer's sentence encoder folder ("": all-MiniLM-L6-v2 from its wheel)
-    pose_selector: str = PolicyConfig.pose_selector  # rung 2 with object_poses: what names the objects (prompt, prompt-mean, queries)
-    pose_readout: str = PolicyConfig.pose_readout  # rung 2 with object_poses: each object's height and yaw from its own features (per-object) or both objects' (joint)
     # rung 1 (vision): which block of the frozen trunk, and how its map is read (the defaults:
     # the measured best, 64.2% before the localizer's refinement; the final map read by attention scored 0%)
     vision_layer: int = 6  # rung 1: the frozen MobileNetV2 block read (6: stride 8, with the localizer head refined in block 3; 18: 1280 channels at stride 32)
@@ -114,41 +98,30 @@ class LadderConfig:
 
     def validate(self) -> None:
         from intentionvla.model.action_space import ACTION_SPACES
-        from intentionvla.model.configuration_intentionvla import POSE_READOUTS, POSE_SELECTORS
         from intentionvla.sim.objects import APPEARANCES
 
         from .rung import VISION_HEADS
 
         check_rungs(self.rungs)
         for name in ("episodes_per_task", "trials", "steps", "batch_size", "n_noise_samples", "steps_per_chunk",
-                     "curve_trials", "workers", "record_workers", "stage1_steps", "stage1_batch_size", "refine_trials", "refine_steps"):
+                     "curve_trials", "workers", "record_workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if any(v < 1 for v in (*self.curve_steps, *self.curve_chunks)):
             raise ValueError(f"curve values must be >= 1, got {self.curve_steps} / {self.curve_chunks}")
         for name, value, known in (("action-space", self.action_space, ACTION_SPACES),
-                                   ("preset", self.preset, ("tiny", "small")),
                                    ("policy-type", self.policy_type, tuple(POLICY_TYPES)),
-                                   ("mixed-precision", self.mixed_precision, ("no", "bf16")),
-                                   ("pose-selector", self.pose_selector, POSE_SELECTORS),
-                                   ("pose-readout", self.pose_readout, POSE_READOUTS),
                                    ("vision-head", self.vision_head, VISION_HEADS),
                                    ("appearances", self.appearances, APPEARANCES)):
             if value not in known:
                 raise ValueError(f"--{name} must be one of {', '.join(known)}, got {value!r}")
         if self.max_steps is not None and self.max_steps < 1:
             raise ValueError(f"--max-steps must be >= 1 (or None: the task's limit), got {self.max_steps}")
-        if self.refine_localizer and not self.object_poses:
-            raise ValueError("--refine-localizer refines the object_poses head's localizer: add --object-poses")
-        if (self.refine_readout or self.ground_scenes) and not self.refine_localizer:
-            raise ValueError("--refine-readout and --ground-scenes are steps of the refinement: add --refine-localizer")
-        if self.refine_readout not in ("", "per-object"):
-            raise ValueError(f"--refine-readout is 'per-object' or '' (keep the readout), got {self.refine_readout!r}")
-        if self.ground_scenes < 0:
-            raise ValueError(f"--ground-scenes must be >= 0, got {self.ground_scenes}")
-        if self.refine_localizer and self.curve_steps:
-            raise ValueError("--refine-localizer with --curve-steps: the curve's snapshots are stage 2's, "
-                             "before the refinement; run them without --refine-localizer")
+        if "full" in self.rungs:
+            self.recipe.validate()
+            if self.recipe.refine_localizer and self.curve_steps:
+                raise ValueError("a recipe that refines its localizer with --curve-steps: the curve's snapshots are "
+                                 "stage 2's, before the refinement; run them with --recipe.no-refine-localizer")
 
 
 # ------------------------------------------------------------------------------ data
@@ -390,13 +363,14 @@ def run_ladder(cfg: LadderConfig) -> dict[str, Any]:
 
     source = read_json(dataset / "meta" / "info.json", "dataset info").get("source")
     report: dict[str, Any] = {"rungs": {}, "config": {**asdict(cfg), "dataset": str(dataset),
-                                                      "command": command_line("intentionvla ladder", cfg),
+                                                      "command": ladder_command(cfg),
                                                       "dataset_source": source, "catalog_files": catalog_files,
                                                       **environment_info()}}
     for rung in rungs:
         checkpoint = Path(cfg.out) / rung
         train = train_rung(cfg, rung, dataset, checkpoint)
-        report["rungs"][rung] = {**evaluate_rung(cfg, rung, checkpoint), "train_s": train["train_s"],
+        spc = cfg.recipe.steps_per_chunk if rung == "full" else None  # rung 2: its recipe's, as its checkpoint says
+        report["rungs"][rung] = {**evaluate_rung(cfg, rung, checkpoint, spc), "train_s": train["train_s"],
                                  "train_steps": train["steps"], "final_loss": train.get("final_loss")}
         curves = training_curves(cfg, rung, checkpoint)
         if curves:
@@ -408,12 +382,19 @@ def run_ladder(cfg: LadderConfig) -> dict[str, Any]:
     return report
 
 
+def ladder_command(cfg: LadderConfig) -> str:
+    """The command that re-runs `cfg`: its recipe by name, and the flags that differ."""
+    return command_line("intentionvla ladder", cfg, cfg.config,
+                        dataclasses.replace(cfg, recipe=RECIPES[cfg.config]) if cfg.config in RECIPES else None)
+
+
 def training_curves(cfg: LadderConfig, rung: str, checkpoint: Path) -> dict[str, list[dict[str, Any]]]:
     """Success against training steps (snapshots) and against steps executed per chunk."""
     keep = ("success_rate", "grasp_rate", "closest_approach_m", "trials")
     curves: dict[str, list[dict[str, Any]]] = {}
     for step in sorted(cfg.curve_steps):
-        path = checkpoint if step == cfg.steps else snapshot_dir(checkpoint, step)
+        last = cfg.recipe.stage2_steps if rung == "full" else cfg.steps
+        path = checkpoint if step == last else snapshot_dir(checkpoint, step)
         if not is_rung_checkpoint(path):
             raise FileNotFoundError(f"no snapshot at {path}: --curve-steps must be set before training")
         r = evaluate_rung(cfg, rung, path, trials=cfg.curve_trials)

@@ -7,10 +7,11 @@ The same command runs on one process or under `torchrun` / `accelerate launch` (
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from intentionvla.core.run_config import add_command, command_line, parse
+from intentionvla.core.run_config import add_command, command_line, parse, pop_config
 
 
 def _stage1(argv: list[str]) -> int:
@@ -95,10 +96,37 @@ def _probe_image(args: argparse.Namespace) -> int:
     return 0
 
 
+def _recipe(argv: list[str]) -> int:
+    from .recipe import RECIPES, TrainConfig, recipe_fields, run_train
+
+    name, argv = pop_config(argv, RECIPES)
+    defaults = TrainConfig(**dataclasses.asdict(RECIPES[name]))
+    cfg = parse(TrainConfig, argv, f"intentionvla train [--config {'|'.join(RECIPES)}]", default=defaults)
+    recipe_fields(cfg).validate()  # a bad value fails before any work
+    print(f"$ {command_line('intentionvla train', cfg, name, defaults)}", flush=True)
+    times = run_train(cfg)
+    print(f"trained {Path(cfg.out) / 'policy'} (" + ", ".join(f"{k} {v:.0f}" for k, v in times.items()) + ")")
+    return 0
+
+
 def register(subparsers) -> dict:
-    train = subparsers.add_parser("train", help="train a policy (stage 1 reasoning, stage 2 actions)")
-    stages = train.add_subparsers(dest="stage", metavar="STAGE")
-    train.set_defaults(func=lambda args: (train.print_help(), 2)[1])
+    """`train --config NAME ...` (a named recipe, train.recipe) or `train STAGE ...`."""
+    from intentionvla.core.usage import OneLineParser
+
+    stages_parser = OneLineParser(
+        prog="intentionvla train", description="train a policy: `intentionvla train --config NAME --dataset DS "
+        "--out DIR` runs a named recipe (stage 1, stage 2, any refinement; train.recipe), or one step of it:")
+    stages = stages_parser.add_subparsers(dest="stage", metavar="STAGE")
+    stages_parser.set_defaults(func=lambda args: (stages_parser.print_help(), 2)[1])
+
+    def dispatch(argv: list[str]) -> int:
+        if argv and argv[0].startswith("--") and argv[0] != "--help":  # a recipe's flags, not a step
+            return _recipe(argv)
+        args = stages_parser.parse_args(argv)
+        return args.func(args)
+
+    add_command(subparsers, "train", "train a policy: a named recipe (--config NAME) or one of its steps",
+                dispatch)
 
     add_command(stages, "stage1", "embodied intention reasoning: cross-entropy on the VLM", _stage1)
     add_command(stages, "stage2", "action learning: diffusion on the query features", _stage2)
