@@ -47,7 +47,15 @@ from intentionvla.core.grammar import humanize
 STAND_INS = {"real hand": "hand", "moving hand": "hand"}
 
 
-def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: int) -> dict:
+def reasoning_names(engine) -> bool:
+    """Whether the policy's objects are the pair its decoded reasoning names: pose_namer
+    "reasoning", or a stage-1 checkpoint (no head yet) trained on the paired grammar."""
+    head = engine.policy.object_poses
+    return bool(engine.reasoning_objects) and (head is None or engine.config.pose_namer == "reasoning")
+
+
+def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: int, blank_image: bool = False) -> dict:
+    from intentionvla.core.grammar import named_pair
     from intentionvla.eval.runner import make_env, parse_suites, plan_trials
     from intentionvla.infer.policy import CheckpointPolicy
     from intentionvla.model.text_encoder import sentence_encoder
@@ -56,10 +64,12 @@ def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: in
     policy = CheckpointPolicy.from_checkpoint(policy_path)
     model = policy.engine.policy
     head = model.object_poses
-    if head is None:
-        raise SystemExit(f"{policy_path} was built without object_poses: it names no objects")
+    by_reasoning = reasoning_names(policy.engine)
+    if head is None and not by_reasoning:
+        raise SystemExit(f"{policy_path} names no objects: it has no object_poses head and its reasoning no pair")
     plan = plan_trials(parse_suites(suites), trials, seed)
-    encoder = sentence_encoder(model.config.pose_text_encoder) if head.namer is not None else None
+    encoder = sentence_encoder(model.config.pose_text_encoder) if head is not None and head.namer is not None else None
+    known = set(head.objects) if head is not None else set(policy.engine.reasoning_objects)
     env = make_env({"cameras": (policy.camera,)})
     results: dict[str, dict] = defaultdict(lambda: {"right": 0, "trials": 0, "unnameable": 0,
                                                     "wrong": defaultdict(Counter)})
@@ -70,19 +80,24 @@ def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: in
                                                             "instruction_kind": spec.instruction_kind})
             truth = (humanize(info["target_object"]), humanize(info["placement_object"]))
             image = obs["images"][policy.camera]
-            if head.namer is not None:  # the text namer names kinds ("real hand" is a hand)
+            if blank_image:  # what the words alone name: a uniform grey image
+                image = np.full_like(image, 128)
+            if by_reasoning:  # the pair the decoded reasoning leads with ("phone to hand: ...")
+                named = named_pair(policy.engine.query_states(image, spec.instruction).reasoning) or ("?", "?")
+            elif head.namer is not None:  # the text namer names kinds ("real hand" is a hand)
                 truth = tuple(kind_name(n) for n in truth)
                 index = head.name_objects(head.maps(image[None]), [spec.instruction], encoder)[0]
             else:
                 vlm = policy.engine.query_states(image, spec.instruction)
                 with torch.no_grad():  # (1, 2, V) -> (2,)
                     index = head.object_logits(model.selector_states(vlm.features, vlm.prompt_state))[0].argmax(-1)
-            named = tuple(head.objects[i] for i in index.tolist())
+            if not by_reasoning:
+                named = tuple(head.objects[i] for i in index.tolist())
             row = results[spec.suite]
             row["trials"] += 1
-            row["unnameable"] += not set(truth) <= set(head.objects)
-            located = tuple(n if n in head.objects else STAND_INS.get(n, n) for n in truth)
-            if set(located) <= set(head.objects):
+            row["unnameable"] += not set(truth) <= known
+            located = tuple(n if n in known else STAND_INS.get(n, n) for n in truth)
+            if head is not None and set(located) <= set(head.objects):
                 errors[spec.task].append(localization_error(head, obs["images"][policy.camera], obs["state"],
                                                             info, located))
             if named == truth:
@@ -253,7 +268,8 @@ def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, st
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--policy", required=True, help="checkpoint built with object_poses")
+    parser.add_argument("--policy", required=True,
+                        help="checkpoint built with object_poses, or a stage-1 one whose reasoning names a pair")
     parser.add_argument("--suites", default="id-direct,id-intention,unseen-instruction")
     parser.add_argument("--trials", type=int, default=10, help="first frames per task and suite (eval's plan)")
     parser.add_argument("--seed", type=int, default=0)
@@ -265,13 +281,15 @@ def main(argv: list[str] | None = None) -> int:
                         help="--along-policy: as eval's flag (default: the checkpoint's, else the whole chunk)")
     parser.add_argument("--oracle-poses", action="store_true",
                         help="--along-policy: the action expert reads the true poses, not the head's estimate")
+    parser.add_argument("--blank-image", action="store_true",
+                        help="name from a uniform grey image: what the instruction alone names")
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
     if args.oracle_poses and not args.along_policy:
         parser.error("--oracle-poses replaces the poses of the rollouts: give --along-policy too")
     os.environ.setdefault("MUJOCO_GL", "egl")
     torch.set_num_threads(1)
-    report = name_first_frames(args.policy, args.suites.split(","), args.trials, args.seed)
+    report = name_first_frames(args.policy, args.suites.split(","), args.trials, args.seed, args.blank_image)
     for suite, row in report["naming"].items():
         print(f"{suite}: named right on {row['right']}/{row['trials']} first frames ({row['accuracy']:.0%}); "
               f"{row['unnameable']} trials ask for objects the policy does not know")

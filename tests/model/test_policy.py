@@ -79,6 +79,15 @@ def test_lm_batch_masks_the_prompt(policy, image):
     assert torch.isfinite(loss) and loss > 0
 
 
+def test_an_open_ended_target_trains_its_words_and_not_the_end(policy, image):
+    """A counterfactual pair ("rag to hand:") is the first words of a compact reasoning: its
+    labels are its tokens only, while a whole target's end is trained."""
+    batch = policy.build_lm_batch([image, image], ["x", "x"], ["rag to hand:", "rag to hand:"], [True, False])
+    words = policy.tokenizer("rag to hand:", add_special_tokens=False)["input_ids"]
+    kept = [row[row != IGNORE_INDEX].tolist() for row in batch["labels"]]
+    assert kept == [words, words + [policy.tokenizer.eos_token_id]]
+
+
 def test_query_features_with_grad_reaches_queries(image):
     policy = build_tiny_policy("intentionvla", TEXTS, vocab_size=512)
     policy.backbone.requires_grad_(False)  # stage 2's frozen VLM

@@ -34,6 +34,9 @@ class Stage1Sample:
     kind: str  # a reasoning format (core.prompts.PROMPTS)
     prompt: str
     target: str
+    # the target is the first words of a longer text (a counterfactual pair: "rag to hand:"):
+    # trained without the end token, so what would follow is left untaught
+    open_ended: bool = False
 
 
 def intention_text(row: dict) -> str:
@@ -97,6 +100,44 @@ def render_stage1_samples(dataset_root: str | Path, drop: Iterable[str] = (),
                      prompt_for(kind, row["instruction"]), _RENDER[kind](row))
         for row in load_reasoning(dataset_root) for kind in kinds
     ]
+
+
+def counterfactual_pairs(dataset_root: str | Path, share: float, seed: int = 0) -> list[Stage1Sample]:
+    """Compact samples that teach the pair to come from the words, not the scene: for a
+    share of the frames, the instruction of another episode whose two objects are both in
+    this frame's scene (the episode's `object_names`), and as target only the pair that
+    instruction asks for ("rag to hand:", open-ended: the move that would follow is not
+    known). Without them a VLM can name the pair from the scene it memorized with its
+    instruction, which says nothing on a new scene."""
+    from intentionvla.core.grammar import PAIR_SEPARATOR, humanize
+    from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
+
+    if not 0.0 <= share <= 1.0:
+        raise ValueError(f"the counterfactual pairs' share must be in [0, 1], got {share}")
+    rows = load_reasoning(dataset_root)
+    if share == 0.0 or not rows:
+        return []
+    dataset = LeRobotV3Dataset(dataset_root)
+    scenes = {e: {humanize(n) for n in dataset.episode_meta(e)["object_names"]}
+              for e in sorted({int(r["episode_index"]) for r in rows})}
+    asks: dict[tuple[str, str], list[str]] = {}  # (target, destination) -> the instructions that ask for it
+    for r in rows:
+        pair = (humanize(r["target_name"]), humanize(r["placement_name"]))
+        if r["instruction"] not in asks.setdefault(pair, []):
+            asks[pair].append(r["instruction"])
+    rng = np.random.default_rng(seed)
+    out = []
+    for r in rows:
+        episode = int(r["episode_index"])
+        own = (humanize(r["target_name"]), humanize(r["placement_name"]))
+        others = [pair for pair in asks if pair != own and set(pair) <= scenes[episode]]
+        if not others or rng.random() >= share:
+            continue
+        pair = others[rng.integers(len(others))]
+        instruction = asks[pair][rng.integers(len(asks[pair]))]
+        out.append(Stage1Sample(episode, int(r["frame_index"]), "compact", prompt_for("compact", instruction),
+                                f"{pair[0]} to {pair[1]}{PAIR_SEPARATOR.rstrip()}", open_ended=True))
+    return out
 
 
 def reasoning_for(dataset_root: str | Path, kind: str = "compact") -> dict[tuple[int, int], str]:

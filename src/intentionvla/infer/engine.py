@@ -121,6 +121,8 @@ class InferenceEngine:
             reasoning_vocabulary, self.stop_ids, len(tok), policy.device)  # (K,) sorted token ids, or None
         if reasoning_choices is not None and reasoning_objects is not None:
             raise ValueError("pass reasoning_choices or reasoning_objects, not both")
+        # the objects a paired reasoning may name ([]: none, or a grammar of plain phrases)
+        self.reasoning_objects = sorted(reasoning_objects or [])
         if reasoning_objects is not None:  # the pair, then the phrase (annotate.formats: the compact format)
             reasoning_choices = paired_phrases(reasoning_objects)
         choices = reasoning_choices if reasoning_choices is not None else policy.config.reasoning_choices

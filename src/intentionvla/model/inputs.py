@@ -116,13 +116,16 @@ def build_lm_batch(
     images: list,
     prompts: list[str],
     targets: list[str],
+    open_ended: list[bool] | None = None,
 ) -> dict[str, torch.Tensor]:
-    """Stage-1 batch: image + prompt -> target text (+ <|im_end|>), labels on the target only."""
-    if not len(images) == len(prompts) == len(targets):
-        raise ValueError("images, prompts and targets must have the same length")
+    """Stage-1 batch: image + prompt -> target text (+ <|im_end|>, except where `open_ended`:
+    the target's first words only), labels on the target only."""
+    open_ended = open_ended if open_ended is not None else [False] * len(targets)
+    if not len(images) == len(prompts) == len(targets) == len(open_ended):
+        raise ValueError("images, prompts, targets and open_ended must have the same length")
     im_end = processor.tokenizer.convert_tokens_to_ids(IM_END)
     encoded = [encode_prompt(processor, im, p) for im, p in zip(images, prompts)]
-    tails = [encode_text(processor, t) + [im_end] for t in targets]
+    tails = [encode_text(processor, t) + ([] if open else [im_end]) for t, open in zip(targets, open_ended)]
     return collate(encoded, tails, _pad_id(processor), label_tail=True)
 
 

@@ -89,9 +89,11 @@ class IntentionVLAPolicy(nn.Module):
         return fill_prompt(self.config.prompt_template, instruction)
 
     # ------------------------------------------------------------------ inputs
-    def build_lm_batch(self, images: list, prompts: list[str], targets: list[str]) -> dict[str, torch.Tensor]:
-        """Stage-1 chat inputs (labels masked on the prompt), on the policy's device."""
-        return self.to_device(inputs.build_lm_batch(self.processor, images, prompts, targets))
+    def build_lm_batch(self, images: list, prompts: list[str], targets: list[str],
+                       open_ended: list[bool] | None = None) -> dict[str, torch.Tensor]:
+        """Stage-1 chat inputs (labels masked on the prompt; an `open_ended` target's end is
+        not trained), on the policy's device."""
+        return self.to_device(inputs.build_lm_batch(self.processor, images, prompts, targets, open_ended))
 
     def build_action_batch(self, images: list, instructions: list[str],
                            reasonings: list[str] | None = None) -> dict[str, torch.Tensor]:

@@ -109,6 +109,26 @@ def _recipe(argv: list[str]) -> int:
     return 0
 
 
+def _collect_grounding(args: argparse.Namespace) -> int:
+    from intentionvla.eval.pose_frames import collect_grounding_frames
+
+    summary = collect_grounding_frames(args.policy, args.episodes, args.seed, args.every, args.out,
+                                       progress=not args.no_progress)
+    print(f"{summary['frames']} frames of {summary['rollouts']} grounding scenes ({summary['successes']} "
+          f"successes; kinds {', '.join(summary['objects'])}) -> {args.out}")
+    return 0
+
+
+def _collect_poses(args: argparse.Namespace) -> int:
+    from intentionvla.eval.pose_frames import collect_pose_frames
+
+    summary = collect_pose_frames(args.policy, [s for s in args.suites.split(",") if s], args.trials, args.seed,
+                                  args.every, args.out, progress=not args.no_progress)
+    print(f"{summary['frames']} frames of {summary['rollouts']} rollouts ({summary['successes']} successes) "
+          f"-> {args.out}")
+    return 0
+
+
 def register(subparsers) -> dict:
     """`train --config NAME ...` (a named recipe, train.recipe) or `train STAGE ...`."""
     from intentionvla.core.usage import OneLineParser
@@ -144,4 +164,30 @@ def register(subparsers) -> dict:
     probe.add_argument("--json", help="also write the numbers to this file")
     probe.add_argument("--no-progress", action="store_true")
     probe.set_defaults(func=_probe_image)
+    # the localizer's training data: a policy's rollouts / the expert's grounding scenes (eval.pose_frames)
+    from intentionvla.eval.pose_frames import GROUNDING_EVERY, GROUNDING_SEED
+
+    collect = stages.add_parser(
+        "collect-poses", help="roll an object_poses policy out and keep its frames with the true poses "
+                              "(for `train localizer`)")
+    collect.add_argument("--policy", required=True, help="an object_poses policy checkpoint")
+    collect.add_argument("--out", required=True, help="the frames file to write (.safetensors)")
+    collect.add_argument("--suites", default="id-direct,id-intention",
+                         help="suites to roll out (default: the in-distribution ones)")
+    collect.add_argument("--trials", type=int, default=6, help="rollouts per task (default 6)")
+    collect.add_argument("--seed", type=int, default=1, help="eval's plan seed (default 1; eval's own is 0)")
+    collect.add_argument("--every", type=int, default=2, help="keep every k-th control step (default 2)")
+    collect.add_argument("--no-progress", action="store_true")
+    collect.set_defaults(func=_collect_poses)
+    ground = stages.add_parser(
+        "collect-grounding", help="the scripted expert on grounding scenes (other looks of a kind), frames "
+                                  "labelled by kind (for `train localizer --add-objects --namer text`)")
+    ground.add_argument("--policy", required=True, help="an object_poses policy checkpoint (its frozen CNN)")
+    ground.add_argument("--out", required=True, help="the frames file to write (.safetensors)")
+    ground.add_argument("--episodes", type=int, default=420, help="grounding scenes (default 420)")
+    ground.add_argument("--seed", type=int, default=GROUNDING_SEED, help=f"scene seed (default {GROUNDING_SEED})")
+    ground.add_argument("--every", type=int, default=GROUNDING_EVERY,
+                        help=f"keep every k-th control step (default {GROUNDING_EVERY})")
+    ground.add_argument("--no-progress", action="store_true")
+    ground.set_defaults(func=_collect_grounding)
     return {"train": stages}

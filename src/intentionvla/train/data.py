@@ -291,6 +291,7 @@ class ChatExample:
     target: str
     kind: str
     key: tuple[int, int]  # (episode_index, frame_index)
+    open_ended: bool = False  # the target is a text's first words: its end is not trained
 
 
 def parse_format_weights(spec: str | Mapping[str, float] | None) -> dict[str, float]:
@@ -332,13 +333,18 @@ class Stage1Dataset:
     @classmethod
     def from_dataset(cls, root: str | Path, policy_type: str = "intentionvla", drop: Sequence[str] = (),
                      format_weights: Mapping[str, float] | None = None,
-                     camera: str = CAMERA) -> "Stage1Dataset":
+                     camera: str = CAMERA, counterfactual_pairs: float = 0.0, seed: int = 0) -> "Stage1Dataset":
         """Read `<root>` (LeRobot v3.0) and its reasoning annotations: the policy type's
-        stage-1 formats (core.policy_types; minus `drop`)."""
+        stage-1 formats (core.policy_types; minus `drop`), and with `counterfactual_pairs`
+        > 0 that share of extra compact samples naming another pair of the scene
+        (annotate.formats.counterfactual_pairs; a policy whose compact reasoning leads with its pair)."""
+        from intentionvla.annotate.formats import counterfactual_pairs as counterfactuals
         from intentionvla.annotate.formats import render_stage1_samples
 
         formats = get_policy_type(policy_type).stage1_formats
         samples = render_stage1_samples(root, drop=tuple(drop), formats=formats)
+        if counterfactual_pairs and "compact" in formats and "compact" not in drop:
+            samples += counterfactuals(root, counterfactual_pairs, seed)
         return cls(samples, LeRobotFrames(root, camera), format_weights)
 
     def __len__(self) -> int:
@@ -347,7 +353,7 @@ class Stage1Dataset:
     def __getitem__(self, index: int) -> ChatExample:
         s = self.samples[index]
         return ChatExample(self.frames.image(s.episode_index, s.frame_index), s.prompt, s.target,
-                           s.kind, (int(s.episode_index), int(s.frame_index)))
+                           s.kind, (int(s.episode_index), int(s.frame_index)), getattr(s, "open_ended", False))
 
     def sample_weights(self) -> np.ndarray | None:
         """Per-sample draw weights giving each format its share of the mix

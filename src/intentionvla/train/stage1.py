@@ -62,6 +62,10 @@ class Stage1Config(LoopConfig):
     # keep the LM's pretrained token embeddings (and the head tied to them) frozen: no
     # gradient for the 28 M-parameter vocabulary matrix, no optimizer state for it
     freeze_embeddings: bool = False
+    # extra compact samples, this share of the frames, whose instruction asks for another pair
+    # of the same scene and whose target is that pair only (annotate.formats.counterfactual_pairs):
+    # the pair the reasoning leads with then comes from the words, not from a memorized scene
+    counterfactual_pairs: float = 0.0
     lora: bool = False  # train LoRA adapters instead of the whole VLM
     lora_rank: int = 16
     lora_alpha: int = 32
@@ -89,6 +93,8 @@ class Stage1Config(LoopConfig):
         # set only when they differ from the default, so runs from before them resume
         optional = {"adapter_lr_scale": self.adapter_lr_scale} if self.adapter_lr_scale != 1.0 else {}
         optional.update({k: True for k in ("group_formats", "freeze_embeddings") if getattr(self, k)})
+        if self.counterfactual_pairs:
+            optional["counterfactual_pairs"] = self.counterfactual_pairs
         return {"stage": 1, **{k: getattr(self, k) for k in keep}, **optional,
                 "model_overrides": set_fields(self.model_overrides)}
 
@@ -245,7 +251,8 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
     if dataset is None:
         if not cfg.dataset:
             raise ValueError("--dataset is required")
-        dataset = Stage1Dataset.from_dataset(cfg.dataset, cfg.policy_type, cfg.drop, weights, cfg.camera)
+        dataset = Stage1Dataset.from_dataset(cfg.dataset, cfg.policy_type, cfg.drop, weights, cfg.camera,
+                                             cfg.counterfactual_pairs, cfg.seed)
     accelerator = accelerator or make_accelerator(cfg.mixed_precision)
     out = Path(cfg.out)
 
@@ -272,7 +279,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
     def make_batch(indices: np.ndarray) -> dict[str, torch.Tensor]:
         examples = [dataset[int(i)] for i in indices]
         return policy.build_lm_batch([x.image for x in examples], [x.prompt for x in examples],
-                                     [x.target for x in examples])
+                                     [x.target for x in examples], [x.open_ended for x in examples])
 
     # The objects the compact reasoning names: the engine decodes under this grammar; a
     # reasoning without one (ECoT) is decoded among the tokens of its training texts.
