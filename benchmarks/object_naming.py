@@ -47,11 +47,13 @@ from intentionvla.core.grammar import humanize
 STAND_INS = {"real hand": "hand", "moving hand": "hand"}
 
 
-def reasoning_names(engine) -> bool:
+def reasoning_names(policy_path: str, engine) -> bool:
     """Whether the policy's objects are the pair its decoded reasoning names: pose_namer
-    "reasoning", or a stage-1 checkpoint (no head yet) trained on the paired grammar."""
-    head = engine.policy.object_poses
-    return bool(engine.reasoning_objects) and (head is None or engine.config.pose_namer == "reasoning")
+    "reasoning", or a stage-1 checkpoint (its pose head untrained) of the paired grammar."""
+    from intentionvla.core.atomic import read_json
+
+    stage = (read_json(os.path.join(policy_path, "config.json"), "checkpoint config").get("extra") or {}).get("stage")
+    return bool(engine.reasoning_objects) and (stage == 1 or engine.config.pose_namer == "reasoning")
 
 
 def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: int, blank_image: bool = False) -> dict:
@@ -64,7 +66,7 @@ def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: in
     policy = CheckpointPolicy.from_checkpoint(policy_path)
     model = policy.engine.policy
     head = model.object_poses
-    by_reasoning = reasoning_names(policy.engine)
+    by_reasoning = reasoning_names(policy_path, policy.engine)
     if head is None and not by_reasoning:
         raise SystemExit(f"{policy_path} names no objects: it has no object_poses head and its reasoning no pair")
     plan = plan_trials(parse_suites(suites), trials, seed)

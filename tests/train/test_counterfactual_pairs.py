@@ -1,6 +1,6 @@
 """Counterfactual pairs (annotate.formats.counterfactual_pairs): extra compact samples that
-ask, on a frame, for another pair of the same scene, so the pair a reasoning leads with
-must come from the instruction and cannot come from a memorized scene."""
+show a frame's instruction with another episode's image and train only its pair, so the
+pair a reasoning leads with must come from the instruction, not from a memorized scene."""
 from __future__ import annotations
 
 import pytest
@@ -9,7 +9,7 @@ from intentionvla.annotate.formats import counterfactual_pairs, load_reasoning
 from intentionvla.core.grammar import humanize
 from intentionvla.core.prompts import prompt_for
 
-TASKS = ["phone_on_hand", "rag_on_hand"]  # two pairs whose objects share the training scenes
+TASKS = ["phone_on_hand", "rag_on_hand"]  # two pairs, one episode each
 
 
 @pytest.fixture(scope="module")
@@ -23,22 +23,19 @@ def two_pairs(tmp_path_factory):
     return root
 
 
-def test_each_counterfactual_asks_for_another_pair_of_its_own_scene(two_pairs):
-    from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
-
+def test_each_counterfactual_shows_an_instruction_on_another_episodes_image(two_pairs):
     rows = load_reasoning(two_pairs)
-    own = {int(r["episode_index"]): (humanize(r["target_name"]), humanize(r["placement_name"])) for r in rows}
-    asks = {(humanize(r["target_name"]), humanize(r["placement_name"]), r["instruction"]) for r in rows}
-    scenes = {e: {humanize(n) for n in LeRobotV3Dataset(two_pairs).episode_meta(e)["object_names"]} for e in own}
+    frames = {(int(r["episode_index"]), int(r["frame_index"])) for r in rows}
+    asks = {r["instruction"]: (humanize(r["target_name"]), humanize(r["placement_name"]), int(r["episode_index"]))
+            for r in rows}
     samples = counterfactual_pairs(two_pairs, 1.0, seed=0)
-    assert len(samples) == len(rows)  # share 1: every frame, each scene holding the other pair
+    assert len(samples) == len(rows)  # share 1: one for every frame
     for s in samples:
-        target, destination = s.target.removesuffix(":").split(" to ")
-        assert s.open_ended and s.kind == "compact" and s.target.endswith(":")
-        assert (target, destination) != own[s.episode_index] and {target, destination} <= scenes[s.episode_index]
-        instruction = s.prompt.removesuffix(prompt_for("compact", "").lstrip())
-        assert s.prompt == prompt_for("compact", instruction.strip())
-        assert (target, destination, instruction.strip()) in asks  # an instruction that asks for that pair
+        instruction = s.prompt.removesuffix(prompt_for("compact", "").lstrip()).strip()
+        target, destination, episode = asks[instruction]  # an instruction of the data, with the pair it asks for
+        assert s.prompt == prompt_for("compact", instruction) and s.target == f"{target} to {destination}:"
+        assert s.open_ended and s.kind == "compact"
+        assert (s.episode_index, s.frame_index) in frames and s.episode_index != episode  # another episode's image
     half = counterfactual_pairs(two_pairs, 0.5, seed=0)
     assert 0 < len(half) < len(samples) and half == counterfactual_pairs(two_pairs, 0.5, seed=0)  # seeded
     assert counterfactual_pairs(two_pairs, 0.0) == []

@@ -104,39 +104,30 @@ def render_stage1_samples(dataset_root: str | Path, drop: Iterable[str] = (),
 
 def counterfactual_pairs(dataset_root: str | Path, share: float, seed: int = 0) -> list[Stage1Sample]:
     """Compact samples that teach the pair to come from the words, not the scene: for a
-    share of the frames, the instruction of another episode whose two objects are both in
-    this frame's scene (the episode's `object_names`), and as target only the pair that
-    instruction asks for ("rag to hand:", open-ended: the move that would follow is not
-    known). Without them a VLM can name the pair from the scene it memorized with its
-    instruction, which says nothing on a new scene."""
+    share of the frames, that frame's instruction shown with the image of a frame of another
+    episode (drawn at random), and as target only the pair the instruction asks for ("rag to
+    hand:", open-ended: the move that would follow on that image is not known). Each image
+    then goes with many instructions and each instruction with many scenes; without them a
+    VLM trained on a few hundred scenes can name the pair from the scene it memorized with
+    its instruction, which says nothing on a new scene."""
     from intentionvla.core.grammar import PAIR_SEPARATOR, humanize
-    from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
     if not 0.0 <= share <= 1.0:
         raise ValueError(f"the counterfactual pairs' share must be in [0, 1], got {share}")
     rows = load_reasoning(dataset_root)
-    if share == 0.0 or not rows:
+    episodes = np.array([int(r["episode_index"]) for r in rows])
+    if share == 0.0 or len(set(episodes.tolist())) < 2:
         return []
-    dataset = LeRobotV3Dataset(dataset_root)
-    scenes = {e: {humanize(n) for n in dataset.episode_meta(e)["object_names"]}
-              for e in sorted({int(r["episode_index"]) for r in rows})}
-    asks: dict[tuple[str, str], list[str]] = {}  # (target, destination) -> the instructions that ask for it
-    for r in rows:
-        pair = (humanize(r["target_name"]), humanize(r["placement_name"]))
-        if r["instruction"] not in asks.setdefault(pair, []):
-            asks[pair].append(r["instruction"])
     rng = np.random.default_rng(seed)
     out = []
     for r in rows:
-        episode = int(r["episode_index"])
-        own = (humanize(r["target_name"]), humanize(r["placement_name"]))
-        others = [pair for pair in asks if pair != own and set(pair) <= scenes[episode]]
-        if not others or rng.random() >= share:
+        if rng.random() >= share:
             continue
-        pair = others[rng.integers(len(others))]
-        instruction = asks[pair][rng.integers(len(asks[pair]))]
-        out.append(Stage1Sample(episode, int(r["frame_index"]), "compact", prompt_for("compact", instruction),
-                                f"{pair[0]} to {pair[1]}{PAIR_SEPARATOR.rstrip()}", open_ended=True))
+        others = np.flatnonzero(episodes != int(r["episode_index"]))
+        shown = rows[int(others[rng.integers(len(others))])]
+        pair = f"{humanize(r['target_name'])} to {humanize(r['placement_name'])}{PAIR_SEPARATOR.rstrip()}"
+        out.append(Stage1Sample(int(shown["episode_index"]), int(shown["frame_index"]), "compact",
+                                prompt_for("compact", r["instruction"]), pair, open_ended=True))
     return out
 
 

@@ -67,8 +67,8 @@ class Recipe:
     stage1_format_weights: dict[str, float] = field(default_factory=lambda: dict(READS_SCENE_FORMAT_WEIGHTS))
     stage1_group_formats: bool = True  # stage-1 batches of one format each (less padding)
     stage1_freeze_embeddings: bool = True  # stage 1 leaves the LM's pretrained vocabulary matrix frozen
-    # extra compact samples (this share of the frames) asking for another pair of the same
-    # scene, the pair alone as target: the reasoning's pair then comes from the words
+    # extra compact samples (this share of the frames): a frame's instruction on another
+    # episode's image, its pair alone as target: the reasoning's pair then comes from the words
     stage1_counterfactual_pairs: float = 0.0
     stage2_steps: int = 1600
     stage2_batch_size: int = 64
@@ -153,7 +153,7 @@ RECIPES: dict[str, Recipe] = {
                    stage2_steps=2, stage2_batch_size=4, stage2_warmup_steps=0, stage2_frame_stride=1,
                    **_paper_stage1()),
     "demo": Recipe(),
-    "reasoning-names": Recipe(pose_namer="reasoning", stage1_counterfactual_pairs=0.5),
+    "reasoning-names": Recipe(pose_namer="reasoning", stage1_counterfactual_pairs=1.0),
     "demo-8-layers": Recipe(lm_layers=8, stage1_steps=100, stage2_steps=2000, pose_namer="vlm", **_paper_stage1()),
     "reads-scene": Recipe(pose_namer="vlm", stage2_steps=2000),
     "sim-best": Recipe(lm_layers=8, pose_namer="vlm", stage1_steps=300, stage2_steps=4000, stage2_frame_stride=1,

@@ -62,9 +62,9 @@ class Stage1Config(LoopConfig):
     # keep the LM's pretrained token embeddings (and the head tied to them) frozen: no
     # gradient for the 28 M-parameter vocabulary matrix, no optimizer state for it
     freeze_embeddings: bool = False
-    # extra compact samples, this share of the frames, whose instruction asks for another pair
-    # of the same scene and whose target is that pair only (annotate.formats.counterfactual_pairs):
-    # the pair the reasoning leads with then comes from the words, not from a memorized scene
+    # extra compact samples, this share of the frames: a frame's instruction on another
+    # episode's image, its pair alone as target (annotate.formats.counterfactual_pairs): the
+    # pair the reasoning leads with then comes from the words, not from a memorized scene
     counterfactual_pairs: float = 0.0
     lora: bool = False  # train LoRA adapters instead of the whole VLM
     lora_rank: int = 16
