@@ -71,7 +71,7 @@ def test_a_named_config_sets_the_defaults_and_flags_override_it():
     assert _parse([]).appearances == "varied" and _parse([]).stage2_frame_stride == 2
     assert _parse(["--stage1-format-weights.spatial", "3"]).stage1_format_weights["spatial"] == 3.0
     assert _parse([]).stage1_format_weights["spatial"] == 2.0  # the flag changed a copy
-    with pytest.raises(SystemExit, match="--config must be one of tiny, demo, reasoning-names, demo-8-layers, "
+    with pytest.raises(SystemExit, match="--config must be one of tiny, demo, text-namer, demo-8-layers, "
                                          "reads-scene, sim-best, paper, paper-tiny, qwen2.5-vl"):
         _parse(["--config", "huge"])
     with pytest.raises(SystemExit, match="--pose-namer must be one of 'vlm', 'text', 'reasoning'"):

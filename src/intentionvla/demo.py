@@ -36,7 +36,7 @@ CONFIG_FILE = "demo.json"  # <out>/demo.json: the demo's resolved config and its
 class DemoConfig(Recipe):
     """`make demo`: record -> annotate -> stage 1 -> stage 2 -> eval -> report, each step
     printed as the command a user would type. `--config NAME` starts from a named recipe
-    (train.recipe.RECIPES: tiny, demo, reasoning-names, demo-8-layers, reads-scene, sim-best,
+    (train.recipe.RECIPES: tiny, demo, text-namer, demo-8-layers, reads-scene, sim-best,
     paper, paper-tiny, qwen2.5-vl) and its recording and evaluation settings; any flag then
     overrides it. The defaults are `make demo`'s: the `demo` recipe on 20 demonstrations per
     task with five hand looks, evaluated on the dev and the test suites."""
@@ -64,7 +64,7 @@ DEMO_CONFIGS = {
     "tiny": _demo("tiny", appearances="fixed", episodes_per_task=1, image_size=112, trials=1, workers=1,
                   test_suites=""),
     "demo": _demo("demo"),
-    "reasoning-names": _demo("reasoning-names"),
+    "text-namer": _demo("text-namer"),
     "demo-8-layers": _demo("demo-8-layers"),
     "reads-scene": _demo("reads-scene"),
     "sim-best": _demo("sim-best", episodes_per_task=30),

@@ -23,7 +23,7 @@ def test_each_recipe_reaches_the_stage1_model_config():
 
 
 def test_the_reading_stage1_reaches_its_run_and_the_others_keep_the_papers(tmp_path):
-    for name in ("demo", "reads-scene", "reasoning-names"):  # a stage 1 whose VLM reads the scene
+    for name in ("demo", "reads-scene", "text-namer"):  # a stage 1 whose VLM reads the scene
         run = stage1_config(RECIPES[name], tmp_path / "ds", tmp_path / "s1")
         assert run.format_weights == READS_SCENE_FORMAT_WEIGHTS and run.group_formats and run.freeze_embeddings
         assert run.run_config()["group_formats"] and run.steps == 1000 and run.resume
@@ -37,13 +37,25 @@ def test_the_reading_stage1_reaches_its_run_and_the_others_keep_the_papers(tmp_p
         assert "group_formats" not in paper.run_config()
 
 
+def test_the_default_learns_the_pair_from_the_words_and_baselines_name_from_their_own_states(tmp_path):
+    from intentionvla.train.recipe import for_policy_type
+
+    assert stage1_config(RECIPES["demo"], tmp_path / "ds", tmp_path / "s1").counterfactual_pairs == 1.0
+    assert stage1_config(RECIPES["text-namer"], tmp_path / "ds", tmp_path / "s1").counterfactual_pairs == 0.0
+    assert for_policy_type(RECIPES["demo"], "intentionvla") == RECIPES["demo"]
+    for baseline in ("action-only", "pi0", "ecot"):  # no paired compact reasoning: the classifier over its states
+        own = for_policy_type(RECIPES["demo"], baseline)
+        assert (own.pose_namer, own.stage1_counterfactual_pairs) == ("vlm", 0.0)
+    assert for_policy_type(RECIPES["text-namer"], "action-only").pose_namer == "text"  # a named option stays
+
+
 def test_the_pose_namer_labels_and_chunk_execution_reach_stage2(tmp_path):
     default = stage2_config(RECIPES["demo"], tmp_path / "ds", tmp_path / "s1", tmp_path / "policy")
-    assert default.namer == "text" and default.run_config()["namer"] == "text"
+    assert default.namer == "reasoning" and default.run_config()["namer"] == "reasoning"  # the decoded pair
     assert default.init == str(tmp_path / "s1") and default.pose_labels == "annotation"  # no simulator truth
     assert default.steps_per_chunk == 8 and default.frame_stride == 2
-    named = stage2_config(RECIPES["reasoning-names"], tmp_path / "ds", tmp_path / "s1", tmp_path / "p")
-    assert named.namer == "reasoning"  # the pose head reads the decoded pair
+    text = stage2_config(RECIPES["text-namer"], tmp_path / "ds", tmp_path / "s1", tmp_path / "p")
+    assert text.namer == "text"  # the option, by its name
     for name in ("demo-8-layers", "reads-scene", "paper-tiny", "sim-best"):  # the VLM's classifier names
         classifier = stage2_config(RECIPES[name], tmp_path / "ds", tmp_path / "s1", tmp_path / "p")
         assert classifier.namer == "" and "namer" not in classifier.run_config()

@@ -51,10 +51,10 @@ class Recipe:
     # the action expert also reads the two objects' poses, which a localizer finds in a frozen
     # CNN map (PolicyConfig.object_poses; off is the paper's setting)
     object_poses: bool = True
-    # what names the pose head's objects (PolicyConfig.pose_namer): "text", a sentence encoder
-    # over the instruction fitted in stage 2; "reasoning", the pair the policy's own decoded
-    # reasoning names; "vlm", a classifier over the prompt's states
-    pose_namer: str = "text"
+    # what names the pose head's objects (PolicyConfig.pose_namer): "reasoning", the pair the
+    # policy's own decoded reasoning names; "text", a sentence encoder over the instruction
+    # fitted in stage 2; "vlm", a classifier over the prompt's states
+    pose_namer: str = "reasoning"
     pose_selector: str = "prompt-mean"  # with pose_namer "vlm": which VLM states the classifier reads
     pose_readout: str = "joint"  # each object's height and yaw from both objects' features (joint) or its own (per-object)
     use_state: bool = True  # the action expert reads the robot state (proprioception) too
@@ -69,7 +69,7 @@ class Recipe:
     stage1_freeze_embeddings: bool = True  # stage 1 leaves the LM's pretrained vocabulary matrix frozen
     # extra compact samples (this share of the frames): a frame's instruction on another
     # episode's image, its pair alone as target: the reasoning's pair then comes from the words
-    stage1_counterfactual_pairs: float = 0.0
+    stage1_counterfactual_pairs: float = 1.0
     stage2_steps: int = 1600
     stage2_batch_size: int = 64
     stage2_lr: float = 5e-4
@@ -126,8 +126,10 @@ class Recipe:
 
 
 def _paper_stage1() -> dict[str, Any]:
-    """The paper's stage 1: every format in equal share, mixed batches, the whole LM trained."""
-    return dict(stage1_format_weights={}, stage1_group_formats=False, stage1_freeze_embeddings=False)
+    """The paper's stage 1: every format in equal share, mixed batches, the whole LM trained,
+    no counterfactual pairs."""
+    return dict(stage1_format_weights={}, stage1_group_formats=False, stage1_freeze_embeddings=False,
+                stage1_counterfactual_pairs=0.0)
 
 
 # The paper's setting (no object_poses head, the robot state not read) with the budget the
@@ -138,10 +140,11 @@ _PAPER = dict(object_poses=False, pose_namer="vlm", use_state=False, stage1_step
 # The named recipes (docs/training.md says what each needs and how it scores):
 #   tiny: every stage at toy scale on the random tiny backbone, minutes (the slow tests);
 #   demo: `make demo`'s, the default: the small pretrained backbone's first 2 LM layers, a
-#     stage 1 whose VLM reads the scene, the pose head told its objects by a text namer and
-#     learning their poses from the annotation (no simulator truth);
-#   reasoning-names: demo's, the pose head finding the two objects the policy's own decoded
-#     reasoning names (IntentionVLA as the paper means it);
+#     stage 1 whose VLM reads the scene and learns the pair from the words (counterfactual
+#     pairs), the pose head finding the two objects the policy's own decoded reasoning names
+#     and learning their poses from the annotation (no simulator truth);
+#   text-namer: demo's, the pose head told its objects by a text namer over the instruction
+#     (a sentence encoder fitted in stage 2; the reasoning does not steer it);
 #   demo-8-layers: the LM's first 8 layers, 100 stage-1 steps of the paper's mix, the VLM's
 #     classifier naming; reads-scene: demo's stage 1 with the VLM's classifier naming;
 #   sim-best: the simulator's best recipe (the ladder's rung 2: 8 layers, the pose head on the
@@ -153,9 +156,9 @@ RECIPES: dict[str, Recipe] = {
                    stage2_steps=2, stage2_batch_size=4, stage2_warmup_steps=0, stage2_frame_stride=1,
                    **_paper_stage1()),
     "demo": Recipe(),
-    "reasoning-names": Recipe(pose_namer="reasoning", stage1_counterfactual_pairs=1.0),
+    "text-namer": Recipe(pose_namer="text", stage1_counterfactual_pairs=0.0),
     "demo-8-layers": Recipe(lm_layers=8, stage1_steps=100, stage2_steps=2000, pose_namer="vlm", **_paper_stage1()),
-    "reads-scene": Recipe(pose_namer="vlm", stage2_steps=2000),
+    "reads-scene": Recipe(pose_namer="vlm", stage2_steps=2000, stage1_counterfactual_pairs=0.0),
     "sim-best": Recipe(lm_layers=8, pose_namer="vlm", stage1_steps=300, stage2_steps=4000, stage2_frame_stride=1,
                        pose_labels="environment_state", refine_localizer=True, refine_readout="per-object",
                        ground_scenes=300, **_paper_stage1()),
@@ -215,6 +218,17 @@ def stage2_config(recipe: Recipe, dataset: Path, init: Path, out: Path, train_vl
         save_every=SAVE_EVERY)
 
 
+def for_policy_type(recipe: Recipe, policy_type: str) -> Recipe:
+    """The recipe as a policy type trains it: one whose reasoning is not the paired compact
+    one (action-only, pi0, ECoT) names the pose head's objects from its own VLM states (the
+    classifier, pose_namer "vlm") where the recipe has the reasoning name them."""
+    from intentionvla.core.policy_types import get_policy_type
+
+    if recipe.pose_namer == "reasoning" and get_policy_type(policy_type).reasoning != "compact":
+        return dataclasses.replace(recipe, pose_namer="vlm", stage1_counterfactual_pairs=0.0)
+    return recipe
+
+
 def train_recipe(recipe: Recipe, dataset: str | Path, policy: str | Path, stage1: str | Path | None = None, *,
                  policy_type: str = "intentionvla", drop: str = "", train_vlm: bool = False,
                  max_steps: int | None = None, progress: bool = True, announce=None) -> dict[str, float]:
@@ -225,6 +239,7 @@ def train_recipe(recipe: Recipe, dataset: str | Path, policy: str | Path, stage1
     from .stage1 import run_stage1
     from .stage2 import run_stage2
 
+    recipe = for_policy_type(recipe, policy_type)
     recipe.validate()
     dataset, policy = Path(dataset), Path(policy)
     stage1 = Path(stage1) if stage1 is not None else beside(policy, "stage1")
@@ -294,7 +309,7 @@ def _refine(recipe: Recipe, dataset: Path, policy: Path, out: Path, times: dict[
 @dataclass
 class TrainConfig(Recipe):
     """`intentionvla train --config NAME --dataset DS --out DIR`: a named recipe (RECIPES:
-    tiny, demo, reasoning-names, demo-8-layers, reads-scene, sim-best, paper, paper-tiny,
+    tiny, demo, text-namer, demo-8-layers, reads-scene, sim-best, paper, paper-tiny,
     qwen2.5-vl) on an annotated LeRobot v3.0 dataset; any flag then overrides the recipe.
     Stage 1 into DIR/stage1, the policy into DIR/policy; re-run the same command to resume."""
 
