@@ -77,7 +77,7 @@ ALLOWED = {
     "sim": {"core", "data"},
     "annotate": {"core", "data"},
     "infer": {"core", "data", "model"},
-    "train": {"core", "data", "model", "annotate"},
+    "train": {"core", "data", "model", "annotate", "eval"},  # eval: a recipe's refinement rolls the policy out
     "serve": {"core", "data", "model", "infer"},
     "eval": {"core", "data", "model", "infer", "sim", "serve"},  # serve: its client, to evaluate a server
     "ladder": {"core", "data", "model", "sim", "annotate", "infer", "train", "eval"},
