@@ -110,9 +110,11 @@ def _recipe(argv: list[str]) -> int:
 
 
 def _collect_grounding(args: argparse.Namespace) -> int:
-    from intentionvla.eval.pose_frames import collect_grounding_frames
+    from intentionvla.eval.pose_frames import GROUNDING_EVERY, GROUNDING_SEED, collect_grounding_frames
 
-    summary = collect_grounding_frames(args.policy, args.episodes, args.seed, args.every, args.out,
+    seed = GROUNDING_SEED if args.seed is None else args.seed
+    every = GROUNDING_EVERY if args.every is None else args.every
+    summary = collect_grounding_frames(args.policy, args.episodes, seed, every, args.out,
                                        progress=not args.no_progress)
     print(f"{summary['frames']} frames of {summary['rollouts']} grounding scenes ({summary['successes']} "
           f"successes; kinds {', '.join(summary['objects'])}) -> {args.out}")
@@ -164,9 +166,8 @@ def register(subparsers) -> dict:
     probe.add_argument("--json", help="also write the numbers to this file")
     probe.add_argument("--no-progress", action="store_true")
     probe.set_defaults(func=_probe_image)
-    # the localizer's training data: a policy's rollouts / the expert's grounding scenes (eval.pose_frames)
-    from intentionvla.eval.pose_frames import GROUNDING_EVERY, GROUNDING_SEED
-
+    # the localizer's training data: a policy's rollouts / the expert's grounding scenes
+    # (eval.pose_frames, imported when they run: building the parser imports no torch)
     collect = stages.add_parser(
         "collect-poses", help="roll an object_poses policy out and keep its frames with the true poses "
                               "(for `train localizer`)")
@@ -185,9 +186,9 @@ def register(subparsers) -> dict:
     ground.add_argument("--policy", required=True, help="an object_poses policy checkpoint (its frozen CNN)")
     ground.add_argument("--out", required=True, help="the frames file to write (.safetensors)")
     ground.add_argument("--episodes", type=int, default=420, help="grounding scenes (default 420)")
-    ground.add_argument("--seed", type=int, default=GROUNDING_SEED, help=f"scene seed (default {GROUNDING_SEED})")
-    ground.add_argument("--every", type=int, default=GROUNDING_EVERY,
-                        help=f"keep every k-th control step (default {GROUNDING_EVERY})")
+    ground.add_argument("--seed", type=int, default=None, help="scene seed (default: eval.pose_frames.GROUNDING_SEED)")
+    ground.add_argument("--every", type=int, default=None,
+                        help="keep every k-th control step (default: eval.pose_frames.GROUNDING_EVERY)")
     ground.add_argument("--no-progress", action="store_true")
     ground.set_defaults(func=_collect_grounding)
     return {"train": stages}
