@@ -92,12 +92,35 @@ def test_hri_test_hands_share_no_part_with_a_training_look(suite):
         assert all(catalog[h].moves == ("reach", "carry") for h in hands)
 
 
-def test_the_checks_catch_the_copies_they_are_for():
-    """The dev split's grounding plates are recoloured copies of the evaluated plate, and
-    the training hand's appearance 4 repeats the dev hand's palm and fingers: the checks
-    must flag both (else a passing test above would mean nothing)."""
+def test_grounding_is_generic_and_copies_no_evaluated_object():
+    """Grounding stands for what a pretrained VLM knows of common kinds: ten or more kinds,
+    none a test kind, and no look a near-copy of an object any suite (dev or test)
+    evaluates as a destination; its scenes never name an evaluated pair."""
+    from intentionvla.sim.tasks import grounding_task
+
     catalog = load_catalog()
-    assert novelty.layout_distance(catalog["plate"].geoms, catalog["plate_white"].geoms) < novelty.NEAR_COPY
+    grounding = {n: s for n, s in catalog.items() if s.grounding}
+    assert len({s.kind for s in grounding.values()}) >= 10
+    assert not {s.kind for s in grounding.values()} & {s.kind for s in _test_objects().values() if s.kind != "hand"}
+    evaluated = {get_task(t).placement for suite in list_suites() for t in suite_tasks(suite)
+                 if get_task(t).group != "in_distribution"}
+    for name, spec in grounding.items():
+        for look in novelty.looks(spec):
+            for destination in evaluated:
+                distance = novelty.layout_distance(catalog[destination].geoms, look)
+                assert distance > novelty.NEAR_COPY, f"{name} is a near-copy of {destination} ({distance:.3f})"
+    rng = np.random.default_rng(0)
+    for k in range(200):
+        assert grounding_task(k, rng).placement not in evaluated
+
+
+def test_the_checks_catch_the_copies_they_are_for():
+    """A recoloured copy of the evaluated plate, and the training hand's appearance 4 (which
+    repeats the dev hand's palm and fingers): the checks must flag both (else a passing
+    test above would mean nothing)."""
+    catalog = load_catalog()
+    recoloured = [{**g, "rgba": [0.9, 0.1, 0.1, 1]} for g in catalog["plate"].geoms]
+    assert novelty.layout_distance(catalog["plate"].geoms, recoloured) < novelty.NEAR_COPY
     assert novelty.near_parts(catalog["real_hand"].geoms, catalog["hand"].appearance(4).geoms)
     moved = [{**g, "pos": list(np.add(g["pos"], [0.03, 0.0, 0.0]))} for g in catalog["plate"].geoms]
     assert novelty.layout_distance(catalog["plate"].geoms, moved) < 1e-9

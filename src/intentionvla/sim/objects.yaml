@@ -194,242 +194,61 @@ moving_hand:
   like: real_hand
   moving: true
 
-# Grounding objects (grounding: true): other looks of the novel objects' kinds (plates,
-# storage boxes, big pencil boxes) and mats, for the object_poses localizer's grounding
-# scenes (sim.tasks.grounding_task; docs/training.md, "Finding objects of a kind"). No task
-# of tasks.yaml uses them and recordings do not list them (catalog_names); the evaluated
-# novel objects (the grey plate, the transparent storage box, the big open blue pencil box)
-# are not among them: "grey" and "transparent" occur only on other kinds.
+# Grounding objects (grounding: true). They stand for what a pretrained VLM already knows
+# about common kinds of tabletop places before it sees this robot's data: eleven kinds of
+# surfaces and containers a household table holds (plates, dishes, mats, coasters, tiles,
+# trays, books, notebooks, cake stands, storage boxes, crates), two or more looks each.
+# The object_poses localizer's grounding scenes put a training target on or into them
+# (sim.tasks.grounding_task; docs/training.md, "Finding objects of a kind"). The kinds and
+# shapes were written from that list, not from an evaluated object: no look is a near-copy
+# of an evaluated destination or hand of any suite, dev or test (tests/sim/test_splits.py,
+# the near-copy check of sim.novelty), no test kind is among them, and no task of
+# tasks.yaml uses them (recordings do not list them: catalog_names).
 plate_white:
   kind: plate
   grounding: true
   description: white plate
   movable: false
-  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
+  surface: {center: [0, 0], half: [0.065, 0.065], top: 0.012}
   yaw: [-3.14, 3.14]
   geoms:
-    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.92, 0.92, 0.9, 1]}
-    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.83, 0.83, 0.81, 1]}
+    - {type: cylinder, size: [0.095, 0.003], pos: [0, 0, 0.009], rgba: [0.92, 0.92, 0.9, 1]}
+    - {type: cylinder, size: [0.045, 0.003], pos: [0, 0, 0.003], rgba: [0.8, 0.8, 0.78, 1]}
 
 plate_blue:
   kind: plate
-  grounding: true
+  like: plate_white
   description: blue plate
-  movable: false
-  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
-  yaw: [-3.14, 3.14]
   geoms:
-    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.22, 0.38, 0.8, 1]}
-    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.2, 0.34, 0.72, 1]}
-
-plate_red:
-  kind: plate
-  grounding: true
-  description: red plate
-  movable: false
-  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
-  yaw: [-3.14, 3.14]
-  geoms:
-    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.8, 0.18, 0.16, 1]}
-    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.72, 0.16, 0.14, 1]}
-
-plate_green:
-  kind: plate
-  grounding: true
-  description: green plate
-  movable: false
-  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
-  yaw: [-3.14, 3.14]
-  geoms:
-    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.22, 0.62, 0.28, 1]}
-    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.2, 0.56, 0.25, 1]}
+    - {type: cylinder, size: [0.095, 0.003], pos: [0, 0, 0.009], rgba: [0.22, 0.38, 0.8, 1]}
+    - {type: cylinder, size: [0.045, 0.003], pos: [0, 0, 0.003], rgba: [0.18, 0.3, 0.66, 1]}
 
 plate_yellow:
   kind: plate
-  grounding: true
+  like: plate_white
   description: yellow plate
-  movable: false
-  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
-  yaw: [-3.14, 3.14]
   geoms:
-    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.92, 0.8, 0.18, 1]}
-    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.83, 0.72, 0.16, 1]}
+    - {type: cylinder, size: [0.095, 0.003], pos: [0, 0, 0.009], rgba: [0.92, 0.8, 0.18, 1]}
+    - {type: cylinder, size: [0.045, 0.003], pos: [0, 0, 0.003], rgba: [0.78, 0.68, 0.15, 1]}
 
-plate_black:
-  kind: plate
+dish_red:
+  kind: dish
   grounding: true
-  description: black plate
+  description: red square dish
   movable: false
-  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
-  yaw: [-3.14, 3.14]
+  surface: {center: [0, 0], half: [0.06, 0.06], top: 0.012}
+  yaw: [-0.8, 0.8]
   geoms:
-    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.12, 0.12, 0.13, 1]}
-    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.11, 0.11, 0.12, 1]}
+    - {type: box, size: [0.08, 0.08, 0.003], pos: [0, 0, 0.009], rgba: [0.8, 0.18, 0.16, 1]}
+    - {type: box, size: [0.05, 0.05, 0.003], pos: [0, 0, 0.003], rgba: [0.68, 0.15, 0.13, 1]}
 
-plate_transparent:
-  kind: plate
-  grounding: true
-  description: transparent plate
-  movable: false
-  surface: {center: [0, 0], half: [0.075, 0.075], top: 0.012}
-  yaw: [-3.14, 3.14]
+dish_black:
+  kind: dish
+  like: dish_red
+  description: black square dish
   geoms:
-    - {type: cylinder, size: [0.11, 0.004], pos: [0, 0, 0.008], rgba: [0.85, 0.92, 1, 0.3]}
-    - {type: cylinder, size: [0.08, 0.004], pos: [0, 0, 0.004], rgba: [0.77, 0.83, 0.9, 0.3]}
-
-storage_box_red:
-  kind: storage_box
-  grounding: true
-  description: red storage box
-  movable: false
-  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
-  yaw: [-0.5, 0.5]
-  geoms:
-    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.8, 0.18, 0.16, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.8, 0.18, 0.16, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.8, 0.18, 0.16, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.8, 0.18, 0.16, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.8, 0.18, 0.16, 1]}
-
-storage_box_green:
-  kind: storage_box
-  grounding: true
-  description: green storage box
-  movable: false
-  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
-  yaw: [-0.5, 0.5]
-  geoms:
-    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.22, 0.62, 0.28, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.22, 0.62, 0.28, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.22, 0.62, 0.28, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.22, 0.62, 0.28, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.22, 0.62, 0.28, 1]}
-
-storage_box_yellow:
-  kind: storage_box
-  grounding: true
-  description: yellow storage box
-  movable: false
-  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
-  yaw: [-0.5, 0.5]
-  geoms:
-    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.92, 0.8, 0.18, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.92, 0.8, 0.18, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.92, 0.8, 0.18, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.92, 0.8, 0.18, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.92, 0.8, 0.18, 1]}
-
-storage_box_white:
-  kind: storage_box
-  grounding: true
-  description: white storage box
-  movable: false
-  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
-  yaw: [-0.5, 0.5]
-  geoms:
-    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.92, 0.92, 0.9, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.92, 0.92, 0.9, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.92, 0.92, 0.9, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.92, 0.92, 0.9, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.92, 0.92, 0.9, 1]}
-
-storage_box_black:
-  kind: storage_box
-  grounding: true
-  description: black storage box
-  movable: false
-  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
-  yaw: [-0.5, 0.5]
-  geoms:
-    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.12, 0.12, 0.13, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.12, 0.12, 0.13, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.12, 0.12, 0.13, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.12, 0.12, 0.13, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.12, 0.12, 0.13, 1]}
-
-storage_box_grey:
-  kind: storage_box
-  grounding: true
-  description: grey storage box
-  movable: false
-  container: {floor: 0.004, half: [0.085, 0.06], rim: 0.08}
-  yaw: [-0.5, 0.5]
-  geoms:
-    - {type: box, size: [0.09, 0.065, 0.002], pos: [0, 0, 0.002], rgba: [0.55, 0.55, 0.57, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, 0.0625, 0.04], rgba: [0.55, 0.55, 0.57, 1]}
-    - {type: box, size: [0.09, 0.0025, 0.04], pos: [0, -0.0625, 0.04], rgba: [0.55, 0.55, 0.57, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [0.0875, 0, 0.04], rgba: [0.55, 0.55, 0.57, 1]}
-    - {type: box, size: [0.0025, 0.06, 0.04], pos: [-0.0875, 0, 0.04], rgba: [0.55, 0.55, 0.57, 1]}
-
-pencil_box_big_red:
-  kind: pencil_box_big
-  grounding: true
-  description: big red pencil box
-  movable: false
-  container: {floor: 0.004, half: [0.122, 0.042], rim: 0.05}
-  yaw: [-0.5, 0.5]
-  geoms:
-    - {type: box, size: [0.13, 0.05, 0.002], pos: [0, 0, 0.002], rgba: [0.8, 0.18, 0.16, 1]}
-    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, 0.046, 0.025], rgba: [0.8, 0.18, 0.16, 1]}
-    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, -0.046, 0.025], rgba: [0.8, 0.18, 0.16, 1]}
-    - {type: box, size: [0.004, 0.042, 0.025], pos: [0.126, 0, 0.025], rgba: [0.8, 0.18, 0.16, 1]}
-    - {type: box, size: [0.004, 0.042, 0.025], pos: [-0.126, 0, 0.025], rgba: [0.8, 0.18, 0.16, 1]}
-
-pencil_box_big_green:
-  kind: pencil_box_big
-  grounding: true
-  description: big green pencil box
-  movable: false
-  container: {floor: 0.004, half: [0.122, 0.042], rim: 0.05}
-  yaw: [-0.5, 0.5]
-  geoms:
-    - {type: box, size: [0.13, 0.05, 0.002], pos: [0, 0, 0.002], rgba: [0.22, 0.62, 0.28, 1]}
-    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, 0.046, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
-    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, -0.046, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
-    - {type: box, size: [0.004, 0.042, 0.025], pos: [0.126, 0, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
-    - {type: box, size: [0.004, 0.042, 0.025], pos: [-0.126, 0, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
-
-pencil_box_big_yellow:
-  kind: pencil_box_big
-  grounding: true
-  description: big yellow pencil box
-  movable: false
-  container: {floor: 0.004, half: [0.122, 0.042], rim: 0.05}
-  yaw: [-0.5, 0.5]
-  geoms:
-    - {type: box, size: [0.13, 0.05, 0.002], pos: [0, 0, 0.002], rgba: [0.92, 0.8, 0.18, 1]}
-    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, 0.046, 0.025], rgba: [0.92, 0.8, 0.18, 1]}
-    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, -0.046, 0.025], rgba: [0.92, 0.8, 0.18, 1]}
-    - {type: box, size: [0.004, 0.042, 0.025], pos: [0.126, 0, 0.025], rgba: [0.92, 0.8, 0.18, 1]}
-    - {type: box, size: [0.004, 0.042, 0.025], pos: [-0.126, 0, 0.025], rgba: [0.92, 0.8, 0.18, 1]}
-
-pencil_box_big_black:
-  kind: pencil_box_big
-  grounding: true
-  description: big black pencil box
-  movable: false
-  container: {floor: 0.004, half: [0.122, 0.042], rim: 0.05}
-  yaw: [-0.5, 0.5]
-  geoms:
-    - {type: box, size: [0.13, 0.05, 0.002], pos: [0, 0, 0.002], rgba: [0.12, 0.12, 0.13, 1]}
-    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, 0.046, 0.025], rgba: [0.12, 0.12, 0.13, 1]}
-    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, -0.046, 0.025], rgba: [0.12, 0.12, 0.13, 1]}
-    - {type: box, size: [0.004, 0.042, 0.025], pos: [0.126, 0, 0.025], rgba: [0.12, 0.12, 0.13, 1]}
-    - {type: box, size: [0.004, 0.042, 0.025], pos: [-0.126, 0, 0.025], rgba: [0.12, 0.12, 0.13, 1]}
-
-pencil_box_big_transparent:
-  kind: pencil_box_big
-  grounding: true
-  description: big transparent pencil box
-  movable: false
-  container: {floor: 0.004, half: [0.122, 0.042], rim: 0.05}
-  yaw: [-0.5, 0.5]
-  geoms:
-    - {type: box, size: [0.13, 0.05, 0.002], pos: [0, 0, 0.002], rgba: [0.85, 0.92, 1, 0.3]}
-    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, 0.046, 0.025], rgba: [0.85, 0.92, 1, 0.3]}
-    - {type: box, size: [0.13, 0.004, 0.025], pos: [0, -0.046, 0.025], rgba: [0.85, 0.92, 1, 0.3]}
-    - {type: box, size: [0.004, 0.042, 0.025], pos: [0.126, 0, 0.025], rgba: [0.85, 0.92, 1, 0.3]}
-    - {type: box, size: [0.004, 0.042, 0.025], pos: [-0.126, 0, 0.025], rgba: [0.85, 0.92, 1, 0.3]}
+    - {type: box, size: [0.08, 0.08, 0.003], pos: [0, 0, 0.009], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.05, 0.05, 0.003], pos: [0, 0, 0.003], rgba: [0.2, 0.2, 0.21, 1]}
 
 mat_grey:
   kind: mat
@@ -443,33 +262,191 @@ mat_grey:
 
 mat_purple:
   kind: mat
-  grounding: true
+  like: mat_grey
   description: purple mat
-  movable: false
-  surface: {center: [0, 0], half: [0.07, 0.05], top: 0.004}
-  yaw: [-0.5, 0.5]
   geoms:
     - {type: box, size: [0.08, 0.06, 0.002], pos: [0, 0, 0.002], rgba: [0.5, 0.28, 0.65, 1]}
 
 mat_orange:
   kind: mat
-  grounding: true
+  like: mat_grey
   description: orange mat
-  movable: false
-  surface: {center: [0, 0], half: [0.07, 0.05], top: 0.004}
-  yaw: [-0.5, 0.5]
   geoms:
     - {type: box, size: [0.08, 0.06, 0.002], pos: [0, 0, 0.002], rgba: [0.92, 0.5, 0.12, 1]}
 
-mat_blue:
-  kind: mat
+coaster_green:
+  kind: coaster
   grounding: true
-  description: blue mat
+  description: green coaster
   movable: false
-  surface: {center: [0, 0], half: [0.07, 0.05], top: 0.004}
+  surface: {center: [0, 0], half: [0.035, 0.035], top: 0.006}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.05, 0.003], pos: [0, 0, 0.003], rgba: [0.22, 0.62, 0.28, 1]}
+
+coaster_brown:
+  kind: coaster
+  like: coaster_green
+  description: brown coaster
+  geoms:
+    - {type: cylinder, size: [0.05, 0.003], pos: [0, 0, 0.003], rgba: [0.5, 0.33, 0.2, 1]}
+
+tile_white:
+  kind: tile
+  grounding: true
+  description: white tile
+  movable: false
+  surface: {center: [0, 0], half: [0.04, 0.04], top: 0.008}
+  yaw: [-0.8, 0.8]
+  geoms:
+    - {type: box, size: [0.05, 0.05, 0.004], pos: [0, 0, 0.004], rgba: [0.9, 0.88, 0.84, 1]}
+
+tile_blue:
+  kind: tile
+  like: tile_white
+  description: blue tile
+  geoms:
+    - {type: box, size: [0.05, 0.05, 0.004], pos: [0, 0, 0.004], rgba: [0.16, 0.3, 0.62, 1]}
+
+tray_black:
+  kind: tray
+  grounding: true
+  description: black tray
+  movable: false
+  container: {floor: 0.006, half: [0.11, 0.07], rim: 0.02}
   yaw: [-0.5, 0.5]
   geoms:
-    - {type: box, size: [0.08, 0.06, 0.002], pos: [0, 0, 0.002], rgba: [0.22, 0.38, 0.8, 1]}
+    - {type: box, size: [0.12, 0.08, 0.003], pos: [0, 0, 0.003], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.12, 0.003, 0.008], pos: [0, 0.077, 0.012], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.12, 0.003, 0.008], pos: [0, -0.077, 0.012], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.003, 0.074, 0.008], pos: [0.117, 0, 0.012], rgba: [0.12, 0.12, 0.13, 1]}
+    - {type: box, size: [0.003, 0.074, 0.008], pos: [-0.117, 0, 0.012], rgba: [0.12, 0.12, 0.13, 1]}
+
+tray_silver:
+  kind: tray
+  like: tray_black
+  description: silver tray
+  geoms:
+    - {type: box, size: [0.12, 0.08, 0.003], pos: [0, 0, 0.003], rgba: [0.75, 0.76, 0.78, 1]}
+    - {type: box, size: [0.12, 0.003, 0.008], pos: [0, 0.077, 0.012], rgba: [0.75, 0.76, 0.78, 1]}
+    - {type: box, size: [0.12, 0.003, 0.008], pos: [0, -0.077, 0.012], rgba: [0.75, 0.76, 0.78, 1]}
+    - {type: box, size: [0.003, 0.074, 0.008], pos: [0.117, 0, 0.012], rgba: [0.75, 0.76, 0.78, 1]}
+    - {type: box, size: [0.003, 0.074, 0.008], pos: [-0.117, 0, 0.012], rgba: [0.75, 0.76, 0.78, 1]}
+
+book_red:
+  kind: book
+  grounding: true
+  description: red book
+  movable: false
+  surface: {center: [0, 0], half: [0.06, 0.045], top: 0.024}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.075, 0.055, 0.012], pos: [0, 0, 0.012], rgba: [0.96, 0.94, 0.86, 1]}
+    - {type: box, size: [0.077, 0.057, 0.0015], pos: [0, 0, 0.0225], rgba: [0.72, 0.14, 0.16, 1]}
+    - {type: box, size: [0.004, 0.057, 0.012], pos: [-0.077, 0, 0.012], rgba: [0.72, 0.14, 0.16, 1]}
+
+book_green:
+  kind: book
+  like: book_red
+  description: green book
+  geoms:
+    - {type: box, size: [0.075, 0.055, 0.012], pos: [0, 0, 0.012], rgba: [0.96, 0.94, 0.86, 1]}
+    - {type: box, size: [0.077, 0.057, 0.0015], pos: [0, 0, 0.0225], rgba: [0.14, 0.46, 0.26, 1]}
+    - {type: box, size: [0.004, 0.057, 0.012], pos: [-0.077, 0, 0.012], rgba: [0.14, 0.46, 0.26, 1]}
+
+notebook_yellow:
+  kind: notebook
+  grounding: true
+  description: yellow notebook
+  movable: false
+  surface: {center: [0, 0], half: [0.055, 0.04], top: 0.008}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.07, 0.05, 0.004], pos: [0, 0, 0.004], rgba: [0.95, 0.82, 0.2, 1]}
+    - {type: capsule, size: [0.005, 0.05], pos: [-0.072, 0, 0.005], euler: [1.5708, 0, 0], rgba: [0.6, 0.6, 0.62, 1]}
+
+notebook_purple:
+  kind: notebook
+  like: notebook_yellow
+  description: purple notebook
+  geoms:
+    - {type: box, size: [0.07, 0.05, 0.004], pos: [0, 0, 0.004], rgba: [0.45, 0.25, 0.6, 1]}
+    - {type: capsule, size: [0.005, 0.05], pos: [-0.072, 0, 0.005], euler: [1.5708, 0, 0], rgba: [0.6, 0.6, 0.62, 1]}
+
+cake_stand_white:
+  kind: cake_stand
+  grounding: true
+  description: white cake stand
+  movable: false
+  surface: {center: [0, 0], half: [0.055, 0.055], top: 0.046}
+  yaw: [-3.14, 3.14]
+  geoms:
+    - {type: cylinder, size: [0.08, 0.003], pos: [0, 0, 0.043], rgba: [0.92, 0.92, 0.9, 1]}
+    - {type: cylinder, size: [0.012, 0.02], pos: [0, 0, 0.02], rgba: [0.85, 0.85, 0.83, 1]}
+    - {type: cylinder, size: [0.045, 0.003], pos: [0, 0, 0.003], rgba: [0.85, 0.85, 0.83, 1]}
+
+cake_stand_pink:
+  kind: cake_stand
+  like: cake_stand_white
+  description: pink cake stand
+  geoms:
+    - {type: cylinder, size: [0.08, 0.003], pos: [0, 0, 0.043], rgba: [0.92, 0.6, 0.7, 1]}
+    - {type: cylinder, size: [0.012, 0.02], pos: [0, 0, 0.02], rgba: [0.85, 0.52, 0.62, 1]}
+    - {type: cylinder, size: [0.045, 0.003], pos: [0, 0, 0.003], rgba: [0.85, 0.52, 0.62, 1]}
+
+storage_box_green:
+  kind: storage_box
+  grounding: true
+  description: green storage box
+  movable: false
+  container: {floor: 0.004, half: [0.07, 0.07], rim: 0.05}
+  yaw: [-0.8, 0.8]
+  geoms:
+    - {type: box, size: [0.075, 0.075, 0.002], pos: [0, 0, 0.002], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.075, 0.0025, 0.025], pos: [0, 0.0725, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.075, 0.0025, 0.025], pos: [0, -0.0725, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.0025, 0.07, 0.025], pos: [0.0725, 0, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
+    - {type: box, size: [0.0025, 0.07, 0.025], pos: [-0.0725, 0, 0.025], rgba: [0.22, 0.62, 0.28, 1]}
+
+storage_box_white:
+  kind: storage_box
+  like: storage_box_green
+  description: white storage box
+  geoms:
+    - {type: box, size: [0.075, 0.075, 0.002], pos: [0, 0, 0.002], rgba: [0.93, 0.93, 0.92, 1]}
+    - {type: box, size: [0.075, 0.0025, 0.025], pos: [0, 0.0725, 0.025], rgba: [0.93, 0.93, 0.92, 1]}
+    - {type: box, size: [0.075, 0.0025, 0.025], pos: [0, -0.0725, 0.025], rgba: [0.93, 0.93, 0.92, 1]}
+    - {type: box, size: [0.0025, 0.07, 0.025], pos: [0.0725, 0, 0.025], rgba: [0.93, 0.93, 0.92, 1]}
+    - {type: box, size: [0.0025, 0.07, 0.025], pos: [-0.0725, 0, 0.025], rgba: [0.93, 0.93, 0.92, 1]}
+
+crate_brown:
+  kind: crate
+  grounding: true
+  description: brown crate
+  movable: false
+  container: {floor: 0.006, half: [0.075, 0.055], rim: 0.044}
+  yaw: [-0.5, 0.5]
+  geoms:
+    - {type: box, size: [0.08, 0.06, 0.003], pos: [0, 0, 0.003], rgba: [0.6, 0.42, 0.25, 1]}
+    - {type: box, size: [0.08, 0.003, 0.006], pos: [0, 0.058, 0.014], rgba: [0.6, 0.42, 0.25, 1]}
+    - {type: box, size: [0.08, 0.003, 0.006], pos: [0, 0.058, 0.036], rgba: [0.6, 0.42, 0.25, 1]}
+    - {type: box, size: [0.08, 0.003, 0.006], pos: [0, -0.058, 0.014], rgba: [0.6, 0.42, 0.25, 1]}
+    - {type: box, size: [0.08, 0.003, 0.006], pos: [0, -0.058, 0.036], rgba: [0.6, 0.42, 0.25, 1]}
+    - {type: box, size: [0.003, 0.055, 0.02], pos: [0.078, 0, 0.022], rgba: [0.6, 0.42, 0.25, 1]}
+    - {type: box, size: [0.003, 0.055, 0.02], pos: [-0.078, 0, 0.022], rgba: [0.6, 0.42, 0.25, 1]}
+
+crate_grey:
+  kind: crate
+  like: crate_brown
+  description: grey crate
+  geoms:
+    - {type: box, size: [0.08, 0.06, 0.003], pos: [0, 0, 0.003], rgba: [0.5, 0.5, 0.52, 1]}
+    - {type: box, size: [0.08, 0.003, 0.006], pos: [0, 0.058, 0.014], rgba: [0.5, 0.5, 0.52, 1]}
+    - {type: box, size: [0.08, 0.003, 0.006], pos: [0, 0.058, 0.036], rgba: [0.5, 0.5, 0.52, 1]}
+    - {type: box, size: [0.08, 0.003, 0.006], pos: [0, -0.058, 0.014], rgba: [0.5, 0.5, 0.52, 1]}
+    - {type: box, size: [0.08, 0.003, 0.006], pos: [0, -0.058, 0.036], rgba: [0.5, 0.5, 0.52, 1]}
+    - {type: box, size: [0.003, 0.055, 0.02], pos: [0.078, 0, 0.022], rgba: [0.5, 0.5, 0.52, 1]}
+    - {type: box, size: [0.003, 0.055, 0.02], pos: [-0.078, 0, 0.022], rgba: [0.5, 0.5, 0.52, 1]}
 
 # ---- the frozen test split (docs/evaluation.md): the destinations and hands of the
 # `*-test` suites. Written once, in one commit, before any run on them. `split: test`
