@@ -9,8 +9,8 @@ states learns the task, and is scored on the tasks' unseen instructions.
 
     python benchmarks/instruction_probe.py [--layers 8,30] [--json OUT]
 
-Per number of kept decoder layers and pooling ("last": the prompt's last token, what
-`pose_selector: "prompt"` reads; "mean": the mean over the prompt's tokens): accuracy on
+Per number of kept decoder layers and pooling ("last": the prompt's last token; "mean": the
+mean over the prompt's tokens, what the pose head's classifier reads): accuracy on
 the unseen instructions (chance 1/6).
 """
 from __future__ import annotations

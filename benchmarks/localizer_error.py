@@ -86,7 +86,7 @@ def score(policy: str, frames: list[str], hold_placement: str | None = None) -> 
 
     head = CheckpointPolicy.from_checkpoint(policy).engine.policy.object_poses
     if head is None:
-        raise SystemExit(f"{policy} was built without object_poses: it has no localizer")
+        raise SystemExit(f"{policy} was built without a pose head: it has no localizer")
     if hold_placement and head.localizer.readout != "joint":
         raise SystemExit("--hold-placement needs a joint readout: a per-object one does not read the destination")
     reference = read_pose_frames(hold_placement)[0] if hold_placement else None

@@ -1,7 +1,7 @@
 """Which objects does a trained object_poses policy name, and how well does it locate them?
 
-A policy built with `object_poses` names the object that moves and where it goes from the
-VLM's prompt state (PolicyConfig.pose_selector) before it locates them; when the naming is
+A policy built with a pose head (PolicyConfig.pose) names the object that moves and where it goes from the
+VLM's prompt state (the mean of its text tokens') before it locates them; when the naming is
 wrong, nothing after it can succeed. This scores that choice on the first frame of each
 trial eval would run (same plan, same seeds), without rolling out:
 
@@ -12,11 +12,11 @@ Per suite: the share of trials whose (object, destination) pair is the task's, a
 pairs named per instruction where it is not. Per task: the localizer's error told the true
 objects (median over the first frames: position in cm, the 180-degree-symmetric yaw in
 degrees, for the object that moves and its destination), the policy's other input. A task
-whose objects are not among the policy's `pose_objects` (novel objects, the HRI hands)
+whose objects are not among the policy's `pose.objects` (novel objects, the HRI hands)
 cannot be named right and counts as wrong (the report says how many); where an unknown
 object has a known stand-in (STAND_INS: the HRI hands are hands), the localizer is scored
 told the stand-in, which is what the policy can at best name. A policy with the text namer
-(PolicyConfig.pose_namer "text", docs/training.md) names kinds: it is scored against the
+(PolicyConfig.pose.namer "text", docs/training.md) names kinds: it is scored against the
 task's objects' kinds (sim.objects.kind_name: the grey plate is a plate, a person's hand a hand).
 `--along-expert N`: the localizer's error along N scripted-expert episodes per
 in-distribution task (every 4th step, unseen seeds), before and after the grasp (a held
@@ -48,12 +48,12 @@ STAND_INS = {"real hand": "hand", "moving hand": "hand"}
 
 
 def reasoning_names(policy_path: str, engine) -> bool:
-    """Whether the policy's objects are the pair its decoded reasoning names: pose_namer
+    """Whether the policy's objects are the pair its decoded reasoning names: pose namer
     "reasoning", or a stage-1 checkpoint (its pose head untrained) of the paired grammar."""
     from intentionvla.core.atomic import read_json
 
     stage = (read_json(os.path.join(policy_path, "config.json"), "checkpoint config").get("extra") or {}).get("stage")
-    return bool(engine.reasoning_objects) and (stage == 1 or engine.config.pose_namer == "reasoning")
+    return bool(engine.reasoning_objects) and (stage == 1 or engine.config.pose is not None and engine.config.pose.namer == "reasoning")
 
 
 def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: int, blank_image: bool = False) -> dict:
@@ -68,9 +68,9 @@ def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: in
     head = model.object_poses
     by_reasoning = reasoning_names(policy_path, policy.engine)
     if head is None and not by_reasoning:
-        raise SystemExit(f"{policy_path} names no objects: it has no object_poses head and its reasoning no pair")
+        raise SystemExit(f"{policy_path} names no objects: it has no pose head and its reasoning no pair")
     plan = plan_trials(parse_suites(suites), trials, seed)
-    encoder = sentence_encoder(model.config.pose_text_encoder) if head is not None and head.namer is not None else None
+    encoder = sentence_encoder(model.config.pose.text_encoder) if head is not None and head.namer is not None else None
     known = set(head.objects) if head is not None else set(policy.engine.reasoning_objects)
     env = make_env({"cameras": (policy.camera,)})
     results: dict[str, dict] = defaultdict(lambda: {"right": 0, "trials": 0, "unnameable": 0,
@@ -92,7 +92,7 @@ def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: in
             else:
                 vlm = policy.engine.query_states(image, spec.instruction)
                 with torch.no_grad():  # (1, 2, V) -> (2,)
-                    index = head.object_logits(model.selector_states(vlm.features, vlm.prompt_state))[0].argmax(-1)
+                    index = head.object_logits(model.selector_states(vlm.prompt_state))[0].argmax(-1)
             if not by_reasoning:
                 named = tuple(head.objects[i] for i in index.tolist())
             row = results[spec.suite]
@@ -230,7 +230,7 @@ def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, st
     policy = CheckpointPolicy.from_checkpoint(policy_path)
     head = policy.engine.policy.object_poses
     if head is None:
-        raise SystemExit(f"{policy_path} was built without object_poses: it estimates no poses")
+        raise SystemExit(f"{policy_path} was built without a pose head: it estimates no poses")
     env = _RecordingEnv(make_env({"cameras": (policy.camera,)}))
     calls: list[tuple[np.ndarray, np.ndarray]] = []  # (estimate (10,), truth (10,)) per policy call
     estimate = head.estimate

@@ -47,11 +47,7 @@ from intentionvla.train.stage1 import model_override_flags  # noqa: E402
 
 REPLY_TIMEOUT_S = 30.0  # an unanswered request counts as a hang after this
 TASKS = "gluestick_on_hand,phone_on_hand"
-TINY = {"backbone": {"image_min_pixels": 784, "image_max_pixels": 3136,
-                     "tiny": {"hidden_size": 64, "intermediate_size": 128, "num_layers": 2, "num_heads": 2,
-                              "num_kv_heads": 1, "mrope_section": [4, 6, 6], "vision_depth": 1,
-                              "vision_hidden_size": 32, "vision_intermediate_size": 64, "vision_heads": 1,
-                              "fullatt_block_indexes": [0]}},
+TINY = {"backbone": {"image_max_pixels": 3136, "tiny": {"hidden_size": 64, "num_layers": 2}},
         "num_queries": 4, "chunk_size": 4, "diffusion_hidden": 64, "connector_layers": 1, "dit_layers": 2,
         "num_heads": 2, "num_train_timesteps": 50, "num_inference_steps": 4}
 

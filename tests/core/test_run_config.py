@@ -98,9 +98,9 @@ def test_overrides_are_typed_nested_flags_and_say_only_what_was_set(capsys):
 def test_stage1_model_overrides_flags_dicts_and_saved_configs_agree():
     from intentionvla.train.stage1 import Stage1Config, model_override_flags, policy_config
 
-    wanted = {"object_poses": True, "pose_objects": ["phone", "hand"], "backbone": {"small": {"lm_layers": 8}}}
+    wanted = {"pose": {"objects": ["phone", "hand"]}, "backbone": {"small": {"lm_layers": 8}}}
     flags = model_override_flags(wanted)
-    assert "--model-overrides.backbone.small.lm-layers" in flags
+    assert "--model-overrides.backbone.small.lm-layers" in flags and "--model-overrides.pose.objects" in flags
     cfg = parse(Stage1Config, ["--out", "o", "--preset", "small", *flags], "intentionvla train stage1")
     assert cfg == Stage1Config(out="o", preset="small", model_overrides=wanted)
     assert cfg.run_config()["model_overrides"] == wanted  # the form checkpoints of earlier versions saved
@@ -110,8 +110,10 @@ def test_stage1_model_overrides_flags_dicts_and_saved_configs_agree():
     assert pickle.loads(pickle.dumps(cfg)) == cfg  # a spawned worker gets the same config
     policy = policy_config(dataclasses.replace(cfg, model_overrides={**wanted, "backbone": {
         "small": {"lm_layers": 8, "pretrained": False}}}))
-    assert policy.object_poses and policy.backbone.small.lm_layers == 8 and policy.backbone.preset == "small"
-    assert policy.backbone.small.image_grid == 7 and policy.pose_selector == "prompt-mean"  # unset: the defaults
+    assert policy.pose.objects == ["phone", "hand"] and policy.backbone.small.lm_layers == 8
+    assert policy.backbone.preset == "small"
+    assert policy.backbone.small.image_grid == 7 and policy.pose.namer == "vlm"  # unset: the defaults
+    assert policy_config(Stage1Config(out="o", preset="tiny")).pose is None  # no override: no pose head
     with pytest.raises(ValueError, match=r"bad model override: .*\['num_querys'\]"):
         Stage1Config(out="o", model_overrides={"num_querys": 3})
     with pytest.raises(ValueError, match="bad model override: .*camera"):  # the run's own setting

@@ -31,10 +31,8 @@ def _assert_same_condition(cached, full):
         torch.testing.assert_close(cached, full, atol=1e-4, rtol=0)
 
 
-@pytest.mark.parametrize("pooling", ["prompt", "prompt-mean"])
 @pytest.mark.parametrize("given", [None, "move left to phone"])
-def test_cached_query_pass_matches_full_forward(engine, image, given, pooling, monkeypatch):
-    monkeypatch.setattr(engine.policy.config, "pose_selector", pooling)  # how the prompt's state is pooled
+def test_cached_query_pass_matches_full_forward(engine, image, given):
     out = engine.query_states(image, INSTRUCTION, reasoning=given)
     feats, text, ids = out.features, out.reasoning, out.reasoning_ids
     if not engine.config.uses_reasoning:

@@ -448,11 +448,11 @@ def test_the_full_rung_with_object_poses_locates_what_its_queries_name(camera_da
     assert run_ladder(cfg)["rungs"]["full"]["trials"] == len(TASKS)
     loaded = load_policy(tmp_path / "ladder" / "full")
     head = loaded.policy.object_poses
-    assert loaded.policy.config.object_poses and head is not None
+    assert loaded.policy.config.pose is not None and head is not None
     from intentionvla.annotate.formats import episode_objects  # what stage 1 read its objects from
 
     assert list(head.objects) == sorted({n for pair in episode_objects(dataset).values() for n in pair})
-    assert loaded.policy.config.pose_objects == list(head.objects)
+    assert loaded.policy.config.pose.objects == list(head.objects)
     assert float(head.condition_std[0]) != 1.0  # set from the recorded poses
     assert not torch.equal(head.localizer.ray_basis, torch.eye(3))  # the dataset's camera
     assert (tmp_path / "ladder" / "full" / "feature_cache" / "pose-maps.safetensors").is_file()
@@ -466,8 +466,8 @@ def test_the_full_rung_with_object_poses_locates_what_its_queries_name(camera_da
     result = engine.infer(obs["images"]["front"], info["instruction"], obs["state"], seed=0)
     assert result.actions.shape == (16, 7) and np.isfinite(result.actions).all()
     vlm = engine.query_states(obs["images"]["front"], info["instruction"])
-    seen = loaded.policy.pose_tokens(obs["images"]["front"][None], vlm.features, obs["state"][None], vlm.prompt_state)
-    blank = loaded.policy.pose_tokens(np.zeros_like(obs["images"]["front"])[None], vlm.features, obs["state"][None],
+    seen = loaded.policy.pose_tokens(obs["images"]["front"][None], obs["state"][None], vlm.prompt_state)
+    blank = loaded.policy.pose_tokens(np.zeros_like(obs["images"]["front"])[None], obs["state"][None],
                                       vlm.prompt_state)
     assert seen.shape == (1, loaded.policy.config.num_queries, loaded.policy.config.diffusion_hidden)
     assert not torch.allclose(seen, blank)

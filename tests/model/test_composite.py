@@ -157,55 +157,6 @@ def test_negative_lm_layers_are_refused():
 
 
 
-def _detail_policy():
-    """The tiny composite whose tokens also carry the stride-8 block (8 x 8 at 64 px: 4 x 4
-    per cell of the 2 x 2 grid) and the cells' positions."""
-    import dataclasses
-
-    config = tiny_composite_backbone()
-    config.small = dataclasses.replace(config.small, detail_layer=6, cell_coords=True)
-    return build_tiny_policy("intentionvla", TEXTS, vocab_size=512, seed=0, backbone=config)
-
-
-def test_detail_tokens_carry_each_cells_layout_of_the_finer_block_and_its_position():
-    from intentionvla.model.composite import CELL_FREQUENCIES, token_features
-
-    policy = _detail_policy()
-    backbone = policy.backbone
-    assert backbone.projector[0].in_features == token_features(2, 64, 6, True) == 1280 + 32 * 16 + 4 * CELL_FREQUENCIES
-    prompt = encode_prompt(policy.processor, _images(1)[0], policy.user_text(INSTRUCTION))
-    cells = backbone.cell_features(prompt.pixel_values)  # (1, 4, F)
-    assert cells.shape == (1, 4, token_features(2, 64, 6, True))
-    with torch.no_grad():
-        fine = backbone.vision.features[:7](prompt.pixel_values)  # (1, 32, 8, 8)
-    # cell (row 1, column 0) is token 2; its detail part is that cell's 4 x 4 patch of the
-    # block, channel-major as pixel_unshuffle lays it out, normalized over the cell
-    expected = fine[0, :, 4:8, 0:4].reshape(-1)  # (32 * 16,)
-    expected = (expected - expected.mean()) / (expected.var(unbiased=False) + 1e-5).sqrt()
-    torch.testing.assert_close(cells[0, 2, 1280:1280 + 512], expected, atol=1e-4, rtol=0)
-    coords = cells[0, :, -4 * CELL_FREQUENCIES:]  # the same for every image, different for every cell
-    assert len({tuple(c.round(decimals=4).tolist()) for c in coords}) == 4
-    torch.testing.assert_close(backbone.cell_features(prompt.pixel_values * 0)[0, :, -16:], coords)
-
-
-def test_a_detail_backbone_round_trips_through_a_checkpoint(tmp_path):
-    policy = _detail_policy()
-    prompt = encode_prompt(policy.processor, _images(1)[0], policy.user_text(INSTRUCTION))
-    with torch.no_grad():
-        policy.backbone.projector[0].weight.add_(0.1)
-    save_policy(policy, tmp_path / "ckpt", default_action_stats())
-    loaded = load_policy(tmp_path / "ckpt").policy.backbone
-    assert (loaded.detail_layer, loaded.cell_coords) == (6, True)
-    torch.testing.assert_close(loaded.image_tokens(prompt.pixel_values),
-                               policy.backbone.image_tokens(prompt.pixel_values), atol=1e-5, rtol=0)
-
-
-def test_a_detail_layer_that_is_no_finer_block_is_refused():
-    from intentionvla.model import BackboneConfig, SmallBackboneSpec
-
-    with pytest.raises(ValueError, match="detail_layer must be 0 .* one of \\[3, 6, 13\\]"):
-        BackboneConfig(preset="small", small=SmallBackboneSpec(detail_layer=18)).validate()
-
 @pytest.mark.slow
 def test_the_pretrained_small_backbone_loads_from_its_wheels():
     from intentionvla.model import BackboneConfig, PolicyConfig, SmallBackboneSpec, build_policy

@@ -1,4 +1,4 @@
-"""The object_poses head's text namer (model.namer) and the sentence encoder it reads
+"""The pose head's text namer (model.namer) and the sentence encoder it reads
 (model.text_encoder): slots limited to their kinds, a fit that names its examples, a grown
 head that still names its old objects, and a clear error for a missing wheel."""
 import importlib.util
@@ -80,13 +80,18 @@ def test_a_missing_minilm_wheel_is_named(monkeypatch):
         text_encoder.SentenceEncoder("/nonexistent/encoder")
 
 
-def test_a_text_namer_needs_the_pose_head():
-    from intentionvla.model import PolicyConfig
+def test_a_policy_with_a_text_namer_is_built_for_its_encoders_width(encoder):
+    """pose.namer "text": the namer's width is the sentence encoder's (read from its folder),
+    and an unknown namer is named."""
+    from intentionvla.model import PolicyConfig, PoseHeadConfig, build_tiny_policy
+    from intentionvla.model.text_encoder import embedding_dim
 
-    with pytest.raises(ValueError, match="needs object_poses"):
-        PolicyConfig(pose_namer="text").validate()
-    with pytest.raises(ValueError, match="pose_namer"):
-        PolicyConfig(pose_namer="llm").validate()
+    assert embedding_dim(str(encoder.path)) == encoder.dim
+    policy = build_tiny_policy("intentionvla", KINDS, pose={"objects": list(KINDS), "namer": "text",
+                                                            "text_encoder": str(encoder.path)})
+    assert policy.object_poses.namer.dim == encoder.dim
+    with pytest.raises(ValueError, match="pose.namer"):
+        PolicyConfig(pose=PoseHeadConfig(objects=["phone", "hand"], namer="llm")).validate()
 
 
 def test_kinds_the_image_does_not_show_are_not_named(encoder):

@@ -141,28 +141,28 @@ def test_object_poses_tokens_are_required_exactly_when_the_head_exists(image):
     head refuses to act without them, one built without refuses them, and a bad state width
     is named."""
     plain = build_tiny_policy("intentionvla", TEXTS)
-    with pytest.raises(ValueError, match="pose_objects"):
-        build_tiny_policy("intentionvla", TEXTS, object_poses=True)  # which objects it can be told to locate
-    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True, pose_objects=["phone", "hand", "charger"])
+    with pytest.raises(ValueError, match="pose.objects"):
+        build_tiny_policy("intentionvla", TEXTS, pose={})  # which objects it can be told to locate
+    posed = build_tiny_policy("intentionvla", TEXTS, pose={"objects": ["phone", "hand", "charger"]})
     feats, prompt = posed.action_states(_batch(posed, image))  # (B, N, D), (B, D)
     actions = torch.zeros(B, posed.config.chunk_size, posed.config.action_dim)
     state = np.zeros((B, 7), np.float32)
     with pytest.raises(ValueError, match="pass prompt_states"):  # the default selector reads the prompt
-        posed.pose_tokens(np.stack([image, image[::-1].copy()]), feats, state)
-    tokens = posed.pose_tokens(np.stack([image, image[::-1].copy()]), feats, state, prompt)
+        posed.pose_tokens(np.stack([image, image[::-1].copy()]), state)
+    tokens = posed.pose_tokens(np.stack([image, image[::-1].copy()]), state, prompt)
     assert tokens.shape == (B, posed.config.num_queries, posed.config.diffusion_hidden)
     assert torch.isfinite(posed.action_loss(feats, actions, pose_tokens=tokens))
-    with pytest.raises(ValueError, match="object_poses=True: pass pose_tokens"):
+    with pytest.raises(ValueError, match="built with a pose head: pass pose_tokens"):
         posed.sample_actions(feats)
-    with pytest.raises(ValueError, match="without object_poses"):
+    with pytest.raises(ValueError, match="without a pose head"):
         plain.action_loss(plain.query_features(_batch(plain, image)), actions, pose_tokens=tokens)
     with pytest.raises(ValueError, match="end-effector state"):
-        posed.pose_tokens(image[None], feats[:1], np.zeros((1, 6), np.float32), prompt[:1])
+        posed.pose_tokens(image[None], np.zeros((1, 6), np.float32), prompt[:1])
     # which objects: a one-hot choice from the prompt's state, trained by the named objects' cross-entropy
     head = posed.object_poses
-    states = posed.selector_states(feats, prompt)  # (B, 1, D)
+    states = posed.selector_states(prompt)  # (B, 1, D)
     objects = head.object_index([("phone", "hand"), ("phone", "charger")])
-    assert objects.tolist() == [[0, 1], [0, 2]]  # indices into pose_objects
+    assert objects.tolist() == [[0, 1], [0, 2]]  # indices into pose.objects
     with pytest.raises(ValueError, match=r"\['cup'\] are not among"):
         head.object_index([("cup", "hand")])
     maps = head.maps(np.stack([image, image]))
@@ -182,27 +182,21 @@ def test_object_poses_tokens_are_required_exactly_when_the_head_exists(image):
     assert not any(p.requires_grad for p in posed.object_poses.trunk.parameters())
 
 
-@pytest.mark.parametrize("selector", ["prompt", "prompt-mean"])
-def test_the_prompt_selectors_do_not_read_the_reasoning(image, selector):
-    """pose_selector "prompt" / "prompt-mean" (the default): the object classifier reads the
-    prompt's state, so another reasoning (the VLM's own at inference, the annotation's in
-    training) leaves it unchanged; "queries" reads the query states, which follow the reasoning."""
-    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True, pose_objects=["phone", "hand", "marker"],
-                              pose_selector=selector)
+def test_the_prompt_state_does_not_read_the_reasoning(image):
+    """The object classifier reads the prompt's state, so another reasoning (the VLM's own at
+    inference, the annotation's in training) leaves it unchanged; the query states follow it."""
+    posed = build_tiny_policy("intentionvla", TEXTS, pose={"objects": ["phone", "hand", "marker"]})
     a = posed.action_states(posed.build_action_batch([image], ["give me the phone"], ["move left to phone"]))
     b = posed.action_states(posed.build_action_batch([image], ["give me the phone"], ["move down to marker"]))
-    torch.testing.assert_close(posed.selector_states(*a), posed.selector_states(*b), atol=1e-5, rtol=0)
+    torch.testing.assert_close(posed.selector_states(a[1]), posed.selector_states(b[1]), atol=1e-5, rtol=0)
     assert not torch.allclose(a[0], b[0], atol=1e-3)  # the query states do follow it
-    posed.config.pose_selector = "queries"
-    assert torch.equal(posed.selector_states(*a), a[0])
 
 
-def test_the_prompt_mean_selector_pools_the_prompt_text_only(image):
-    """pose_selector "prompt-mean": the mean of the final states over the prompt's text
-    tokens. It ignores the reasoning (as "prompt" does), differs from the last token's
-    state, and leaves out the image placeholders (an equal mean computed by hand)."""
-    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True, pose_objects=["phone", "hand", "marker"])
-    posed.config.pose_selector = "prompt-mean"
+def test_the_prompt_state_pools_the_prompt_text_only(image):
+    """The prompt's state: the mean of the final states over the prompt's text tokens. It
+    ignores the reasoning, differs from the last token's state, and leaves out the image
+    placeholders (an equal mean computed by hand)."""
+    posed = build_tiny_policy("intentionvla", TEXTS, pose={"objects": ["phone", "hand", "marker"]})
     batch = posed.build_action_batch([image], ["give me the phone"], ["move left to phone"])
     queries, mean = posed.action_states(batch)
     other = posed.action_states(posed.build_action_batch([image], ["give me the phone"], ["move down to marker"]))
@@ -212,12 +206,9 @@ def test_the_prompt_mean_selector_pools_the_prompt_text_only(image):
     text = [i for i in range(end + 1) if ids[i] != posed.backbone.image_token_id]
     assert 0 < len(text) < end + 1  # the prompt holds image placeholders, and they are left out
     torch.testing.assert_close(mean[0], hidden[text].mean(0), atol=1e-5, rtol=0)
-    posed.config.pose_selector = "prompt"
-    last = posed.action_states(batch)[1]
-    assert not torch.allclose(last, mean, atol=1e-3)
-    assert posed.selector_states(queries, mean).shape == (1, 1, posed.backbone.hidden_size)
+    assert not torch.allclose(hidden[end], mean[0], atol=1e-3)  # not the last token's state
+    assert posed.selector_states(mean).shape == (1, 1, posed.backbone.hidden_size)
     # in a right-padded batch of prompts of different lengths each row pools its own prompt
-    posed.config.pose_selector = "prompt-mean"
     texts = ["give me the phone", "I need something to write a note to my mother with"]
     both = posed.action_states(posed.build_action_batch([image, image], texts, ["stay at phone"] * 2))[1]
     alone = [posed.action_states(posed.build_action_batch([image], [t], ["stay at phone"]))[1][0] for t in texts]
@@ -225,17 +216,17 @@ def test_the_prompt_mean_selector_pools_the_prompt_text_only(image):
 
 
 def test_the_pair_the_reasoning_names_drives_the_pose_condition(image):
-    """pose_namer "reasoning": the localizer is told the (target, destination) the reasoning
+    """pose namer "reasoning": the localizer is told the (target, destination) the reasoning
     names and nothing else; another pair moves the pose tokens, no pair (or no reasoning)
     tells it no object, and the instruction plays no part."""
-    posed = build_tiny_policy("intentionvla", TEXTS, object_poses=True, pose_objects=["phone", "hand", "marker"],
-                              pose_namer="reasoning")
+    posed = build_tiny_policy("intentionvla", TEXTS, pose={"objects": ["phone", "hand", "marker"],
+                                                           "namer": "reasoning"})
     feats, prompt = posed.action_states(_batch(posed, image))
     state = np.zeros((1, 7), np.float32)
     pixels = image[None]
 
     def tokens(reasoning: str, instruction: str = "give me the phone") -> torch.Tensor:
-        return posed.pose_tokens(pixels, feats[:1], state, prompt[:1], [instruction], [reasoning])
+        return posed.pose_tokens(pixels, state, prompt[:1], [instruction], [reasoning])
 
     phone = tokens("phone to hand: move left to phone")
     assert torch.equal(phone, tokens("phone to hand: move up to hand", instruction="I need to write"))
@@ -249,7 +240,6 @@ def test_the_pair_the_reasoning_names_drives_the_pose_condition(image):
         head.maps(pixels), torch.from_numpy(state), torch.zeros(1, 6)))
     assert torch.equal(unnamed, told_nothing) and not torch.allclose(unnamed, phone, atol=1e-4)
     with pytest.raises(ValueError, match="pass one reasoning text per image"):
-        posed.pose_tokens(pixels, feats[:1], state, prompt[:1], ["give me the phone"])
+        posed.pose_tokens(pixels, state, prompt[:1], ["give me the phone"])
     with pytest.raises(ValueError, match="reads the pair the compact reasoning names"):
-        build_tiny_policy("action-only", TEXTS, object_poses=True, pose_objects=["phone", "hand"],
-                          pose_namer="reasoning")
+        build_tiny_policy("action-only", TEXTS, pose={"objects": ["phone", "hand"], "namer": "reasoning"})

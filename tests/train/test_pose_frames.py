@@ -133,7 +133,7 @@ def test_a_per_object_readout_is_split_from_the_joint_one_and_saved(poses_policy
                           steps=2, batch_size=4, warmup_steps=0, progress=False, readout="per-object")
     assert refine_localizer(cfg).step == 2
     before, after = load_policy(policy_dir), load_policy(out)
-    assert before.policy.config.pose_readout == "joint" and after.policy.config.pose_readout == "per-object"
+    assert before.policy.config.pose.readout == "joint" and after.policy.config.pose.readout == "per-object"
     old, new = before.policy.state_dict(), after.policy.state_dict()
     assert any(k.startswith("object_poses.localizer.mlp.") for k in old)
     assert not any(k.startswith("object_poses.localizer.mlp.") for k in new)
@@ -248,7 +248,7 @@ def test_a_text_namer_is_fitted_with_the_grounding_kinds_and_the_engine_names_by
     assert refine_localizer(cfg).step == 2
     before, after = load_policy(policy_dir), load_policy(tmp_path / "named")
     head = after.policy.object_poses
-    assert after.policy.config.pose_namer == "text" and head.namer is not None
+    assert after.policy.config.pose.namer == "text" and head.namer is not None
     assert head.objects[:len(before.policy.object_poses.objects)] == before.policy.object_poses.objects
     assert set(grounding_file[1]["objects"]) <= set(head.objects)
     report = after.extra["localizer"]["namer"]
@@ -281,7 +281,7 @@ def test_stage2_fits_a_text_namer_over_the_datasets_objects_and_trains_its_prese
     assert run_stage2(dataclasses.replace(cfg, resume=True)).step == 2
     after = load_policy(tmp_path / "named")
     head, init = after.policy.object_poses, load_policy(ladder / "full-stage1").policy.object_poses
-    assert after.policy.config.pose_namer == "text" and head.namer is not None
+    assert after.policy.config.pose.namer == "text" and head.namer is not None
     assert head.objects == init.objects  # the dataset's objects only: no kinds added
     assert after.extra["namer"]["examples"] == len(TASKS) and after.extra["namer"] == halfway.extra["namer"]
     assert set(after.extra["namer"]["looks"]) <= set(head.objects)
@@ -315,8 +315,8 @@ def test_the_ladder_refines_then_teaches_kinds_and_evaluates_that_policy(poses_p
                        suites=["hri-static"], workers=1, progress=False, max_steps=8)
     report = run_ladder(cfg)
     refined, grounded = load_policy(copy / "full-refined"), load_policy(copy / "full")
-    assert refined.policy.config.pose_readout == "per-object" and refined.policy.object_poses.namer is None
-    assert grounded.extra["init"] == str(copy / "full-refined") and grounded.policy.config.pose_namer == "text"
+    assert refined.policy.config.pose.readout == "per-object" and refined.policy.object_poses.namer is None
+    assert grounded.extra["init"] == str(copy / "full-refined") and grounded.policy.config.pose.namer == "text"
     assert set(grounded.policy.object_poses.objects) > set(refined.policy.object_poses.objects)
     assert grounded.extra["localizer"]["train"]["frames"][0].endswith("full-rollout-poses.safetensors")
     assert (copy / "full-rollout-poses.safetensors").stat().st_mtime_ns == rollouts  # not collected again

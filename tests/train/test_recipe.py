@@ -13,11 +13,11 @@ from intentionvla.train.recipe import (READS_SCENE_FORMAT_WEIGHTS, RECIPES, poli
 
 def test_each_recipe_reaches_the_stage1_model_config():
     default = policy_overrides(RECIPES["demo"])  # the small preset with the pose head and the state
-    assert default["object_poses"] is True and default["use_state"] is True
+    assert default["pose"] == {"readout": "joint"} and default["use_state"] is True  # its objects: the data's
     assert default["backbone"] == {"small": {"lm_layers": 2}}
     assert policy_overrides(RECIPES["demo-8-layers"])["backbone"] == {"small": {"lm_layers": 8}}
     paper = policy_overrides(RECIPES["paper-tiny"])
-    assert paper["object_poses"] is False and "backbone" not in paper and "use_state" not in paper
+    assert "pose" not in paper and "backbone" not in paper and "use_state" not in paper
     small = policy_overrides(dataclasses.replace(RECIPES["demo"], lm_layers=6, use_state=False))
     assert small["backbone"] == {"small": {"lm_layers": 6}} and "use_state" not in small
 

@@ -66,7 +66,7 @@ def test_estimated_poses_feed_the_dit_the_localizers_estimate(tmp_path):
     from intentionvla.train.stage2 import DiffusionObjective
 
     torch.manual_seed(0)
-    policy = build_tiny_policy("intentionvla", object_poses=True, pose_objects=["phone", "hand"], use_state=True)
+    policy = build_tiny_policy("intentionvla", pose={"objects": ["phone", "hand"]}, use_state=True)
     head = policy.object_poses
     b, n, d = 3, policy.config.num_queries, policy.backbone.hidden_size
     raw_state = torch.randn(b, 7) * 0.1
@@ -91,10 +91,10 @@ def test_estimated_poses_feed_the_dit_the_localizers_estimate(tmp_path):
 
 
 def test_estimated_poses_needs_the_head_and_a_resume_keeps_its_share(stage1_run, stage2_dataset, tmp_path):
-    """--estimated-poses on a policy without object_poses is refused by name, and resuming a
+    """--estimated-poses on a policy without a pose head is refused by name, and resuming a
     run with another share than its checkpoint's is refused too (it would change the run)."""
     init, _ = stage1_run
-    with pytest.raises(ValueError, match="built without object_poses"):
+    with pytest.raises(ValueError, match="built without a pose head"):
         run_stage2(_config(init, tmp_path / "a", steps=2, estimated_poses=0.5), dataset=stage2_dataset)
     run_stage2(_config(init, tmp_path / "b", steps=2), dataset=stage2_dataset)
     with pytest.raises(ValueError, match="estimated_poses: 0.0 -> 0.5"):
@@ -134,7 +134,7 @@ def test_a_localizer_saved_before_the_refinement_is_refused_or_reinitialized(tmp
 
     from intentionvla.model.checkpoint import POSE_LOCALIZER, save_tiny_checkpoint
 
-    path = save_tiny_checkpoint(tmp_path / "old", object_poses=True, pose_objects=["phone", "hand"], use_state=True)
+    path = save_tiny_checkpoint(tmp_path / "old", pose={"objects": ["phone", "hand"]}, use_state=True)
     state = load_file(str(path / "model.safetensors"))
     old = {k: v for k, v in state.items() if not k.startswith(POSE_LOCALIZER + "fine") and k != POSE_LOCALIZER + "coords"}
     old[POSE_LOCALIZER + "mlp.0.weight"] = old[POSE_LOCALIZER + "mlp.0.weight"][:, :150].contiguous()

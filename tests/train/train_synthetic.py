@@ -10,12 +10,8 @@ from intentionvla.train.data import InMemoryFrames
 # A very small tiny preset: 56x56 images -> 2x2 = 4 vision tokens.
 TINY_OVERRIDES = {
     "backbone": {
-        "image_min_pixels": 28 * 28,
         "image_max_pixels": 56 * 56,
-        "tiny": {"hidden_size": 64, "intermediate_size": 128, "num_layers": 2, "num_heads": 2,
-                 "num_kv_heads": 1, "mrope_section": [4, 6, 6], "vision_depth": 1,
-                 "vision_hidden_size": 32, "vision_intermediate_size": 64, "vision_heads": 1,
-                 "fullatt_block_indexes": [0]},
+        "tiny": {"hidden_size": 64, "num_layers": 2},
     },
     "num_queries": 4,
     "chunk_size": 4,

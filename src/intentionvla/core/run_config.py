@@ -16,6 +16,7 @@ it is:
 
     overrides_of(PolicyConfig, exclude=("camera",))  every field optional, None: keep the base's
     --model-overrides.backbone.small.lm-layers 8   (a field typed with those overrides)
+    --model-overrides.pose.namer vlm     (an optional nested config: setting any of its fields adds it)
     set_fields(overrides) -> {"backbone": {"small": {"lm_layers": 8}}}   (what was set; what
         `resolved` saves, so a saved config lists only what was set)
 """
@@ -74,7 +75,8 @@ def overrides_of(cls: type, exclude: tuple[str, ...] = ()) -> type:
         if f.name in exclude:
             continue
         hint = hints[f.name]
-        if dataclasses.is_dataclass(hint):
+        if _nested(hint) is not None:  # a dataclass, or an optional one (its overrides set: it is there)
+            hint = _nested(hint)
             inner = tuple(e.split(".", 1)[1] for e in exclude if e.startswith(f"{f.name}."))
             nested = overrides_of(hint, inner)
             fields.append((f.name, nested, dataclasses.field(default_factory=nested)))
@@ -89,6 +91,16 @@ def overrides_of(cls: type, exclude: tuple[str, ...] = ()) -> type:
     overrides.__overrides_of__ = (cls, exclude)
     overrides.__reduce__ = lambda self: (_rebuild_overrides, (*type(self).__overrides_of__, set_fields(self)))
     return overrides
+
+
+def _nested(hint: Any) -> type | None:
+    """The dataclass a field holds: its type, or X of an `X | None`; None for any other type."""
+    if dataclasses.is_dataclass(hint):
+        return hint
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    if type(None) in typing.get_args(hint) and len(args) == 1 and dataclasses.is_dataclass(args[0]):
+        return args[0]
+    return None
 
 
 def _rebuild_overrides(cls: type, exclude: tuple[str, ...], values: dict[str, Any]) -> Any:
@@ -181,8 +193,8 @@ def from_dict(cls: type[Config], data: Mapping[str, Any]) -> Config:
     values = {}
     for f in dataclasses.fields(cls):
         if f.name in data:
-            value, nested = data[f.name], hints[f.name]
-            if dataclasses.is_dataclass(nested) and not isinstance(value, nested):
+            value, nested = data[f.name], _nested(hints[f.name])
+            if nested is not None and value is not None and not isinstance(value, nested):
                 if dataclasses.is_dataclass(value):  # e.g. a SmallBackboneSpec given for its overrides
                     value = resolved(value)
                 if not isinstance(value, Mapping):

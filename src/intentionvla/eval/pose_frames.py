@@ -102,7 +102,7 @@ def collect_grounding_frames(policy_dir: str | Path, episodes: int, seed: int, e
     policy = CheckpointPolicy.from_checkpoint(policy_dir)
     head = policy.engine.policy.object_poses
     if head is None:
-        raise ValueError(f"{policy_dir} was built without object_poses: it has no localizer to collect frames for")
+        raise ValueError(f"{policy_dir} was built without a pose head: it has no localizer to collect frames for")
     kinds: list[str] = []
 
     def kind_index(pairs):
@@ -153,7 +153,7 @@ def collect_pose_frames(policy_dir: str | Path, suites: list[str], trials: int, 
     policy = CheckpointPolicy.from_checkpoint(policy_dir)
     head = policy.engine.policy.object_poses
     if head is None:
-        raise ValueError(f"{policy_dir} was built without object_poses: it has no localizer to collect frames for")
+        raise ValueError(f"{policy_dir} was built without a pose head: it has no localizer to collect frames for")
     plan = plan_trials(parse_suites(suites), trials, seed)
     stand_ins = dict(stand_ins or {})
 

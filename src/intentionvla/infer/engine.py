@@ -57,7 +57,7 @@ class QueryStates:
     """Steps 1-3 of one inference: what the action expert and the object_poses head read."""
 
     features: torch.Tensor | ExpertPrefix  # what the action expert reads: (1, N, D) fp32 query states, or pi0's prefix
-    prompt_state: torch.Tensor  # (1, D) fp32: the prompt's state (before the reasoning; pooled per pose_selector)
+    prompt_state: torch.Tensor  # (1, D) fp32: the prompt's state (before the reasoning; the mean of its text tokens')
     reasoning: str  # decoded (or given) text; "" for action-only
     reasoning_ids: list[int]  # tokens fed before the queries
     stop_reason: str
@@ -215,9 +215,9 @@ class InferenceEngine:
             vlm = self._query_states(image, instruction, reasoning, timing, draft or [])
             t0 = time.perf_counter()
             poses = None
-            if self.config.object_poses:  # the objects the VLM names, located in the image
+            if self.config.pose is not None:  # the objects the policy names, located in the image
                 pixels = np.asarray(image.convert("RGB") if hasattr(image, "convert") else image, dtype=np.uint8)
-                poses = self.policy.pose_tokens(pixels[None], vlm.features, state[None], vlm.prompt_state,
+                poses = self.policy.pose_tokens(pixels[None], state[None], vlm.prompt_state,
                                                 [instruction], [vlm.reasoning])
             normalized = self.policy.sample_actions(vlm.features, self.num_inference_steps, state_t, generator, poses)
             actions = self.normalizer.unnormalize("action", normalized[0].float().cpu().numpy())
@@ -285,14 +285,14 @@ class InferenceEngine:
     def needs_state(self) -> bool:
         """The robot state is required: as a DiT token (use_state), to place a relative
         chunk's targets in the world, or for the object poses relative to the gripper."""
-        return self.config.use_state or self.config.action_space == "relative" or self.config.object_poses
+        return self.config.use_state or self.config.action_space == "relative" or self.config.pose is not None
 
     def _check_state(self, state: np.ndarray | None) -> np.ndarray | None:
         """The state (7,) float32, validated (None where the policy needs none)."""
         if not self.needs_state:
             return None
         if state is None:
-            why = ("uses the robot state" if self.config.use_state or self.config.object_poses
+            why = ("uses the robot state" if self.config.use_state or self.config.pose is not None
                    else "predicts targets relative to the gripper")
             raise ValueError(f"this policy {why}: pass state (7,) float32")
         state = np.asarray(state, dtype=np.float32)

@@ -9,7 +9,8 @@ from intentionvla.core.lazy import lazy_exports
 _EXPORTS = {
     **dict.fromkeys(("LoadedPolicy", "default_action_stats", "load_policy", "read_config", "save_policy",
                      "save_tiny_checkpoint"), "checkpoint"),
-    **dict.fromkeys(("POLICY_TYPES", "BackboneConfig", "PolicyConfig", "SmallBackboneSpec", "TinyBackboneSpec"),
+    **dict.fromkeys(("POLICY_TYPES", "BackboneConfig", "PolicyConfig", "PoseHeadConfig", "SmallBackboneSpec",
+                     "TinyBackboneSpec"),
                     "configuration_intentionvla"),
     "IGNORE_INDEX": "inputs", "IntentionVLAPolicy": "modeling_intentionvla",
     "FeatureStats": "normalization", "Normalizer": "normalization",

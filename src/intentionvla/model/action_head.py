@@ -27,6 +27,10 @@ def snap_gripper(actions):
     return out
 
 
+MLP_RATIO = 4.0  # the connector's, the DiT's (and pi0's expert's) feed-forward width / their width
+BETA_SCHEDULE = "squaredcos_cap_v2"  # the diffusion noise schedule (diffusers)
+
+
 def transformer_stack(width: int, layers: int, heads: int, mlp_ratio: float, dropout: float) -> nn.TransformerEncoder:
     """Pre-norm bidirectional transformer, (B, T, width) -> (B, T, width), final LayerNorm."""
     layer = nn.TransformerEncoderLayer(
@@ -86,9 +90,9 @@ class ActionExpert(nn.Module):
     trains on cached features."""
 
     def __init__(self, vlm_dim: int, num_queries: int, action_dim: int, chunk_size: int, width: int,
-                 connector_layers: int, dit_layers: int, heads: int, mlp_ratio: float, dropout: float,
-                 state_dim: int | None = None, num_train_timesteps: int = 100,
-                 beta_schedule: str = "squaredcos_cap_v2", clip_sample: bool = True,
+                 connector_layers: int, dit_layers: int, heads: int, mlp_ratio: float = MLP_RATIO,
+                 dropout: float = 0.0, state_dim: int | None = None, num_train_timesteps: int = 100,
+                 clip_sample: bool = True,
                  num_inference_steps: int = 10, init_noise: float = 1.0):
         super().__init__()
         self.chunk_size, self.action_dim, self.num_inference_steps = chunk_size, action_dim, num_inference_steps
@@ -97,7 +101,7 @@ class ActionExpert(nn.Module):
         self.state_proj = nn.Linear(state_dim, width) if state_dim else None
         self.dit = DiTDenoiser(action_dim, chunk_size, width, dit_layers, heads, mlp_ratio, dropout)
         # clip_sample: predicted clean actions clipped to [-1, 1] (min_max normalization's range)
-        scheduler = dict(num_train_timesteps=num_train_timesteps, beta_schedule=beta_schedule,
+        scheduler = dict(num_train_timesteps=num_train_timesteps, beta_schedule=BETA_SCHEDULE,
                          clip_sample=clip_sample, prediction_type="epsilon")
         self.train_scheduler = DDPMScheduler(**scheduler)
         self.sample_scheduler = DDIMScheduler(**scheduler, timestep_spacing="trailing")
@@ -108,9 +112,8 @@ class ActionExpert(nn.Module):
         return cls(
             vlm_dim=vlm_dim, num_queries=config.num_queries, action_dim=config.action_dim,
             chunk_size=config.chunk_size, width=config.diffusion_hidden, connector_layers=config.connector_layers,
-            dit_layers=config.dit_layers, heads=config.num_heads, mlp_ratio=config.mlp_ratio,
-            dropout=config.dropout, state_dim=config.state_dim if config.use_state else None,
-            num_train_timesteps=config.num_train_timesteps, beta_schedule=config.beta_schedule,
+            dit_layers=config.dit_layers, heads=config.num_heads,
+            state_dim=config.state_dim if config.use_state else None, num_train_timesteps=config.num_train_timesteps,
             # min_max actions live in [-1, 1]; mean_std actions leave it, so are not clipped
             clip_sample=config.normalization_mode == "min_max",
             num_inference_steps=config.num_inference_steps, init_noise=config.ddim_init_noise,

@@ -46,7 +46,7 @@ class KVContext:
     cache: DynamicCache
     next_index: int  # sequence index of the next token to feed
     rope_delta: int = 0  # Qwen2.5-VL: M-RoPE position = sequence index + rope_delta (text after the image)
-    prompt_state: torch.Tensor | None = None  # (1, D) fp32: the prompt's state (policy.prefill; pooled per pose_selector)
+    prompt_state: torch.Tensor | None = None  # (1, D) fp32: the prompt's state (policy.prefill; the mean of its text tokens')
 
     def rewind(self, n: int) -> None:
         """Drop the last n fed tokens from the cache (a rejected draft)."""
@@ -265,36 +265,60 @@ class QwenVLBackbone(nn.Module):
         self.hf.save_pretrained(str(path), max_shard_size=max_shard_size)
 
 
+ATTN_IMPLEMENTATION = "sdpa"  # transformers' attention, for every backbone
+TINY_ROPE_THETA = 10000.0
+
+
+def tiny_shape(hidden_size: int, num_layers: int) -> dict[str, int]:
+    """The tiny Qwen2.5-VL's shape from its two settings: heads of 64 (32 at width 64) sharing
+    KV heads in pairs, an MLP twice the width, and a vision tower of half the LM's width and
+    depth (its last block with full attention). 256 x 4 -> 4 heads, 2 KV heads, a 2-block
+    tower of width 128; 64 x 2 -> 2 heads, 1 KV head, a 1-block tower of width 32."""
+    heads = max(2, hidden_size // 64)
+    return dict(heads=heads, kv_heads=heads // 2, head_dim=hidden_size // heads, intermediate=2 * hidden_size,
+                vision_depth=max(1, num_layers // 2), vision_hidden=hidden_size // 2,
+                vision_heads=max(1, heads // 2))
+
+
+def mrope_section(head_dim: int) -> list[int]:
+    """M-RoPE's (temporal, height, width) split of head_dim/2 rotary pairs, height = width
+    (64 -> [8, 12, 12], Qwen2.5-VL's proportions)."""
+    half = head_dim // 2
+    side = (half - half // 4) // 2
+    return [half - 2 * side, side, side]
+
+
 def tiny_hf_config(config: BackboneConfig, tokenizer: PreTrainedTokenizerBase) -> Qwen2_5_VLConfig:
     """The `tiny` Qwen2.5-VL architecture, with special-token ids taken from `tokenizer`."""
     spec = config.tiny
+    shape = tiny_shape(spec.hidden_size, spec.num_layers)
     ids = {t: tokenizer.convert_tokens_to_ids(t) for t in
            (PAD_TOKEN, IM_START, IM_END, VISION_START, VISION_END, IMAGE_PAD, VIDEO_PAD)}
     text_config = dict(
         vocab_size=len(tokenizer),
         hidden_size=spec.hidden_size,
-        intermediate_size=spec.intermediate_size,
+        intermediate_size=shape["intermediate"],
         num_hidden_layers=spec.num_layers,
-        num_attention_heads=spec.num_heads,
-        num_key_value_heads=spec.num_kv_heads,
+        num_attention_heads=shape["heads"],
+        num_key_value_heads=shape["kv_heads"],
         max_position_embeddings=4096,
-        rope_parameters={"rope_type": "default", "rope_theta": spec.rope_theta,
-                         "mrope_section": list(spec.mrope_section)},
+        rope_parameters={"rope_type": "default", "rope_theta": TINY_ROPE_THETA,
+                         "mrope_section": mrope_section(shape["head_dim"])},
         bos_token_id=ids[PAD_TOKEN],
         eos_token_id=ids[IM_END],
         pad_token_id=ids[PAD_TOKEN],
     )
     vision_config = dict(
-        depth=spec.vision_depth,
-        hidden_size=spec.vision_hidden_size,
-        intermediate_size=spec.vision_intermediate_size,
-        num_heads=spec.vision_heads,
+        depth=shape["vision_depth"],
+        hidden_size=shape["vision_hidden"],
+        intermediate_size=2 * shape["vision_hidden"],
+        num_heads=shape["vision_heads"],
+        fullatt_block_indexes=[shape["vision_depth"] - 1],
         out_hidden_size=spec.hidden_size,
         patch_size=PATCH_SIZE,
         spatial_merge_size=MERGE_SIZE,
         temporal_patch_size=2,
         window_size=112,
-        fullatt_block_indexes=list(spec.fullatt_block_indexes),
     )
     return Qwen2_5_VLConfig(
         text_config=text_config,
@@ -310,18 +334,17 @@ def tiny_hf_config(config: BackboneConfig, tokenizer: PreTrainedTokenizerBase) -
 def build_tiny_backbone(config: BackboneConfig, tokenizer: PreTrainedTokenizerBase) -> QwenVLBackbone:
     """Random-init tiny Qwen2.5-VL (seed it with torch.manual_seed beforehand)."""
     hf_config = tiny_hf_config(config, tokenizer)
-    hf_config._attn_implementation = config.attn_implementation
+    hf_config._attn_implementation = ATTN_IMPLEMENTATION
     hf = Qwen2_5_VLForConditionalGeneration(hf_config)
     return QwenVLBackbone(hf.to(TORCH_DTYPES[config.dtype]).eval())
 
 
-def load_hf_backbone(path: str, dtype: str = "float32", attn_implementation: str = "sdpa",
-                     device: str | torch.device = "cpu") -> QwenVLBackbone:
+def load_hf_backbone(path: str, dtype: str = "float32", device: str | torch.device = "cpu") -> QwenVLBackbone:
     """Load a local Hugging Face Qwen2.5-VL directory (safetensors only, never pickle)."""
     hf, info = Qwen2_5_VLForConditionalGeneration.from_pretrained(
         path,
         dtype=TORCH_DTYPES[dtype],
-        attn_implementation=attn_implementation,
+        attn_implementation=ATTN_IMPLEMENTATION,
         use_safetensors=True,
         local_files_only=True,
         device_map={"": str(device)},

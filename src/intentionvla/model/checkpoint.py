@@ -234,7 +234,7 @@ def load_policy(
         load = load_hf_backbone
         if config.backbone.family == "composite":
             from .composite import load_composite_backbone as load
-        backbone = load(str(path / BACKBONE_DIR), config.backbone.dtype, config.backbone.attn_implementation, device)
+        backbone = load(str(path / BACKBONE_DIR), config.backbone.dtype, device=device)
     except (RuntimeError, OSError, SafetensorError) as exc:  # size mismatch, missing/corrupt/truncated files
         raise ValueError(f"cannot load backbone weights from {path / BACKBONE_DIR}: {exc}") from exc
     processor = build_processor(config.backbone, load_tokenizer(path))

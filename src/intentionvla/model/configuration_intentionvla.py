@@ -17,58 +17,41 @@ from .action_space import ACTION_SPACES
 PRESETS = ("tiny", "small", "qwen2.5-vl")
 DTYPES = ("float32", "bfloat16", "float16")
 NORMALIZATION_MODES = ("min_max", "mean_std")
-# What the object_poses head's classifier reads to name the objects (model.localizer.GroundedPoses):
-# the prompt's last hidden state, the mean of its text tokens' states (both image + instruction
-# only, the same in training and at inference), or the query states (after the reasoning: at
-# inference the VLM's own, in training the annotation's).
-POSE_SELECTORS = ("prompt", "prompt-mean", "queries")
-# How the object_poses localizer reads each object's height and yaw (model.localizer.ObjectLocalizer):
+# How the pose head's localizer reads each object's height and yaw (model.localizer.ObjectLocalizer):
 # "joint", one MLP from both objects' keypoints and features, or "per-object", each object's
-# from its own only (docs/results.md, section 29).
+# from its own only (the sim-best recipe refines to it).
 POSE_READOUTS = ("joint", "per-object")
-# What names the objects the object_poses localizer is told (model.localizer.GroundedPoses):
-# "vlm", its classifier over the VLM's selector states, or "text", a namer over a pretrained
-# sentence encoder's embedding of the instruction (model.namer; `train localizer --namer text`).
+# What names the objects the pose head's localizer is told (model.localizer.GroundedPoses):
+# "vlm", its classifier over the mean of the VLM's prompt text states; "text", a namer over a
+# pretrained sentence encoder's embedding of the instruction (model.namer; `train localizer
+# --namer text`); "reasoning", the pair the policy's own decoded reasoning names
+# ("<target> to <destination>: ...", core.grammar.named_pair).
 POSE_NAMERS = ("vlm", "text", "reasoning")
 
 
 @dataclass
 class TinyBackboneSpec:
-    """Architecture of the random-init `tiny` Qwen2.5-VL (~6 M parameters at vocab 4096)."""
+    """Size of the random-init `tiny` Qwen2.5-VL (~6 M parameters at vocab 4096); the rest of
+    its architecture follows from these (model.backbone.tiny_shape)."""
 
-    hidden_size: int = 256
-    intermediate_size: int = 512
-    num_layers: int = 4
-    num_heads: int = 4
-    num_kv_heads: int = 2
-    mrope_section: list[int] = field(default_factory=lambda: [8, 12, 12])  # sums to head_dim/2
-    vision_depth: int = 2
-    vision_hidden_size: int = 128
-    vision_intermediate_size: int = 256
-    vision_heads: int = 2
-    fullatt_block_indexes: list[int] = field(default_factory=lambda: [1])
-    rope_theta: float = 10000.0
+    hidden_size: int = 256  # the LM's width: 64 or a multiple of 128 (heads of 64, KV heads in pairs)
+    num_layers: int = 4  # the LM's decoder layers
 
 
 @dataclass
 class SmallBackboneSpec:
     """The `small` composite backbone (model.composite): pretrained MobileNetV2 +
-    SmolLM2-135M-Instruct from their wheels, or (pretrained=False, tests) a random Llama of
-    the sizes below with the project's tokenizer and a random MobileNetV2."""
+    SmolLM2-135M-Instruct from their wheels, or (pretrained=False, tests) a random small
+    Llama (model.composite.RANDOM_LM) with the project's tokenizer and a random MobileNetV2."""
 
     pretrained: bool = True  # the wheels' weights (False: random, for tests)
     image_size: int = 224  # the CNN's input side (px)
     image_grid: int = 7  # image tokens per side (the stride-32 map average-pooled to this)
-    # each token also carries its cell of a finer MobileNetV2 block's map, pixel-unshuffled
-    # (0: none; 3, 6, 13: the stride-4, -8, -16 block), and (cell_coords) the cell's position
-    detail_layer: int = 0
-    cell_coords: bool = False
     lm_layers: int = 0  # pretrained LM only: keep its first N decoder layers (0: all of SmolLM2's 30)
-    hidden_size: int = 64  # random LM only (SmolLM2-135M: 576, 30 layers, 9 heads, 3 KV heads)
-    intermediate_size: int = 128  # random LM only, as the three below
-    num_layers: int = 2
-    num_heads: int = 4
-    num_kv_heads: int = 2
+
+
+# Qwen2.5-VL's image processor: the fewest pixels an image is resized to.
+IMAGE_MIN_PIXELS = 56 * 56
 
 
 # The small preset's LM depth on this 2-core CPU (the demo's and the ladder's default): SmolLM2's
@@ -94,8 +77,6 @@ class BackboneConfig:
     preset: str = "tiny"  # tiny | small | qwen2.5-vl
     path: str | None = None  # qwen2.5-vl: a local Hugging Face checkpoint directory
     dtype: str = "float32"  # the backbone's weights: float32 | bfloat16 | float16
-    attn_implementation: str = "sdpa"  # transformers' attention implementation
-    image_min_pixels: int = 56 * 56  # Qwen2.5-VL image processor: the fewest pixels an image is resized to
     image_max_pixels: int = 168 * 168  # 224x224 -> 168x168 -> 6x6 = 36 vision tokens
     tiny: TinyBackboneSpec = field(default_factory=TinyBackboneSpec)
     small: SmallBackboneSpec = field(default_factory=SmallBackboneSpec)
@@ -110,28 +91,42 @@ class BackboneConfig:
         _check_choice("backbone.dtype", self.dtype, DTYPES)
         if self.preset == "qwen2.5-vl" and not self.path:
             raise ValueError("backbone.path is required for preset 'qwen2.5-vl' (a local HF checkpoint dir)")
-        if not 0 < self.image_min_pixels <= self.image_max_pixels:
-            raise ValueError(
-                f"need 0 < backbone.image_min_pixels <= image_max_pixels, got "
-                f"{self.image_min_pixels}, {self.image_max_pixels}"
-            )
+        if not IMAGE_MIN_PIXELS <= self.image_max_pixels:
+            raise ValueError(f"backbone.image_max_pixels must be >= {IMAGE_MIN_PIXELS} (the image processor's "
+                             f"fewest pixels), got {self.image_max_pixels}")
         small = self.small
         if small.image_size < 32 or not 1 <= small.image_grid <= small.image_size // 32:
             raise ValueError(f"backbone.small needs image_size >= 32 and 1 <= image_grid <= image_size/32, got "
                              f"{small.image_size}, {small.image_grid}")
-        from .vision import DETAIL_LAYERS  # torch: imported when a config is checked, not when read
-
-        if small.detail_layer and small.detail_layer not in DETAIL_LAYERS:
-            raise ValueError(f"backbone.small.detail_layer must be 0 (none) or one of {list(DETAIL_LAYERS)}, got "
-                             f"{small.detail_layer}")
         if small.lm_layers < 0:
             raise ValueError(f"backbone.small.lm_layers must be >= 0 (0: all layers), got {small.lm_layers}")
         spec = self.tiny
-        head_dim = spec.hidden_size // spec.num_heads
-        if sum(spec.mrope_section) * 2 != head_dim:
-            raise ValueError(
-                f"backbone.tiny.mrope_section {spec.mrope_section} must sum to head_dim/2 = {head_dim // 2}"
-            )
+        if not (spec.hidden_size == 64 or spec.hidden_size > 0 and spec.hidden_size % 128 == 0) or spec.num_layers < 1:
+            raise ValueError(f"backbone.tiny needs hidden_size 64 or a multiple of 128 (heads of 64 in KV pairs) "
+                             f"and num_layers >= 1, got {spec.hidden_size}, {spec.num_layers}")
+
+
+@dataclass
+class PoseHeadConfig:
+    """The object-pose head (PolicyConfig.pose): which objects it can locate and what names them."""
+
+    # The objects the head can be told to locate (a target and a destination each); stage 1
+    # fills it from the dataset's annotation (annotate.formats.pose_objects).
+    objects: list[str] = field(default_factory=list)
+    # What names them (POSE_NAMERS): the VLM's classifier over its prompt states, a text namer
+    # over the instruction, or the pair the policy's own decoded reasoning names.
+    namer: str = "vlm"
+    # With namer "text": the sentence encoder's folder ("": all-MiniLM-L6-v2 from its wheel).
+    text_encoder: str = ""
+    # What the localizer reads an object's height and yaw from (POSE_READOUTS).
+    readout: str = "joint"
+
+    def validate(self) -> None:
+        _check_choice("pose.namer", self.namer, POSE_NAMERS)
+        _check_choice("pose.readout", self.readout, POSE_READOUTS)
+        if len(set(self.objects)) < 2 or len(set(self.objects)) != len(self.objects):
+            raise ValueError(f"pose.objects needs two or more distinct object names (stage 1 reads them from the "
+                             f"dataset's annotation), got {self.objects!r}")
 
 
 @dataclass
@@ -148,29 +143,12 @@ class PolicyConfig:
     action_space: str = "delta"
     state_dim: int = STATE_DIM  # width of the robot state
     use_state: bool = False  # add a proprioceptive state token to the DiT condition
-    # Not in the paper (docs/training.md): the objects the query states point at, located in
-    # a frozen early CNN map by a head trained on the recorded poses (model.localizer.
-    # GroundedPoses), go to the DiT as pose tokens beside the connector's. Needs the robot
-    # state at inference and observation.environment_state + camera calibration in training.
-    object_poses: bool = False
-    # The objects the head can be told to locate (a target and a destination each); stage 1
-    # fills it from the dataset's annotation (annotate.formats.episode_objects).
-    pose_objects: list[str] = field(default_factory=list)
-    # What names them (POSE_SELECTORS): the default names unseen wording right on 48 of 60
-    # first frames against the last token's 31 (docs/results.md, section 11); checkpoints
-    # saved before this field existed read "queries".
-    pose_selector: str = "prompt-mean"
-    # What the localizer reads an object's height and yaw from (POSE_READOUTS); checkpoints
-    # saved before this field existed read "joint".
-    pose_readout: str = "joint"
-    # What names the objects (POSE_NAMERS): the VLM's classifier over its prompt states, a
-    # text namer over the instruction, or the pair the policy's own decoded reasoning names
-    # ("<target> to <destination>: ...", core.grammar.named_pair; nothing else picks them).
-    pose_namer: str = "vlm"
-    # With pose_namer "text": the sentence encoder's folder ("": all-MiniLM-L6-v2 from its wheel).
-    pose_text_encoder: str = ""
-    # With pose_namer "text": the width of the sentence encoder's embeddings.
-    pose_text_dim: int = 384
+    # Not in the paper (docs/training.md): the object-pose head (PoseHeadConfig; None: none).
+    # The objects the policy names, located in a frozen early CNN map by a head trained on
+    # the recorded poses (model.localizer.GroundedPoses), go to the DiT as pose tokens beside
+    # the connector's. Needs the robot state at inference and observation.environment_state
+    # + camera calibration in training.
+    pose: PoseHeadConfig | None = None
     # Width of the connector (D -> D_diff, 4 transformer layers) and the DiT denoiser (the
     # pi0 expert's too: its layers and heads are the VLM's, model.pi0_expert). The
     # default keeps the action expert smaller than the tiny backbone (1.7 M vs 3.4 M
@@ -181,15 +159,12 @@ class PolicyConfig:
     connector_layers: int = 4  # transformer layers of the connector
     dit_layers: int = 4  # transformer layers of the DiT
     num_heads: int = 4  # attention heads of the connector and the DiT
-    mlp_ratio: float = 4.0  # their feed-forward width / diffusion_hidden
-    dropout: float = 0.0  # their dropout
     num_train_timesteps: int = 100  # DDPM noise levels in training (diffusers)
     num_inference_steps: int = 10  # DDIM steps at inference
     # Scale of the Gaussian noise DDIM (pi0: its Euler steps) starts from: 1 samples the
     # learned distribution; 0 starts from its centre, a deterministic chunk near the
     # demonstrations' mean (more precise where they are unimodal, docs/results.md section 5).
     ddim_init_noise: float = 1.0
-    beta_schedule: str = "squaredcos_cap_v2"  # the diffusion noise schedule (diffusers)
     prompt_template: str = INSTRUCTION_ONLY  # the action path's user turn (stage 1 sets the policy type's)
     max_reasoning_tokens: int | None = None  # greedy reasoning budget; None: the policy type's (core.policy_types)
     # Optional: decoding is constrained to these phrases (e.g. infer.constrained.compact_phrases).
@@ -200,6 +175,10 @@ class PolicyConfig:
     binary_gripper: bool = True
     image_shape: list[int] = field(default_factory=lambda: [IMAGE_SIZE, IMAGE_SIZE, 3])  # nominal input (H, W, C)
     camera: str = CAMERA  # the camera it was trained on and reads (eval and serve alike)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.pose, dict):  # a saved or overridden config's pose head, as a mapping
+            self.pose = PoseHeadConfig(**_known(PoseHeadConfig, self.pose, "pose"))
 
     @property
     def kind(self) -> PolicyType:
@@ -218,14 +197,15 @@ class PolicyConfig:
         _check_choice("policy_type", self.policy_type, POLICY_TYPES)
         _check_choice("normalization_mode", self.normalization_mode, NORMALIZATION_MODES)
         _check_choice("action_space", self.action_space, ACTION_SPACES)
-        _check_choice("pose_selector", self.pose_selector, POSE_SELECTORS)
-        _check_choice("pose_readout", self.pose_readout, POSE_READOUTS)
-        _check_choice("pose_namer", self.pose_namer, POSE_NAMERS)
-        if self.pose_namer != "vlm" and not self.object_poses:
-            raise ValueError(f"pose_namer {self.pose_namer!r} names the object_poses head's objects: it needs object_poses")
-        if self.pose_namer == "reasoning" and get_policy_type(self.policy_type).reasoning != "compact":
-            raise ValueError(f"pose_namer 'reasoning' reads the pair the compact reasoning names; a "
-                             f"{self.policy_type} policy decodes none")
+        if self.pose is not None:
+            self.pose.validate()
+            if self.pose.namer == "reasoning" and self.kind.reasoning != "compact":
+                raise ValueError(f"pose.namer 'reasoning' reads the pair the compact reasoning names; a "
+                                 f"{self.policy_type} policy decodes none")
+            if self.state_dim != STATE_DIM or self.image_shape[0] != self.image_shape[1] or self.image_shape[0] % 8:
+                raise ValueError(f"the pose head needs state_dim {STATE_DIM} (the end-effector pose) and a square "
+                                 f"image_shape whose side is a multiple of 8, got state_dim {self.state_dim}, "
+                                 f"image_shape {self.image_shape}")
         for name in ("num_queries", "chunk_size", "action_dim", "state_dim", "diffusion_hidden",
                      "connector_layers", "dit_layers", "num_heads", "num_train_timesteps",
                      "num_inference_steps"):
@@ -240,16 +220,6 @@ class PolicyConfig:
         if self.num_inference_steps > self.num_train_timesteps:
             raise ValueError("num_inference_steps must be <= num_train_timesteps")
         check_template(self.prompt_template)
-        if self.object_poses and (self.state_dim != STATE_DIM or self.image_shape[0] != self.image_shape[1]
-                                  or self.image_shape[0] % 8):
-            raise ValueError(f"object_poses needs state_dim {STATE_DIM} (the end-effector pose) and a square image_shape whose "
-                             f"side is a multiple of 8, got state_dim {self.state_dim}, image_shape {self.image_shape}")
-        if self.object_poses and (len(set(self.pose_objects)) < 2 or len(set(self.pose_objects)) != len(self.pose_objects)):
-            raise ValueError(f"object_poses needs pose_objects: two or more distinct object names (stage 1 reads "
-                             f"them from the dataset's annotation), got {self.pose_objects!r}")
-        if self.object_poses and self.kind.action_expert == "pi0" and self.pose_selector == "queries":
-            raise ValueError("the pi0 expert has no queries: object_poses needs pose_selector 'prompt' or "
-                             "'prompt-mean'")
         if self.max_reasoning_tokens is not None and self.max_reasoning_tokens < 0:
             raise ValueError("max_reasoning_tokens must be >= 0")
         self.backbone.validate()
@@ -259,9 +229,8 @@ class PolicyConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PolicyConfig:
+        _refuse_old_layout(data)
         data = dict(data)
-        if data.get("object_poses") and "pose_selector" not in data:
-            data["pose_selector"] = "queries"  # the only selector before the field existed
         backbone = dict(data.pop("backbone", {}))
         tiny = TinyBackboneSpec(**_known(TinyBackboneSpec, backbone.pop("tiny", {}), "backbone.tiny"))
         small = SmallBackboneSpec(**_known(SmallBackboneSpec, backbone.pop("small", {}), "backbone.small"))
@@ -271,6 +240,33 @@ class PolicyConfig:
         )
         config.validate()
         return config
+
+
+# Keys of configs saved before the pose head's fields were nested and the unhelpful knobs went:
+# where each moved (or None: removed, its value now fixed in code).
+_OLD_POLICY_KEYS = {"object_poses": "pose", "pose_objects": "pose.objects", "pose_namer": "pose.namer",
+                    "pose_text_encoder": "pose.text_encoder", "pose_readout": "pose.readout",
+                    "pose_selector": None, "pose_text_dim": None, "beta_schedule": None, "mlp_ratio": None,
+                    "dropout": None}
+_OLD_BACKBONE_KEYS = ("attn_implementation", "image_min_pixels")
+_OLD_TINY_KEYS = ("intermediate_size", "num_heads", "num_kv_heads", "mrope_section", "vision_depth",
+                  "vision_hidden_size", "vision_intermediate_size", "vision_heads", "fullatt_block_indexes",
+                  "rope_theta")
+_OLD_SMALL_KEYS = ("detail_layer", "cell_coords", "hidden_size", "intermediate_size", "num_layers", "num_heads",
+                   "num_kv_heads")
+
+
+def _refuse_old_layout(data: dict[str, Any]) -> None:
+    """One ValueError naming every key of the old flat layout in `data` (a saved "policy" dict)."""
+    backbone = data.get("backbone") or {}
+    moved = [f"{k} -> {data_k}" for k, data_k in _OLD_POLICY_KEYS.items() if k in data and data_k]
+    removed = [k for k, to in _OLD_POLICY_KEYS.items() if k in data and not to]
+    removed += [f"backbone.{k}" for k in _OLD_BACKBONE_KEYS if k in backbone]
+    for spec, keys in (("tiny", _OLD_TINY_KEYS), ("small", _OLD_SMALL_KEYS)):
+        removed += [f"backbone.{spec}.{k}" for k in keys if k in (backbone.get(spec) or {})]
+    if moved or removed:
+        raise ValueError(f"this policy config was saved by an earlier version of intentionvla (moved: {moved}; "
+                         f"removed: {removed}): retrain with this version")
 
 
 def _check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:

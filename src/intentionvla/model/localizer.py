@@ -358,14 +358,12 @@ class GroundedPoses(nn.Module):
     (docs/results.md, the ladder). The choice is a one-hot, as rung 1's task one-hot: fed
     the pooled states themselves, the localizer also read the scene from them and, when the
     VLM's own reasoning differed from the annotation's, put its heat map on the wrong object
-    (docs/results.md, section 8). The selector states are the policy's choice
-    (PolicyConfig.pose_selector): the prompt's last hidden state or the mean of its text
-    tokens' states (K = 1; both precede the reasoning, so training and inference see the
-    same) or the N query states (which follow
-    the annotation's reasoning in training and the VLM's own at inference). Trained with the
+    (docs/results.md, section 8). The selector state is the mean of the
+    prompt's text tokens' final states (K = 1; it precedes the reasoning, so training and
+    inference see the same). Trained with the
     recorded poses and the annotation's two objects as labels; the localizer and the DiT
     read the true ones in training (teacher forcing) and the estimates at inference.
-    With `namer_dim` > 0 (PolicyConfig.pose_namer "text") a text namer (model.namer) names
+    With `namer_dim` > 0 (PolicyConfig.pose.namer "text") a text namer (model.namer) names
     the objects from the instruction's sentence embedding instead, among kinds that grounding
     scenes taught the localizer (add_objects; train.pose_frames).
     """

@@ -17,12 +17,12 @@ Trainer-facing API:
     build_action_batch(images, instructions, reasonings) -> batch
     query_features(batch, grad=False) -> (B, N, D) fp32
     action_states(batch, grad=False) -> (condition, prompt states (B, D) fp32), one forward
-        (the prompt state: its last token's, or the mean of its text tokens', config.pose_selector)
+        (the prompt state: the mean of its text tokens' final states)
     action_loss(condition, actions (B, H, A), n_noise_samples, state, pose_tokens) -> scalar
     sample_actions(condition, steps, state, generator, pose_tokens) -> (B, H, A) normalized
-    object_poses (config.object_poses): the GroundedPoses head, None otherwise;
-    selector_states(query_feats, prompt_states) -> (B, K, D) what its classifier reads (config.pose_selector)
-    pose_tokens(images, query_feats, raw_state, prompt_states, instructions) -> (B, N, D_diff) from the estimated poses
+    object_poses (config.pose): the GroundedPoses head, None otherwise;
+    selector_states(prompt_states) -> (B, 1, D) what its classifier reads
+    pose_tokens(images, raw_state, prompt_states, instructions, reasonings) -> (B, N, D_diff) from the estimated poses
 
 Inference-facing API (one KV cache from the image to the queries; infer.engine drives it):
     prefill(prompt, tail_ids) -> (ctx, next-token logits (V,)); ctx.prompt_state (1, D)
@@ -47,6 +47,7 @@ from .configuration_intentionvla import PolicyConfig
 from .localizer import GroundedPoses
 from .pi0_expert import Pi0ActionExpert
 from .processor import ImageOnlyQwenProcessor
+from .text_encoder import embedding_dim
 
 Condition = torch.Tensor | ExpertPrefix  # what the action expert reads: query states (B, N, D) or pi0's prefix
 
@@ -66,10 +67,11 @@ class IntentionVLAPolicy(nn.Module):
         else:
             self.queries = nn.Parameter(torch.randn(config.num_queries, d) * 0.02)  # (N, D)
             self.action_expert = ActionExpert.from_config(config, vlm_dim=d)
-        self.object_poses = (GroundedPoses(d, config.num_queries, config.diffusion_hidden, config.pose_objects,
-                                           config.image_shape[0], readout=config.pose_readout,
-                                           namer_dim=config.pose_text_dim if config.pose_namer == "text" else 0)
-                             if config.object_poses else None)
+        pose = config.pose
+        self.object_poses = (GroundedPoses(d, config.num_queries, config.diffusion_hidden, pose.objects,
+                                           config.image_shape[0], readout=pose.readout,
+                                           namer_dim=embedding_dim(pose.text_encoder) if pose.namer == "text" else 0)
+                             if pose is not None else None)
 
     @property
     def tokenizer(self):
@@ -184,9 +186,8 @@ class IntentionVLAPolicy(nn.Module):
     def action_states(self, batch: dict[str, torch.Tensor], grad: bool = False) -> tuple[Condition, torch.Tensor]:
         """One forward -> (condition, prompt states (B, D) fp32): the final hidden states at
         the N query slots (B, N, D) fp32, or (pi0) the prefix's per-layer keys and values; and
-        the prompt's state (its last token's, or with pose_selector "prompt-mean" the mean of
-        its text tokens'; before any reasoning, so it does not depend on it; `grad` as in
-        query_features)."""
+        the prompt's state (the mean of its text tokens'; before any reasoning, so it does not
+        depend on it; `grad` as in query_features)."""
         with torch.set_grad_enabled(grad and torch.is_grad_enabled()):
             if self.uses_prefix:
                 prefix, hidden = self.backbone.expert_prefix(batch)  # hidden (B, L, D)
@@ -199,11 +200,9 @@ class IntentionVLAPolicy(nn.Module):
 
     def _prompt_states(self, hidden: torch.Tensor, input_ids: torch.Tensor, prompt_end: torch.Tensor) -> torch.Tensor:
         """Final hidden states (B, L, D), ids (B, L), index of each row's last prompt token
-        (B,) -> the prompt's state (B, D) fp32: its last token's, or with pose_selector
-        "prompt-mean" the mean over its text tokens (image placeholders left out). Either
-        depends on the image and the instruction only, never on the reasoning after them."""
-        if self.config.pose_selector != "prompt-mean":
-            return hidden[torch.arange(hidden.shape[0], device=hidden.device), prompt_end].float()
+        (B,) -> the prompt's state (B, D) fp32: the mean over its text tokens (image
+        placeholders left out). It depends on the image and the instruction only, never on
+        the reasoning after them."""
         positions = torch.arange(input_ids.shape[1], device=input_ids.device)  # (L,)
         text = (positions[None] <= prompt_end[:, None]) & (input_ids != self.backbone.image_token_id)  # (B, L)
         weights = text.float() / text.sum(1, keepdim=True)  # (B, L)
@@ -217,7 +216,7 @@ class IntentionVLAPolicy(nn.Module):
         n_noise_samples: int = 1,
         state: torch.Tensor | None = None,  # (B, S), normalized; only with use_state
         generator: torch.Generator | None = None,
-        pose_tokens: torch.Tensor | None = None,  # (B, N, D_diff); only with object_poses
+        pose_tokens: torch.Tensor | None = None,  # (B, N, D_diff); only with the pose head
     ) -> torch.Tensor:
         """The expert's loss (the DiT's diffusion MSE, pi0's flow matching); `n_noise_samples`
         noise draws per condition (CogACT style)."""
@@ -242,41 +241,37 @@ class IntentionVLAPolicy(nn.Module):
 
     def _checked_pose_tokens(self, pose_tokens: torch.Tensor | None) -> torch.Tensor | None:
         if (pose_tokens is None) != (self.object_poses is None):
-            raise ValueError("this policy was built with object_poses=True: pass pose_tokens" if pose_tokens is None
-                             else "pose_tokens given to a policy built without object_poses")
+            raise ValueError("this policy was built with a pose head: pass pose_tokens" if pose_tokens is None
+                             else "pose_tokens given to a policy built without a pose head")
         return pose_tokens
 
-    def selector_states(self, query_feats: torch.Tensor, prompt_states: torch.Tensor | None) -> torch.Tensor:
-        """What the object_poses classifier reads (config.pose_selector): the prompt states
-        (B, D) ("prompt", "prompt-mean") as (B, 1, D), or the query states (B, N, D)."""
-        if self.config.pose_selector == "queries":
-            return query_feats
+    @staticmethod
+    def selector_states(prompt_states: torch.Tensor | None) -> torch.Tensor:
+        """What the pose head's classifier reads: the prompt states (B, D) as (B, 1, D)."""
         if prompt_states is None:
-            raise ValueError(f"this policy names the objects from the prompt's state (pose_selector "
-                             f"{self.config.pose_selector!r}): pass prompt_states (B, D)")
+            raise ValueError("this policy names the objects from the prompt's state: pass prompt_states (B, D)")
         return prompt_states[:, None]
 
     @torch.no_grad()
-    def pose_tokens(self, images, query_feats: torch.Tensor, state, prompt_states: torch.Tensor | None = None,
+    def pose_tokens(self, images, state, prompt_states: torch.Tensor | None = None,
                     instructions: list[str] | None = None, reasonings: list[str] | None = None) -> torch.Tensor:
-        """object_poses: images (B, H, W, 3) uint8, query states (B, N, D), raw end-effector
-        state (B, 7), prompt states (B, D) (pose_selector "prompt*"), the instructions (B,)
-        (pose_namer "text"), the reasoning texts (B,) the queries followed (pose_namer
-        "reasoning") -> the DiT's pose tokens (B, N, D_diff) from the poses estimated in the
-        image of the objects they name."""
+        """The pose head: images (B, H, W, 3) uint8, raw end-effector state (B, 7), prompt
+        states (B, D) (pose namer "vlm"), the instructions (B,) (namer "text"), the reasoning
+        texts (B,) the queries followed (namer "reasoning") -> the DiT's pose tokens
+        (B, N, D_diff) from the poses estimated in the image of the objects they name."""
         from .object_poses import check_state
 
         head = self.object_poses
         if head is None:
-            raise ValueError("this policy was built without object_poses")
+            raise ValueError("this policy was built without a pose head")
         state = check_state(state)
         maps = head.maps(images)  # (B, T, 128)
         named = None
-        if self.config.pose_namer == "reasoning":
+        if self.config.pose.namer == "reasoning":
             from intentionvla.core.grammar import named_pair
 
             if reasonings is None or len(reasonings) != len(state):
-                raise ValueError("this policy's reasoning names its objects (pose_namer 'reasoning'): pass one "
+                raise ValueError("this policy's reasoning names its objects (pose namer 'reasoning'): pass one "
                                  "reasoning text per image")
             select = head.pair_selector([named_pair(text) for text in reasonings])  # (B, 2V)
             poses = head.localizer.predict(maps, torch.from_numpy(state).to(maps.device), select.to(maps.device))
@@ -285,10 +280,10 @@ class IntentionVLAPolicy(nn.Module):
             from .text_encoder import sentence_encoder
 
             if instructions is None or len(instructions) != len(state):
-                raise ValueError("this policy names its objects from the instruction (pose_namer 'text'): "
+                raise ValueError("this policy names its objects from the instruction (pose namer 'text'): "
                                  "pass one instruction per image")
-            named = head.name_objects(maps, list(instructions), sentence_encoder(self.config.pose_text_encoder))
-        selector = None if named is not None else self.selector_states(query_feats, prompt_states)
+            named = head.name_objects(maps, list(instructions), sentence_encoder(self.config.pose.text_encoder))
+        selector = None if named is not None else self.selector_states(prompt_states)
         poses = head.estimate(maps, selector, torch.from_numpy(state).to(maps.device), named)  # (B, 10)
         return self._pose_condition_tokens(state, poses)
 

@@ -1,4 +1,4 @@
-"""The object_poses head's text namer (PolicyConfig.pose_namer "text"): which two kinds of
+"""The object_poses head's text namer (PolicyConfig.pose.namer "text"): which two kinds of
 object an instruction asks for, read by a pretrained sentence encoder rather than by a
 classifier over the VLM states of the training tasks, so that unseen wording and objects of
 a kind seen only in grounding scenes can be named (docs/training.md, "Finding objects of a
@@ -79,7 +79,7 @@ class TextNamer(nn.Module):
             vectors = encoder(new).to(self.weight)
             if vectors.shape[-1] != self.dim:
                 raise ValueError(f"this namer reads {self.dim}-wide sentence embeddings, the encoder writes "
-                                 f"{vectors.shape[-1]} (PolicyConfig.pose_text_encoder)")
+                                 f"{vectors.shape[-1]} (PolicyConfig.pose.text_encoder)")
             if len(self._embedded) + len(new) > EMBEDDED_KEPT:
                 self._embedded.clear()
             self._embedded.update(zip(new, vectors))

@@ -34,6 +34,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .action_head import MLP_RATIO
 from .backbone import ExpertPrefix, attention_layout
 from .flow_matching import SAMPLE_STEPS, euler_sample, flow_matching_loss, noisy_actions, sample_time
 
@@ -92,7 +93,7 @@ class Pi0ActionExpert(nn.Module):
     prefix -> velocity; and its flow matching (loss, sample)."""
 
     def __init__(self, num_layers: int, num_heads: int, num_kv_heads: int, head_dim: int, width: int,
-                 action_dim: int, chunk_size: int, state_dim: int = 0, mlp_ratio: float = 4.0,
+                 action_dim: int, chunk_size: int, state_dim: int = 0, mlp_ratio: float = MLP_RATIO,
                  num_inference_steps: int = SAMPLE_STEPS, clip_sample: bool = False, init_noise: float = 1.0):
         super().__init__()
         if num_heads % num_kv_heads:
@@ -112,11 +113,11 @@ class Pi0ActionExpert(nn.Module):
 
     @classmethod
     def from_config(cls, config, language_model: nn.Module) -> Pi0ActionExpert:
-        """The expert a `PolicyConfig` describes (width diffusion_hidden, mlp_ratio), with
+        """The expert a `PolicyConfig` describes (width diffusion_hidden, MLP_RATIO), with
         the attention layout of the VLM decoder stack `language_model`."""
         layers, heads, kv_heads, head_dim = attention_layout(language_model)
         return cls(layers, heads, kv_heads, head_dim, config.diffusion_hidden, config.action_dim,
-                   config.chunk_size, config.state_dim if config.use_state else 0, config.mlp_ratio,
+                   config.chunk_size, config.state_dim if config.use_state else 0, MLP_RATIO,
                    config.num_inference_steps, clip_sample=config.normalization_mode == "min_max",
                    init_noise=config.ddim_init_noise)
 

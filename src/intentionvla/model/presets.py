@@ -13,7 +13,7 @@ import torch
 from transformers import AutoTokenizer, PreTrainedTokenizerBase
 
 from .backbone import build_tiny_backbone, load_hf_backbone
-from .configuration_intentionvla import BackboneConfig, PolicyConfig
+from .configuration_intentionvla import IMAGE_MIN_PIXELS, BackboneConfig, PolicyConfig
 from .modeling_intentionvla import IntentionVLAPolicy
 from .processor import ImageOnlyQwenProcessor, build_image_processor
 from .tokenizer import train_tokenizer
@@ -25,7 +25,7 @@ def build_processor(config: BackboneConfig, tokenizer: PreTrainedTokenizerBase):
         from .composite import CompositeProcessor, add_vision_tokens
 
         return CompositeProcessor(add_vision_tokens(tokenizer), config.small.image_size, config.small.image_grid)
-    return ImageOnlyQwenProcessor(build_image_processor(config.image_min_pixels, config.image_max_pixels), tokenizer)
+    return ImageOnlyQwenProcessor(build_image_processor(IMAGE_MIN_PIXELS, config.image_max_pixels), tokenizer)
 
 
 def load_tokenizer(path: str | Path) -> PreTrainedTokenizerBase:
@@ -56,7 +56,7 @@ def build_policy(config: PolicyConfig, tokenizer: PreTrainedTokenizerBase | None
         if not path.is_dir():
             raise FileNotFoundError(f"backbone.path is not a directory: {path}")
         tokenizer = tokenizer or load_tokenizer(path)
-        backbone = load_hf_backbone(str(path), bcfg.dtype, bcfg.attn_implementation, device)
+        backbone = load_hf_backbone(str(path), bcfg.dtype, device)
     policy = IntentionVLAPolicy(config, backbone, build_processor(bcfg, tokenizer))
     if policy.object_poses is not None:  # its frozen trunk is ImageNet's (the MobileNetV2 wheel)
         from .vision import pretrained_mobilenet_v2

@@ -25,7 +25,6 @@ _STAGES = ((1, 16, 1, 1), (6, 24, 2, 2), (6, 32, 3, 2), (6, 64, 4, 2), (6, 96, 3
 FEATURE_DIM = 1280
 # the maps of `features` a head can read: block index -> (channels, stride)
 BLOCK_MAPS = {3: (24, 4), 6: (32, 8), 13: (96, 16), 16: (160, 32), 18: (FEATURE_DIM, 32)}
-DETAIL_LAYERS = tuple(k for k, (_, stride) in BLOCK_MAPS.items() if stride < 32)  # finer than the final map
 
 
 def _conv_bn_relu(cin: int, cout: int, kernel: int = 3, stride: int = 1, groups: int = 1) -> nn.Sequential:

@@ -256,10 +256,10 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
     policy, pcfg = loaded.policy, loaded.policy.config
     head = policy.object_poses
     if head is None:
-        raise ValueError(f"{cfg.policy} was built without object_poses: it has no localizer to refine")
-    if cfg.readout and pcfg.pose_readout != cfg.readout:  # a resumed run was split already
+        raise ValueError(f"{cfg.policy} was built without a pose head: it has no localizer to refine")
+    if cfg.readout and pcfg.pose.readout != cfg.readout:  # a resumed run was split already
         head.localizer.split_readout()
-        pcfg.pose_readout = cfg.readout
+        pcfg.pose.readout = cfg.readout
     demos = Stage2Dataset.from_dataset(cfg.dataset, pcfg.policy_type, pcfg.chunk_size, loaded.normalizer,
                                        pcfg.camera, pcfg.use_state, pcfg.action_space)
     # the rollout frames carry the simulator's true poses: the demonstrations' labels must be
@@ -276,7 +276,7 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
     summaries = [summary for _, summary in frames]
     if cfg.add_objects:  # appended: the demonstrations' indices stay
         head.add_objects([n for summary in summaries for n in summary["objects"]])
-        pcfg.pose_objects = list(head.objects)
+        pcfg.pose.objects = list(head.objects)
     rollouts = [indexed_by(t, summary, head.objects, f) for (t, summary), f in zip(frames, cfg.frames)]
     namer_report = {k: v for k, v in loaded.extra.get("localizer", {}).items() if k == "namer"} if resuming else {}
     if (cfg.namer == "text" or head.namer is not None) and not resuming:
@@ -330,9 +330,9 @@ def fit_namer(policy, demos: Stage2Dataset, summaries: list[dict[str, Any]], tex
     from intentionvla.model.text_encoder import sentence_encoder
 
     pcfg, head = policy.config, policy.object_poses
-    encoder_path = text_encoder or (pcfg.pose_text_encoder if pcfg.pose_namer == "text" else "")
+    encoder_path = text_encoder or (pcfg.pose.text_encoder if pcfg.pose.namer == "text" else "")
     encoder = sentence_encoder(encoder_path)
-    pcfg.pose_namer, pcfg.pose_text_encoder, pcfg.pose_text_dim = "text", encoder_path, encoder.dim
+    pcfg.pose.namer, pcfg.pose.text_encoder = "text", encoder_path
     head.set_text_namer(encoder.dim)
     instructions, pairs, looks = namer_examples(demos, summaries)
     accuracy = fit_text_namer(head.namer, encoder, head.objects, instructions, pairs, looks)

@@ -49,13 +49,12 @@ class Recipe:
     lm_layers: int = 2  # small preset: keep the pretrained LM's first N decoder layers (0: all 30)
     lora: bool = False  # stage 1 trains LoRA adapters, not the whole VLM
     # the action expert also reads the two objects' poses, which a localizer finds in a frozen
-    # CNN map (PolicyConfig.object_poses; off is the paper's setting)
+    # CNN map (PolicyConfig.pose; off is the paper's setting)
     object_poses: bool = True
-    # what names the pose head's objects (PolicyConfig.pose_namer): "reasoning", the pair the
+    # what names the pose head's objects (PolicyConfig.pose.namer): "reasoning", the pair the
     # policy's own decoded reasoning names; "text", a sentence encoder over the instruction
     # fitted in stage 2; "vlm", a classifier over the prompt's states
     pose_namer: str = "reasoning"
-    pose_selector: str = "prompt-mean"  # with pose_namer "vlm": which VLM states the classifier reads
     pose_readout: str = "joint"  # each object's height and yaw from both objects' features (joint) or its own (per-object)
     use_state: bool = True  # the action expert reads the robot state (proprioception) too
     action_space: str = "relative"  # what a chunk step means: relative targets or the paper's per-step delta
@@ -93,12 +92,11 @@ class Recipe:
 
     def validate(self) -> None:
         from intentionvla.model.action_space import ACTION_SPACES
-        from intentionvla.model.configuration_intentionvla import POSE_NAMERS, POSE_READOUTS, POSE_SELECTORS, PRESETS
+        from intentionvla.model.configuration_intentionvla import POSE_NAMERS, POSE_READOUTS, PRESETS
 
         for name, value, known in (("preset", self.preset, tuple(PRESETS)),
                                    ("mixed-precision", self.mixed_precision, ("no", "bf16")),
                                    ("pose-namer", self.pose_namer, POSE_NAMERS),
-                                   ("pose-selector", self.pose_selector, POSE_SELECTORS),
                                    ("pose-readout", self.pose_readout, POSE_READOUTS),
                                    ("action-space", self.action_space, ACTION_SPACES),
                                    ("pose-labels", self.pose_labels, ("annotation", "environment_state")),
@@ -112,10 +110,10 @@ class Recipe:
         if self.lm_layers < 0 or self.ground_scenes < 0 or self.stage2_warmup_steps < 0:
             raise ValueError("--lm-layers, --ground-scenes and --stage2-warmup-steps must be >= 0")
         if self.pose_namer != "vlm" and not self.object_poses:
-            raise ValueError(f"--pose-namer {self.pose_namer} names the object_poses head's objects: it needs "
+            raise ValueError(f"--pose-namer {self.pose_namer} names the pose head's objects: it needs "
                              "--object-poses (or --pose-namer vlm)")
         if self.refine_localizer and not self.object_poses:
-            raise ValueError("--refine-localizer refines the object_poses head's localizer: add --object-poses")
+            raise ValueError("--refine-localizer refines the pose head's localizer: add --object-poses")
         if (self.refine_readout or self.ground_scenes) and not self.refine_localizer:
             raise ValueError("--refine-readout and --ground-scenes are steps of the refinement: add --refine-localizer")
         if self.refine_localizer and self.pose_labels != "environment_state":
@@ -132,7 +130,7 @@ def _paper_stage1() -> dict[str, Any]:
                 stage1_counterfactual_pairs=0.0)
 
 
-# The paper's setting (no object_poses head, the robot state not read) with the budget the
+# The paper's setting (no pose head, the robot state not read) with the budget the
 # ladder's rung 0 needed to act.
 _PAPER = dict(object_poses=False, pose_namer="vlm", use_state=False, stage1_steps=600, stage2_steps=5600,
               stage2_frame_stride=1, **_paper_stage1())
@@ -182,9 +180,9 @@ def policy_overrides(recipe: Recipe) -> dict[str, Any]:
     """The PolicyConfig fields the recipe sets at stage 1 (stage 2 inherits them)."""
     from intentionvla.model.configuration_intentionvla import lm_layers_override
 
-    head = {"pose_selector": recipe.pose_selector, "pose_readout": recipe.pose_readout} if recipe.object_poses else {}
+    head = {"pose": {"readout": recipe.pose_readout}} if recipe.object_poses else {}  # its objects: the dataset's
     return {"action_space": recipe.action_space, "ddim_init_noise": recipe.ddim_init_noise,
-            "object_poses": recipe.object_poses, **head, **({"use_state": True} if recipe.use_state else {}),
+            **head, **({"use_state": True} if recipe.use_state else {}),
             **lm_layers_override(recipe.preset, recipe.lm_layers)}
 
 
@@ -221,7 +219,7 @@ def stage2_config(recipe: Recipe, dataset: Path, init: Path, out: Path, train_vl
 def for_policy_type(recipe: Recipe, policy_type: str) -> Recipe:
     """The recipe as a policy type trains it: one whose reasoning is not the paired compact
     one (action-only, pi0, ECoT) names the pose head's objects from its own VLM states (the
-    classifier, pose_namer "vlm") where the recipe has the reasoning name them."""
+    classifier, pose namer "vlm") where the recipe has the reasoning name them."""
     from intentionvla.core.policy_types import get_policy_type
 
     if recipe.pose_namer == "reasoning" and get_policy_type(policy_type).reasoning != "compact":

@@ -75,8 +75,10 @@ class Stage1Config(LoopConfig):
     vocab_size: int = 4096  # the tiny preset's tokenizer size
     camera: str = CAMERA  # the dataset camera the policy reads
     dtype: str = "float32"  # backbone weights: float32 | bfloat16
-    # PolicyConfig fields to set, nested as PolicyConfig is (--model-overrides.object-poses True,
-    # --model-overrides.backbone.small.lm-layers 8; a dict of them in Python); the policy type,
+    # PolicyConfig fields to set, nested as PolicyConfig is (--model-overrides.pose.namer vlm adds
+    # the pose head, its objects read from the dataset's annotation unless
+    # --model-overrides.pose.objects names them; --model-overrides.backbone.small.lm-layers 8;
+    # a dict of them in Python); the policy type,
     # camera, preset, model path and dtype are this config's own flags
     model_overrides: PolicyOverrides = field(default_factory=PolicyOverrides)
 
@@ -107,13 +109,14 @@ def model_override_flags(overrides: dict[str, Any]) -> list[str]:
 def policy_config(cfg: Stage1Config) -> PolicyConfig:
     """A fresh PolicyConfig for the run: the defaults, what the overrides set (backbone
     included), and what the run config owns (policy type, its prompt, camera, backbone
-    preset, path and dtype); the pose objects from the dataset unless set."""
+    preset, path and dtype); the pose head's objects from the dataset unless set."""
     overrides = set_fields(cfg.model_overrides)
     backbone = {**overrides.pop("backbone", {}), "preset": cfg.preset, "path": cfg.model_path, "dtype": cfg.dtype}
-    if overrides.get("object_poses") and not overrides.get("pose_objects") and cfg.dataset:
+    pose = overrides.get("pose")
+    if pose is not None and not pose.get("objects") and cfg.dataset:
         from intentionvla.annotate.formats import pose_objects
 
-        overrides["pose_objects"] = pose_objects(cfg.dataset)
+        pose["objects"] = pose_objects(cfg.dataset)
     config = from_dict(PolicyConfig, {**overrides, "backbone": backbone, "policy_type": cfg.policy_type,
                                       "prompt_template": get_policy_type(cfg.policy_type).prompt_template,
                                       "camera": cfg.camera})

@@ -64,7 +64,7 @@ class Stage2Config(LoopConfig):
     # object its own kind), with its presence head on the cached pose maps (no grounding
     # frames); "reasoning": the pair the policy's own reasoning names, decoded at inference
     # and the annotation's in training (no module to fit); "": the VLM's classifier over the
-    # prompt's states (PolicyConfig.pose_namer "vlm")
+    # prompt's states (PolicyConfig.pose.namer "vlm")
     namer: str = ""
     text_encoder: str = ""  # with namer "text": the sentence encoder's folder ("": all-MiniLM-L6-v2 from its wheel)
     # object_poses: where the head's pose labels come from: "annotation", the annotation
@@ -131,7 +131,7 @@ class DiffusionObjective(nn.Module):
         tokens = head.tokens(condition)
         loss = self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"),
                                        pose_tokens=tokens)
-        return loss + head.loss(batch["pose_maps"].float(), self.policy.selector_states(feats, prompt),
+        return loss + head.loss(batch["pose_maps"].float(), self.policy.selector_states(prompt),
                                 batch["raw_state"], batch["env_state"], batch["pixels"], batch["objects"])
 
 
@@ -214,8 +214,8 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     policy = loaded.policy
     pcfg = policy.config
     for flag, given in (("--estimated-poses", cfg.estimated_poses), ("--namer", cfg.namer)):
-        if given and not pcfg.object_poses:
-            raise ValueError(f"{flag} needs the object_poses head; {cfg.init} was built without object_poses")
+        if given and pcfg.pose is None:
+            raise ValueError(f"{flag} needs the pose head; {cfg.init} was built without a pose head (PolicyConfig.pose)")
     if cfg.train_queries and policy.uses_prefix:
         raise ValueError(f"--train-queries: {cfg.init} is a {pcfg.policy_type} policy, whose expert has no queries "
                          f"(--train-vlm trains its VLM)")
@@ -244,7 +244,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     if catalog:
         namer_report = fit_namer(policy, dataset, catalog, cfg.text_encoder)
     if cfg.namer == "reasoning":  # nothing to fit: the pose head reads the reasoning's pair
-        pcfg.pose_namer = "reasoning"
+        pcfg.pose.namer = "reasoning"
         pcfg.validate()
     named = select_trainable(policy, cfg.train_vlm, cfg.train_queries)
 
@@ -255,12 +255,11 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     fingerprint = {"init": checkpoint_fingerprint(cfg.init), "samples": samples_fingerprint(dataset),
                    "dataset": dataset_fingerprint(cfg.dataset) if cfg.dataset else None}
     if cfg.cached:
-        pooling = "mean" if pcfg.pose_selector == "prompt-mean" else "last"  # what the prompt states hold
-        features, prompt_states = build_or_load(out / CACHE_DIR, {**fingerprint, "prompt_state": pooling}, policy,
+        features, prompt_states = build_or_load(out / CACHE_DIR, {**fingerprint, "prompt_state": "mean"}, policy,
                                                 dataset, cfg.cache_batch_size, accelerator, progress=cfg.progress)
 
     poses: dict[str, torch.Tensor] = {}
-    if pcfg.object_poses:
+    if pcfg.pose is not None:
         poses, calibration = object_pose_labels(dataset, policy.object_poses, cfg.pose_labels)
         poses["pose_maps"] = build_or_load_pose_maps(out / CACHE_DIR, fingerprint, policy.object_poses, dataset,
                                                      progress=cfg.progress)
