@@ -60,7 +60,7 @@ def name_first_frames(policy_path: str, suites: list[str], trials: int, seed: in
     from intentionvla.core.grammar import named_pair
     from intentionvla.eval.runner import make_env, parse_suites, plan_trials
     from intentionvla.infer.policy import CheckpointPolicy
-    from intentionvla.model.text_encoder import sentence_encoder
+    from intentionvla.model.object_poses.text_encoder import sentence_encoder
     from intentionvla.sim.objects import kind_name
 
     policy = CheckpointPolicy.from_checkpoint(policy_path)

@@ -1,6 +1,6 @@
 """Do frozen MobileNetV2 features locate the target? Held-out ridge probes (one per task)
 of the target's position relative to the gripper, from each depth of the trunk, and the
-trained object localizer (model.localizer) on the stride-8 block alone (rung 1's) and
+trained object localizer (model.object_poses.localizer) on the stride-8 block alone (rung 1's) and
 refined in the stride-4 block (the policy's object_poses head).
 
     .venv/bin/python benchmarks/vision_probe.py [--dataset outputs/ladder/dataset] [--every 4] [--threads 2]
@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
-from intentionvla.model.localizer import FINE_MAP_CHANNELS, FINE_MAP_LAYER, ObjectLocalizer, pack_maps, pose_maps
+from intentionvla.model.object_poses.localizer import FINE_MAP_CHANNELS, FINE_MAP_LAYER, ObjectLocalizer, pack_maps, pose_maps
 from intentionvla.model.object_poses import image_positions
 from intentionvla.model.vision import pretrained_mobilenet_v2
 

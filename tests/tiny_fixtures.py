@@ -29,7 +29,7 @@ def tiny_composite_backbone():
 
 def build_tiny_sentence_encoder(out, texts: list[str], width: int = 16):
     """A random BERT (width `width`, one layer) + a word-level tokenizer over `texts`, saved
-    at `out` the way a sentence-transformers folder is (model.text_encoder reads it)."""
+    at `out` the way a sentence-transformers folder is (model.object_poses.text_encoder reads it)."""
     from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
     from transformers import BertConfig, BertModel, PreTrainedTokenizerFast
 

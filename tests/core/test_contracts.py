@@ -111,6 +111,49 @@ def test_no_package_imports_one_above_it():
     assert set(ALLOWED) == {p.name for p in SRC.iterdir() if (p / "__init__.py").is_file()}
 
 
+def _module_imports() -> dict[str, set[str]]:
+    """Every module of the source tree -> the modules of it that it imports, function bodies
+    included (a package's own __init__ re-exporting its modules is left out)."""
+    def name(path: Path) -> str:
+        parts = path.relative_to(SRC.parent).with_suffix("").parts
+        return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+    modules = {name(p): p for p in SRC.rglob("*.py")}
+    graph = {}
+    for module, path in modules.items():
+        package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+        found = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                base = package.split(".")[: len(package.split(".")) - node.level + 1] if node.level else []
+                target = ".".join(base + ([node.module] if node.module else []))
+                found |= {target, *(f"{target}.{a.name}" for a in node.names)}
+            elif isinstance(node, ast.Import):
+                found |= {a.name for a in node.names}
+        graph[module] = {m for m in found & set(modules) if m != module
+                         and not (path.name == "__init__.py" and m.startswith(module + "."))}
+    return graph
+
+
+@pytest.mark.parametrize("package", ["model", "train"])
+def test_no_modules_import_each_other_in_a_circle(package):
+    """Within the model and the training stack, an import circle (e.g. hidden in a function
+    body) would mean two modules that are one: none may exist."""
+    graph = _module_imports()
+    prefix = f"intentionvla.{package}"
+    inside = {m: {d for d in deps if d.startswith(prefix)} for m, deps in graph.items() if m.startswith(prefix)}
+    circles = []
+    for start in inside:  # a path from a module back to itself
+        seen, frontier = set(), set(inside[start])
+        while frontier:
+            if start in frontier:
+                circles.append(start)
+                break
+            seen |= frontier
+            frontier = {d for m in frontier for d in inside.get(m, ())} - seen
+    assert not circles, sorted(circles)
+
+
 def test_building_the_console_script_does_not_load_the_model_stack():
     """`intentionvla --help` imports every package's CLI; none may pull in transformers or
     diffusers (lazy package exports, core.lazy), which took it from about 11 s to under 1."""

@@ -310,7 +310,7 @@ def test_the_localizer_learns_where_objects_are_from_a_feature_map():
     placement's, the localizer's keypoints find held-out positions (and an untrained one does
     not), and their rays put the objects where they are on the table (a camera 1 m above
     it looking down: x = u, y = -v in [-1, 1] units)."""
-    from intentionvla.model.localizer import ObjectLocalizer
+    from intentionvla.model.object_poses.localizer import ObjectLocalizer
 
     torch.manual_seed(0)
     grid, tasks = 8, 2
@@ -347,10 +347,10 @@ def test_the_localizer_learns_where_objects_are_from_a_feature_map():
 
 def test_a_fine_map_refines_the_localizers_keypoints_within_a_cell():
     """Synthetic maps: the coarse 8 x 8 tokens mark the cell holding each object, a 16 x 16 fine
-    map (folded 2 x 2 into the tokens' channels, as model.localizer.pose_maps does) marks
+    map (folded 2 x 2 into the tokens' channels, as model.object_poses.localizer.pose_maps does) marks
     where inside it. Refined in the fine map, the keypoints find the fine cell; a coarse-only
     localizer on the same tokens cannot (it is a quarter of a coarse cell off on average)."""
-    from intentionvla.model.localizer import ObjectLocalizer, pack_maps
+    from intentionvla.model.object_poses.localizer import ObjectLocalizer, pack_maps
 
     torch.manual_seed(0)
     grid, fine_grid, tasks = 8, 16, 2

@@ -4,7 +4,7 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from intentionvla.model.localizer import OBJECT_ENV_COLUMNS, ObjectLocalizer, pack_maps
+from intentionvla.model.object_poses.localizer import OBJECT_ENV_COLUMNS, ObjectLocalizer, pack_maps
 
 GRID, OBJECTS = 8, 5
 TARGET_OUT = [c for c in OBJECT_ENV_COLUMNS[0] if c not in (0, 1)]  # its height and yaw (x, y come from the ray)

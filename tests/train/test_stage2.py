@@ -61,7 +61,7 @@ def test_estimated_poses_feed_the_dit_the_localizers_estimate(tmp_path):
     estimated_poses=1 it reads the localizer's estimate for the true objects, and a share
     outside [0, 1] is refused before any work."""
     from intentionvla.model import build_tiny_policy
-    from intentionvla.model.localizer import POSE_TOKEN_CHANNELS
+    from intentionvla.model.object_poses.localizer import POSE_TOKEN_CHANNELS
     from intentionvla.model.object_poses import pose_condition
     from intentionvla.train.stage2 import DiffusionObjective
 

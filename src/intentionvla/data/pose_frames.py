@@ -1,6 +1,6 @@
 """The rollout-frames file: a policy's own rollouts (or the scripted expert's grounding
 scenes), labelled with the simulator's true poses, for refining its object_poses localizer
-(eval.pose_frames writes it, train.pose_frames reads it).
+(eval.pose_frames writes it, train.pose_head reads it).
 
     <file>.safetensors   maps (n, T, 128) fp16   the frozen pose maps of each kept frame
                          raw_state (n, 7)        end-effector state

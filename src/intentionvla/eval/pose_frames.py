@@ -1,5 +1,5 @@
 """A policy's own rollouts, labelled with the simulator's true poses, for refining its
-object_poses localizer (train.pose_frames; docs/training.md):
+object_poses localizer (train.pose_head; docs/training.md):
 
     collect_pose_frames(policy_dir, suites, trials, seed, every, out) -> summary
         roll the policy out on eval's plan (runner, seeds, chunk execution); every

@@ -13,7 +13,7 @@ normalization, chunk execution and evaluation harness read it.
 
     vision (rung 1): frozen pretrained image features (ladder.vision) + what a real robot
         knows without a model of the scene: its end-effector state (7,) and the task one-hot,
-        laid out as `vision_names(tasks)`; or, with the localizer head (model.localizer),
+        laid out as `vision_names(tasks)`; or, with the localizer head (model.object_poses.localizer),
         rung 0's layout with the poses estimated from the image. No true poses at test
         time, no language model.
 

@@ -31,7 +31,7 @@ from intentionvla.model.action_head import ActionExpert, snap_gripper
 from intentionvla.model.action_space import target_reply, world_targets
 from intentionvla.model.checkpoint import checkpoint_dir
 from intentionvla.model.configuration_intentionvla import PolicyConfig
-from intentionvla.model.localizer import FINE_MAP_CHANNELS, ObjectLocalizer
+from intentionvla.model.object_poses.localizer import FINE_MAP_CHANNELS, ObjectLocalizer
 from intentionvla.model.normalization import Normalizer
 
 from .conditions import RUNGS, privileged_condition, task_onehot, vision_condition

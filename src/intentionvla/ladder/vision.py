@@ -32,9 +32,9 @@ FINAL_LAYER = 18  # MobileNetV2Features.features[18]: the 1280-channel map
 
 
 def refines(vision_head: str, layer: int) -> bool:
-    """Does a rung-1 head read the refined localizer's maps (model.localizer.pose_maps, the
+    """Does a rung-1 head read the refined localizer's maps (model.object_poses.localizer.pose_maps, the
     policy's object_poses head)? The localizer on block 6, the block those maps build on."""
-    from intentionvla.model.localizer import POSE_MAP_LAYER
+    from intentionvla.model.object_poses.localizer import POSE_MAP_LAYER
 
     return vision_head == "localizer" and layer == POSE_MAP_LAYER
 
@@ -42,8 +42,8 @@ def refines(vision_head: str, layer: int) -> bool:
 def image_tokens(encoder: torch.nn.Module, images: np.ndarray, layer: int = FINAL_LAYER,
                  refined: bool = False) -> torch.Tensor:
     """(B, H, W, 3) uint8 -> (B, T, C) float32 image tokens of a frozen encoder's block
-    `layer` (`refined`: block 6 with block 3 folded in, model.localizer.pose_maps)."""
-    from intentionvla.model.localizer import pose_maps
+    `layer` (`refined`: block 6 with block 3 folded in, model.object_poses.localizer.pose_maps)."""
+    from intentionvla.model.object_poses.localizer import pose_maps
 
     with torch.no_grad():
         if refined:

@@ -14,21 +14,10 @@ from intentionvla.core.prompts import INSTRUCTION_ONLY, check_template
 from intentionvla.core.schema import ACTION_DIM, CAMERA, IMAGE_SIZE, STATE_DIM
 
 from .action_space import ACTION_SPACES
+from .object_poses.config import PoseHeadConfig
 PRESETS = ("tiny", "small", "qwen2.5-vl")
 DTYPES = ("float32", "bfloat16", "float16")
 NORMALIZATION_MODES = ("min_max", "mean_std")
-# How the pose head's localizer reads each object's height and yaw (model.localizer.ObjectLocalizer):
-# "joint", one MLP from both objects' keypoints and features, or "per-object", each object's
-# from its own only (the sim-best recipe refines to it).
-POSE_READOUTS = ("joint", "per-object")
-# What names the objects the pose head's localizer is told (model.localizer.GroundedPoses):
-# "vlm", its classifier over the mean of the VLM's prompt text states; "text", a namer over a
-# pretrained sentence encoder's embedding of the instruction (model.namer; `train localizer
-# --namer text`); "reasoning", the pair the policy's own decoded reasoning names
-# ("<target> to <destination>: ...", core.grammar.named_pair).
-POSE_NAMERS = ("vlm", "text", "reasoning")
-
-
 @dataclass
 class TinyBackboneSpec:
     """Size of the random-init `tiny` Qwen2.5-VL (~6 M parameters at vocab 4096); the rest of
@@ -107,29 +96,6 @@ class BackboneConfig:
 
 
 @dataclass
-class PoseHeadConfig:
-    """The object-pose head (PolicyConfig.pose): which objects it can locate and what names them."""
-
-    # The objects the head can be told to locate (a target and a destination each); stage 1
-    # fills it from the dataset's annotation (annotate.formats.pose_objects).
-    objects: list[str] = field(default_factory=list)
-    # What names them (POSE_NAMERS): the VLM's classifier over its prompt states, a text namer
-    # over the instruction, or the pair the policy's own decoded reasoning names.
-    namer: str = "vlm"
-    # With namer "text": the sentence encoder's folder ("": all-MiniLM-L6-v2 from its wheel).
-    text_encoder: str = ""
-    # What the localizer reads an object's height and yaw from (POSE_READOUTS).
-    readout: str = "joint"
-
-    def validate(self) -> None:
-        _check_choice("pose.namer", self.namer, POSE_NAMERS)
-        _check_choice("pose.readout", self.readout, POSE_READOUTS)
-        if len(set(self.objects)) < 2 or len(set(self.objects)) != len(self.objects):
-            raise ValueError(f"pose.objects needs two or more distinct object names (stage 1 reads them from the "
-                             f"dataset's annotation), got {self.objects!r}")
-
-
-@dataclass
 class PolicyConfig:
     """The action path on top of the backbone (paper: queries -> connector -> DiT -> MLP)."""
 
@@ -145,7 +111,7 @@ class PolicyConfig:
     use_state: bool = False  # add a proprioceptive state token to the DiT condition
     # Not in the paper (docs/training.md): the object-pose head (PoseHeadConfig; None: none).
     # The objects the policy names, located in a frozen early CNN map by a head trained on
-    # the recorded poses (model.localizer.GroundedPoses), go to the DiT as pose tokens beside
+    # the recorded poses (model.object_poses.localizer.GroundedPoses), go to the DiT as pose tokens beside
     # the connector's. Needs the robot state at inference and observation.environment_state
     # + camera calibration in training.
     pose: PoseHeadConfig | None = None

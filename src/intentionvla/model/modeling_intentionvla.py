@@ -44,10 +44,10 @@ from . import inputs
 from .action_head import ActionExpert
 from .backbone import ExpertPrefix, KVContext, QwenVLBackbone, context_prefix
 from .configuration_intentionvla import PolicyConfig
-from .localizer import GroundedPoses
+from .object_poses.localizer import GroundedPoses
 from .pi0_expert import Pi0ActionExpert
 from .processor import ImageOnlyQwenProcessor
-from .text_encoder import embedding_dim
+from .object_poses.text_encoder import embedding_dim
 
 Condition = torch.Tensor | ExpertPrefix  # what the action expert reads: query states (B, N, D) or pi0's prefix
 
@@ -259,7 +259,7 @@ class IntentionVLAPolicy(nn.Module):
         states (B, D) (pose namer "vlm"), the instructions (B,) (namer "text"), the reasoning
         texts (B,) the queries followed (namer "reasoning") -> the DiT's pose tokens
         (B, N, D_diff) from the poses estimated in the image of the objects they name."""
-        from .object_poses import check_state
+        from .object_poses.layout import check_state
 
         head = self.object_poses
         if head is None:
@@ -277,7 +277,7 @@ class IntentionVLAPolicy(nn.Module):
             poses = head.localizer.predict(maps, torch.from_numpy(state).to(maps.device), select.to(maps.device))
             return self._pose_condition_tokens(state, poses)
         if head.namer is not None:
-            from .text_encoder import sentence_encoder
+            from .object_poses.text_encoder import sentence_encoder
 
             if instructions is None or len(instructions) != len(state):
                 raise ValueError("this policy names its objects from the instruction (pose namer 'text'): "
@@ -289,7 +289,7 @@ class IntentionVLAPolicy(nn.Module):
 
     def _pose_condition_tokens(self, state: np.ndarray, poses: torch.Tensor) -> torch.Tensor:
         """Raw state (B, 7) + estimated raw poses (B, 10) -> pose tokens (B, N, D_diff)."""
-        from .object_poses import pose_condition
+        from .object_poses.layout import pose_condition
 
         condition = torch.from_numpy(pose_condition(state, poses.cpu().numpy()))  # (B, 25)
         if not torch.isfinite(condition).all():

@@ -1,5 +1,5 @@
 """`intentionvla train stage1|stage2`: the two training stages (see docs/training.md);
-`localizer`: an object_poses policy's localizer refined on its own rollouts (train.pose_frames;
+`localizer`: an object_poses policy's localizer refined on its own rollouts (train.pose_head;
 `train collect-poses`, which collects them, is eval's: eval/cli.py).
 
 The same command runs on one process or under `torchrun` / `accelerate launch` (DDP).
@@ -27,7 +27,7 @@ def _stage2(argv: list[str]) -> int:
 
 
 def _localizer(argv: list[str]) -> int:
-    from .pose_frames import LocalizerConfig, refine_localizer
+    from .pose_head import LocalizerConfig, refine_localizer
 
     result = refine_localizer(parse(LocalizerConfig, argv, "intentionvla train localizer"))
     loss = result.losses[-1] if result.losses else float("nan")

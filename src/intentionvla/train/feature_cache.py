@@ -145,10 +145,10 @@ POSE_MAPS_FILE = "pose-maps.safetensors"
 
 def build_or_load_pose_maps(directory: Path, fingerprint: dict[str, Any], head, dataset: Stage2Dataset,
                             batch_size: int = 64, progress: bool = True) -> torch.Tensor:
-    """object_poses: the frozen CNN maps (model.localizer.GroundedPoses.maps) of every
+    """object_poses: the frozen CNN maps (model.object_poses.localizer.GroundedPoses.maps) of every
     sample's image, (num_samples, T, 128) fp16 on CPU, cached in `directory` (rebuilt when
     the fingerprint differs; written atomically)."""
-    from intentionvla.model.localizer import POSE_MAPS_ID
+    from intentionvla.model.object_poses.localizer import POSE_MAPS_ID
 
     key = json.dumps({**fingerprint, "image_size": head.image_size, "maps": POSE_MAPS_ID}, sort_keys=True,
                      default=str)

@@ -92,7 +92,8 @@ class Recipe:
 
     def validate(self) -> None:
         from intentionvla.model.action_space import ACTION_SPACES
-        from intentionvla.model.configuration_intentionvla import POSE_NAMERS, POSE_READOUTS, PRESETS
+        from intentionvla.model.configuration_intentionvla import PRESETS
+        from intentionvla.model.object_poses.config import POSE_NAMERS, POSE_READOUTS
 
         for name, value, known in (("preset", self.preset, tuple(PRESETS)),
                                    ("mixed-precision", self.mixed_precision, ("no", "bf16")),
@@ -274,7 +275,7 @@ def _refine(recipe: Recipe, dataset: Path, policy: Path, out: Path, times: dict[
     from intentionvla.eval.pose_frames import (GROUNDING_EVERY, GROUNDING_SEED, collect_grounding_frames,
                                                collect_pose_frames)
 
-    from .pose_frames import LocalizerConfig, refine_localizer
+    from .pose_head import LocalizerConfig, refine_localizer
 
     def collect(name: str, key: str, run) -> Path:
         path = beside(out, name)

@@ -37,7 +37,7 @@ from .feature_cache import (CACHE_DIR, build_or_load, build_or_load_pose_maps, c
                             samples_fingerprint)
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, one_writer, run_training, with_dataset
 from .normalization import dataset_normalizer
-from .pose_frames import dataset_catalog, demo_scene_labels, fit_namer, fit_presence, object_table
+from .pose_head import dataset_catalog, demo_scene_labels, fit_namer, fit_presence, object_pose_labels, object_table
 
 # Checkpoint facts that stage 2 carries over from its stage-1 init (the reasoning grammar, or
 # the free reasoning's vocabulary).
@@ -60,7 +60,7 @@ class Stage2Config(LoopConfig):
     estimated_poses: float = 0.0
     frame_stride: int = 1  # train on every k-th frame of each episode (1: all; the caches cost k times less)
     # object_poses: "text" names the objects from the instruction by a sentence encoder
-    # (model.namer), fitted here before the first step on the dataset's instructions (each
+    # (model.object_poses.namer), fitted here before the first step on the dataset's instructions (each
     # object its own kind), with its presence head on the cached pose maps (no grounding
     # frames); "reasoning": the pair the policy's own reasoning names, decoded at inference
     # and the annotation's in training (no module to fit); "": the VLM's classifier over the
@@ -135,33 +135,6 @@ class DiffusionObjective(nn.Module):
                                 batch["raw_state"], batch["env_state"], batch["pixels"], batch["objects"])
 
 
-def object_pose_labels(dataset: Stage2Dataset, head, source: str = "annotation") -> tuple[dict[str, torch.Tensor], dict]:
-    """object_poses: per sample the raw state (S, 7), the objects' poses (S, 10) from
-    `source` (Stage2Config.pose_labels), their image positions (S, 2, 2), the pose condition
-    (S, 25) and the indices of the object and its destination among the head's objects
-    (S, 2) (the annotation's); and the camera calibration."""
-    from intentionvla.annotate.formats import episode_objects
-    from intentionvla.model.object_poses import image_positions
-
-    frames = dataset.frames
-    if not hasattr(frames, "object_pose_labels"):
-        raise ValueError("object_poses trains on a LeRobot dataset (its annotated object poses + camera "
-                         "calibration); these frames have neither")
-    calibration = frames.calibration()
-    episodes = sorted({e for e, _ in dataset.keys})
-    named = episode_objects(frames.root)
-    objects = dict(zip(episodes, head.object_index([named[e] for e in episodes])))  # e -> (2,)
-    per_episode = {}
-    for e in episodes:
-        state, env = frames.states(e), frames.object_pose_labels(e, source)
-        per_episode[e] = (state, env, image_positions(env, calibration), pose_condition(state, env))
-    rows = [[per_episode[e][k][i] for e, i in dataset.keys] for k in range(4)]
-    labels = {name: torch.from_numpy(np.stack(r).astype(np.float32))
-              for name, r in zip(("raw_state", "env_state", "pixels", "pose_condition"), rows)}
-    labels["objects"] = torch.stack([objects[e] for e, _ in dataset.keys])
-    return labels, calibration
-
-
 def select_trainable(policy, train_vlm: bool, train_queries: bool) -> list[tuple[str, nn.Parameter]]:
     """Freeze the policy, then unfreeze the action expert (+ queries, + backbone)."""
     policy.requires_grad_(False)
@@ -169,7 +142,7 @@ def select_trainable(policy, train_vlm: bool, train_queries: bool) -> list[tuple
     if policy.object_poses is not None:
         policy.object_poses.requires_grad_(True)
         policy.object_poses.trunk.requires_grad_(False)  # ImageNet's, frozen
-        if policy.object_poses.namer is not None:  # fitted before the loop (train.pose_frames)
+        if policy.object_poses.namer is not None:  # fitted before the loop (train.pose_head)
             policy.object_poses.namer.requires_grad_(False)
             policy.object_poses.presence.requires_grad_(False)
     if policy.queries is not None:  # pi0's expert has none

@@ -11,7 +11,7 @@ half turn). The pose condition adds what a controller needs from them:
         and the one that aligns the target with the placement (mod pi, 1 + 1)
 
 Rung 0 of the ladder reads it with the true poses (+ the task one-hot), rung 1 and the
-policy's `object_poses` option with poses estimated from the image (model.localizer).
+policy's `object_poses` option with poses estimated from the image (model.object_poses.localizer).
 
     image_positions(env_state, calibration) -> (..., 2, 2) the objects' image positions in [-1, 1]
     fixed_calibration(episode metas, camera, where) -> the one camera calibration of a dataset

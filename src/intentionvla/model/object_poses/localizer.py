@@ -50,8 +50,8 @@ from torch.nn import functional as F
 from intentionvla.core.schema import IMAGE_SIZE
 
 from .namer import KindPresence, TextNamer
-from .object_poses import ENV_STATE_NAMES, PLACEMENT_XYZ, STATE_NAMES, TARGET_XYZ
-from .vision import BLOCK_MAPS
+from .layout import ENV_STATE_NAMES, PLACEMENT_XYZ, STATE_NAMES, TARGET_XYZ
+from ..vision import BLOCK_MAPS
 
 LOGIT_FLOOR = 50.0  # heat-map logits are kept within this of their peak (no subnormal floats)
 FINE_WINDOW = 10  # fine cells per side of the refinement window (stride 4: 40 px at 224 px)
@@ -363,16 +363,16 @@ class GroundedPoses(nn.Module):
     inference see the same). Trained with the
     recorded poses and the annotation's two objects as labels; the localizer and the DiT
     read the true ones in training (teacher forcing) and the estimates at inference.
-    With `namer_dim` > 0 (PolicyConfig.pose.namer "text") a text namer (model.namer) names
+    With `namer_dim` > 0 (PolicyConfig.pose.namer "text") a text namer (model.object_poses.namer) names
     the objects from the instruction's sentence embedding instead, among kinds that grounding
-    scenes taught the localizer (add_objects; train.pose_frames).
+    scenes taught the localizer (add_objects; train.pose_head).
     """
 
     def __init__(self, selector_dim: int, num_tokens: int, token_dim: int, objects: list[str] | tuple[str, ...],
                  image_size: int = IMAGE_SIZE, hidden: int = 256, readout: str = "joint", namer_dim: int = 0):
         super().__init__()
-        from .object_poses import POSE_CONDITION_NAMES
-        from .vision import MobileNetV2Features
+        from .layout import POSE_CONDITION_NAMES
+        from ..vision import MobileNetV2Features
 
         if image_size % POSE_MAP_STRIDE:
             raise ValueError(f"object_poses needs an image side divisible by {POSE_MAP_STRIDE}, got {image_size}")
@@ -462,7 +462,7 @@ class GroundedPoses(nn.Module):
         """Objects the head can be told beyond its own (appended, in order): the classifier's
         new logits start far below (never named until trained), the localizer's selector
         grows (ObjectLocalizer.add_objects), a text namer is rebuilt for the new count
-        (refit it: train.pose_frames.fit_text_namer)."""
+        (refit it: train.pose_head.fit_text_namer)."""
         names = [n for n in dict.fromkeys(names) if n not in self.objects]
         if not names:
             return
@@ -481,7 +481,7 @@ class GroundedPoses(nn.Module):
 
     def set_text_namer(self, dim: int) -> None:
         """A new text namer over `dim`-wide sentence embeddings and a new presence head, for
-        the head's objects (train.pose_frames fits them)."""
+        the head's objects (train.pose_head fits them)."""
         device = self.condition_mean.device
         self.namer = TextNamer(len(self.objects), dim).to(device)
         self.presence = KindPresence(POSE_TOKEN_CHANNELS, len(self.objects)).to(device)
@@ -507,7 +507,7 @@ class GroundedPoses(nn.Module):
 
     def presence_loss(self, maps: torch.Tensor, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """The presence head's loss on the frames whose scene is known (batch "scene" (B, V),
-        "scene_known" (B,); train.pose_frames.scene_labels); 0 without a presence head or
+        "scene_known" (B,); train.pose_head.scene_labels); 0 without a presence head or
         such frames."""
         known = batch.get("scene_known")
         if self.presence is None or known is None or not known.any():

@@ -4,14 +4,14 @@ classifier over the VLM states of the training tasks, so that unseen wording and
 a kind seen only in grounding scenes can be named (docs/training.md, "Finding objects of a
 kind").
 
-    instruction --sentence encoder (frozen, model.text_encoder)--> u (B, E)
+    instruction --sentence encoder (frozen, model.object_poses.text_encoder)--> u (B, E)
     kinds K (V, E): each kind the mean embedding of the descriptions of its looks in training
     per slot s (0 target, 1 destination): logits (B, 2, V) = scale * u (I + W_s) K^T,
         the kinds a slot never takes in training masked out (a destination is a place)
     argmax -> the two kinds' indices (B, 2): what GroundedPoses tells its localizer
 
 W starts at zero (the encoder's own similarity) and is fitted on the training instructions
-(train.pose_frames.fit_text_namer). Same layout as the head's `objects`: index v is kind v.
+(train.pose_head.fit_text_namer). Same layout as the head's `objects`: index v is kind v.
 The image says which kinds it holds (KindPresence): each kind's logit gets the log of the
 probability that the scene holds one, so a kind the instruction favours but the image does
 not show gives way ("the pencil box on the hand" alone names the big pencil box; "clean the

@@ -1,4 +1,6 @@
-"""The object_poses localizer refined on the policy's own rollouts (DAgger for the pose head).
+"""The pose head's training side (model.object_poses): its stage-2 labels
+(object_pose_labels, what train.stage2 trains it on), the text namer's and the presence
+head's fits, and the localizer refined on the policy's own rollouts (DAgger for the pose head).
 
 Stage 2 trains the localizer on the demonstrations' frames, where the gripper is always on
 its way to, over, or holding the target. In closed loop the policy's arm is elsewhere (a
@@ -20,7 +22,7 @@ suites at seed 1; eval uses seed 0).
 The same refinement teaches the head kinds no task moves (docs/training.md, "Finding
 objects of a kind"): with grounding frames (eval.pose_frames.collect_grounding_frames)
 and `add_objects`, their kinds join the head's objects; with `namer` "text" the head gets a
-text namer (model.namer, fitted here: fit_namer on namer_examples) and a presence head
+text namer (model.object_poses.namer, fitted here: fit_namer on namer_examples) and a presence head
 trained beside the localizer on every frame's scene (scene_labels). Stage 2 can give a
 policy the same namer over its dataset's objects alone (`train stage2 --namer text`,
 dataset_catalog: each object its own kind), with no grounding frames.
@@ -42,6 +44,33 @@ from .checkpointing import has_train_state
 from .data import SampleOrder, Stage2Dataset, dataset_fingerprint
 from .feature_cache import CACHE_DIR, build_or_load_pose_maps, checkpoint_fingerprint
 from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, one_writer, run_training, with_dataset
+
+
+def object_pose_labels(dataset: Stage2Dataset, head, source: str = "annotation") -> tuple[dict[str, torch.Tensor], dict]:
+    """The pose head's labels: per sample the raw state (S, 7), the objects' poses (S, 10) from
+    `source` (Stage2Config.pose_labels), their image positions (S, 2, 2), the pose condition
+    (S, 25) and the indices of the object and its destination among the head's objects
+    (S, 2) (the annotation's); and the camera calibration."""
+    from intentionvla.annotate.formats import episode_objects
+    from intentionvla.model.object_poses import image_positions, pose_condition
+
+    frames = dataset.frames
+    if not hasattr(frames, "object_pose_labels"):
+        raise ValueError("the pose head trains on a LeRobot dataset (its annotated object poses + camera "
+                         "calibration); these frames have neither")
+    calibration = frames.calibration()
+    episodes = sorted({e for e, _ in dataset.keys})
+    named = episode_objects(frames.root)
+    objects = dict(zip(episodes, head.object_index([named[e] for e in episodes])))  # e -> (2,)
+    per_episode = {}
+    for e in episodes:
+        state, env = frames.states(e), frames.object_pose_labels(e, source)
+        per_episode[e] = (state, env, image_positions(env, calibration), pose_condition(state, env))
+    rows = [[per_episode[e][k][i] for e, i in dataset.keys] for k in range(4)]
+    labels = {name: torch.from_numpy(np.stack(r).astype(np.float32))
+              for name, r in zip(("raw_state", "env_state", "pixels", "pose_condition"), rows)}
+    labels["objects"] = torch.stack([objects[e] for e, _ in dataset.keys])
+    return labels, calibration
 
 
 def read_training_frames(path: str | Path, calibration: dict) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -194,12 +223,12 @@ class LocalizerConfig(LoopConfig):
     weight_decay: float = 0.01
     warmup_steps: int = 100
     # "per-object": first split a joint readout (each object's height and yaw from its own
-    # features; model.localizer.ObjectLocalizer.split_readout); "": keep the policy's
+    # features; model.object_poses.localizer.ObjectLocalizer.split_readout); "": keep the policy's
     readout: str = ""
     # grow the head's objects by the ones the frames name that it lacks (the kinds of
     # `train collect-grounding`'s scenes); off: such frames are an error
     add_objects: bool = False
-    # "text": name the objects from the instruction by a sentence encoder (model.namer),
+    # "text": name the objects from the instruction by a sentence encoder (model.object_poses.namer),
     # fitted here on the demonstrations' and the grounding scenes' instructions; "": keep
     # the policy's namer (a text namer is refitted to the head's objects)
     namer: str = ""
@@ -212,7 +241,7 @@ class LocalizerConfig(LoopConfig):
 
 
 class LocalizerObjective(nn.Module):
-    """forward(batch) -> the localizer's loss told the true objects (model.localizer)."""
+    """forward(batch) -> the localizer's loss told the true objects (model.object_poses.localizer)."""
 
     def __init__(self, head) -> None:
         super().__init__()
@@ -233,8 +262,6 @@ class LocalizerObjective(nn.Module):
 def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
     """Fine-tune `cfg.policy`'s localizer and write the policy to `cfg.out`."""
     from intentionvla.model import load_policy, save_policy
-
-    from .stage2 import object_pose_labels
 
     if not (cfg.policy and cfg.dataset and cfg.frames):
         raise ValueError("--policy, --dataset and --frames are required")
@@ -327,7 +354,7 @@ def fit_namer(policy, demos: Stage2Dataset, summaries: list[dict[str, Any]], tex
     namer fitted on `demos`' and the frames files' instructions (`summaries`, their catalog
     naming every object's kind) -> what the checkpoint records. `text_encoder`: the sentence
     encoder's folder ("": the policy's, else all-MiniLM-L6-v2 from its wheel)."""
-    from intentionvla.model.text_encoder import sentence_encoder
+    from intentionvla.model.object_poses.text_encoder import sentence_encoder
 
     pcfg, head = policy.config, policy.object_poses
     encoder_path = text_encoder or (pcfg.pose.text_encoder if pcfg.pose.namer == "text" else "")
@@ -341,7 +368,7 @@ def fit_namer(policy, demos: Stage2Dataset, summaries: list[dict[str, Any]], tex
 
 def fit_presence(head, maps: torch.Tensor, scenes: dict[str, torch.Tensor], steps: int = 200,
                  batch_size: int = 16, lr: float = 1e-3, seed: int = 0) -> float:
-    """Fit the head's presence head (model.namer.KindPresence) on frozen pose maps (n, T, C)
+    """Fit the head's presence head (model.object_poses.namer.KindPresence) on frozen pose maps (n, T, C)
     and their scene_labels, alone (AdamW, random batches; the maps do not change as the
     policy trains, so it need not train beside it) -> the share of frames whose every kind
     it then tells right (in or not in the scene)."""

@@ -1,4 +1,4 @@
-"""The object_poses localizer refined on the policy's own rollouts (train.pose_frames): the
+"""The object_poses localizer refined on the policy's own rollouts (train.pose_head): the
 frames a rollout keeps carry the simulator's true poses, and the refinement changes the
 localizer and nothing else."""
 from __future__ import annotations
@@ -92,7 +92,7 @@ def test_collected_frames_hold_the_true_poses_of_the_kept_steps(poses_policy, fr
 def test_the_refinement_trains_the_localizer_and_nothing_else(poses_policy, frames_file, tmp_path):
     from intentionvla.infer.engine import InferenceEngine
     from intentionvla.model import load_policy
-    from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
+    from intentionvla.train.pose_head import LocalizerConfig, refine_localizer
 
     dataset, policy_dir = poses_policy[:2]
     out = tmp_path / "refined"
@@ -125,7 +125,7 @@ def test_a_per_object_readout_is_split_from_the_joint_one_and_saved(poses_policy
     MLPs in place of the joint one), every weight outside the localizer is the input's, and
     a resumed finished run loads the split checkpoint without splitting it again."""
     from intentionvla.model import load_policy
-    from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
+    from intentionvla.train.pose_head import LocalizerConfig, refine_localizer
 
     dataset, policy_dir = poses_policy[:2]
     out = tmp_path / "per-object"
@@ -144,7 +144,7 @@ def test_a_per_object_readout_is_split_from_the_joint_one_and_saved(poses_policy
 
 def test_bad_frames_and_settings_are_named(poses_policy, frames_file, tmp_path):
     from intentionvla.eval.pose_frames import collect_pose_frames
-    from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
+    from intentionvla.train.pose_head import LocalizerConfig, refine_localizer
 
     dataset, policy_dir = poses_policy[:2]
 
@@ -233,7 +233,7 @@ def test_a_text_namer_is_fitted_with_the_grounding_kinds_and_the_engine_names_by
     localizer and the namer is the input's, and the engine acts through the namer."""
     from intentionvla.model import load_policy
     from intentionvla.sim.tasks import get_task
-    from intentionvla.train.pose_frames import LocalizerConfig, refine_localizer
+    from intentionvla.train.pose_head import LocalizerConfig, refine_localizer
 
     from tiny_fixtures import build_tiny_sentence_encoder
 
@@ -331,7 +331,7 @@ def test_the_ladder_refines_then_teaches_kinds_and_evaluates_that_policy(poses_p
 def test_scene_labels_mark_the_kinds_a_frame_holds_and_unknown_scenes():
     """A grounding file's per-scene objects become per-frame kind labels (a white plate and a
     grey mat are a plate and a mat); a file without scenes gives unknown rows."""
-    from intentionvla.train.pose_frames import frame_scenes, scene_labels
+    from intentionvla.train.pose_head import frame_scenes, scene_labels
 
     summary = {"episodes": [{"scene": ["rag", "plate_white", "mat_grey"], "frames": 2},
                             {"scene": ["phone", "hand"], "frames": 1}]}
