@@ -195,6 +195,7 @@ def test_grounding_frames_are_labelled_by_kind_with_each_scenes_instruction(grou
     from intentionvla.sim.objects import kind_name, load_catalog
 
     path, summary = grounding_file
+    catalog = load_catalog()
     tensors, stored, _ = read_pose_frames(path)
     assert stored == summary and summary["rollouts"] == 2 and len(summary["episodes"]) == 2
     assert summary["frames"] == tensors["maps"].shape[0] >= 2  # each scene's reset at least
@@ -202,9 +203,9 @@ def test_grounding_frames_are_labelled_by_kind_with_each_scenes_instruction(grou
     for scene in summary["episodes"]:
         target, placement = scene["looks"]
         assert scene["objects"] == [kind_name(target), kind_name(placement)]
-        assert placement.split("_")[0] in {"plate", "storage", "pencil", "mat"} and placement != scene["objects"][1]
+        assert catalog[placement].grounding and placement != scene["objects"][1]  # a grounding look of its kind
         assert scene["instructions"][0].startswith("Put the ") and len(scene["instructions"]) == 2
-        description = load_catalog()[placement].description  # the intention says where it goes
+        description = catalog[placement].description  # the intention says where it goes
         assert " It goes " in scene["instructions"][1] and scene["instructions"][1].endswith(f" the {description}.")
         assert scene["scene"][:2] == scene["looks"] and scene["frames"] >= 1
     assert sum(s["frames"] for s in summary["episodes"]) == summary["frames"]
