@@ -125,29 +125,6 @@ def test_the_checkpoint_records_the_steps_per_chunk_it_is_meant_for(stage1_run, 
     assert result.step == 3 and checkpoint_steps_per_chunk(old) == 4
 
 
-def test_a_localizer_saved_before_the_refinement_is_refused_or_reinitialized(tmp_path):
-    """A checkpoint whose object_poses localizer predates the cell-centre fix and the stride-4
-    refinement (no `coords`, no fine head, a narrower MLP) cannot be used as a policy (a clear
-    error), but stage 2 can start from it: stage 1 never trains the localizer, so stage 2
-    re-initializes it and keeps every other weight."""
-    from safetensors.torch import load_file, save_file
-
-    from intentionvla.model.checkpoint import POSE_LOCALIZER, save_tiny_checkpoint
-
-    path = save_tiny_checkpoint(tmp_path / "old", pose={"objects": ["phone", "hand"]}, use_state=True)
-    state = load_file(str(path / "model.safetensors"))
-    old = {k: v for k, v in state.items() if not k.startswith(POSE_LOCALIZER + "fine") and k != POSE_LOCALIZER + "coords"}
-    old[POSE_LOCALIZER + "mlp.0.weight"] = old[POSE_LOCALIZER + "mlp.0.weight"][:, :150].contiguous()
-    save_file(old, str(path / "model.safetensors"), metadata={"format": "pt"})
-    with pytest.raises(ValueError, match="localizer trained before it read cell centres"):
-        load_policy(path)
-    policy = load_policy(path, fresh=(POSE_LOCALIZER,)).policy
-    loaded = policy.state_dict()
-    kept = [k for k in old if not k.startswith(POSE_LOCALIZER) and not k.startswith("backbone.")]
-    assert kept and all(torch.equal(loaded[k], old[k]) for k in kept)
-    assert loaded[POSE_LOCALIZER + "mlp.0.weight"].shape[1] > 150  # the current head, freshly initialized
-
-
 @pytest.fixture(scope="module")
 def pi0_run(tmp_path_factory, compact_dataset, frames):
     """A tiny pi0 policy: 2 stage-1 steps, then 300 stage-2 steps of flow matching on the

@@ -49,8 +49,6 @@ from .normalization import FeatureStats, Normalizer
 from .presets import build_processor, build_tiny_policy, load_tokenizer
 
 FORMAT_VERSION = 1
-POSE_LOCALIZER = "object_poses.localizer."  # stage 2 trains it; a stage-1 checkpoint's is its initialization
-POSE_LOCALIZER_MARK = POSE_LOCALIZER + "coords"  # saved since the cell-centre fix
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 BACKBONE_DIR = "backbone"
@@ -206,13 +204,8 @@ def load_policy(
     device: str | torch.device = "cpu",
     dtype: str | torch.dtype | None = None,
     expected_policy_type: str | None = None,
-    fresh: tuple[str, ...] = (),
 ) -> LoadedPolicy:
     """Load a checkpoint written by save_policy (safetensors + JSON only; no pickle).
-
-    fresh: weight-name prefixes the checkpoint may lack or hold in another shape; those keep
-    the new policy's initialization (a part the checkpoint never trained, e.g. stage 1's
-    object_poses localizer, which only stage 2 trains).
 
     dtype overrides the backbone dtype stored in the config ("bfloat16", torch.bfloat16...);
     the queries and action expert always run in fp32."""
@@ -239,28 +232,21 @@ def load_policy(
         raise ValueError(f"cannot load backbone weights from {path / BACKBONE_DIR}: {exc}") from exc
     processor = build_processor(config.backbone, load_tokenizer(path))
     policy = IntentionVLAPolicy(config, backbone, processor)
-    _load_action_expert(policy, path / WEIGHTS_FILE, fresh)
+    _load_action_expert(policy, path / WEIGHTS_FILE)
     policy = policy.to(device).eval()
     return LoadedPolicy(policy, Normalizer.load(path / NORMALIZATION_FILE), extra, path)
 
 
-def _load_action_expert(policy: IntentionVLAPolicy, file: Path, fresh: tuple[str, ...] = ()) -> None:
+def _load_action_expert(policy: IntentionVLAPolicy, file: Path) -> None:
     try:
         state = load_file(str(file))
     except (SafetensorError, OSError) as exc:
         raise ValueError(f"{file} is not a readable safetensors file: {exc}") from exc
     expected = {k: v for k, v in policy.state_dict().items() if not k.startswith("backbone.")}
-    if fresh:  # left at their initialization where the checkpoint does not fit
-        state = {k: v for k, v in state.items() if not (k.startswith(fresh) and
-                                                        (k not in expected or expected[k].shape != v.shape))}
-        expected = {k: v for k, v in expected.items() if not k.startswith(fresh) or k in state}
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
     mismatched = [f"{k}: checkpoint {tuple(state[k].shape)} vs config {tuple(v.shape)}"
                   for k, v in expected.items() if k in state and state[k].shape != v.shape]
-    if POSE_LOCALIZER_MARK in missing:
-        raise ValueError(f"{file} holds an object_poses localizer trained before it read cell centres and refined "
-                         f"its keypoints in the stride-4 block: train stage 2 again from its stage-1 checkpoint")
     if missing or unexpected or mismatched:
         raise ValueError(f"{file} does not match the policy config: missing={missing[:5]} "
                          f"unexpected={unexpected[:5]} shape_mismatch={mismatched[:5]}")

@@ -25,7 +25,6 @@ from torch import nn
 
 from intentionvla.model import load_policy, save_policy
 from intentionvla.core.execution import execution_extra
-from intentionvla.model.checkpoint import POSE_LOCALIZER
 from intentionvla.model.inputs import check_free_text
 from intentionvla.model.object_poses import pose_condition
 
@@ -181,9 +180,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     accelerator = accelerator or make_accelerator(cfg.mixed_precision)
     out = Path(cfg.out)
     resuming = cfg.resume and has_train_state(out)
-    # a stage-1 checkpoint's localizer is untrained: one saved by an older version is re-initialized
-    loaded = load_policy(out if resuming else cfg.init, device=accelerator.device,
-                         fresh=() if resuming else (POSE_LOCALIZER,))
+    loaded = load_policy(out if resuming else cfg.init, device=accelerator.device)
     policy = loaded.policy
     pcfg = policy.config
     for flag, given in (("--estimated-poses", cfg.estimated_poses), ("--namer", cfg.namer)):
