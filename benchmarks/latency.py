@@ -32,8 +32,7 @@ import torch
 from tqdm import tqdm
 
 from intentionvla.core.policy_types import POLICY_TYPES
-from intentionvla.serve import protocol
-from intentionvla.serve.client import PolicyClient
+from intentionvla.client import PolicyClient, protocol
 from intentionvla.serve.server import ServerConfig, ServerThread
 
 STAGES = ("vision_prefill_s", "decode_s", "query_s", "denoise_s")

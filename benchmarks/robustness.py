@@ -40,8 +40,8 @@ import websockets  # noqa: E402
 from websockets.sync.client import connect  # noqa: E402
 
 from intentionvla.infer.policy import CheckpointPolicy  # noqa: E402
-from intentionvla.serve.client import PolicyClient  # noqa: E402
-from intentionvla.serve.protocol import pack  # noqa: E402
+from intentionvla.client import PolicyClient  # noqa: E402
+from intentionvla.client.protocol import pack  # noqa: E402
 from intentionvla.serve.server import ServerConfig, ServerThread  # noqa: E402
 from intentionvla.train.stage1 import model_override_flags  # noqa: E402
 

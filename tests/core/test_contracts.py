@@ -78,8 +78,9 @@ ALLOWED = {
     "annotate": {"core", "data"},
     "infer": {"core", "data", "model"},
     "train": {"core", "data", "model", "annotate", "eval"},  # eval: a recipe's refinement rolls the policy out
-    "serve": {"core", "data", "model", "infer"},
-    "eval": {"core", "data", "model", "infer", "sim", "serve"},  # serve: its client, to evaluate a server
+    "client": set(),  # the wire format and the websocket client: nothing of the server
+    "serve": {"core", "data", "model", "infer", "client"},
+    "eval": {"core", "data", "model", "infer", "sim", "client"},  # client: to evaluate a server
     "ladder": {"core", "data", "model", "sim", "annotate", "infer", "train", "eval"},
 }
 

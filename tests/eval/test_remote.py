@@ -51,7 +51,7 @@ def test_a_missing_server_is_named(tmp_path):
 def test_a_remote_eval_executes_the_steps_per_chunk_the_server_recommends(executing_checkpoint):
     """The server's metadata carries the checkpoint's steps per chunk; eval through it
     executes that many unless told otherwise, as eval of the checkpoint in process does."""
-    from intentionvla.serve.client import PolicyClient
+    from intentionvla.client import PolicyClient
     from intentionvla.serve.server import checkpoint_metadata
 
     settings = dict(suites="hri-static", trials=1, max_steps=6, progress=False)

@@ -4,7 +4,7 @@ import pytest
 from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
 from intentionvla.infer.policy import CheckpointPolicy
-from intentionvla.serve.client import PolicyClient, ServerError
+from intentionvla.client import PolicyClient, ServerError
 from intentionvla.serve.server import ServerConfig, ServerThread
 
 pytestmark = pytest.mark.filterwarnings("ignore:connect\\(\\) must be used:DeprecationWarning")

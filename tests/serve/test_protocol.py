@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from openpi_client import msgpack_numpy as openpi
 
-from intentionvla.serve.protocol import DecodeLimits, ProtocolError, pack, unpack
+from intentionvla.client.protocol import DecodeLimits, ProtocolError, pack, unpack
 
 DTYPES = ["bool", "uint8", "int8", "int16", "int32", "int64", "uint16", "uint32", "uint64",
           "float16", "float32", "float64"]

@@ -12,7 +12,7 @@ from websockets.sync.client import connect
 
 from serve_helpers import ScriptedPolicy, observation
 from intentionvla.cli import main
-from intentionvla.serve.client import PolicyClient, ServerError
+from intentionvla.client import PolicyClient, ServerError
 from intentionvla.serve.safety import SafetyLimits, make_safe
 from intentionvla.serve.server import ServerConfig, ServerThread
 

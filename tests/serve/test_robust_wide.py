@@ -14,8 +14,7 @@ from websockets.sync.client import connect
 
 from serve_helpers import ScriptedPolicy, observation
 from intentionvla.cli import main
-from intentionvla.serve import protocol
-from intentionvla.serve.client import PolicyClient, ServerError
+from intentionvla.client import PolicyClient, ServerError, protocol
 from intentionvla.serve.server import ServerConfig, ServerThread
 
 pytestmark = pytest.mark.filterwarnings("ignore:connect\\(\\) must be used:DeprecationWarning")

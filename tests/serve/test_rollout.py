@@ -11,7 +11,7 @@ from intentionvla.eval import rollout
 from intentionvla.eval.execution import ActionScheduler
 from intentionvla.eval.remote import RemotePolicy
 from intentionvla.serve import cli
-from intentionvla.serve.client import PolicyClient
+from intentionvla.client import PolicyClient
 from intentionvla.serve.server import ServerConfig, ServerThread
 
 TARGET = np.array([0.30, 0.08, 0.12])

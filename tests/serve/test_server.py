@@ -12,8 +12,8 @@ from openpi_client.websocket_client_policy import WebsocketClientPolicy
 from websockets.sync.client import connect
 
 from serve_helpers import ScriptedPolicy, observation
-from intentionvla.serve.client import PolicyClient, ServerError
-from intentionvla.serve.protocol import pack
+from intentionvla.client import PolicyClient, ServerError
+from intentionvla.client.protocol import pack
 from intentionvla.serve.safety import SafetyLimits
 from intentionvla.serve.server import ServerConfig, ServerThread
 

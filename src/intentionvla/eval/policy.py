@@ -99,7 +99,7 @@ def remote_metadata(url: str) -> dict[str, Any]:
     """What a policy server says it serves (its metadata's "policy": type, camera, schema,
     steps per chunk), read over one short connection (a ConnectionError names an
     unreachable server)."""
-    from intentionvla.serve.client import PolicyClient
+    from intentionvla.client import PolicyClient
 
     with PolicyClient(url, api_key=os.environ.get("INTENTIONVLA_API_KEY")) as client:
         return dict(client.metadata.get("policy", {}))

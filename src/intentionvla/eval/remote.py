@@ -11,7 +11,7 @@ import numpy as np
 
 from intentionvla.core.policy import SeededPolicy
 from intentionvla.core.schema import CAMERA
-from intentionvla.serve.client import PolicyClient
+from intentionvla.client import PolicyClient
 
 WIRE_KEYS = ("image", "instruction", "state", "reasoning", "reuse_reasoning")
 

@@ -74,7 +74,7 @@ def main(args: argparse.Namespace) -> int:
     from intentionvla.core.atomic import write_json
     from intentionvla.eval.remote import RemotePolicy
     from intentionvla.eval.runner import video_name
-    from intentionvla.serve.client import ServerError
+    from intentionvla.client import ServerError
 
     api_key = args.api_key or os.environ.get("INTENTIONVLA_API_KEY")
     try:

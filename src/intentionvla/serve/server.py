@@ -37,7 +37,8 @@ from websockets.http11 import Request, Response
 
 from intentionvla import __version__
 from intentionvla.core.policy import check_reply, noise_seed
-from intentionvla.serve import protocol, safety, schema
+from intentionvla.client import protocol
+from intentionvla.serve import safety, schema
 
 log = logging.getLogger(__name__)
 DECODE_THREADS = 2  # requests of different clients decode side by side, off the event loop

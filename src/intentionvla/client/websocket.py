@@ -9,7 +9,7 @@ from typing import Any
 import websockets
 from websockets.sync.client import connect
 
-from intentionvla.serve import protocol
+from intentionvla.client import protocol
 
 
 class ServerError(RuntimeError):
