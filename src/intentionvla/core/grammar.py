@@ -5,7 +5,7 @@ the constrained decoder's), so the three cannot drift apart.
     move <direction> to <object>    <direction>: [forward|backward] [left|right] [up|down], >= 1 word
     stay at <object>                 the end effector does not move
 
-A policy whose pose head finds the objects its reasoning names (PolicyConfig.pose_namer
+A policy whose pose head finds the objects its reasoning names (PolicyConfig.pose.namer
 "reasoning") writes the pair first, what moves and where it goes:
 
     <target> to <destination>: move <direction> to <object>      (`paired_text`, `named_pair`,
