@@ -72,7 +72,7 @@ def test_sidecar_rows_provenance_and_resume(synthetic):
 
 def test_interpolated_boxes_are_counted(synthetic):
     # Missed detections on 4 frames of every episode (a detector that drops frames).
-    from intentionvla.annotate.grounding import SimDetector
+    from intentionvla.annotate.spatial import SimDetector
 
     class GappySim(SimDetector):
         name = "sim-gappy"

@@ -36,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .grounding import make_detector
+    from .spatial import make_detector
     from .intention import make_reasoner
     from .pipeline import AnnotationPipeline, open_dataset
 

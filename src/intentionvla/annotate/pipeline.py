@@ -29,7 +29,7 @@ from intentionvla.core.atomic import write_json, write_parquet
 from intentionvla.core.schema import CAMERA
 from intentionvla.core.grammar import humanize
 
-from .grounding import Detector, SimDetector, ground_end_effector, parse_calibration, repair_boxes
+from .spatial import Detector, SimDetector, project_end_effector, parse_calibration, repair_boxes
 from .intention import Reasoner, TaskContext, TemplateReasoner
 from .motion import DeltaBins, compact_reasoning, episode_deltas, gripper_signal, hindsight_poses
 
@@ -172,7 +172,7 @@ class EndEffectorModule:
         return "ee_v1"
 
     def run(self, ep: EpisodeData) -> dict:
-        uv, in_view = ground_end_effector(ep.state()[:, :3], ep.calibration())
+        uv, in_view = project_end_effector(ep.state()[:, :3], ep.calibration())
         return {"ee_uv": uv.tolist(), "in_view": in_view.tolist()}
 
 

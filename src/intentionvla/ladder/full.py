@@ -20,7 +20,7 @@ from typing import Any
 
 def annotate(dataset: Path, progress: bool = True) -> None:
     """Annotate the dataset (template reasoner, simulator detector) unless it is done."""
-    from intentionvla.annotate.grounding import make_detector
+    from intentionvla.annotate.spatial import make_detector
     from intentionvla.annotate.intention import make_reasoner
     from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
 

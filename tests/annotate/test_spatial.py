@@ -6,8 +6,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from intentionvla.annotate.grounding import (
-    Florence2Detector, ground_end_effector, make_detector, parse_calibration,
+from intentionvla.annotate.spatial import (
+    Florence2Detector, project_end_effector, make_detector, parse_calibration,
     repair_boxes, valid_boxes)
 from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
 from intentionvla.core.projection import project_points
@@ -34,7 +34,7 @@ def test_out_of_view_is_marked_not_invented():
     points = np.array([[0.0, 0.0, 0.0],  # the look-at point: image centre
                        [2.0, 0.0, 0.5],  # behind the camera
                        [0.0, 5.0, 0.0]])  # far to the side
-    uv, in_view = ground_end_effector(points, calib)
+    uv, in_view = project_end_effector(points, calib)
     assert in_view.tolist() == [True, False, False]
     np.testing.assert_allclose(uv[0], [32, 24], atol=1e-4)
     assert np.isnan(uv[1:]).all()

@@ -1,4 +1,5 @@
-"""Grounding modules: end-effector projection and object boxes.
+"""Spatial annotation modules: end-effector projection and object boxes (where things are in
+the image; "grounding" in this project means the pose head's grounding scenes, sim.tasks).
 
 End effector: the 3D position from ``observation.state`` projected through the episode's
 camera calibration (OpenCV pinhole, see docs/architecture.md). Frames where it is behind
@@ -30,7 +31,7 @@ def parse_calibration(meta_calibration: str | dict, camera: str) -> dict:
     return check_calibration(calib)
 
 
-def ground_end_effector(position: np.ndarray, calib: dict) -> tuple[np.ndarray, np.ndarray]:
+def project_end_effector(position: np.ndarray, calib: dict) -> tuple[np.ndarray, np.ndarray]:
     """position (T, 3) world -> ee_uv (T, 2) float32 (NaN where out of view), in_view (T,)."""
     uv, in_view = project_points(calib, position)
     uv = np.where(in_view[:, None], uv, np.nan).astype(np.float32)
