@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from intentionvla.annotate.formats import counterfactual_pairs, load_reasoning, swap_name
+from intentionvla.annotate.formats import counterfactual_pairs, load_reasoning
 from intentionvla.core.grammar import humanize
 from intentionvla.core.prompts import prompt_for
 
@@ -26,40 +26,21 @@ def two_pairs(tmp_path_factory):
 def test_each_counterfactual_shows_an_instruction_on_another_episodes_image(two_pairs):
     rows = load_reasoning(two_pairs)
     frames = {(int(r["episode_index"]), int(r["frame_index"])) for r in rows}
-    targets = {humanize(r["target_name"]) for r in rows}
+    asks = {r["instruction"]: (humanize(r["target_name"]), humanize(r["placement_name"]), int(r["episode_index"]))
+            for r in rows}
     samples = counterfactual_pairs(two_pairs, 1.0, seed=0)
-    assert len(samples) == len(rows)  # share 1: one for every frame, in order
-    swapped = 0
-    for r, s in zip(rows, samples):
+    assert len(samples) == len(rows)  # share 1: one for every frame
+    for s in samples:
         instruction = s.prompt.removesuffix(prompt_for("compact", "").lstrip()).strip()
-        target, destination = s.target.removesuffix(":").split(" to ")
-        assert s.prompt == prompt_for("compact", instruction) and s.open_ended and s.kind == "compact"
-        assert (s.episode_index, s.frame_index) in frames and s.episode_index != r["episode_index"]  # another's image
-        said = [t for t in targets if t in instruction.lower()]
-        if said:  # the pair follows the words, swapped or not
-            assert said == [target]
-        if instruction == r["instruction"]:  # the frame's own instruction, with its pair
-            assert (target, destination) == (humanize(r["target_name"]), humanize(r["placement_name"]))
-        else:  # its object swapped for the dataset's other one
-            swapped += 1
-            assert said and target != humanize(r["target_name"])
-    assert 0 < swapped < len(samples)
+        target, destination, episode = asks[instruction]  # an instruction of the data, with the pair it asks for
+        assert s.prompt == prompt_for("compact", instruction) and s.target == f"{target} to {destination}:"
+        assert s.open_ended and s.kind == "compact"
+        assert (s.episode_index, s.frame_index) in frames and s.episode_index != episode  # another episode's image
     half = counterfactual_pairs(two_pairs, 0.5, seed=0)
     assert 0 < len(half) < len(samples) and half == counterfactual_pairs(two_pairs, 0.5, seed=0)  # seeded
     assert counterfactual_pairs(two_pairs, 0.0) == []
     with pytest.raises(ValueError, match="share must be in"):
         counterfactual_pairs(two_pairs, 1.5)
-
-
-def test_swap_name_replaces_whole_words_only():
-    import numpy as np
-
-    rng = np.random.default_rng(0)
-    assert swap_name("Put the Rag on the hand.", "rag", ["rag", "marker"], rng) == ("Put the marker on the hand.",
-                                                                                   "marker")
-    assert swap_name("Grab the handle.", "hand", ["hand", "charger"], rng) == ("Grab the handle.", "hand")
-    assert swap_name("The table is dusty.", "rag", ["rag", "marker"], rng) == ("The table is dusty.", "rag")
-    assert swap_name("Put the rag on the hand.", "rag", ["rag"], rng) == ("Put the rag on the hand.", "rag")
 
 
 def test_stage1_adds_them_to_the_compact_samples_only_when_asked(two_pairs):

@@ -109,12 +109,7 @@ def counterfactual_pairs(dataset_root: str | Path, share: float, seed: int = 0) 
     hand:", open-ended: the move that would follow on that image is not known). Each image
     then goes with many instructions and each instruction with many scenes; without them a
     VLM trained on a few hundred scenes can name the pair from the scene it memorized with
-    its instruction, which says nothing on a new scene.
-
-    Half of those whose instruction says an object's name ("Put the rag on the hand.") have
-    it swapped for another object of the same role in the dataset ("Put the marker on the
-    hand." -> "marker to hand:"): a direct instruction's pair is then read from its words,
-    even for pairs no demonstration moved."""
+    its instruction, which says nothing on a new scene."""
     from intentionvla.core.grammar import PAIR_SEPARATOR, humanize
 
     if not 0.0 <= share <= 1.0:
@@ -123,8 +118,6 @@ def counterfactual_pairs(dataset_root: str | Path, share: float, seed: int = 0) 
     episodes = np.array([int(r["episode_index"]) for r in rows])
     if share == 0.0 or len(set(episodes.tolist())) < 2:
         return []
-    targets = sorted({humanize(r["target_name"]) for r in rows})
-    destinations = sorted({humanize(r["placement_name"]) for r in rows})
     rng = np.random.default_rng(seed)
     out = []
     for r in rows:
@@ -132,28 +125,10 @@ def counterfactual_pairs(dataset_root: str | Path, share: float, seed: int = 0) 
             continue
         others = np.flatnonzero(episodes != int(r["episode_index"]))
         shown = rows[int(others[rng.integers(len(others))])]
-        instruction, target, destination = r["instruction"], humanize(r["target_name"]), humanize(r["placement_name"])
-        if rng.random() < 0.5:
-            instruction, target = swap_name(instruction, target, targets, rng)
-            instruction, destination = swap_name(instruction, destination, destinations, rng)
-        pair = f"{target} to {destination}{PAIR_SEPARATOR.rstrip()}"
+        pair = f"{humanize(r['target_name'])} to {humanize(r['placement_name'])}{PAIR_SEPARATOR.rstrip()}"
         out.append(Stage1Sample(int(shown["episode_index"]), int(shown["frame_index"]), "compact",
-                                prompt_for("compact", instruction), pair, open_ended=True))
+                                prompt_for("compact", r["instruction"]), pair, open_ended=True))
     return out
-
-
-def swap_name(instruction: str, name: str, names: list[str], rng: np.random.Generator) -> tuple[str, str]:
-    """(instruction, name) with every whole-word mention of `name` replaced by another of
-    `names` drawn at random; unchanged where the instruction does not say it or no other
-    name exists."""
-    import re
-
-    pattern = re.compile(rf"\b{re.escape(name)}\b", re.IGNORECASE)
-    choices = [n for n in names if n != name]
-    if not choices or not pattern.search(instruction):
-        return instruction, name
-    other = choices[int(rng.integers(len(choices)))]
-    return pattern.sub(other, instruction), other
 
 
 def reasoning_for(dataset_root: str | Path, kind: str = "compact") -> dict[tuple[int, int], str]:
