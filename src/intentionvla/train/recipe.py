@@ -59,9 +59,9 @@ class Recipe:
     use_state: bool = True  # the action expert reads the robot state (proprioception) too
     action_space: str = "relative"  # what a chunk step means: relative targets or the paper's per-step delta
     ddim_init_noise: float = 0.0  # scale of the noise DDIM starts from (0: deterministic, 1: sampled as the paper)
-    stage1_steps: int = 1000
-    stage1_batch_size: int = 8
-    stage1_lr: float = 1e-4
+    stage1_steps: int = 1000  # stage-1 optimizer steps (the VLM on the reasoning formats)
+    stage1_batch_size: int = 8  # stage-1 samples per step
+    stage1_lr: float = 1e-4  # stage-1 peak learning rate
     # each stage-1 format's share of the batches ({}: all equal, as the paper trains them)
     stage1_format_weights: dict[str, float] = field(default_factory=lambda: dict(READS_SCENE_FORMAT_WEIGHTS))
     stage1_group_formats: bool = True  # stage-1 batches of one format each (less padding)
@@ -69,9 +69,9 @@ class Recipe:
     # extra compact samples (this share of the frames): a frame's instruction on another
     # episode's image, its pair alone as target: the reasoning's pair then comes from the words
     stage1_counterfactual_pairs: float = 1.0
-    stage2_steps: int = 1600
-    stage2_batch_size: int = 64
-    stage2_lr: float = 5e-4
+    stage2_steps: int = 1600  # stage-2 optimizer steps (queries, connector, DiT; the VLM frozen)
+    stage2_batch_size: int = 64  # stage-2 samples per step
+    stage2_lr: float = 5e-4  # stage-2 peak learning rate (after the warm-up)
     stage2_warmup_steps: int = 200
     stage2_noise_samples: int = 1
     stage2_frame_stride: int = 2  # stage 2 trains on every k-th frame of each episode
