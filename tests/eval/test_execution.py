@@ -58,42 +58,13 @@ def _grasp_reply() -> dict:
     return {"actions": actions, "targets": np.array([[0, 0, 0.02], [0, 0, 0.01], [0, 0, 0], [0, 0, 0]], np.float32)}
 
 
-def test_settling_holds_a_gripper_change_until_the_target_is_reached() -> None:
-    scheduler = ActionScheduler(4, settle_m=0.003)
-    scheduler.add_reply(0, _grasp_reply())
-    heights = [0.03, 0.02, 0.01, 0.006, 0.001, 0.0]  # measured z: the arm lags its targets
-    executed = [scheduler.action(t, np.array([0, 0, z], np.float32)) for t, z in enumerate(heights)]
-    assert [a[6] for a in executed] == [1, 1, 1, 1, 0, 0]  # closes once within 3 mm of step 2's target
-    assert [round(float(a[2]), 3) for a in executed[2:5]] == [-0.01, -0.006, -0.001]  # still driving to z = 0
-    assert scheduler.settle_waits == 2 and not scheduler.needs_query(5)  # the chunk's clock waited too
-    assert scheduler.needs_query(6)
+def test_a_chunk_with_targets_closes_the_gripper_on_schedule() -> None:
+    heights = [0.03, 0.02, 0.01, 0.006]  # measured z: the arm lags its targets
     plain = ActionScheduler(4)
     plain.add_reply(0, _grasp_reply())
-    assert [plain.action(t, np.array([0, 0, z], np.float32))[6] for t, z in enumerate(heights[:4])] == [1, 1, 0, 0]
-
-
-def test_settling_waits_at_most_settle_steps_and_needs_targets() -> None:
-    scheduler = ActionScheduler(4, settle_m=0.003, settle_steps=2)
-    scheduler.add_reply(0, _grasp_reply())
-    far = np.array([0, 0, 0.05], np.float32)  # never arrives
-    assert [scheduler.action(t, far)[6] for t in range(5)] == [1, 1, 1, 1, 0]
-    deltas = ActionScheduler(4, settle_m=0.003)  # a delta policy's chunk has no targets to wait for
-    deltas.add_reply(0, {"actions": _grasp_reply()["actions"]})
-    assert [deltas.action(t)[6] for t in range(4)] == [1, 1, 0, 0]
-    with pytest.raises(ValueError, match="settling"):
-        ActionScheduler(None, True, settle_m=0.003)
-    with pytest.raises(ValueError, match="settling"):
-        ActionScheduler(4, settle_m=-0.001)
-
-
-def test_settling_at_zero_delays_every_gripper_change_by_settle_steps() -> None:
-    arrived = np.zeros(3, np.float32)  # at every target already: only the fixed wait holds the change back
-    for steps in (1, 2):
-        scheduler = ActionScheduler(4, settle_m=0.0, settle_steps=steps)
-        scheduler.add_reply(0, _grasp_reply())
-        grips = [scheduler.action(t, arrived)[6] for t in range(2 + steps + 2)]
-        assert grips == [1, 1] + [1] * steps + [0, 0]  # step 2's close comes `steps` steps late
-        assert scheduler.settle_waits == steps
+    executed = [plain.action(t, np.array([0, 0, z], np.float32)) for t, z in enumerate(heights)]
+    assert [a[6] for a in executed] == [1, 1, 0, 0]
+    assert [round(float(a[2]), 3) for a in executed] == [-0.01, -0.01, -0.01, -0.006]  # target - measured
 
 
 def test_eval_decodes_under_the_vocabulary_the_server_does(tmp_path):

@@ -162,10 +162,6 @@ def test_bad_arguments_raise_clear_errors(tiny_checkpoint: Path, tmp_path: Path)
         evaluate("expert", "hri-static", trials=1, steps_per_chunk=0)
     with pytest.raises(ValueError, match="unknown ablation tag"):
         evaluate("expert", "hri-static", trials=1, ablation="bogus")
-    with pytest.raises(ValueError, match="settle_steps must be >= 1"):
-        evaluate("expert", "hri-static", trials=1, settle_m=0.0, settle_steps=0)
-    with pytest.raises(ValueError, match="needs settle_m"):
-        evaluate("expert", "hri-static", trials=1, settle_steps=2)
     with pytest.raises(ValueError, match=r"in none of the suites"):
         evaluate("expert", "hri-static", trials=1, instructions={"phone_on_hand": ["hand me the phone"]})
 

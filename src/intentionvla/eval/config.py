@@ -23,8 +23,6 @@ class EvalConfig:
     refresh_every: int | None = None  # fresh reasoning every K control steps, the last reused in between (None: every chunk)
     given_reasoning: str | None = None  # condition every call on this reasoning text, nothing decoded ("": none)
     max_steps: int | None = None  # step limit per rollout (None, and at most: the task's time limit)
-    settle_m: float | None = None  # a gripper change waits until the arm is within this many metres of its step's target (relative policies)
-    settle_steps: int | None = None  # the most control steps a settling gripper change waits (None: the executor's 10; needs --settle-m); with --settle-m 0 every change waits exactly this many
     intervene_object: str | None = None  # "distractor": at every call the object the decoded reasoning names is swapped for a distractor in the scene; results gain followed_rate (the share of rollouts whose first grasp is that distractor)
     label: str | None = None  # the model's name in reports (None: its policy type)
     ablation: str | None = None  # report tags, comma separated: full, no-intention, no-spatial, no-compact, vlm-and-expert, expert-only
@@ -34,7 +32,7 @@ class EvalConfig:
     randomize: str | None = None  # scene variation drawn per trial from its seed, comma separated: lighting,texture,camera
 
     def validate(self) -> None:
-        for name in ("trials", "workers", "steps_per_chunk", "refresh_every", "max_steps", "settle_steps"):
+        for name in ("trials", "workers", "steps_per_chunk", "refresh_every", "max_steps"):
             value = getattr(self, name)
             if value is not None and value < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {value}")

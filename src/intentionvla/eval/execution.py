@@ -9,9 +9,8 @@ from typing import Any
 import numpy as np
 
 from intentionvla.core.policy import check_reply
-from intentionvla.model.action_space import GRIP, POS
+from intentionvla.model.action_space import POS
 
-SETTLE_STEPS = 10  # most control steps a gripper change waits for its position target
 
 
 class ActionScheduler:
@@ -27,33 +26,16 @@ class ActionScheduler:
     the measured position given to `action`: position action = target - measured.
     Reasoning refresh: with `refresh_every=k`, a query asks the policy to reuse its last
     reasoning (`request`) until k control steps have passed since the last fresh one.
-    Settling (`settle_m`, chunks with position targets, no ensembling): a step whose
-    gripper command closes or opens the gripper waits, repeating its position target
-    with the gripper as it was, until the measured position is within `settle_m` of that
-    target or `settle_steps` control steps have passed; the chunk's clock waits with it.
-    `settle_m=0` is a fixed wait: every gripper change comes `settle_steps` steps late.
-    (The scripted expert closes once it has reached the grasp point; a chunk executed
-    open loop closes on schedule, wherever the arm is.)
     """
 
     def __init__(self, steps_per_chunk: int | None = None, temporal_ensemble: bool = False,
-                 decay: float = 0.01, refresh_every: int | None = None, settle_m: float | None = None,
-                 settle_steps: int | None = None) -> None:
+                 decay: float = 0.01, refresh_every: int | None = None) -> None:
         if steps_per_chunk is not None and steps_per_chunk < 1:
             raise ValueError(f"steps_per_chunk must be >= 1, got {steps_per_chunk}")
         if decay < 0:
             raise ValueError(f"ensemble decay must be >= 0, got {decay}")
         if refresh_every is not None and refresh_every < 1:
             raise ValueError(f"refresh_every must be >= 1 (or None: fresh reasoning every chunk), got {refresh_every}")
-        if settle_m is not None and (settle_m < 0 or temporal_ensemble):
-            raise ValueError(f"settling needs a tolerance >= 0 and no temporal ensembling, got {settle_m} m"
-                             f"{' with ensembling' if temporal_ensemble else ''}")
-        if settle_steps is not None and settle_m is None:
-            raise ValueError("settle_steps bounds the settling gate: it needs settle_m (0 for a fixed wait)")
-        settle_steps = SETTLE_STEPS if settle_steps is None else settle_steps
-        if settle_steps < 1:
-            raise ValueError(f"settle_steps must be >= 1, got {settle_steps}")
-        self.settle_m, self.settle_steps = settle_m, settle_steps
         self.period = steps_per_chunk or (1 if temporal_ensemble else None)
         self.ensemble, self.decay, self.refresh_every = temporal_ensemble, decay, refresh_every
         self.reset()
@@ -63,9 +45,6 @@ class ActionScheduler:
         self.last_query: int | None = None
         self.last_fresh: int | None = None  # the step of the last fresh reasoning
         self.fresh_reasonings = 0
-        self.gripper: float | None = None  # the last executed gripper command (settling only)
-        self.waited = 0  # control steps the current gripper change has waited
-        self.settle_waits = 0  # all such steps this episode
 
     def _covering(self, t: int) -> list[tuple[int, np.ndarray, np.ndarray | None]]:
         return [c for c in self.chunks if c[0] <= t < c[0] + len(c[1])]
@@ -106,28 +85,6 @@ class ActionScheduler:
             preds.append(step)
         preds = np.stack(preds)  # (N, 7)
         if not self.ensemble:
-            return preds[-1] if self.settle_m is None else self._settled(t, preds[-1], position)
+            return preds[-1]
         weights = np.exp(-self.decay * np.arange(len(preds)))  # (N,)
         return (weights[:, None] * preds).sum(0).astype(np.float32) / weights.sum()
-
-    def _settled(self, t: int, step: np.ndarray, position: np.ndarray | None) -> np.ndarray:
-        """The newest chunk's step at t (7,), held back while its gripper change waits."""
-        start, actions, targets = self.chunks[-1]
-        changes = self.gripper is not None and (step[GRIP] < 0.5) != (self.gripper < 0.5)
-        if changes and targets is not None and self.waited < self.settle_steps and not self._arrived(
-                targets[t - start], position):
-            self.waited += 1
-            self.settle_waits += 1
-            self.chunks[-1] = (start + 1, actions, targets)  # the same step again at t + 1
-            self.last_query += 1  # and the whole chunk still runs before the next query
-            step = step.copy()
-            step[GRIP] = self.gripper
-        else:
-            self.waited = 0
-        self.gripper = float(step[GRIP])
-        return step
-
-    def _arrived(self, target: np.ndarray, position: np.ndarray) -> bool:
-        """Within settle_m of the step's target (never, for the fixed wait of settle_m=0)."""
-        distance = np.linalg.norm(target - np.asarray(position, dtype=np.float32))
-        return self.settle_m > 0 and distance <= self.settle_m

@@ -63,8 +63,6 @@ class RolloutSettings:
     video_dir: str | None = None
     refresh_every: int | None = None  # fresh reasoning every K control steps (None: every chunk)
     given_reasoning: str | None = None  # every call conditions on this text, nothing decoded ("": no reasoning)
-    settle_m: float | None = None  # a gripper change waits for its position target (execution.ActionScheduler)
-    settle_steps: int | None = None  # the most steps such a change waits (None: execution.SETTLE_STEPS)
     intervene_object: str | None = None  # "distractor": the reasoning's object swapped at every call (eval.intervention)
 
     def scheduler(self) -> ActionScheduler:
@@ -74,7 +72,7 @@ class RolloutSettings:
             raise ValueError("--intervene-object edits the decoded reasoning; --given-reasoning decodes none: "
                              "use one of them")
         return ActionScheduler(self.steps_per_chunk, self.temporal_ensemble, self.ensemble_decay,
-                               self.refresh_every, self.settle_m, self.settle_steps)
+                               self.refresh_every)
 
 
 # ----------------------------------------------------------------------------- planning
@@ -291,7 +289,6 @@ def _rollout(policy: Policy, env: Any, spec: TrialSpec, settings: RolloutSetting
         **({"scene_variation": scene_variation} if scene_variation else {}),
         **({"intervention": {"kind": settings.intervene_object, "substitute": substitute,
                              "decoded": decoded_first}} if substitute else {}),
-        **({"settle_waits": scheduler.settle_waits} if settings.settle_m is not None else {}),
     }
 
 
@@ -463,8 +460,6 @@ def evaluate(
     ensemble_decay: float = 0.01,
     refresh_every: int | None = None,
     given_reasoning: str | None = None,
-    settle_m: float | None = None,
-    settle_steps: int | None = None,
     intervene_object: str | None = None,
     label: str | None = None,
     ablation: str | Iterable[str] | None = None,
@@ -488,9 +483,6 @@ def evaluate(
     refresh_every: fresh reasoning every K control steps, the last one reused in between
     (None: every chunk). given_reasoning: every call conditions on
     this reasoning text instead of decoding one ("": none; what the reasoning adds).
-    settle_m: a gripper change waits until the arm is within this distance of its step's
-    position target (relative policies; execution.ActionScheduler), at most settle_steps
-    control steps (None: execution.SETTLE_STEPS); settle_m=0 waits exactly settle_steps.
     ablation: report tags (results.ABLATION_TAGS); default: the checkpoint's
     config.json `extra.ablation` if the trainer wrote one.
     resume_log: a JSON-lines file of finished trials; an interrupted run restarts there.
@@ -512,8 +504,8 @@ def evaluate(
     if is_path and str(policy) not in EXPERT_NAMES and not Path(policy).is_dir():
         raise FileNotFoundError(f"policy checkpoint folder not found: {policy} (or use 'expert' or a ws:// address)")
     settings = RolloutSettings(steps_per_chunk, temporal_ensemble, ensemble_decay, max_steps,
-                               str(video_dir) if video_dir else None, refresh_every, given_reasoning, settle_m,
-                               settle_steps, intervene_object)
+                               str(video_dir) if video_dir else None, refresh_every, given_reasoning,
+                               intervene_object)
     settings.scheduler()  # validates the settings
     if objects is not None or tasks is not None:
         use_catalog_files(objects, tasks)
@@ -533,7 +525,7 @@ def evaluate(
     if catalog_digests():  # runs on the packaged catalog keep their fingerprint (and resume logs)
         identity["catalog_files"] = catalog_digests()
     identity.pop("video_dir")
-    for option in ("given_reasoning", "settle_m", "settle_steps", "intervene_object"):  # runs before the option keep their fingerprint (and resume logs)
+    for option in ("given_reasoning", "intervene_object"):  # runs before the option keep their fingerprint (and resume logs)
         if identity[option] is None:
             identity.pop(option)
     fingerprint = hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()
@@ -559,8 +551,6 @@ def evaluate(
         "steps_per_chunk_from": steps_from,
         "refresh_every": refresh_every,
         "given_reasoning": given_reasoning,
-        "settle_m": settle_m,
-        "settle_steps": settle_steps,
         "intervene_object": intervene_object,
         "temporal_ensemble": temporal_ensemble,
         "ensemble_decay": ensemble_decay if temporal_ensemble else None,
