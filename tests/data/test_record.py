@@ -92,22 +92,22 @@ def test_record_bad_arguments(tmp_path):
         record.record_dataset("train", 1, tmp_path / "a", tasks=["nope"])
     with pytest.raises(ValueError, match="episodes_per_task must be at least 1"):
         record.record_dataset("train", 0, tmp_path / "a")
-    with pytest.raises(ValueError, match="grasp_dwell"):
-        record.record_dataset("train", 1, tmp_path / "a", grasp_dwell=-1)
+    with pytest.raises(ValueError, match="action_noise"):
+        record.record_dataset("train", 1, tmp_path / "a", action_noise=-0.001)
     assert not (tmp_path / "a").exists()  # nothing written for a bad argument
 
 
-def test_a_dwelling_recording_says_so_and_does_not_resume_another(tmp_path):
-    """The dwell is in info.json's source (absent at 0, so older datasets keep theirs), and a
-    dataset recorded without it is not continued with it."""
+def test_a_noisy_recording_says_so_and_does_not_resume_another(tmp_path):
+    """The action noise is in info.json's source (absent at 0, so older datasets keep theirs),
+    and a dataset recorded without it is not continued with it."""
     out = tmp_path / "rec"
     record.record_dataset("train", 1, out, tasks=[TASK], cameras=())
-    assert "grasp_dwell" not in LeRobotV3Dataset(out).info["source"]["expert"]
-    with pytest.raises(ValueError, match="grasp_dwell': 3}.*Use another output folder"):
-        record.record_dataset("train", 2, out, tasks=[TASK], cameras=(), grasp_dwell=3)
+    assert "action_noise" not in LeRobotV3Dataset(out).info["source"]["expert"]
+    with pytest.raises(ValueError, match="action_noise': 0.005}.*Use another output folder"):
+        record.record_dataset("train", 2, out, tasks=[TASK], cameras=(), action_noise=0.005)
     assert LeRobotV3Dataset(out).num_episodes == 1
-    record.record_dataset("train", 1, tmp_path / "dwell", tasks=[TASK], cameras=(), grasp_dwell=3)
-    assert LeRobotV3Dataset(tmp_path / "dwell").info["source"]["expert"]["grasp_dwell"] == 3
+    record.record_dataset("train", 1, tmp_path / "noisy", tasks=[TASK], cameras=(), action_noise=0.005)
+    assert LeRobotV3Dataset(tmp_path / "noisy").info["source"]["expert"]["action_noise"] == 0.005
 
 
 def test_seeds_are_deterministic_and_distinct():

@@ -64,25 +64,6 @@ def test_default_expert_has_no_hidden_per_episode_variation(blind_env):
         ScriptedExpert(variation="sometimes")
 
 
-def test_grasp_dwell_waits_open_at_the_grasp_point_then_closes(blind_env):
-    """With a dwell the demonstration is the same up to the moment it would have closed; it
-    then holds the open gripper still at the grasp point for that many steps, and closes."""
-    from intentionvla.sim.expert import MAX_GRASP_DWELL, ScriptedExpert
-
-    plain = run_expert_episode(blind_env, "phone_on_hand", seed=0, record=False)
-    dwell = run_expert_episode(blind_env, "phone_on_hand", seed=0, record=False, grasp_dwell=4)
-    assert plain.success and dwell.success
-    close = int(np.argmax(plain.actions[:, 6] < 0.5))  # the plain expert's first closing step
-    np.testing.assert_array_equal(dwell.actions[:close], plain.actions[:close])
-    assert (dwell.actions[close:close + 4, 6] == 1.0).all() and dwell.actions[close + 4, 6] < 0.5
-    still = dwell.states[close:close + 5, 2]  # the site's height over the dwell
-    assert np.ptp(still) < 0.003 and abs(still[0] - plain.states[close, 2]) < 1e-6
-    assert dwell.num_steps > plain.num_steps
-    for bad in (-1, MAX_GRASP_DWELL + 1, 2.5):
-        with pytest.raises(ValueError, match="grasp_dwell"):
-            ScriptedExpert(grasp_dwell=bad)
-
-
 @pytest.mark.parametrize("task", ["phone_on_hand", "pencilbox_on_hand", "phone_on_charger"])
 def test_expert_yaw_never_wraps_and_wrist_stays_level(blind_env, task):
     """The state's yaw stays within +-MAX_SITE_YAW (+ tolerance), far from the +-pi wrap, and

@@ -59,7 +59,6 @@ class LadderConfig:
     episodes_per_task: int = 30  # demonstrations per in-distribution task when recording
     action_noise: float = 0.0  # when recording: std (m) of noise injected into executed actions (DART); helps delta, not relative
     appearances: str = "fixed"  # when recording: "varied" gives the hand one of its appearances per episode (sim record --appearances)
-    grasp_dwell: int = 0  # when recording: steps the expert's open gripper waits at the grasp point (sim record --grasp-dwell)
     rungs: comma_separated(str) = field(default_factory=lambda: ["privileged"])  # privileged (rung 0), vision (rung 1), full (rung 2)
     trials: int = 20  # rollouts per task and suite
     suites: comma_separated(str) = field(default_factory=lambda: ["id-direct", "id-intention"])  # evaluation suites
@@ -347,7 +346,7 @@ def ensure_dataset(cfg: LadderConfig) -> Path:
 
     root = Path(cfg.out) / "dataset"
     record_dataset("train", cfg.episodes_per_task, root, seed=cfg.seed, workers=cfg.record_workers,
-                   action_noise=cfg.action_noise, appearances=cfg.appearances, grasp_dwell=cfg.grasp_dwell)
+                   action_noise=cfg.action_noise, appearances=cfg.appearances)
     return root
 
 

@@ -63,7 +63,7 @@ def _expert_eval(args) -> int:
             entry = entries[i % len(entries)]
             rollout = run_expert_episode(env, task_id, entry.instruction, seed=args.seed + i, record=False,
                                          instruction_kind=entry.instruction_kind,
-                                         variation=args.expert_variation, grasp_dwell=args.grasp_dwell)
+                                         variation=args.expert_variation)
             wins += rollout.success
             bar.update(1)
         results[task_id] = {"success_rate": wins / args.episodes_per_task, "episodes": args.episodes_per_task}
@@ -77,7 +77,7 @@ def _expert_eval(args) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(out.name + ".tmp")
         tmp.write_text(json.dumps({"suite": args.suite, "seed": args.seed, "expert_variation": args.expert_variation,
-                                   "grasp_dwell": args.grasp_dwell, "tasks": results}, indent=2))
+                                   "tasks": results}, indent=2))
         os.replace(tmp, out)
     return 0
 
@@ -105,21 +105,17 @@ def _record(args) -> int:
     summary = record_dataset(args.suite, args.episodes_per_task, args.out, seed=args.seed, workers=args.workers,
                              tasks=tasks, image_size=args.image_size, instructions=instructions, cameras=cameras,
                              variation=args.expert_variation, action_noise=args.action_noise,
-                             appearances=args.appearances, grasp_dwell=args.grasp_dwell)
+                             appearances=args.appearances)
     print(json.dumps(summary, indent=2, default=str))
     return 0
 
 
 def add_expert_arguments(parser) -> None:
-    from intentionvla.sim.expert import MAX_GRASP_DWELL, VARIATIONS
+    from intentionvla.sim.expert import VARIATIONS
 
     parser.add_argument("--expert-variation", default="none", choices=VARIATIONS,
                         help="scripted expert: 'none' = the same motion parameters every episode (imitable), "
                              "'random' = drawn per episode, hidden from the observation")
-    parser.add_argument("--grasp-dwell", type=int, default=0,
-                        help=f"control steps (0-{MAX_GRASP_DWELL}) the expert's open gripper waits at the grasp "
-                             "point before it closes, so a policy that closes a little early still closes low "
-                             "(0 = none)")
 
 
 def add_catalog_arguments(parser) -> None:

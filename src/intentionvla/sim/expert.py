@@ -8,11 +8,7 @@ policy can imitate it; "random" draws them per episode (version 1's behaviour), 
 the observation does not reveal. Orientation deltas are relative to the commanded
 orientation (info["commanded_rpy"]); the gripper turns to the yaw equivalent (mod pi: a
 two-finger grasp is symmetric under a half turn) nearest to its current one, within
-+-MAX_SITE_YAW, so the state's yaw never wraps. `grasp_dwell` (default 0) holds the open
-gripper still at the grasp point for that many steps before it closes: the descent brakes
-in one step, so a policy that closes a step early closes 1-2.5 cm high; with a dwell the
-label says "open" until the fingers have been down for a while, and an early close still
-lands at the grasp height.
++-MAX_SITE_YAW, so the state's yaw never wraps.
 
 `run_expert_episode(env, task, instruction, seed)` runs one episode and returns the
 frames, states and actions (what the recorder stores)."""
@@ -35,7 +31,6 @@ MOVING_M = 0.002  # the placement moved more than this since the last call: it i
 MAX_ACCEL = 0.012  # m per step^2: change of the position delta between steps (smooth starts/stops)
 EXPERT_VERSION = 3  # 2: deterministic, commanded-orientation deltas; 3: yaw nearest the current one
 VARIATIONS = ("none", "random")
-MAX_GRASP_DWELL = 20  # control steps (2 s)
 MAX_SITE_YAW = np.pi / 2 + 0.6  # rad: the state's yaw stays well inside +-pi (no wrap)
 
 
@@ -105,18 +100,14 @@ class _Plan:
 
 
 class ScriptedExpert:
-    """approach -> descend -> dwell (grasp_dwell steps, none by default) -> close -> lift ->
+    """approach -> descend -> close -> lift ->
     carry -> lower -> release -> retreat."""
 
-    def __init__(self, rng: np.random.Generator | None = None, variation: str = "none", grasp_dwell: int = 0):
+    def __init__(self, rng: np.random.Generator | None = None, variation: str = "none"):
         if variation not in VARIATIONS:
             raise ValueError(f"expert variation must be one of {VARIATIONS}, got {variation!r}")
-        if not (isinstance(grasp_dwell, int | np.integer) and 0 <= grasp_dwell <= MAX_GRASP_DWELL):
-            raise ValueError(f"grasp_dwell must be an integer in [0, {MAX_GRASP_DWELL}] control steps, "
-                             f"got {grasp_dwell!r}")
         self.rng = rng or np.random.default_rng(0)
         self.variation = variation
-        self.grasp_dwell = int(grasp_dwell)
 
     def reset(self, task, rng: np.random.Generator | None = None) -> None:
         """A new episode of `task` (sim.tasks.Task; the env's `task` after its reset)."""
@@ -208,14 +199,12 @@ class ScriptedExpert:
             action, reached = self._drive(state, np.array([*plan.grasp_xy, plan.grasp_z]), plan.grasp_yaw, 1.0,
                                           tol=GRASP_TOL)
             if reached or timeout:
-                self._next("dwell" if self.grasp_dwell else "close")
+                self._next("close")
             return action
-        if plan.phase in ("dwell", "close"):  # at the grasp point: open while dwelling, then closing
-            dwelling = plan.phase == "dwell"
-            action, _ = self._drive(state, np.array([*plan.grasp_xy, plan.grasp_z]), plan.grasp_yaw,
-                                    1.0 if dwelling else 0.0)
-            if plan.phase_steps >= (self.grasp_dwell if dwelling else p.close_steps):
-                self._next("close" if dwelling else "lift")
+        if plan.phase == "close":  # at the grasp point
+            action, _ = self._drive(state, np.array([*plan.grasp_xy, plan.grasp_z]), plan.grasp_yaw, 0.0)
+            if plan.phase_steps >= p.close_steps:
+                self._next("lift")
             return action
         if plan.phase == "lift":
             action, reached = self._drive(state, np.array([*plan.grasp_xy, p.carry_height]), plan.grasp_yaw, 0.0)
@@ -291,12 +280,12 @@ class EpisodeRollout:
 
 def run_expert_episode(env, task: str, instruction: str | None = None, seed: int = 0,
                        record: bool = True, instruction_kind: str | None = None,
-                       variation: str = "none", grasp_dwell: int = 0) -> EpisodeRollout:
+                       variation: str = "none") -> EpisodeRollout:
     """Reset `env` to (task, instruction, seed), run the scripted expert until success or
     the task's time limit, and collect the frames (images only when `record`)."""
     options = {"task": task, "instruction": instruction, "instruction_kind": instruction_kind}
     obs, info = env.reset(seed=seed, options={k: v for k, v in options.items() if v is not None})
-    expert = ScriptedExpert(variation=variation, grasp_dwell=grasp_dwell)
+    expert = ScriptedExpert(variation=variation)
     expert.reset(env.task, np.random.default_rng(seed))  # as the recorder does: same seed, same demo
     names = info["object_names"]
     images = {cam: [] for cam in obs["images"]}

@@ -48,14 +48,12 @@ def sim_features() -> dict[str, FeatureSpec]:
 @dataclass(frozen=True)
 class Demonstrator:
     """How the recorded demonstrations are made, beyond the suite and seeds: the scripted
-    expert's variation ("none" | "random", sim/expert.py) and grasp dwell (control steps the
-    open gripper waits at the grasp point), the std (m) of noise injected into the executed
+    expert's variation ("none" | "random", sim/expert.py), the std (m) of noise injected into the executed
     position deltas (DART; 0 = none), and the objects' appearances ("fixed" | "varied")."""
 
     variation: str = "none"
     action_noise: float = 0.0
     appearances: str = "fixed"
-    grasp_dwell: int = 0
 
     def __post_init__(self) -> None:
         from intentionvla.sim.objects import APPEARANCES
@@ -64,12 +62,12 @@ class Demonstrator:
             raise ValueError(f"appearances must be one of {list(APPEARANCES)}, got {self.appearances!r}")
         if not (np.isfinite(self.action_noise) and 0 <= self.action_noise <= 0.02):
             raise ValueError(f"action_noise must be in [0, 0.02] m, got {self.action_noise}")
-        self.expert()  # the expert checks its variation and dwell
+        self.expert()  # the expert checks its variation
 
     def expert(self):
         from intentionvla.sim.expert import ScriptedExpert
 
-        return ScriptedExpert(variation=self.variation, grasp_dwell=self.grasp_dwell)
+        return ScriptedExpert(variation=self.variation)
 
 
 def sim_source(demonstrator: Demonstrator) -> dict:
@@ -85,8 +83,7 @@ def sim_source(demonstrator: Demonstrator) -> dict:
     d = demonstrator
     return {"simulator": "intentionvla-sim", "sim_version": SIM_VERSION,
             "expert": {"version": EXPERT_VERSION, "variation": d.variation,
-                       **({"action_noise": d.action_noise} if d.action_noise else {}),
-                       **({"grasp_dwell": d.grasp_dwell} if d.grasp_dwell else {})},
+                       **({"action_noise": d.action_noise} if d.action_noise else {})},
             **({"appearances": d.appearances} if d.appearances != "fixed" else {}),
             **({"catalog_files": catalog_digests()} if catalog_digests() else {}),
             OBJECT_VOCABULARY: catalog_names()}
@@ -240,7 +237,6 @@ def record_dataset(
     variation: str = "none",
     action_noise: float = 0.0,
     appearances: str = "fixed",
-    grasp_dwell: int = 0,
 ) -> dict:
     """Record successful expert episodes of `suite` into a LeRobot v3.0 dataset at `out`.
 
@@ -251,8 +247,7 @@ def record_dataset(
     states off the expert's path and label them with the expert's correction; 0 = none);
     appearances: "varied" gives an object with several appearances in objects.yaml (the
     hand) a random one per episode (the episode's seed decides it: IntentionSimEnv), "fixed"
-    (default) always its first; grasp_dwell: control steps the expert's open gripper waits
-    at the grasp point before closing (0 = none, sim/expert.py).
+    (default) always its first.
     Resumes an existing
     dataset at `out` (made by the same simulator and expert version). Returns a summary dict (counts, per-task attempts, time).
     """
@@ -260,7 +255,7 @@ def record_dataset(
         raise ValueError(f"episodes_per_task must be at least 1, got {episodes_per_task}")
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
-    demonstrator = Demonstrator(variation, float(action_noise), appearances, grasp_dwell)  # checks them all
+    demonstrator = Demonstrator(variation, float(action_noise), appearances)  # checks them all
     if suite_split(suite) == "test":
         raise ValueError(f"suite '{suite}' belongs to the frozen test split: no training data is recorded "
                          "from it (docs/evaluation.md); record a dev suite such as 'train'")
