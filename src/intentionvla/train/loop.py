@@ -371,6 +371,16 @@ def _check_same_run(saved: dict, now: dict, allow_dataset_change: bool = False) 
                          f"--overwrite, or pass --allow-dataset-change to go on with this one")
 
 
+def begin_run(config: LoopConfig, run_config: dict[str, Any], own: tuple[str, ...] = (),
+              dataset: str | os.PathLike | None = None) -> tuple[dict[str, Any], LoopResult | None]:
+    """The checks every trainer makes before any work: --out (check_out), then the run
+    config with the dataset's fingerprint (with_dataset) -> (that config, the finished
+    result if this exact run is already done, else None)."""
+    check_out(config, run_config, own, dataset=dataset)
+    run_config = with_dataset(run_config, dataset)
+    return run_config, finished_run(config, run_config)
+
+
 def with_dataset(run_config: dict[str, Any], dataset: str | os.PathLike | None) -> dict[str, Any]:
     """`run_config` plus the dataset it trains on: its path and content fingerprint
     (data.lerobot_v3.content_fingerprint), which a resume compares."""

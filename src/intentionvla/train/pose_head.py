@@ -43,7 +43,7 @@ from intentionvla.data.pose_frames import read_pose_frames
 from .checkpointing import has_train_state
 from .data import SampleOrder, Stage2Dataset, dataset_fingerprint
 from .feature_cache import CACHE_DIR, build_or_load_pose_maps, checkpoint_fingerprint
-from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, one_writer, run_training, with_dataset
+from .loop import LoopConfig, LoopResult, begin_run, make_accelerator, one_writer, run_training
 
 
 def object_pose_labels(dataset: Stage2Dataset, head, source: str = "annotation") -> tuple[dict[str, torch.Tensor], dict]:
@@ -272,9 +272,7 @@ def refine_localizer(cfg: LocalizerConfig) -> LoopResult:
     if cfg.namer not in ("", "text"):
         raise ValueError(f"--namer is 'text' (a sentence encoder names the objects) or '' (keep the policy's), "
                          f"got {cfg.namer!r}")
-    check_out(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
-    run_config = with_dataset(cfg.run_config(), cfg.dataset)
-    done = finished_run(cfg, run_config)
+    run_config, done = begin_run(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
     if done is not None:
         return done
     accelerator = make_accelerator(cfg.mixed_precision)

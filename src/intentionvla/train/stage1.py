@@ -32,8 +32,7 @@ from intentionvla.model.tokenizer import train_tokenizer
 from .checkpointing import TRAIN_STATE_DIR, has_train_state
 from .data import FrameSource, SampleOrder, Stage1Dataset, parse_format_weights
 from .loop import (
-    LoopConfig, LoopResult, check_out, finished_run, make_accelerator, one_writer, run_training, seed_everything,
-    with_dataset,
+    LoopConfig, LoopResult, begin_run, make_accelerator, one_writer, run_training, seed_everything,
 )
 from .normalization import dataset_normalizer
 
@@ -246,9 +245,7 @@ def run_stage1(cfg: Stage1Config, dataset: Stage1Dataset | None = None, accelera
     if cfg.preset == "qwen2.5-vl" and not cfg.model_path:
         raise ValueError("--preset qwen2.5-vl needs --model-path (a local Hugging Face checkpoint dir)")
     weights = parse_format_weights(cfg.format_weights)
-    check_out(cfg, cfg.run_config(), dataset=cfg.dataset)
-    run_config = with_dataset(cfg.run_config(), cfg.dataset)
-    done = finished_run(cfg, run_config)
+    run_config, done = begin_run(cfg, cfg.run_config(), dataset=cfg.dataset)
     if done is not None:
         return done
     if dataset is None:

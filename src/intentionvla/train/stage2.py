@@ -34,7 +34,7 @@ from intentionvla.core.run_config import command_line
 
 from .feature_cache import (CACHE_DIR, build_or_load, build_or_load_pose_maps, checkpoint_fingerprint,
                             samples_fingerprint)
-from .loop import LoopConfig, LoopResult, check_out, finished_run, make_accelerator, one_writer, run_training, with_dataset
+from .loop import LoopConfig, LoopResult, begin_run, make_accelerator, one_writer, run_training
 from .normalization import dataset_normalizer
 from .pose_head import dataset_catalog, demo_scene_labels, fit_namer, fit_presence, object_pose_labels, object_table
 
@@ -172,9 +172,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
         raise ValueError(f"--namer is 'reasoning' (the pair the policy's decoded reasoning names), 'text' (a "
                          f"sentence encoder names the objects from the instruction) or '' (the VLM's classifier), "
                          f"got {cfg.namer!r}")
-    check_out(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
-    run_config = with_dataset(cfg.run_config(), cfg.dataset)
-    done = finished_run(cfg, run_config)
+    run_config, done = begin_run(cfg, cfg.run_config(), (CACHE_DIR,), dataset=cfg.dataset)
     if done is not None:
         return done
     accelerator = accelerator or make_accelerator(cfg.mixed_precision)
