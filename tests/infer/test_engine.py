@@ -159,8 +159,6 @@ def test_constrained_decoding_yields_a_listed_phrase(image):
 
 def test_relative_policy_returns_world_targets_and_needs_the_state(image):
     """A "relative" action-space policy places its chunk around the gripper it is given."""
-    from intentionvla.model.action_space import open_loop_deltas
-
     policy = build_tiny_policy("action-only", TEXTS, vocab_size=512, action_space="relative")
     eng = InferenceEngine(policy, default_action_stats())
     assert eng.observation_schema["state"]["required"]
@@ -172,10 +170,29 @@ def test_relative_policy_returns_world_targets_and_needs_the_state(image):
     far[:3] += 0.2
     a = eng.infer(image, INSTRUCTION, state, seed=0)
     b = eng.infer(image, INSTRUCTION, far, seed=0)
-    assert a.world_positions and a.actions.shape == (16, 7)
-    np.testing.assert_allclose(b.actions[:, :3] - a.actions[:, :3], 0.2, atol=1e-6)  # targets follow the gripper
+    assert a.chunk.targets.shape == (16, 3) and a.actions.shape == (16, 7)
+    np.testing.assert_allclose(b.chunk.targets - a.chunk.targets, 0.2, atol=1e-6)  # targets follow the gripper
     np.testing.assert_allclose(b.actions[:, 3:], a.actions[:, 3:])
-    deltas = open_loop_deltas(a.actions, state[:3])
-    np.testing.assert_allclose(np.cumsum(deltas[:, :3], 0) + state[:3], a.actions[:, :3], atol=1e-6)
+    deltas = a.chunk.actions  # the open-loop deltas that reach the targets
+    np.testing.assert_allclose(np.cumsum(deltas[:, :3], 0) + state[:3], a.chunk.targets, atol=1e-6)
+    assert a.chunk.normalized.shape == (16, 7)  # the model's chunk, before un-normalization
     with pytest.raises(ValueError, match="action_space"):
         build_tiny_policy("action-only", TEXTS, vocab_size=512, action_space="joint")
+
+
+def test_one_chunk_from_the_engine_through_the_policy_to_the_executor(engine, image):
+    """The engine builds the chunk once (the model's normalized chunk, the per-step actions);
+    the policy's reply carries that value and the chunk executor executes it as is."""
+    from intentionvla.eval.execution import ActionScheduler
+    from intentionvla.infer.policy import CheckpointPolicy
+
+    state = np.array([0.3, -0.1, 0.12, 0, 0, 0.2, 1], np.float32)
+    reply = CheckpointPolicy(engine).infer({"image": image, "instruction": INSTRUCTION, "state": state, "seed": 0})
+    chunk = reply["chunk"]
+    assert chunk.targets is None and chunk.actions.shape == chunk.normalized.shape == (16, 7)
+    assert reply["actions"] is chunk.actions  # the plain reply's arrays are the chunk's own
+    raw = engine.normalizer.unnormalize("action", chunk.normalized)  # the gripper is snapped after this
+    np.testing.assert_allclose(raw[:, :6], chunk.actions[:, :6], atol=1e-6)
+    scheduler = ActionScheduler()
+    assert scheduler.add_reply(0, reply)["chunk"] is chunk
+    np.testing.assert_array_equal(scheduler.action(3), chunk.actions[3])

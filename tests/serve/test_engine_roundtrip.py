@@ -72,12 +72,12 @@ def test_relative_policy_replies_with_deltas_that_reach_its_targets(tmp_path):
                                                                                                "state": stats})))
     sent = obs()
     direct = engine.infer(sent["image"], sent["instruction"], sent["state"])
-    assert direct.world_positions
+    assert direct.chunk.targets is not None
     with ServerThread(CheckpointPolicy(engine), ServerConfig(port=0)) as server, PolicyClient(server.url) as client:
         assert client.metadata["observation_schema"]["state"]["required"]  # the policy needs it
         with pytest.raises(ServerError, match="missing required observation key 'state'"):
             client.infer({k: v for k, v in sent.items() if k != "state"})
         reply = client.infer(sent)  # deterministic sampling (ddim_init_noise 0): the same chunk
     reached = sent["state"][:3] + np.cumsum(reply["actions"][:, :3], axis=0)
-    np.testing.assert_allclose(reached, direct.actions[:, :3], atol=1e-5)
-    np.testing.assert_allclose(reply["targets"], direct.actions[:, :3], atol=1e-6)  # for clients that track them
+    np.testing.assert_allclose(reached, direct.chunk.targets, atol=1e-5)
+    np.testing.assert_allclose(reply["targets"], direct.chunk.targets, atol=1e-6)  # for clients that track them

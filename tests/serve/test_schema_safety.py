@@ -91,3 +91,20 @@ def test_in_range_actions_pass_unchanged_and_outside_robot_may_only_come_back():
     assert make_safe(back, outside, LIMITS)[0][0, 0] == pytest.approx(-0.03)
     _, report = make_safe(small, None, LIMITS)
     assert not report.workspace_checked
+
+
+def test_the_gate_clamps_a_chunk_and_moves_its_targets_with_the_deltas():
+    from intentionvla.core.action_chunk import ActionChunk
+    from intentionvla.serve.safety import gate, gated_targets
+
+    actions = np.array([[0.04, 0.2, -0.3, 1.0, -1.0, 0.05, 1.7]] * 5, np.float32)
+    normalized = np.zeros((5, 7), np.float32)
+    chunk = ActionChunk(actions, STATE[:3] + np.cumsum(actions[:, :3], axis=0), normalized)
+    gated, report = gate(chunk, STATE, LIMITS)
+    safe, want = make_safe(actions, STATE, LIMITS)
+    assert np.array_equal(gated.actions, safe) and report == want
+    np.testing.assert_array_equal(gated.targets, gated_targets(safe, STATE))  # where the gated deltas lead
+    assert gated.normalized is normalized and chunk.actions is actions  # the model's chunk kept, the input untouched
+    assert gate(ActionChunk(actions), None, LIMITS)[0].targets is None
+    with pytest.raises(ValueError, match="robot's state"):
+        gate(chunk, None, LIMITS)

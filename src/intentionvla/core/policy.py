@@ -14,22 +14,24 @@ observation:
     last reasoning), "seed" int (this call's noise instead of (seed, n)), "sim" dict (the
     simulator's info: privileged policies only; never sent over the network)
 reply:
-    "actions"      (H, 7) float32 per-step actions (the action convention: what a robot
-                   executes open loop)
+    "chunk"        core.action_chunk.ActionChunk: per-step actions (H, 7) (the action
+                   convention: what a robot executes open loop), a "relative" policy's
+                   world-frame position targets (H, 3) (each step is executed against the
+                   measured position, model.action_space), a model's normalized chunk
+    or, from a policy that builds no chunk (the scripted expert, a ladder rung, a policy
+    server's reply), the chunk's arrays: "actions" (H, 7) float32 [+ "targets" (H, 3)]
     "reasoning"    str
-    optional: "targets" (H, 3) float32 world-frame position targets (a "relative" policy:
-    each step is executed against the measured position, model.action_space),
-    "reasoning_reused" bool, "timing" {stage: seconds}, "decode_steps" int (model passes
-    while decoding)
+    optional: "reasoning_reused" bool, "timing" {stage: seconds}, "decode_steps" int (model
+    passes while decoding)
+`check_reply` turns either into the checked reply with one "chunk", which the chunk
+executor and the server's safety gate read.
 """
 from __future__ import annotations
 
 from collections.abc import Mapping
 from typing import Any, Protocol
 
-import numpy as np
-
-from .schema import ACTION_DIM
+from .action_chunk import ActionChunk
 
 
 class Policy(Protocol):
@@ -66,21 +68,16 @@ class SeededPolicy:
 
 
 def check_reply(reply: Mapping[str, Any]) -> dict[str, Any]:
-    """A policy's reply with its arrays as float32, or a ValueError naming what is wrong
+    """A policy's reply with its chunk as one checked `ActionChunk` under "chunk" (float32
+    arrays; the plain "actions" / "targets" become it), or a ValueError naming what is wrong
     (a NaN never becomes a command)."""
-    if not isinstance(reply, Mapping) or "actions" not in reply:
-        raise ValueError(f"a policy reply must be a dict with 'actions', got {type(reply).__name__}")
-    out = dict(reply)
-    actions = np.asarray(reply["actions"], dtype=np.float32)
-    if actions.ndim != 2 or actions.shape[0] < 1 or actions.shape[1] != ACTION_DIM:
-        raise ValueError(f"policy returned actions of shape {actions.shape}, expected (H, {ACTION_DIM})")
-    out["actions"] = actions
-    if reply.get("targets") is not None:
-        targets = np.asarray(reply["targets"], dtype=np.float32)
-        if targets.shape != (len(actions), 3):
-            raise ValueError(f"policy returned targets of shape {targets.shape}, expected ({len(actions)}, 3)")
-        out["targets"] = targets
-    if not all(np.isfinite(out[k]).all() for k in ("actions", "targets") if k in out):
-        raise ValueError("policy returned a non-finite action (NaN or Inf)")
+    chunk = reply.get("chunk") if isinstance(reply, Mapping) else None
+    if chunk is None and isinstance(reply, Mapping) and "actions" in reply:
+        chunk = ActionChunk(reply["actions"], reply.get("targets"))
+    if not isinstance(chunk, ActionChunk):
+        raise ValueError(f"a policy reply must be a dict with 'actions' (or an ActionChunk 'chunk'), "
+                         f"got {type(reply).__name__}")
+    out = {k: v for k, v in reply.items() if k not in ("actions", "targets")}
+    out["chunk"] = chunk.checked()
     out["reasoning"] = str(reply.get("reasoning", ""))
     return out

@@ -8,9 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from intentionvla.core.action_chunk import ActionChunk
 from intentionvla.core.policy import check_reply
-from intentionvla.model.action_space import POS
-
 
 
 class ActionScheduler:
@@ -22,8 +21,9 @@ class ActionScheduler:
       keep every chunk that still covers the current step and execute the weighted mean
       of their predictions for it, weights exp(-decay * i) with i = 0 for the oldest.
     A query also happens whenever no chunk covers the current step (short chunks).
-    A chunk with world-frame position `targets` (a relative policy) is executed against
-    the measured position given to `action`: position action = target - measured.
+    The chunks are the replies' `ActionChunk`s as they are; one with world-frame position
+    `targets` (a relative policy) is executed against the measured position given to
+    `action`: position action = target - measured (`ActionChunk.step`).
     Reasoning refresh: with `refresh_every=k`, a query asks the policy to reuse its last
     reasoning (`request`) until k control steps have passed since the last fresh one.
     """
@@ -41,13 +41,13 @@ class ActionScheduler:
         self.reset()
 
     def reset(self) -> None:
-        self.chunks: list[tuple[int, np.ndarray, np.ndarray | None]] = []  # (start, (H, 7), (H, 3) targets | None)
+        self.chunks: list[tuple[int, ActionChunk]] = []  # (the step it was asked at, the chunk)
         self.last_query: int | None = None
         self.last_fresh: int | None = None  # the step of the last fresh reasoning
         self.fresh_reasonings = 0
 
-    def _covering(self, t: int) -> list[tuple[int, np.ndarray, np.ndarray | None]]:
-        return [c for c in self.chunks if c[0] <= t < c[0] + len(c[1])]
+    def _covering(self, t: int) -> list[tuple[int, ActionChunk]]:
+        return [(start, chunk) for start, chunk in self.chunks if start <= t < start + len(chunk)]
 
     def needs_query(self, t: int) -> bool:
         if not self._covering(t):
@@ -60,11 +60,12 @@ class ActionScheduler:
         return {"reuse_reasoning": True} if fresh else {}
 
     def add_reply(self, t: int, reply: Mapping[str, Any]) -> dict[str, Any]:
-        """A policy's reply (core.policy) to the query at step t -> the checked reply."""
+        """A policy's reply (core.policy) to the query at step t -> the checked reply (its
+        chunk, an `ActionChunk`, is the one executed)."""
         reply = check_reply(reply)
         if not reply.get("reasoning_reused", False):
             self.last_fresh, self.fresh_reasonings = t, self.fresh_reasonings + 1
-        self.chunks = (self._covering(t) if self.ensemble else []) + [(t, reply["actions"], reply.get("targets"))]
+        self.chunks = (self._covering(t) if self.ensemble else []) + [(t, reply["chunk"])]
         self.last_query = t
         return reply
 
@@ -74,16 +75,10 @@ class ActionScheduler:
         covering = self._covering(t)
         if not covering:
             raise RuntimeError(f"no action chunk covers step {t}; query the policy first")
-        if position is None and any(targets is not None for _, _, targets in covering):
+        if position is None and any(chunk.targets is not None for _, chunk in covering):
             raise ValueError("this chunk holds world-frame position targets: pass the measured gripper position")
         self.chunks = covering
-        preds = []
-        for start, actions, targets in covering:  # oldest first
-            step = actions[t - start].copy()
-            if targets is not None:
-                step[POS] = targets[t - start] - np.asarray(position, dtype=np.float32)
-            preds.append(step)
-        preds = np.stack(preds)  # (N, 7)
+        preds = np.stack([chunk.step(t - start, position) for start, chunk in covering])  # (N, 7), oldest first
         if not self.ensemble:
             return preds[-1]
         weights = np.exp(-self.decay * np.arange(len(preds)))  # (N,)

@@ -14,6 +14,7 @@
                           embeddings in one pass, continuing the cache at the right M-RoPE
                           positions -> query states (1, N, D)
     4. denoise            K DDIM steps of the DiT -> normalized chunk -> unnormalized (H, 7)
+                          -> the one core.action_chunk.ActionChunk (model.action_space.policy_chunk)
 
 pi0 (core.policy_types' action_expert "pi0") has no step 2 and no query pass: step 3 hands
 the prefilled cache to its expert as the prefix, and step 4 is its Euler steps.
@@ -33,9 +34,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..core.action_chunk import ActionChunk
 from ..core.grammar import compact_phrases, paired_phrases
 from ..model.action_head import snap_gripper
-from ..model.action_space import world_targets
+from ..model.action_space import policy_chunk
 from ..model.backbone import ExpertPrefix, KVContext
 from ..model.checkpoint import load_policy
 from ..model.inputs import encode_prompt, encode_text
@@ -66,15 +68,18 @@ class QueryStates:
 
 @dataclass
 class InferenceResult:
-    actions: np.ndarray  # (H, 7) float32, unnormalized (dataset action convention; see world_positions)
+    chunk: ActionChunk  # actions (H, 7), a relative policy's world-frame targets (H, 3), normalized (H, 7)
     reasoning: str  # decoded (or given) reasoning text; "" for action-only
     timing: dict[str, float]  # TIMING_KEYS, seconds
     reasoning_ids: list[int] = field(default_factory=list)  # tokens fed before the queries
     stop_reason: str = "none"  # "end_token" | "max_tokens" | "given" | "none"
     decode_steps: int = 0  # model forward passes while decoding (prefill and query pass excluded)
-    # True for a "relative" action-space policy: actions[:, :3] are world-frame position
-    # targets (model.action_space.world_targets), not per-step deltas
-    world_positions: bool = False
+
+    @property
+    def actions(self) -> np.ndarray:
+        """(H, 7) float32: the chunk's per-step actions (`chunk.actions`; a relative policy's
+        open-loop deltas to its targets)."""
+        return self.chunk.actions
 
 
 class InferenceEngine:
@@ -220,16 +225,14 @@ class InferenceEngine:
                 poses = self.policy.pose_tokens(pixels[None], state[None], vlm.prompt_state,
                                                 [instruction], [vlm.reasoning])
             normalized = self.policy.sample_actions(vlm.features, self.num_inference_steps, state_t, generator, poses)
-            actions = self.normalizer.unnormalize("action", normalized[0].float().cpu().numpy())
+            normalized = normalized[0].float().cpu().numpy()  # (H, 7)
+            actions = self.normalizer.unnormalize("action", normalized)
             if self.config.binary_gripper:
                 actions = snap_gripper(actions)
-            relative = self.config.action_space == "relative"
-            if relative:
-                actions = world_targets(actions, state[:3])
+            chunk = policy_chunk(actions, self.config.action_space, None if state is None else state[:3], normalized)
             timing["denoise_s"] = self._elapsed(t0)
             timing["total_s"] = self._elapsed(start)
-        return InferenceResult(actions.astype(np.float32), vlm.reasoning, timing, vlm.reasoning_ids,
-                               vlm.stop_reason, vlm.decode_steps, relative)
+        return InferenceResult(chunk, vlm.reasoning, timing, vlm.reasoning_ids, vlm.stop_reason, vlm.decode_steps)
 
     def warmup(self, runs: int = 1) -> None:
         """Run `runs` throw-away inferences on a blank image (first calls are slow)."""

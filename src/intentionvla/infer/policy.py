@@ -8,22 +8,18 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..core.policy import SeededPolicy
-from ..model.action_space import target_reply
 from .engine import InferenceEngine, InferenceResult
 
 
-def chunk_reply(result: InferenceResult, state: np.ndarray | None) -> dict[str, Any]:
-    """An engine result -> the reply of core.policy: per-step actions (a relative policy's
-    targets as the open-loop deltas that reach them, plus the targets themselves)."""
-    reply: dict[str, Any] = {"actions": result.actions, "reasoning": str(result.reasoning),
-                             "timing": {k: float(v) for k, v in result.timing.items()},
-                             "stop_reason": result.stop_reason, "decode_steps": int(result.decode_steps)}
-    if result.world_positions:
-        reply.update(target_reply(result.actions, np.asarray(state, dtype=np.float32)[:3]))
-    return reply
+def chunk_reply(result: InferenceResult, state: Any = None) -> dict[str, Any]:
+    """An engine result -> the reply of core.policy: the engine's `ActionChunk` as is under
+    "chunk", its arrays ("actions": per-step actions, a relative policy's open-loop deltas;
+    "targets": its world-frame targets) for readers of the plain reply (`intentionvla infer`),
+    the reasoning and the timing. `state` is not read (the chunk holds its targets)."""
+    return {"chunk": result.chunk, **result.chunk.wire(), "reasoning": str(result.reasoning),
+            "timing": {k: float(v) for k, v in result.timing.items()},
+            "stop_reason": result.stop_reason, "decode_steps": int(result.decode_steps)}
 
 
 class CheckpointPolicy(SeededPolicy):
@@ -59,10 +55,9 @@ class CheckpointPolicy(SeededPolicy):
         reasoning = observation.get("reasoning")
         if reasoning is None and observation.get("reuse_reasoning"):
             reasoning = self.last_reasoning
-        state = observation.get("state")
-        result = self.engine.infer(observation["image"], observation["instruction"], state, reasoning,
+        result = self.engine.infer(observation["image"], observation["instruction"], observation.get("state"), reasoning,
                                    seed=self.next_seed(observation),
                                    draft=self._last_ids if self.draft_reasoning else None)
         self.last_reasoning = str(result.reasoning)
         self._last_ids = list(result.reasoning_ids)
-        return {**chunk_reply(result, state), "reasoning_reused": reasoning is not None}
+        return {**chunk_reply(result), "reasoning_reused": reasoning is not None}

@@ -12,14 +12,16 @@
         into the next, and a demonstration's position targets do not inherit the noise that
         DART injected into the executed steps.
 
-Training chunks come from `chunk_targets`; a predicted chunk becomes world-frame targets
-through `world_targets` (at inference), and a policy's reply (core.policy) carries both the
-open-loop deltas a robot without feedback executes and the targets the chunk executor
-tracks against the measured position (`target_reply`).
+Training chunks come from `chunk_targets`; a predicted chunk becomes the policy's
+`core.action_chunk.ActionChunk` through `policy_chunk` (at inference): a relative chunk's
+world-frame targets (`world_targets`) and the open-loop deltas that reach them (what a
+robot without feedback executes), which the chunk executor replaces by target - measured.
 """
 from __future__ import annotations
 
 import numpy as np
+
+from intentionvla.core.action_chunk import ActionChunk
 
 ACTION_SPACES = ("delta", "relative")
 POS, ROT, GRIP = slice(0, 3), slice(3, 6), 6
@@ -81,3 +83,19 @@ def target_reply(world: np.ndarray, position: np.ndarray) -> dict[str, np.ndarra
     "actions" (H, 7) open-loop deltas and "targets" (H, 3) world-frame positions."""
     world = np.asarray(world, dtype=np.float32)
     return {"actions": open_loop_deltas(world, position), "targets": world[:, POS].copy()}
+
+
+def policy_chunk(chunk: np.ndarray, action_space: str, position: np.ndarray | None = None,
+                 normalized: np.ndarray | None = None) -> ActionChunk:
+    """A predicted chunk (H, 7), un-normalized, in `action_space`, the gripper position it was
+    predicted at (3,; "relative" only) and the model's normalized chunk (H, 7) -> the one
+    `ActionChunk` the policy replies: per-step actions, and a relative chunk's targets."""
+    chunk = np.asarray(chunk, dtype=np.float32)
+    normalized = None if normalized is None else np.asarray(normalized, dtype=np.float32)
+    if check_action_space(action_space) == "delta":
+        return ActionChunk(chunk, None, normalized)
+    if position is None:
+        raise ValueError("a relative chunk needs the gripper position it was predicted at")
+    position = np.asarray(position, dtype=np.float32)
+    reply = target_reply(world_targets(chunk, position), position)
+    return ActionChunk(reply["actions"], reply["targets"], normalized)

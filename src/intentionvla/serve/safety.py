@@ -5,14 +5,16 @@ control step. The filter refuses non-finite chunks outright (a NaN must never be
 command, and clamping a NaN silently yields a NaN or an arbitrary bound), clamps each
 step's position and rotation deltas, integrates the position over the chunk from the
 current state and keeps every intermediate target inside the workspace box, and clamps
-the gripper target to [0, 1].
+the gripper target to [0, 1]. `gate` applies it to a policy's `ActionChunk`: the gated
+chunk's targets (a relative policy's) are where the gated deltas lead.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from intentionvla.core.action_chunk import ActionChunk
 from intentionvla.core.schema import ACTION_DIM
 
 
@@ -108,3 +110,14 @@ def make_safe(actions: np.ndarray, state: np.ndarray | None,
         raise UnsafeActionError("the safety filter produced a non-finite action; no command was sent")
     changed = int(np.count_nonzero(safe != actions.astype(np.float32)))
     return safe, SafetyReport(clamped_values=changed, workspace_checked=state is not None)
+
+
+def gate(chunk: ActionChunk, state: np.ndarray | None, limits: SafetyLimits) -> tuple[ActionChunk, SafetyReport]:
+    """The chunk as it may leave the server, and what was changed: its actions clamped
+    (`make_safe`), its targets (a chunk with targets needs `state` (7,)) replaced by where
+    the clamped deltas lead from `state` (`gated_targets`); the normalized chunk is kept."""
+    if chunk.targets is not None and state is None:
+        raise ValueError("a chunk with position targets is gated from the robot's state: pass it")
+    safe, report = make_safe(chunk.actions, state, limits)
+    targets = None if chunk.targets is None else gated_targets(safe, state)
+    return replace(chunk, actions=safe, targets=targets), report

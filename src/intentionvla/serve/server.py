@@ -210,11 +210,14 @@ class PolicyServer:
         result, queue_s, infer_s = await loop.run_in_executor(
             self._worker, _timed_infer, self.policy, obs, time.perf_counter())
         t3 = time.perf_counter()
-        actions, report = safety.make_safe(result["actions"], obs.get("state"), self.config.safety)
         state.last_reasoning = result["reasoning"]
-        state.requests += 1
+        state.requests += 1  # the policy ran: its seed is spent, whatever the gate says
+        chunk = result["chunk"]  # the policy's ActionChunk, checked
+        if chunk.targets is not None and obs.get("state") is None:
+            raise RequestError("this policy predicts position targets: send the robot's 'state'")
+        gated, report = safety.gate(chunk, obs.get("state"), self.config.safety)
         reply = {
-            "actions": actions,
+            "actions": gated.actions,
             "reasoning": state.last_reasoning,
             "reasoning_reused": obs.get("reasoning") is not None,
             "timing": {k: float(v) for k, v in dict(result.get("timing", {})).items()},
@@ -225,10 +228,8 @@ class PolicyServer:
                 "safety_ms": (time.perf_counter() - t3) * 1e3,
             },
         }
-        if result.get("targets") is not None:
-            if obs.get("state") is None:
-                raise RequestError("this policy predicts position targets: send the robot's 'state'")
-            reply["targets"] = safety.gated_targets(actions, obs["state"])  # where the gated deltas lead
+        if gated.targets is not None:
+            reply["targets"] = gated.targets  # where the gated deltas lead
         if state.prev_total_ms is not None:
             reply["server_timing"]["prev_total_ms"] = state.prev_total_ms
             reply["server_timing"]["prev_pack_ms"] = state.prev_pack_ms
