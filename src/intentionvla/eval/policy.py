@@ -16,6 +16,7 @@ import numpy as np
 
 from intentionvla.core.execution import checked_steps, checkpoint_steps_per_chunk
 from intentionvla.core.policy import Policy
+from intentionvla.core.schema import ACTION_DIM
 
 EXPERT_NAMES = ("expert", "scripted-expert")
 REMOTE_PREFIXES = ("ws://", "wss://")
@@ -50,7 +51,7 @@ class ExpertPolicy:
             self.expert.reset(get_task(info["task"]), np.random.default_rng(self.seed))
             self.seed = None
         action = np.asarray(self.expert.act({"state": observation["state"]}, info), dtype=np.float32)  # (7,)
-        return {"actions": action.reshape(1, 7), "reasoning": ""}
+        return {"actions": action.reshape(1, ACTION_DIM), "reasoning": ""}
 
 
 def checkpoint_config(path: str | os.PathLike) -> dict[str, Any]:

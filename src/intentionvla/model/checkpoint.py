@@ -41,6 +41,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from intentionvla.core.atomic import read_json
+from intentionvla.core.schema import ACTION_DIM, STATE_DIM
 
 from .backbone import TORCH_DTYPES, load_hf_backbone
 from .configuration_intentionvla import POLICY_TYPES, PolicyConfig
@@ -264,7 +265,7 @@ def _dtype_name(dtype: str | torch.dtype) -> str:
     return dtype
 
 
-def default_action_stats(action_dim: int = 7, state_dim: int = 7) -> Normalizer:
+def default_action_stats(action_dim: int = ACTION_DIM, state_dim: int = STATE_DIM) -> Normalizer:
     """Plausible stats for a random-weight policy (deltas of +-2 cm / 0.1 rad, gripper 0..1)."""
     def feature(low: list[float], high: list[float]) -> FeatureStats:
         lo, hi = np.array(low), np.array(high)
@@ -272,7 +273,7 @@ def default_action_stats(action_dim: int = 7, state_dim: int = 7) -> Normalizer:
 
     action = feature([-0.02] * 3 + [-0.1] * 3 + [0.0], [0.02] * 3 + [0.1] * 3 + [1.0])
     state = feature([-0.5, -0.5, 0.0, -np.pi, -np.pi, -np.pi, 0.0], [0.5, 0.5, 0.5, np.pi, np.pi, np.pi, 1.0])
-    if action_dim != 7 or state_dim != 7:
+    if action_dim != ACTION_DIM or state_dim != STATE_DIM:
         action = feature([-1.0] * action_dim, [1.0] * action_dim)
         state = feature([-1.0] * state_dim, [1.0] * state_dim)
     return Normalizer({"action": action, "state": state})

@@ -30,6 +30,8 @@ from torch import nn
 from torch.nn import functional as F
 from transformers import DynamicCache, LlamaConfig, LlamaForCausalLM, PreTrainedTokenizerBase
 
+from intentionvla.core.schema import IMAGE_SIZE
+
 from .backbone import (ATTN_IMPLEMENTATION, TORCH_DTYPES, ExpertPrefix, KVContext, head_logits, rotate_with,
                        summarize_problems)
 from .tokenizer import IMAGE_PAD, SPECIAL_TOKENS
@@ -122,7 +124,7 @@ class CompositeVLBackbone(nn.Module):
     adapter_prefixes = ("projector.",)  # trained with the LM, also when the LM trains through LoRA
 
     def __init__(self, lm: LlamaForCausalLM, vision: MobileNetV2Features, image_token_id: int, grid: int,
-                 image_size: int = 224):
+                 image_size: int = IMAGE_SIZE):
         super().__init__()
         self.lm, self.vision, self.grid = lm, vision.requires_grad_(False).eval(), grid
         self._image_token_id = image_token_id

@@ -34,7 +34,7 @@ class SmallBackboneSpec:
     Llama (model.composite.RANDOM_LM) with the project's tokenizer and a random MobileNetV2."""
 
     pretrained: bool = True  # the wheels' weights (False: random, for tests)
-    image_size: int = 224  # the CNN's input side (px)
+    image_size: int = IMAGE_SIZE  # the CNN's input side (px)
     image_grid: int = 7  # image tokens per side (the stride-32 map average-pooled to this)
     lm_layers: int = 0  # pretrained LM only: keep its first N decoder layers (0: all of SmolLM2's 30)
 

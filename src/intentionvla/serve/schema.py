@@ -17,6 +17,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from intentionvla.core.schema import STATE_DIM
+
 Bound = float | tuple[float, ...] | None
 
 
@@ -181,7 +183,7 @@ def default_observation_schema(state_low: Sequence[float] | None = None,
         "image": FieldSpec(dtypes=("uint8",), shape=(None, None, 3),
                            description="RGB front camera (H, W, 3) uint8"),
         "instruction": FieldSpec(kind="str", max_len=1024, description="task instruction"),
-        "state": FieldSpec(dtypes=("float32", "float64"), shape=(7,), low=low, high=high,
+        "state": FieldSpec(dtypes=("float32", "float64"), shape=(STATE_DIM,), low=low, high=high,
                            cast="float32", required=False,
                            description="[x, y, z, roll, pitch, yaw, gripper] (m, rad, [0,1])"),
     })

@@ -12,7 +12,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from intentionvla.core.schema import CAMERA, CAMERAS, IMAGE_SIZE
+from intentionvla.core.schema import ACTION_DIM, CAMERA, CAMERAS, IMAGE_SIZE, STATE_DIM
 from intentionvla.sim import robot, scene, variation
 from intentionvla.sim.calibration import camera_calibration
 from intentionvla.sim.objects import (
@@ -121,7 +121,7 @@ class IntentionSimEnv(gym.Env):
         image = gym.spaces.Box(0, 255, (self.height, self.width, 3), np.uint8)
         self.observation_space = gym.spaces.Dict({
             "images": gym.spaces.Dict({c: image for c in self.cameras}),
-            "state": gym.spaces.Box(-np.inf, np.inf, (7,), np.float32),
+            "state": gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32),
             "joints": gym.spaces.Box(-np.inf, np.inf, (8,), np.float32),
         })
         self.action_space = gym.spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
@@ -180,7 +180,7 @@ class IntentionSimEnv(gym.Env):
                            for phase in placement.moves]
         self.success = SuccessChecker(self.model, get_object(self.task.target), placement,
                                       self.task.relation, self.success_config)
-        self.steps, self.last_action = 0, np.zeros(7, dtype=np.float32)
+        self.steps, self.last_action = 0, np.zeros(ACTION_DIM, dtype=np.float32)
         self.last_action[6] = self.controller.gripper_opening()
         mujoco.mj_forward(self.model, self.data)
         self._static_calib = {c: camera_calibration(self.model, self.data, c, self.width, self.height)
@@ -232,8 +232,8 @@ class IntentionSimEnv(gym.Env):
         if self.data is None:
             raise RuntimeError("call reset() before step()")
         action = np.asarray(action, dtype=np.float64)
-        if action.shape != (7,):
-            raise ValueError(f"action must have shape (7,) [dx, dy, dz, droll, dpitch, dyaw, gripper], "
+        if action.shape != (ACTION_DIM,):
+            raise ValueError(f"action must have shape ({ACTION_DIM},) [dx, dy, dz, droll, dpitch, dyaw, gripper], "
                              f"got shape {action.shape}")
         bad = np.flatnonzero(~np.isfinite(action))
         if bad.size:
