@@ -176,9 +176,12 @@ def test_a_conflicting_pyopengl_platform_is_corrected_and_renders():
     (["train", "stage1", "--out", "o", "--bogus", "1"], "Unrecognized options: --bogus, 1"),
     (["train", "stage1", "--out", "o", "--steps", "abc"], "Error parsing --steps"),
     (["eval", "--policy", "expert"], "intentionvla eval: missing --suite"),
-    (["serve"], "intentionvla serve: the following arguments are required: --policy"),
-    (["serve", "--policy", "p", "--port", "x"], "argument --port: invalid int value: 'x'"),
+    (["serve"], "intentionvla serve: missing --policy STR"),
+    (["serve", "--policy", "p", "--port", "x"], "Error parsing --port"),
     (["sim", "record", "--nope"], "intentionvla sim record: "),
+    (["sim", "video", "--task", "t", "--out", "o", "--camera", "top"], "invalid choice 'top' for argument '--camera'"),
+    (["report"], "intentionvla report: the following arguments are required: results"),
+    (["train", "collect-poses", "--policy", "p"], "intentionvla train collect-poses: missing --out STR"),
     (["no-such-command"], "argument COMMAND: invalid choice: 'no-such-command'"),
 ])
 def test_every_usage_error_is_one_error_line(argv, words, capsys):

@@ -70,8 +70,7 @@ def test_a_remote_eval_executes_the_steps_per_chunk_the_server_recommends(execut
 
 def test_serve_puts_the_checkpoints_steps_per_chunk_in_its_metadata(executing_checkpoint, tiny_checkpoint,
                                                                      monkeypatch):
-    import argparse
-
+    from intentionvla.core.run_config import parse
     from intentionvla.serve import cli
     from intentionvla.serve.server import PolicyServer
 
@@ -82,8 +81,6 @@ def test_serve_puts_the_checkpoints_steps_per_chunk_in_its_metadata(executing_ch
             metadata.append(self.metadata)
 
     monkeypatch.setattr(cli, "PolicyServer", Started)
-    parser = argparse.ArgumentParser()
-    cli.register(parser.add_subparsers())
     for checkpoint in (executing_checkpoint, tiny_checkpoint):
-        assert cli.run_serve(parser.parse_args(["serve", "--policy", str(checkpoint), "--port", "0"])) == 0
+        assert cli.run_serve(parse(cli.ServeConfig, ["--policy", str(checkpoint), "--port", "0"], "serve")) == 0
     assert [m["policy"]["steps_per_chunk"] for m in metadata] == [2, None]  # None: the whole chunk

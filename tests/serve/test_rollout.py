@@ -1,6 +1,5 @@
 """Closed loop over the network: the real simulator driven through the server by eval's own
 episode loop and chunk executor (`sim rollout`), and the serve CLI's wiring."""
-import argparse
 import json
 
 import numpy as np
@@ -12,6 +11,7 @@ from intentionvla.eval.execution import ActionScheduler
 from intentionvla.eval.remote import RemotePolicy
 from intentionvla.serve import cli
 from intentionvla.client import PolicyClient
+from intentionvla.core.run_config import parse as parse_config
 from intentionvla.serve.server import ServerConfig, ServerThread
 
 TARGET = np.array([0.30, 0.08, 0.12])
@@ -33,9 +33,8 @@ class GoToPolicy(ScriptedPolicy):
 
 
 def parse(url, *extra):
-    parser = argparse.ArgumentParser()
-    rollout.add_arguments(parser)
-    return parser.parse_args(["--server", url, "--task", "phone_on_moving_hand", "--seed", "1", *extra])
+    return parse_config(rollout.RolloutConfig, ["--server", url, "--task", "phone_on_moving_hand", "--seed", "1", *extra],
+                        "intentionvla sim rollout")
 
 
 def test_rollout_closes_the_loop_through_the_server(tmp_path):
@@ -109,21 +108,22 @@ def test_refresh_policy_controls_decoding(server, policy, steps_per_chunk, refre
         ActionScheduler(refresh_every=0)
 
 
-def test_cli_parses_serve_and_rollout_arguments():
-    parser = argparse.ArgumentParser()
-    sub = parser.add_subparsers()
-    cli.register(sub)
-    args = parser.parse_args(["serve", "--policy", "ckpt", "--api-key", "k", "--workspace", "0,-1,0,1,1,1"])
-    assert args.host == "127.0.0.1" and args.port == 8000 and args.func is cli.run_serve
-    limits = cli.safety_limits(args)
+def test_cli_parses_serve_and_rollout_arguments(monkeypatch):
+    monkeypatch.delenv(cli.API_KEY_ENV, raising=False)
+    args = parse_config(cli.ServeConfig, ["--policy", "ckpt", "--api-key", "k", "--workspace", "0,-1,0,1,1,1"],
+                        "intentionvla serve")
+    assert args.host == "127.0.0.1" and args.port == 8000 and args.key() == "k"
+    limits = args.safety_limits()
     assert limits.workspace_low == (0, -1, 0) and limits.workspace_high == (1, 1, 1)
-    with pytest.raises(SystemExit):
-        parser.parse_args(["serve", "--policy", "c", "--workspace", "0,1"])
+    with pytest.raises(ValueError, match="--workspace: expected 6 comma-separated numbers"):
+        cli.run_serve(parse_config(cli.ServeConfig, ["--policy", "c", "--workspace", "0,1"], "intentionvla serve"))
     with pytest.raises(FileNotFoundError, match="checkpoint directory not found"):
-        cli.run_serve(parser.parse_args(["serve", "--policy", "/nonexistent/ckpt"]))
-    rp = argparse.ArgumentParser()
-    rollout.add_arguments(rp)
-    r = rp.parse_args(["--server", "ws://127.0.0.1:1", "--task", "t", "--refresh-every", "8"])
+        cli.run_serve(parse_config(cli.ServeConfig, ["--policy", "/nonexistent/ckpt"], "intentionvla serve"))
+    assert parse_config(cli.ServeConfig, ["--policy", "c"], "intentionvla serve").key() is None
+    monkeypatch.setenv(cli.API_KEY_ENV, "from-env")  # the key's default, read when the command runs
+    assert parse_config(cli.ServeConfig, ["--policy", "c"], "intentionvla serve").key() == "from-env"
+    r = parse_config(rollout.RolloutConfig, ["--server", "ws://127.0.0.1:1", "--task", "t", "--refresh-every", "8"],
+                     "intentionvla sim rollout")
     assert r.refresh_every == 8 and r.steps_per_chunk is None and r.seed == 0
 
 

@@ -1,41 +1,51 @@
 """`intentionvla annotate DATASET ...`: annotate a LeRobot v3.0 dataset in place."""
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
+import tyro
+
+from intentionvla.core.run_config import add_command, parse
 from intentionvla.core.schema import CAMERA
 
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "annotate", help="write the embodied intention reasoning sidecar of a dataset",
-        description="Annotate DATASET (LeRobot v3.0 with camera calibration) into "
-        "DATASET/annotations/reasoning.parquet. Resumes an interrupted run.")
-    p.add_argument("dataset", type=Path)
-    p.add_argument("--reasoner", choices=("template", "openai"), default="template")
-    p.add_argument("--base-url", default=None, help="OpenAI-compatible endpoint (default: OpenAI)")
-    p.add_argument("--model", default=None, help="chat model name, e.g. gpt-4o")
-    p.add_argument("--api-key-env", default="OPENAI_API_KEY", help="environment variable holding the key")
-    p.add_argument("--prompt-version", default="intention_v1")
-    p.add_argument("--rate-limit", type=float, default=None, help="max requests per second")
-    p.add_argument("--max-in-flight", type=int, default=4, help="max concurrent reasoner requests")
-    p.add_argument("--detector", choices=("sim", "florence2"), default="sim")
-    p.add_argument("--detector-path", default=None, help="local Florence-2 directory")
-    p.add_argument("--detector-device", default="cpu")
-    p.add_argument("--camera", default=CAMERA)
-    p.add_argument("--workers", type=int, default=4)
-    p.add_argument("--horizon", type=int, default=5, help="frames ahead for the compact direction")
-    p.add_argument("--dead-zone", type=float, default=0.01, help="metres of motion ignored")
-    p.add_argument("--json", type=Path, default=None, help="write the summary here")
-    p.add_argument("--no-progress", action="store_true")
-    p.set_defaults(func=run)
+PROG = "intentionvla annotate"
 
 
-def run(args: argparse.Namespace) -> int:
+@dataclass
+class AnnotateConfig:
+    """Annotate DATASET (LeRobot v3.0 with camera calibration) into
+    DATASET/annotations/reasoning.parquet. Resumes an interrupted run."""
+
+    dataset: Annotated[tyro.conf.Positional[Path], tyro.conf.arg(metavar="DATASET")]  # the dataset to annotate, in place
+    reasoner: Literal["template", "openai"] = "template"
+    base_url: str | None = None  # OpenAI-compatible endpoint (None: OpenAI)
+    model: str | None = None  # chat model name, e.g. gpt-4o
+    api_key_env: str = "OPENAI_API_KEY"  # environment variable holding the key
+    prompt_version: str = "intention_v1"
+    rate_limit: float | None = None  # max requests per second
+    max_in_flight: int = 4  # max concurrent reasoner requests
+    detector: Literal["sim", "florence2"] = "sim"
+    detector_path: str | None = None  # local Florence-2 directory
+    detector_device: str = "cpu"
+    camera: str = CAMERA
+    workers: int = 4
+    horizon: int = 5  # frames ahead for the compact direction
+    dead_zone: float = 0.01  # metres of motion ignored
+    json: Path | None = None  # write the summary here
+    progress: bool = True  # a progress bar
+
+
+def register(subparsers) -> None:
+    add_command(subparsers, "annotate", "write the embodied intention reasoning sidecar of a dataset", run,
+                AnnotateConfig)
+
+
+def run(args: AnnotateConfig) -> int:
     from .spatial import make_detector
     from .intention import make_reasoner
     from .pipeline import AnnotationPipeline, open_dataset
@@ -55,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     detector = make_detector(args.detector, args.detector_path, **det_kwargs)
     pipeline = AnnotationPipeline(args.dataset, dataset, reasoner, detector, camera=args.camera,
                                   workers=args.workers, horizon=args.horizon,
-                                  dead_zone=args.dead_zone, progress=not args.no_progress)
+                                  dead_zone=args.dead_zone, progress=args.progress)
     result = pipeline.run()
     s = result.summary
     print(f"annotated {s['frames']} frames of {s['episodes']} episodes -> {result.sidecar}\n"
@@ -71,10 +81,7 @@ def run(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """``python -m intentionvla.annotate.cli DATASET ...``: the same command without
     loading the other packages' CLIs."""
-    parser = argparse.ArgumentParser(prog="intentionvla")
-    register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["annotate", *(sys.argv[1:] if argv is None else argv)])
-    return args.func(args)
+    return run(parse(AnnotateConfig, sys.argv[1:] if argv is None else argv, PROG))
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ derived from that config, never re-listed by hand.
     resolved(cfg) -> {"policy": "expert", ...}       (JSON-ready, nested dataclasses as dicts)
     from_dict(Stage2Config, saved) -> Stage2Config(...)  (a saved resolved config, read back)
     add_command(subparsers, "eval", help, run)       (the dispatcher hands run its argv untouched)
+    add_command(subparsers, "report", help, run, ReportConfig)   (run gets the parsed config)
 
 A field typed `comma_separated(str)` is one comma-separated word on the command line
 (`--suites id-direct,id-intention`). Overrides of another config are typed too, nested as
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import shlex
 import typing
 from collections.abc import Callable, Mapping, Sequence
@@ -38,10 +40,11 @@ from intentionvla.core.usage import parse_quietly
 Config = TypeVar("Config")
 
 
-def comma_separated(kind: type) -> Any:
-    """list[kind] given as one comma-separated word on the command line."""
+def comma_separated(kind: type, metavar: str | None = None) -> Any:
+    """list[kind] given as one comma-separated word on the command line (`metavar`: how
+    the help writes the word; default KIND,...)."""
     return Annotated[list[kind], tyro.constructors.PrimitiveConstructorSpec(
-        nargs=1, metavar=f"{kind.__name__.upper()},...",
+        nargs=1, metavar=metavar or f"{kind.__name__.upper()},...",
         instance_from_str=lambda args: [kind(x.strip()) for x in args[0].split(",") if x.strip()],
         is_instance=lambda value: isinstance(value, list),
         str_from_instance=lambda value: [",".join(map(str, value))])]
@@ -142,7 +145,7 @@ def parse(cls: type[Config], argv: Sequence[str], prog: str, description: str | 
     line naming the problem (core.usage); both leave through SystemExit (0 and 2), as
     argparse does."""
     return parse_quietly(lambda: tyro.cli(cls, args=list(argv), prog=prog,
-                                          description=description or (cls.__doc__ or "").strip(),
+                                          description=description or inspect.cleandoc(cls.__doc__ or ""),
                                           **({} if default is None else {"default": default})), prog)
 
 
@@ -247,12 +250,17 @@ def resolved(cfg: Any) -> dict[str, Any]:
     return out
 
 
-def add_command(subparsers, name: str, help: str, run: Callable[[list[str]], int]):
+def add_command(subparsers, name: str, help: str, run: Callable[[Any], int], config: type | None = None):
     """Register `name` with the argparse dispatcher (intentionvla.cli) so that its words
-    reach `run` unparsed: `run` parses them with the CLI generated from its config."""
+    reach `run` unparsed: `run` parses them with the CLI generated from its config. With
+    `config` (a dataclass) they are parsed here, as the command's own words ("intentionvla
+    sim record"), and `run` gets the config."""
     import argparse
 
     command = subparsers.add_parser(name, help=help, add_help=False, prefix_chars="\0")  # no flags of its own
     command.add_argument("argv", nargs=argparse.REMAINDER)
-    command.set_defaults(func=lambda args: run(list(args.argv)))
+    if config is None:
+        command.set_defaults(func=lambda args: run(list(args.argv)))
+    else:
+        command.set_defaults(func=lambda args: run(parse(config, args.argv, command.prog)))
     return command

@@ -1,23 +1,30 @@
 """`intentionvla eval` (closed-loop rollouts -> results JSON) and `intentionvla report`."""
 from __future__ import annotations
 
-import argparse
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
+
+import tyro
 
 from intentionvla.core.run_config import add_command
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    add_command(subparsers, "eval", "run closed-loop rollouts of a policy on simulator suites", run_eval)
+@dataclass
+class ReportConfig:
+    """Markdown + CSV tables (Table I, unseen instructions, novel objects, HRI, ablations)
+    and the unseen-instruction bar chart."""
 
-    rp = subparsers.add_parser(
-        "report", help="turn results files into the paper's tables and chart",
-        description="Markdown + CSV tables (Table I, unseen instructions, novel objects, HRI, ablations) "
-                    "and the unseen-instruction bar chart.")
-    rp.add_argument("results", nargs="+", help="results JSON files from `intentionvla eval`")
-    rp.add_argument("--out", default="report", help="output folder (default: ./report)")
-    rp.add_argument("--quiet", action="store_true", help="do not print the Markdown")
-    rp.set_defaults(func=run_report)
+    results: Annotated[tyro.conf.Positional[list[str]], tyro.conf.arg(  # results JSON files from `intentionvla eval`
+        metavar="RESULTS ...", help_behavior_hint="(required)")]
+    out: str = "report"  # output folder
+    quiet: bool = False  # do not print the Markdown
+
+
+def register(subparsers) -> None:
+    add_command(subparsers, "eval", "run closed-loop rollouts of a policy on simulator suites", run_eval)
+    add_command(subparsers, "report", "turn results files into the paper's tables and chart", run_report,
+                ReportConfig)
 
 
 def run_eval(argv: list[str]) -> int:
@@ -54,16 +61,17 @@ def run(cfg) -> int:
 def extend(groups: dict) -> None:
     """`sim rollout`: one simulator episode driven by a policy server, through eval's own
     episode loop (registered here, so the simulator package imports neither)."""
-    from intentionvla.eval.rollout import add_arguments, main
+    from intentionvla.eval.rollout import RolloutConfig, main
 
-    p = groups["sim"].add_parser("rollout", help="closed-loop episode driven by a policy server")
-    add_arguments(p)
-    p.set_defaults(func=main)
+    add_command(groups["sim"], "rollout", "closed-loop episode driven by a policy server", main, RolloutConfig)
 
 
-def run_report(args: argparse.Namespace) -> int:
+def run_report(args: ReportConfig) -> int:
+    from intentionvla.core.usage import usage_error
     from intentionvla.eval.report import build_report
 
+    if not args.results:
+        usage_error("intentionvla report", "the following arguments are required: results")
     markdown = build_report(args.results, args.out)
     if not args.quiet:
         print(markdown)

@@ -5,10 +5,10 @@ the same checkpoint and seed.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -17,21 +17,20 @@ if TYPE_CHECKING:
     from intentionvla.eval.remote import RemotePolicy
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--server", required=True, help="policy server address, ws://HOST:PORT")
-    parser.add_argument("--task", required=True, help="task id (see `intentionvla sim tasks`)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--steps-per-chunk", type=int, default=None,
-                        help="actions executed from each chunk before asking again (default: what the "
-                        "server recommends, its checkpoint's; else the whole chunk)")
-    parser.add_argument("--refresh-every", type=int, default=None,
-                        help="decode fresh reasoning only every K control steps, reusing the last "
-                        "one in between (default: every chunk)")
-    parser.add_argument("--max-steps", type=int, default=None, help="default: the task's time limit")
-    parser.add_argument("--api-key", default=None, help="or set INTENTIONVLA_API_KEY")
-    parser.add_argument("--instruction", default=None, help="override the task's instruction")
-    parser.add_argument("--video", default=None, help="write the front camera as MP4")
-    parser.add_argument("--json", default=None, help="write the episode summary as JSON")
+@dataclass
+class RolloutConfig:
+    """One closed-loop simulator episode driven by a policy server."""
+
+    server: str  # policy server address, ws://HOST:PORT
+    task: str  # task id (see `intentionvla sim tasks`)
+    seed: int = 0
+    steps_per_chunk: int | None = None  # actions executed from each chunk before asking again (None: what the server recommends, its checkpoint's; else the whole chunk)
+    refresh_every: int | None = None  # decode fresh reasoning only every K control steps, reusing the last one in between (None: every chunk)
+    max_steps: int | None = None  # None: the task's time limit
+    api_key: str | None = None  # or set INTENTIONVLA_API_KEY
+    instruction: str | None = None  # override the task's instruction
+    video: str | None = None  # write the front camera as MP4
+    json: str | None = None  # write the episode summary as JSON
 
 
 def run_episode(policy: RemotePolicy, task: str, seed: int = 0, steps_per_chunk: int | None = None,
@@ -66,7 +65,7 @@ def run_episode(policy: RemotePolicy, task: str, seed: int = 0, steps_per_chunk:
             "server": served}
 
 
-def main(args: argparse.Namespace) -> int:
+def main(args: RolloutConfig) -> int:
     import shutil
     import tempfile
     from pathlib import Path

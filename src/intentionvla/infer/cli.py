@@ -3,43 +3,44 @@
     intentionvla infer --policy CKPT --dataset DIR --episode E --frame F [--json]
                        [--objects phone,cup] [--free-decoding]
 
-Only argparse is imported at registration: the engine (torch, transformers) loads when
+Only the config is built at registration: the engine (torch, transformers) loads when
 the command runs, so `intentionvla --help` stays fast.
 """
 from __future__ import annotations
 
-import argparse
 import sys
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal
 
+from intentionvla.core.run_config import add_command
 from intentionvla.core.schema import CAMERA
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("infer", help="run a policy checkpoint on one dataset frame",
-                              description="Prints the reasoning, the action chunk and the timing breakdown.")
-    p.add_argument("--policy", required=True, help="checkpoint directory (config.json, model.safetensors, ...)")
-    p.add_argument("--dataset", required=True, help="LeRobot v3.0 dataset directory")
-    p.add_argument("--episode", type=int, default=0)
-    p.add_argument("--frame", type=int, default=0)
-    p.add_argument("--camera", default=CAMERA, help="camera name (default: %(default)s)")
-    p.add_argument("--instruction", default=None, help="override the episode's instruction")
-    p.add_argument("--reasoning", default=None, help="reuse this reasoning instead of decoding one")
-    p.add_argument("--objects", default=None,
-                   help="object names (comma-separated) of the compact-reasoning grammar (default: the "
-                        "checkpoint's vocabulary, if it has one)")
-    p.add_argument("--free-decoding", action="store_true",
-                   help="plain greedy decoding instead of decoding under the compact-reasoning grammar")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--dtype", default=None, choices=["float32", "bfloat16", "float16"],
-                   help="backbone dtype (default: the checkpoint's)")
-    p.add_argument("--seed", type=int, default=0, help="diffusion noise seed")
-    p.add_argument("--warmup", type=int, default=0, help="throw-away runs first, for steady timings")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    p.set_defaults(func=run)
+@dataclass
+class InferConfig:
+    """Prints the reasoning, the action chunk and the timing breakdown."""
+
+    policy: str  # checkpoint directory (config.json, model.safetensors, ...)
+    dataset: str  # LeRobot v3.0 dataset directory
+    episode: int = 0
+    frame: int = 0
+    camera: str = CAMERA  # camera name
+    instruction: str | None = None  # override the episode's instruction
+    reasoning: str | None = None  # reuse this reasoning instead of decoding one
+    objects: str | None = None  # object names (comma-separated) of the compact-reasoning grammar (None: the checkpoint's vocabulary, if it has one)
+    free_decoding: bool = False  # plain greedy decoding instead of decoding under the compact-reasoning grammar
+    device: str = "cpu"
+    dtype: Literal["float32", "bfloat16", "float16"] | None = None  # backbone dtype (None: the checkpoint's)
+    seed: int = 0  # diffusion noise seed
+    warmup: int = 0  # throw-away runs first, for steady timings
+    json: bool = False  # print one JSON object instead of text
 
 
-def run(args: argparse.Namespace) -> int:
+def register(subparsers) -> None:
+    add_command(subparsers, "infer", "run a policy checkpoint on one dataset frame", run, InferConfig)
+
+
+def run(args: InferConfig) -> int:
     import numpy as np
 
     from intentionvla.core.atomic import strict_json

@@ -1,64 +1,74 @@
 """`intentionvla serve --policy CKPT`: serve a checkpoint over openpi's websocket protocol."""
 from __future__ import annotations
 
-import argparse
 import asyncio
 import logging
 import os
 import sys
+from dataclasses import dataclass
+from typing import Annotated
 
+import tyro
+
+from intentionvla.core.run_config import add_command, comma_separated
 from intentionvla.serve.safety import SafetyLimits
 from intentionvla.serve.server import PolicyServer, ServerConfig, checkpoint_metadata
 
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("serve", help="serve a policy checkpoint over websocket (openpi protocol)",
-                              description="Serve a checkpoint; see docs/serving.md.")
-    p.add_argument("--policy", required=True, help="checkpoint directory")
-    p.add_argument("--host", default="127.0.0.1", help="bind address (default: loopback only)")
-    p.add_argument("--port", type=int, default=8000)
-    p.add_argument("--api-key", default=os.environ.get("INTENTIONVLA_API_KEY"),
-                   help="require 'Authorization: Api-Key <KEY>' (default: $INTENTIONVLA_API_KEY)")
-    p.add_argument("--debug", action="store_true", help="send tracebacks to clients with errors")
-    p.add_argument("--max-message-bytes", type=int, default=ServerConfig.max_message_bytes)
-    p.add_argument("--max-connections", type=int, default=ServerConfig.max_connections)
-    p.add_argument("--idle-timeout", type=float, default=ServerConfig.idle_timeout_s, metavar="S",
-                   help="close a connection that sends nothing for S seconds (0: never; default %(default)s)")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--workspace", type=_floats(6), default=None, metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
-                   help="workspace box for end-effector targets (m)")
-    p.add_argument("--max-delta-pos", type=float, default=SafetyLimits.max_delta_pos, help="m per step")
-    p.add_argument("--max-delta-rot", type=float, default=SafetyLimits.max_delta_rot, help="rad per step")
-    p.set_defaults(func=run_serve)
+API_KEY_ENV = "INTENTIONVLA_API_KEY"
+BOX = "XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX"
 
 
-def _floats(n: int):
-    def parse(text: str) -> tuple[float, ...]:
-        values = tuple(float(v) for v in text.split(","))
-        if len(values) != n:
-            raise argparse.ArgumentTypeError(f"expected {n} comma-separated numbers, got {text!r}")
-        return values
-    return parse
+@dataclass
+class ServeConfig:
+    """Serve a checkpoint; see docs/serving.md."""
+
+    policy: str  # checkpoint directory
+    host: str = "127.0.0.1"  # bind address (the default: loopback only)
+    port: int = 8000
+    api_key: str | None = None  # require 'Authorization: Api-Key <KEY>' (None: $INTENTIONVLA_API_KEY)
+    debug: bool = False  # send tracebacks to clients with errors
+    max_message_bytes: int = ServerConfig.max_message_bytes
+    max_connections: int = ServerConfig.max_connections
+    idle_timeout: Annotated[float, tyro.conf.arg(metavar="S")] = ServerConfig.idle_timeout_s  # close a connection that sends nothing for S seconds (0: never)
+    device: str = "cpu"
+    workspace: comma_separated(float, BOX) | None = None  # workspace box for end-effector targets (m)
+    max_delta_pos: float = SafetyLimits.max_delta_pos  # m per step
+    max_delta_rot: float = SafetyLimits.max_delta_rot  # rad per step
+
+    def validate(self) -> None:
+        if self.workspace is not None and len(self.workspace) != 6:
+            raise ValueError(f"--workspace: expected 6 comma-separated numbers ({BOX}), "
+                             f"got {','.join(map(str, self.workspace))!r}")
+
+    def key(self) -> str | None:
+        return os.environ.get(API_KEY_ENV) if self.api_key is None else self.api_key
+
+    def safety_limits(self) -> SafetyLimits:
+        self.validate()
+        box = {} if self.workspace is None else {"workspace_low": tuple(self.workspace[:3]),
+                                                 "workspace_high": tuple(self.workspace[3:])}
+        return SafetyLimits(max_delta_pos=self.max_delta_pos, max_delta_rot=self.max_delta_rot, **box)
+
+    def server_config(self) -> ServerConfig:
+        return ServerConfig(host=self.host, port=self.port, api_key=self.key(), debug=self.debug,
+                            max_message_bytes=self.max_message_bytes, max_connections=self.max_connections,
+                            safety=self.safety_limits(), idle_timeout_s=self.idle_timeout or None)
 
 
-def safety_limits(args: argparse.Namespace) -> SafetyLimits:
-    box = {} if args.workspace is None else {"workspace_low": args.workspace[:3],
-                                             "workspace_high": args.workspace[3:]}
-    return SafetyLimits(max_delta_pos=args.max_delta_pos, max_delta_rot=args.max_delta_rot, **box)
+def register(subparsers) -> None:
+    add_command(subparsers, "serve", "serve a policy checkpoint over websocket (openpi protocol)", run_serve,
+                ServeConfig)
 
 
-def run_serve(args: argparse.Namespace) -> int:
+def run_serve(args: ServeConfig) -> int:
+    args.validate()
     if not os.path.isdir(args.policy):
         raise FileNotFoundError(f"checkpoint directory not found: {args.policy}")
-    # Bad limits and settings fail before the checkpoint loads.
-    config = ServerConfig(host=args.host, port=args.port, api_key=args.api_key, debug=args.debug,
-                          max_message_bytes=args.max_message_bytes,
-                          max_connections=args.max_connections, safety=safety_limits(args),
-                          idle_timeout_s=args.idle_timeout or None)
+    config = args.server_config()  # bad limits and settings fail before the checkpoint loads
     from intentionvla.infer.policy import CheckpointPolicy
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    if args.host not in ("127.0.0.1", "localhost", "::1") and not args.api_key:
+    if args.host not in ("127.0.0.1", "localhost", "::1") and not config.api_key:
         print(f"warning: serving on {args.host} without --api-key: anyone who can reach it can "
               "command the robot", file=sys.stderr)
     metadata = checkpoint_metadata(args.policy)  # the steps per chunk its clients should execute

@@ -2,14 +2,96 @@
 record a LeRobot dataset, and run a closed-loop rollout against a policy server."""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal
 
+import tyro
+
+from intentionvla.core.run_config import add_command, comma_separated
 from intentionvla.core.schema import CAMERA, CAMERAS, CONTROL_FPS, IMAGE_SIZE
+from intentionvla.sim.expert import VARIATIONS
+from intentionvla.sim.objects import APPEARANCES
+
+File = Annotated[str | None, tyro.conf.arg(metavar="FILE")]
 
 
-def _tasks(args) -> int:
+@dataclass(kw_only=True)
+class CatalogFiles:
+    """`--objects FILE` and `--tasks FILE`: your own objects and tasks (sim.catalog_files),
+    merged into the catalog while the command runs (`with cfg.catalog():`)."""
+
+    objects: File = None  # YAML objects file in sim/objects.yaml's format: new names add objects, existing names replace their keys (look and geometry; `like:` copies follow)
+    tasks: File = None  # YAML tasks file in sim/tasks.yaml's format (tasks:, optional suites:): new names add tasks (each with a suite of its name unless a suite names it), existing names replace their keys
+
+    def catalog(self) -> contextlib.AbstractContextManager:
+        from intentionvla.sim.catalog_files import catalog_files
+
+        return catalog_files(self.objects, self.tasks)
+
+
+@dataclass(kw_only=True)
+class ExpertSettings(CatalogFiles):
+    """The scripted expert's suite settings that `sim expert-eval` and `sim record` share."""
+
+    instructions: File = None  # YAML/JSON file {task_id: [instructions]} replacing the suite's
+    expert_variation: Literal[VARIATIONS] = "none"  # scripted expert: 'none' = the same motion parameters every episode (imitable), 'random' = drawn per episode, hidden from the observation
+
+
+@dataclass(kw_only=True)
+class TasksConfig(CatalogFiles):
+    """List tasks, instructions and suites."""
+
+    json: bool = False  # print the full registry as JSON
+
+
+@dataclass(kw_only=True)
+class ExpertEvalConfig(ExpertSettings):
+    """Success rate of the scripted expert per task."""
+
+    suite: str = "all"
+    episodes_per_task: int = 10
+    seed: int = 0
+    json: File = None  # write {'tasks': {task_id: {'success_rate', 'episodes'}}} here
+
+    def validate(self) -> None:
+        if self.episodes_per_task < 1:
+            raise ValueError(f"--episodes-per-task must be >= 1, got {self.episodes_per_task}")
+
+
+@dataclass(kw_only=True)
+class VideoConfig(CatalogFiles):
+    """Render one scripted-expert episode to MP4."""
+
+    task: str
+    out: str
+    seed: int = 0
+    instruction: str | None = None
+    camera: Literal[CAMERAS] = CAMERA
+    image_size: int = IMAGE_SIZE
+    shadows: bool = False
+
+
+@dataclass(kw_only=True)
+class RecordConfig(ExpertSettings):
+    """Record scripted-expert demonstrations as a LeRobot v3.0 dataset."""
+
+    episodes_per_task: int
+    out: str
+    suite: str = "train"
+    seed: int = 0
+    workers: int = 1
+    only_tasks: comma_separated(str) | None = None  # comma-separated subset of the suite's tasks
+    image_size: int = IMAGE_SIZE
+    cameras: comma_separated(str, "CAMERA,...") = field(default_factory=lambda: [CAMERA])  # comma-separated: front[,wrist]
+    action_noise: float = 0.0  # std (m) of noise injected into the executed position deltas, labels stay the expert's (DART: demonstrations that show how to recover; 0 = none)
+    appearances: Literal[APPEARANCES] = "fixed"  # 'varied': the hand takes one of its appearances in objects.yaml per episode (other people's hands: skin tone, left / right, finger pose, a sleeved forearm); 'fixed': always the first
+
+
+def _tasks(args: TasksConfig) -> int:
     from intentionvla.sim.tasks import get_suite, get_task, list_suites, list_tasks, suite_split
 
     rows = []
@@ -45,14 +127,13 @@ def _suite_entries(suite: str, instructions_file: str | None):
     return by_task
 
 
-def _expert_eval(args) -> int:
+def _expert_eval(args: ExpertEvalConfig) -> int:
     from tqdm import tqdm
 
     from intentionvla.sim.env import IntentionSimEnv
     from intentionvla.sim.expert import run_expert_episode
 
-    if args.episodes_per_task < 1:
-        raise ValueError(f"--episodes-per-task must be >= 1, got {args.episodes_per_task}")
+    args.validate()
     by_task = _suite_entries(args.suite, args.instructions)
     env = IntentionSimEnv(cameras=())
     results = {}
@@ -82,7 +163,7 @@ def _expert_eval(args) -> int:
     return 0
 
 
-def _video(args) -> int:
+def _video(args: VideoConfig) -> int:
     from intentionvla.sim.env import IntentionSimEnv
     from intentionvla.sim.expert import run_expert_episode
     from intentionvla.core.video import write_mp4
@@ -95,47 +176,25 @@ def _video(args) -> int:
     return 0
 
 
-def _record(args) -> int:
+def _record(args: RecordConfig) -> int:
     from intentionvla.sim.record import record_dataset
     from intentionvla.sim.tasks import load_instruction_file
 
-    tasks = [t for t in args.only_tasks.split(",") if t] if args.only_tasks else None
     instructions = load_instruction_file(args.instructions) if args.instructions else None
-    cameras = tuple(c for c in args.cameras.split(",") if c)
     summary = record_dataset(args.suite, args.episodes_per_task, args.out, seed=args.seed, workers=args.workers,
-                             tasks=tasks, image_size=args.image_size, instructions=instructions, cameras=cameras,
+                             tasks=args.only_tasks or None, image_size=args.image_size, instructions=instructions,
+                             cameras=tuple(args.cameras),
                              variation=args.expert_variation, action_noise=args.action_noise,
                              appearances=args.appearances)
     print(json.dumps(summary, indent=2, default=str))
     return 0
 
 
-def add_expert_arguments(parser) -> None:
-    from intentionvla.sim.expert import VARIATIONS
-
-    parser.add_argument("--expert-variation", default="none", choices=VARIATIONS,
-                        help="scripted expert: 'none' = the same motion parameters every episode (imitable), "
-                             "'random' = drawn per episode, hidden from the observation")
-
-
-def add_catalog_arguments(parser) -> None:
-    """`--objects FILE` and `--tasks FILE`: your own objects and tasks (sim.catalog_files)."""
-    parser.add_argument("--objects", metavar="FILE",
-                        help="YAML objects file in sim/objects.yaml's format: new names add objects, existing "
-                             "names replace their keys (look and geometry; `like:` copies follow)")
-    parser.add_argument("--tasks", metavar="FILE",
-                        help="YAML tasks file in sim/tasks.yaml's format (tasks:, optional suites:): new names add "
-                             "tasks (each with a suite of its name unless a suite names it), existing names "
-                             "replace their keys")
-
-
 def _with_catalog(func):
-    """Run `func(args)` on the catalog with the run's --objects / --tasks files merged in."""
-    def run(args) -> int:
-        from intentionvla.sim.catalog_files import catalog_files
-
-        with catalog_files(args.objects, args.tasks):
-            return func(args)
+    """Run `func(cfg)` on the catalog with the run's --objects / --tasks files merged in."""
+    def run(cfg: CatalogFiles) -> int:
+        with cfg.catalog():
+            return func(cfg)
     return run
 
 
@@ -143,53 +202,10 @@ def register(subparsers) -> dict:
     sim = subparsers.add_parser("sim", help="IntentionSim: tasks, scripted expert, videos, datasets, rollouts")
     sub = sim.add_subparsers(dest="sim_command", metavar="SIM_COMMAND")
     sim.set_defaults(func=lambda args: sim.print_help() or 2)
-
-    p = sub.add_parser("tasks", help="list tasks, instructions and suites")
-    p.add_argument("--json", action="store_true", help="print the full registry as JSON")
-    add_catalog_arguments(p)
-    p.set_defaults(func=_with_catalog(_tasks))
-
-    p = sub.add_parser("expert-eval", help="success rate of the scripted expert per task")
-    p.add_argument("--suite", default="all")
-    p.add_argument("--episodes-per-task", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
-    p.add_argument("--json", help="write {'tasks': {task_id: {'success_rate', 'episodes'}}} here")
-    add_expert_arguments(p)
-    add_catalog_arguments(p)
-    p.set_defaults(func=_with_catalog(_expert_eval))
-
-    p = sub.add_parser("video", help="render one scripted-expert episode to MP4")
-    p.add_argument("--task", required=True)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True)
-    p.add_argument("--instruction")
-    p.add_argument("--camera", default=CAMERA, choices=CAMERAS)
-    p.add_argument("--image-size", type=int, default=IMAGE_SIZE)
-    p.add_argument("--shadows", action="store_true")
-    add_catalog_arguments(p)
-    p.set_defaults(func=_with_catalog(_video))
-
-    p = sub.add_parser("record", help="record scripted-expert demonstrations as a LeRobot v3.0 dataset")
-    p.add_argument("--suite", default="train")
-    p.add_argument("--episodes-per-task", type=int, required=True)
-    p.add_argument("--out", required=True)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--only-tasks", help="comma-separated subset of the suite's tasks")
-    p.add_argument("--image-size", type=int, default=IMAGE_SIZE)
-    p.add_argument("--cameras", default=CAMERA, help="comma-separated: front[,wrist]")
-    p.add_argument("--instructions", help="YAML/JSON file {task_id: [instructions]} replacing the suite's")
-    add_expert_arguments(p)
-    p.add_argument("--action-noise", type=float, default=0.0,
-                   help="std (m) of noise injected into the executed position deltas, labels stay the "
-                        "expert's (DART: demonstrations that show how to recover; 0 = none)")
-    from intentionvla.sim.objects import APPEARANCES
-
-    p.add_argument("--appearances", default="fixed", choices=APPEARANCES,
-                   help="'varied': the hand takes one of its appearances in objects.yaml per episode (other "
-                        "people's hands: skin tone, left / right, finger pose, a sleeved forearm); 'fixed': "
-                        "always the first")
-    add_catalog_arguments(p)
-    p.set_defaults(func=_with_catalog(_record))
+    add_command(sub, "tasks", "list tasks, instructions and suites", _with_catalog(_tasks), TasksConfig)
+    add_command(sub, "expert-eval", "success rate of the scripted expert per task", _with_catalog(_expert_eval),
+                ExpertEvalConfig)
+    add_command(sub, "video", "render one scripted-expert episode to MP4", _with_catalog(_video), VideoConfig)
+    add_command(sub, "record", "record scripted-expert demonstrations as a LeRobot v3.0 dataset",
+                _with_catalog(_record), RecordConfig)
     return {"sim": sub}  # `sim rollout` is eval's episode through a server (eval.cli.extend)
