@@ -6,12 +6,11 @@ The same command runs on one process or under `torchrun` / `accelerate launch` (
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from intentionvla.core.run_config import add_command, command_line, parse, pop_config
+from intentionvla.core.run_config import add_command, comma_separated, command_line, parse, pop_config
 
 
 def _stage1(argv: list[str]) -> int:
@@ -77,7 +76,52 @@ def _report(stage: int, result) -> int:
     return 0
 
 
-def _probe_image(args: argparse.Namespace) -> int:
+@dataclass
+class ProbeImageConfig:
+    """How much a trained VLM relies on the image: the cross-entropy of its stage-1 targets
+    with the true, a shuffled and a blank frame."""
+
+    policy: str  # a stage-1 or stage-2 checkpoint
+    dataset: str  # annotated LeRobot v3.0 dataset
+    samples: int = 200  # stage-1 samples to score
+    seed: int = 0
+    camera: str | None = None  # None: the checkpoint's
+    json: str | None = None  # also write the numbers to this file
+    progress: bool = True  # a progress bar
+
+
+@dataclass(kw_only=True)
+class FramesConfig:
+    """A localizer's training frames (`train localizer`), collected with an object_poses policy."""
+
+    policy: str  # an object_poses policy checkpoint
+    out: str  # the frames file to write (.safetensors)
+    progress: bool = True  # a progress bar
+
+
+@dataclass(kw_only=True)
+class CollectPosesConfig(FramesConfig):
+    """Roll an object_poses policy out and keep its frames with the true poses (for `train
+    localizer`)."""
+
+    suites: comma_separated(str) = field(default_factory=lambda: ["id-direct", "id-intention"])  # suites to roll out (by default the in-distribution ones)
+    trials: int = 6  # rollouts per task
+    seed: int = 1  # eval's plan seed (eval's own is 0)
+    every: int = 2  # keep every k-th control step
+
+
+@dataclass(kw_only=True)
+class CollectGroundingConfig(FramesConfig):
+    """The scripted expert on grounding scenes (other looks of a kind), frames labelled by
+    kind (for `train localizer --add-objects --namer text`); of the policy only its frozen
+    CNN is used."""
+
+    episodes: int = 420  # grounding scenes
+    seed: int | None = None  # scene seed (None: eval.pose_frames.GROUNDING_SEED)
+    every: int | None = None  # keep every k-th control step (None: eval.pose_frames.GROUNDING_EVERY)
+
+
+def _probe_image(args: ProbeImageConfig) -> int:
     from intentionvla.core.atomic import write_json
     from intentionvla.model.checkpoint import load_policy
 
@@ -87,7 +131,7 @@ def _probe_image(args: argparse.Namespace) -> int:
     policy = load_policy(args.policy).policy
     dataset = Stage1Dataset.from_dataset(args.dataset, policy.config.policy_type,
                                          camera=args.camera or policy.config.camera)
-    result = image_reliance(policy, dataset, args.samples, args.seed, progress=not args.no_progress)
+    result = image_reliance(policy, dataset, args.samples, args.seed, progress=args.progress)
     print("cross-entropy per token | " + " | ".join(IMAGE_VARIANTS) + " | samples")
     for kind, row in result.items():
         print(f"{kind:23s} | " + " | ".join(f"{row[v]:.3f}" for v in IMAGE_VARIANTS) + f" | {row['samples']}")
@@ -109,23 +153,22 @@ def _recipe(argv: list[str]) -> int:
     return 0
 
 
-def _collect_grounding(args: argparse.Namespace) -> int:
+def _collect_grounding(args: CollectGroundingConfig) -> int:
     from intentionvla.eval.pose_frames import GROUNDING_EVERY, GROUNDING_SEED, collect_grounding_frames
 
     seed = GROUNDING_SEED if args.seed is None else args.seed
     every = GROUNDING_EVERY if args.every is None else args.every
-    summary = collect_grounding_frames(args.policy, args.episodes, seed, every, args.out,
-                                       progress=not args.no_progress)
+    summary = collect_grounding_frames(args.policy, args.episodes, seed, every, args.out, progress=args.progress)
     print(f"{summary['frames']} frames of {summary['rollouts']} grounding scenes ({summary['successes']} "
           f"successes; kinds {', '.join(summary['objects'])}) -> {args.out}")
     return 0
 
 
-def _collect_poses(args: argparse.Namespace) -> int:
+def _collect_poses(args: CollectPosesConfig) -> int:
     from intentionvla.eval.pose_frames import collect_pose_frames
 
-    summary = collect_pose_frames(args.policy, [s for s in args.suites.split(",") if s], args.trials, args.seed,
-                                  args.every, args.out, progress=not args.no_progress)
+    summary = collect_pose_frames(args.policy, args.suites, args.trials, args.seed, args.every, args.out,
+                                  progress=args.progress)
     print(f"{summary['frames']} frames of {summary['rollouts']} rollouts ({summary['successes']} successes) "
           f"-> {args.out}")
     return 0
@@ -156,39 +199,13 @@ def register(subparsers) -> dict:
 
     add_command(stages, "localizer", "refine an object_poses policy's localizer on its own rollouts' frames",
                 _localizer)
-    probe = stages.add_parser(
-        "probe-image", help="how much a trained VLM relies on the image (CE with true / shuffled / blank frames)")
-    probe.add_argument("--policy", required=True, help="a stage-1 or stage-2 checkpoint")
-    probe.add_argument("--dataset", required=True, help="annotated LeRobot v3.0 dataset")
-    probe.add_argument("--samples", type=int, default=200, help="stage-1 samples to score (default 200)")
-    probe.add_argument("--seed", type=int, default=0)
-    probe.add_argument("--camera", default=None, help="default: the checkpoint's")
-    probe.add_argument("--json", help="also write the numbers to this file")
-    probe.add_argument("--no-progress", action="store_true")
-    probe.set_defaults(func=_probe_image)
+    add_command(stages, "probe-image", "how much a trained VLM relies on the image (CE with true / shuffled / "
+                "blank frames)", _probe_image, ProbeImageConfig)
     # the localizer's training data: a policy's rollouts / the expert's grounding scenes
     # (eval.pose_frames, imported when they run: building the parser imports no torch)
-    collect = stages.add_parser(
-        "collect-poses", help="roll an object_poses policy out and keep its frames with the true poses "
-                              "(for `train localizer`)")
-    collect.add_argument("--policy", required=True, help="an object_poses policy checkpoint")
-    collect.add_argument("--out", required=True, help="the frames file to write (.safetensors)")
-    collect.add_argument("--suites", default="id-direct,id-intention",
-                         help="suites to roll out (default: the in-distribution ones)")
-    collect.add_argument("--trials", type=int, default=6, help="rollouts per task (default 6)")
-    collect.add_argument("--seed", type=int, default=1, help="eval's plan seed (default 1; eval's own is 0)")
-    collect.add_argument("--every", type=int, default=2, help="keep every k-th control step (default 2)")
-    collect.add_argument("--no-progress", action="store_true")
-    collect.set_defaults(func=_collect_poses)
-    ground = stages.add_parser(
-        "collect-grounding", help="the scripted expert on grounding scenes (other looks of a kind), frames "
-                                  "labelled by kind (for `train localizer --add-objects --namer text`)")
-    ground.add_argument("--policy", required=True, help="an object_poses policy checkpoint (its frozen CNN)")
-    ground.add_argument("--out", required=True, help="the frames file to write (.safetensors)")
-    ground.add_argument("--episodes", type=int, default=420, help="grounding scenes (default 420)")
-    ground.add_argument("--seed", type=int, default=None, help="scene seed (default: eval.pose_frames.GROUNDING_SEED)")
-    ground.add_argument("--every", type=int, default=None,
-                        help="keep every k-th control step (default: eval.pose_frames.GROUNDING_EVERY)")
-    ground.add_argument("--no-progress", action="store_true")
-    ground.set_defaults(func=_collect_grounding)
+    add_command(stages, "collect-poses", "roll an object_poses policy out and keep its frames with the true poses "
+                "(for `train localizer`)", _collect_poses, CollectPosesConfig)
+    add_command(stages, "collect-grounding", "the scripted expert on grounding scenes (other looks of a kind), "
+                "frames labelled by kind (for `train localizer --add-objects --namer text`)", _collect_grounding,
+                CollectGroundingConfig)
     return {"train": stages}
