@@ -1,6 +1,6 @@
-"""Every `intentionvla eval | ladder | train | train stage1 | train stage2` command the README and
-docs/ show parses with the CLI generated from its run config (core.run_config), so the
-documented recipes keep working as the configs change."""
+"""Every `intentionvla` command the README and docs/ show (eval, ladder, train and its
+steps, sim, annotate, infer, serve, report) parses with the CLI generated from its run
+config (core.run_config), so the documented recipes keep working as the configs change."""
 from __future__ import annotations
 
 import re
@@ -13,18 +13,34 @@ from intentionvla.core.run_config import parse, pop_config
 
 ROOT = Path(__file__).resolve().parents[1]
 PLACEHOLDER = re.compile(r"(?:^|\s)[A-Z][A-Z0-9_]*(?:\s|$)")  # a word like DS or TYPE
-COMMAND = re.compile(r"^\s*(?:\$ )?intentionvla (eval|ladder|train stage1|train stage2|train(?= --config)) ")
+COMMAND = re.compile(r"^\s*(?:\$ )?intentionvla (eval|ladder|report|annotate|infer|serve|"
+                     r"sim (?:tasks|expert-eval|video|record|rollout)|"
+                     r"train (?:stage1|stage2|resume|localizer|probe-image|collect-poses|collect-grounding)|"
+                     r"train(?= --config)) ")
 
 
 def _config(command: str):
+    from intentionvla.annotate.cli import AnnotateConfig
+    from intentionvla.eval.cli import ReportConfig
     from intentionvla.eval.config import EvalConfig
+    from intentionvla.eval.rollout import RolloutConfig
+    from intentionvla.infer.cli import InferConfig
     from intentionvla.ladder.run import LadderConfig
-    from intentionvla.train.stage1 import Stage1Config
+    from intentionvla.serve.cli import ServeConfig
+    from intentionvla.sim import cli as sim
+    from intentionvla.train import cli as train
+    from intentionvla.train.pose_head import LocalizerConfig
     from intentionvla.train.recipe import TrainConfig
+    from intentionvla.train.stage1 import Stage1Config
     from intentionvla.train.stage2 import Stage2Config
 
-    return {"eval": EvalConfig, "ladder": LadderConfig, "train stage1": Stage1Config,
-            "train stage2": Stage2Config, "train": TrainConfig}[command]
+    return {"eval": EvalConfig, "ladder": LadderConfig, "report": ReportConfig, "annotate": AnnotateConfig,
+            "infer": InferConfig, "serve": ServeConfig, "sim tasks": sim.TasksConfig,
+            "sim expert-eval": sim.ExpertEvalConfig, "sim video": sim.VideoConfig, "sim record": sim.RecordConfig,
+            "sim rollout": RolloutConfig, "train stage1": Stage1Config, "train stage2": Stage2Config,
+            "train resume": train.ResumeConfig, "train localizer": LocalizerConfig,
+            "train probe-image": train.ProbeImageConfig, "train collect-poses": train.CollectPosesConfig,
+            "train collect-grounding": train.CollectGroundingConfig, "train": TrainConfig}[command]
 
 
 def documented_commands() -> list[tuple[str, str, str]]:
@@ -51,7 +67,8 @@ COMMANDS = documented_commands()
 
 
 def test_the_docs_show_commands_of_every_kind():
-    assert {kind for _, kind, _ in COMMANDS} == {"eval", "ladder", "train", "train stage1", "train stage2"}
+    assert {kind for _, kind, _ in COMMANDS} >= {"eval", "ladder", "train", "train stage1", "train stage2", "annotate",
+                                                 "serve", "sim expert-eval", "sim rollout", "train probe-image"}
 
 
 @pytest.mark.parametrize(("where", "kind", "rest"), COMMANDS, ids=[w for w, _, _ in COMMANDS])

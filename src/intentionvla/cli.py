@@ -1,10 +1,11 @@
-"""`intentionvla` console script: a thin dispatcher.
+"""`intentionvla` console script: a thin dispatcher of command names.
 
 Every package that offers commands has a `cli.py` with `register(subparsers)`; each
-registered parser sets `func` (a callable taking the parsed namespace and returning an
-exit code). `register` may return the command groups it opens ({"sim": subparsers});
-a package adds commands to another's group with `extend(groups)`, so neither imports the
-other. Importing a package's CLI lazily keeps `intentionvla --help` fast.
+command's options are a typed config (a dataclass), its CLI generated from it
+(core.run_config.add_command: the dispatcher hands the command its words unparsed).
+`register` may return the command groups it opens ({"sim": subparsers}); a package adds
+commands to another's group with `extend(groups)`, so neither imports the other.
+Importing a package's CLI lazily keeps `intentionvla --help` fast.
 """
 from __future__ import annotations
 

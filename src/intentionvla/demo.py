@@ -85,7 +85,7 @@ def _parse(argv: list[str] | None) -> DemoConfig:
 
 
 def _run(cmd: list[str]) -> None:
-    """An argparse command of the console script, as typed."""
+    """A command of the console script, as typed."""
     print(f"\n$ intentionvla {shlex.join(cmd)}", flush=True)
     start = time.perf_counter()
     rc = cli_main(cmd)
