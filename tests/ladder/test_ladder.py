@@ -215,6 +215,7 @@ def camera_dataset(tmp_path_factory):
 
 
 def test_the_vision_rung_reads_cached_frozen_features_and_acts(camera_dataset, tmp_path):
+    """The final block's tokens are cached once per frame and read by the rung's localizer."""
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
     from intentionvla.ladder.vision import FINAL_LAYER, cached_image_tokens, image_tokens
     from intentionvla.model.vision import pretrained_mobilenet_v2
@@ -222,7 +223,7 @@ def test_the_vision_rung_reads_cached_frozen_features_and_acts(camera_dataset, t
 
     cfg = LadderConfig(out=str(tmp_path / "ladder"), dataset=str(camera_dataset), rungs=["vision"], steps=2,
                        batch_size=8, warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False,
-                       vision_layer=FINAL_LAYER, vision_head="attention")
+                       vision_layer=FINAL_LAYER)
     report = run_ladder(cfg)
     assert report["rungs"]["vision"]["trials"] == len(TASKS)
     # the cache holds the frozen encoder's tokens of every frame, in dataset order
@@ -238,8 +239,8 @@ def test_the_vision_rung_reads_cached_frozen_features_and_acts(camera_dataset, t
 
     policy = RungPolicy(tmp_path / "ladder" / "vision")
     assert policy.model.config.image_tokens == 4 and policy.model.config.image_size == 64
-    assert "task.gluestick_on_hand" in policy.model.config.condition_names
-    assert not any(n.startswith(("env.", "target_rel")) for n in policy.model.config.condition_names)
+    assert policy.model.config.condition_names == privileged_names(policy.model.config.tasks)
+    assert policy.model.config.localizes and not policy.model.config.refined  # refined only on block 6
     env = IntentionSimEnv(cameras=("front",), image_size=64)
     obs, info = env.reset(seed=0, options={"task": TASKS[0]})
     policy.reset(0)
@@ -278,31 +279,6 @@ def test_the_full_rung_runs_the_real_pipeline(camera_dataset, tmp_path):
     assert (tmp_path / "baseline" / "full" / "feature_cache" / "cache.json").is_file()
     with pytest.raises(ValueError, match="--policy-type must be one of"):
         dataclasses.replace(cfg, policy_type="pi1").validate()
-
-
-def test_a_keypoint_head_on_an_early_block_reads_its_own_cache(camera_dataset, tmp_path):
-    """--vision-layer 6 --vision-head keypoints: the stride-8 map (8 x 8 x 32 at 64 px) is
-    cached apart from the final block's, a trained conv head turns it into keypoints, and
-    the policy reads the same block at inference."""
-    from intentionvla.ladder.run import image_cache_name
-    from intentionvla.sim.env import IntentionSimEnv
-
-    cfg = LadderConfig(out=str(tmp_path / "kp"), dataset=str(camera_dataset), rungs=["vision"], steps=2,
-                       batch_size=8, warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False,
-                       vision_layer=6, vision_head="keypoints")
-    run_ladder(cfg)
-    assert (tmp_path / "kp" / image_cache_name(6)).is_file() and not (tmp_path / "kp" / IMAGE_CACHE).exists()
-    policy = RungPolicy(tmp_path / "kp" / "vision")
-    config = policy.model.config
-    assert (config.image_tokens, config.image_dim, config.vision_head) == (64, 32, "keypoints")
-    env = IntentionSimEnv(cameras=("front",), image_size=64)
-    obs, info = env.reset(seed=1, options={"task": TASKS[1]})
-    policy.reset(1)
-    chunk = policy.infer(observation_for(policy, obs, info, info["instruction"]))
-    env.close()
-    assert chunk["actions"].shape == (16, 7) and np.isfinite(chunk["actions"]).all()
-    with pytest.raises(ValueError, match="different settings"):  # the head is part of the run's identity
-        run_ladder(LadderConfig(**{**cfg.__dict__, "vision_head": "attention", "steps": 3}))
 
 
 def test_the_localizer_learns_where_objects_are_from_a_feature_map():
@@ -409,7 +385,7 @@ def test_a_localizing_vision_rung_estimates_the_poses_rung_0_reads(camera_datase
 
     cfg = LadderConfig(out=str(tmp_path / "loc"), dataset=str(camera_dataset), rungs=["vision"], steps=2,
                        batch_size=8, warmup_steps=0, trials=1, suites=["id-direct"], workers=1, progress=False)
-    assert (cfg.vision_layer, cfg.vision_head) == (6, "localizer")  # the defaults: the measured best
+    assert cfg.vision_layer == 6  # the default: the measured best
     assert run_ladder(cfg)["rungs"]["vision"]["trials"] == len(TASKS)
     policy = RungPolicy(tmp_path / "loc" / "vision")
     config = policy.model.config
@@ -427,6 +403,11 @@ def test_a_localizing_vision_rung_estimates_the_poses_rung_0_reads(camera_datase
     image = image_tokens(policy.image_encoder, obs["images"]["front"][None], 6, refined=True)
     estimated = policy.condition(obs, blind_info, image)[:len(ENV_STATE_NAMES)]
     assert not np.allclose(estimated, info["environment_state"], atol=1e-4)  # an estimate, not the truth
+    from intentionvla.ladder.run import image_cache_name
+
+    assert (tmp_path / "loc" / image_cache_name(6, refined=True)).is_file() and not (tmp_path / "loc" / IMAGE_CACHE).exists()
+    with pytest.raises(ValueError, match="different settings"):  # the block read is part of the run's identity
+        run_ladder(LadderConfig(**{**cfg.__dict__, "vision_layer": 18, "steps": 3}))
 
 
 def test_the_full_rung_with_object_poses_locates_what_its_queries_name(camera_dataset, tmp_path):
@@ -482,7 +463,7 @@ def test_the_ladder_cli_refuses_bad_settings_before_any_work(tmp_path, capsys):
     assert main(["ladder", "--out", str(out), "--trials", "0"]) == 2
     assert "--trials must be >= 1" in capsys.readouterr().err
     assert main(["ladder", "--out", str(out), "--vision-head", "eyes"]) == 2
-    assert "--vision-head must be one of attention, keypoints, localizer" in capsys.readouterr().err
+    assert "--vision-head" in capsys.readouterr().err  # gone: rung 1 is read through its localizer only
     assert main(["ladder", "--out", str(out), "--rungs", "full", "--recipe.no-object-poses"]) == 2
     assert "add --object-poses" in capsys.readouterr().err  # sim-best refines its localizer
     assert main(["ladder", "--out", str(out), "--rungs", "full", "--config", "paper", "--recipe.stage2-steps", "0"]) == 2

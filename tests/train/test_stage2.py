@@ -56,49 +56,15 @@ def test_stage2_uncached_modes_train_what_they_say(stage1_run, stage2_dataset, t
     assert torch.equal(emb(before), emb(after)) == (mode == "train_queries")
 
 
-def test_estimated_poses_feed_the_dit_the_localizers_estimate(tmp_path):
-    """object_poses: by default the DiT reads the true poses (teacher forcing); with
-    estimated_poses=1 it reads the localizer's estimate for the true objects, and a share
-    outside [0, 1] is refused before any work."""
-    from intentionvla.model import build_tiny_policy
-    from intentionvla.model.object_poses.localizer import POSE_TOKEN_CHANNELS
-    from intentionvla.model.object_poses import pose_condition
-    from intentionvla.train.stage2 import DiffusionObjective
-
-    torch.manual_seed(0)
-    policy = build_tiny_policy("intentionvla", pose={"objects": ["phone", "hand"]}, use_state=True)
-    head = policy.object_poses
-    b, n, d = 3, policy.config.num_queries, policy.backbone.hidden_size
-    raw_state = torch.randn(b, 7) * 0.1
-    env_state = torch.randn(b, 10) * 0.1
-    batch = {"features": torch.randn(b, n, d), "prompt_states": torch.randn(b, d),
-             "actions": torch.zeros(b, policy.config.chunk_size, 7),
-             "state": torch.zeros(b, 7), "pose_maps": torch.randn(b, head.localizer.grid ** 2, POSE_TOKEN_CHANNELS),
-             "raw_state": raw_state, "env_state": env_state, "pixels": torch.zeros(b, 2, 2),
-             "pose_condition": torch.from_numpy(pose_condition(raw_state.numpy(), env_state.numpy())),
-             "objects": torch.tensor([[1, 0]] * b)}
-    read = []
-    tokens = head.tokens
-    head.tokens = lambda condition: read.append(condition) or tokens(condition)
-    for share in (0.0, 1.0):
-        assert torch.isfinite(DiffusionObjective(policy, estimated_poses=share)(batch))
-    estimate = head.localizer.predict(batch["pose_maps"], raw_state, head.selector(batch["objects"]))
-    assert torch.equal(read[0], batch["pose_condition"])
-    assert torch.allclose(read[1], torch.from_numpy(pose_condition(raw_state.numpy(), estimate.numpy())))
-    assert not torch.allclose(read[0], read[1])
-    with pytest.raises(ValueError, match=r"estimated-poses is a share of the samples, in \[0, 1\]"):
-        run_stage2(Stage2Config(init=str(tmp_path / "none"), out=str(tmp_path / "out"), estimated_poses=1.5))
-
-
-def test_estimated_poses_needs_the_head_and_a_resume_keeps_its_share(stage1_run, stage2_dataset, tmp_path):
-    """--estimated-poses on a policy without a pose head is refused by name, and resuming a
-    run with another share than its checkpoint's is refused too (it would change the run)."""
+def test_a_namer_needs_the_head_and_a_resume_keeps_its_frame_stride(stage1_run, stage2_dataset, tmp_path):
+    """--namer on a policy without a pose head is refused by name, and resuming a run with
+    another frame stride than its checkpoint's is refused too (it would change the run)."""
     init, _ = stage1_run
-    with pytest.raises(ValueError, match="built without a pose head"):
-        run_stage2(_config(init, tmp_path / "a", steps=2, estimated_poses=0.5), dataset=stage2_dataset)
+    with pytest.raises(ValueError, match="--namer needs the pose head; .* built without a pose head"):
+        run_stage2(_config(init, tmp_path / "a", steps=2, namer="text"), dataset=stage2_dataset)
     run_stage2(_config(init, tmp_path / "b", steps=2), dataset=stage2_dataset)
-    with pytest.raises(ValueError, match="estimated_poses: 0.0 -> 0.5"):
-        run_stage2(_config(init, tmp_path / "b", steps=2, resume=True, estimated_poses=0.5), dataset=stage2_dataset)
+    with pytest.raises(ValueError, match="frame_stride: 1 -> 2"):
+        run_stage2(_config(init, tmp_path / "b", steps=2, resume=True, frame_stride=2), dataset=stage2_dataset)
 
 
 def test_the_checkpoint_records_the_steps_per_chunk_it_is_meant_for(stage1_run, stage2_dataset, tmp_path):

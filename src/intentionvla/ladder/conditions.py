@@ -11,11 +11,9 @@ normalization, chunk execution and evaluation harness read it.
         gripper with the target and the one that aligns the target with the placement
         (mod pi, 1 + 1), and the task one-hot.
 
-    vision (rung 1): frozen pretrained image features (ladder.vision) + what a real robot
-        knows without a model of the scene: its end-effector state (7,) and the task one-hot,
-        laid out as `vision_names(tasks)`; or, with the localizer head (model.object_poses.localizer),
-        rung 0's layout with the poses estimated from the image. No true poses at test
-        time, no language model.
+    vision (rung 1): rung 0's layout with the poses estimated from frozen pretrained image
+        features (ladder.vision) by the localizer head (model.object_poses.localizer), told
+        the task. No true poses at test time, no language model.
 
     full (rung 2): the whole IntentionVLA policy on a backbone preset (ladder.full): its
         condition is what the VLM makes of the image, the instruction and its reasoning.
@@ -27,10 +25,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from intentionvla.model.object_poses import (ENV_STATE_KEY, ENV_STATE_NAMES, POSE_CONDITION_NAMES, STATE_NAMES,
-                                             check_env_state_names, check_state, pose_condition)
+                                             check_env_state_names, pose_condition)
 
 __all__ = ["RUNGS", "ENV_STATE_KEY", "ENV_STATE_NAMES", "STATE_NAMES", "check_env_state_names", "check_rungs",
-           "privileged_names", "vision_names", "task_onehot", "vision_condition", "privileged_condition"]
+           "privileged_names", "task_onehot", "privileged_condition"]
 
 RUNGS = ("privileged", "vision", "full")
 
@@ -49,11 +47,6 @@ def privileged_names(tasks: Sequence[str]) -> list[str]:
     return [*POSE_CONDITION_NAMES, *(f"task.{t}" for t in tasks)]
 
 
-def vision_names(tasks: Sequence[str]) -> list[str]:
-    """Names of the vision rung's vector condition (its image tokens come beside it)."""
-    return [*(f"state.{n}" for n in STATE_NAMES), *(f"task.{t}" for t in tasks)]
-
-
 def task_onehot(task: str | Sequence[str], tasks: Sequence[str]) -> np.ndarray:
     """A task id -> (T,) one-hot, a list of ids -> (N, T); unknown ids raise."""
     ids = [task] if isinstance(task, str) else list(task)
@@ -62,11 +55,6 @@ def task_onehot(task: str | Sequence[str], tasks: Sequence[str]) -> np.ndarray:
         raise ValueError(f"task(s) {unknown} are not among the rung's training tasks {list(tasks)}")
     onehot = np.eye(len(tasks), dtype=np.float32)[[list(tasks).index(t) for t in ids]]  # (N, T)
     return onehot[0] if isinstance(task, str) else onehot
-
-
-def vision_condition(state: np.ndarray, task: str | Sequence[str], tasks: Sequence[str]) -> np.ndarray:
-    """state (..., 7), task id(s) -> (..., 7 + T) float32 raw vector condition of rung 1."""
-    return np.concatenate([check_state(state), task_onehot(task, tasks)], axis=-1).astype(np.float32)
 
 
 def privileged_condition(state: np.ndarray, env_state: np.ndarray, task: str | Sequence[str],

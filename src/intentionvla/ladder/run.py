@@ -29,8 +29,7 @@ from intentionvla.model.normalization import FeatureStats, Normalizer
 from intentionvla.train.checkpointing import TRAIN_STATE_DIR, TRAINER_JSON
 from intentionvla.train.recipe import RECIPES, Recipe, beside
 
-from .conditions import (ENV_STATE_KEY, check_env_state_names, check_rungs, privileged_condition, privileged_names,
-                         vision_condition, vision_names)
+from .conditions import ENV_STATE_KEY, check_env_state_names, check_rungs, privileged_condition, privileged_names
 from .rung import (RungConfig, RungModel, RungPolicy, is_rung_checkpoint, load_rung, read_rung_config,
                    rung_env_kwargs, rung_extra, save_rung)
 from .vision import FINAL_LAYER, refines
@@ -87,10 +86,9 @@ class LadderConfig:
     config: str = "sim-best"
     recipe: Recipe = field(default_factory=lambda: dataclasses.replace(RECIPES["sim-best"]))
     policy_type: PolicyTypeName = "intentionvla"  # rung 2's policy type: intentionvla, or a baseline by the same recipe
-    # rung 1 (vision): which block of the frozen trunk, and how its map is read (the defaults:
-    # the measured best, 64.2% before the localizer's refinement; the final map read by attention scored 0%)
+    # rung 1 (vision): the block of the frozen trunk its localizer reads (poses estimated by a
+    # head trained on the true poses, read as rung 0 reads them)
     vision_layer: int = 6  # rung 1: the frozen MobileNetV2 block read (6: stride 8, with the localizer head refined in block 3; 18: 1280 channels at stride 32)
-    vision_head: str = "localizer"  # rung 1: localizer (poses estimated by a head trained on the true poses, read as rung 0 reads them) | attention | keypoints
     json: str | None = None  # write the ladder report here
     objects: str | None = None  # YAML objects file merged over sim/objects.yaml for recording and evaluation
     tasks: str | None = None  # YAML tasks file merged over sim/tasks.yaml for recording and evaluation
@@ -98,8 +96,6 @@ class LadderConfig:
     def validate(self) -> None:
         from intentionvla.model.action_space import ACTION_SPACES
         from intentionvla.sim.objects import APPEARANCES
-
-        from .rung import VISION_HEADS
 
         check_rungs(self.rungs)
         for name in ("episodes_per_task", "trials", "steps", "batch_size", "n_noise_samples", "steps_per_chunk",
@@ -110,7 +106,6 @@ class LadderConfig:
             raise ValueError(f"curve values must be >= 1, got {self.curve_steps} / {self.curve_chunks}")
         for name, value, known in (("action-space", self.action_space, ACTION_SPACES),
                                    ("policy-type", self.policy_type, tuple(POLICY_TYPES)),
-                                   ("vision-head", self.vision_head, VISION_HEADS),
                                    ("appearances", self.appearances, APPEARANCES)):
             if value not in known:
                 raise ValueError(f"--{name} must be one of {', '.join(known)}, got {value!r}")
@@ -139,7 +134,7 @@ class RungData:
 
 def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str = "delta",
                    image_cache: str | Path | None = None, progress: bool = True,
-                   vision_layer: int = 6, vision_head: str = "localizer") -> RungData:
+                   vision_layer: int = 6) -> RungData:
     """Every frame of a LeRobot v3.0 dataset -> (the rung's condition, action chunk in
     `action_space`, model.action_space) [+ frozen image tokens, cached at `image_cache`;
     + the localizer's labels when the vision rung localizes]."""
@@ -151,9 +146,8 @@ def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str 
     from .vision import CAMERA
 
     ds = LeRobotV3Dataset(root)
-    localizes = rung == "vision" and vision_head == "localizer"
-    privileged = rung == "privileged" or localizes  # both read rung 0's condition (true poses in training)
-    if privileged:
+    localizes = rung == "vision"  # rung 1 reads rung 0's condition, its poses estimated from the image
+    if rung in ("privileged", "vision"):  # both train on the true poses
         feature = ds.features.get(ENV_STATE_KEY)
         if feature is None:
             raise ValueError(f"{root} has no {ENV_STATE_KEY} (true object poses): rung 0 and the localizing rung 1 "
@@ -168,8 +162,7 @@ def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str 
     labels: dict[str, list[np.ndarray]] = {"state": [], "task": [], "env_state": [], "pixels": []}
     for task, frames in episodes:
         actions, state = frames["action"], frames["observation.state"]
-        conditions.append(privileged_condition(state, frames[ENV_STATE_KEY], [task] * len(actions), tasks)
-                          if privileged else vision_condition(state, [task] * len(actions), tasks))
+        conditions.append(privileged_condition(state, frames[ENV_STATE_KEY], [task] * len(actions), tasks))
         chunks.append(chunk_targets(actions, state[:, :3], horizon, action_space))
         if localizes:
             labels["state"].append(state.astype(np.float32))
@@ -177,14 +170,14 @@ def load_rung_data(rung: str, root: str | Path, horizon: int, action_space: str 
             labels["env_state"].append(frames[ENV_STATE_KEY].astype(np.float32))
             labels["pixels"].append(image_positions(frames[ENV_STATE_KEY], calibration))  # (T, 2, 2)
     data = RungData(np.concatenate(conditions), np.concatenate(chunks), tasks,
-                    privileged_names(tasks) if privileged else vision_names(tasks))
+                    privileged_names(tasks))
     if rung == "vision":
         from .vision import cached_image_tokens
 
         if image_cache is None:
             raise ValueError("the vision rung needs a path for its image-feature cache")
         data.images = cached_image_tokens(root, image_cache, progress=progress, layer=vision_layer,
-                                          refined=refines(vision_head, vision_layer))
+                                          refined=refines(vision_layer))
         data.image_size = int(ds.features[f"observation.images.{CAMERA}"]["shape"][0])
     if localizes:
         data.localizer = {k: np.concatenate(v) for k, v in labels.items()}
@@ -223,7 +216,7 @@ def train_rung(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path,
                       save_every=math.gcd(*cfg.curve_steps) if cfg.curve_steps else 1000,
                       progress=cfg.progress, log_every=50)
     run_config = {"stage": f"ladder-{rung}", "batch_size": cfg.batch_size, "seed": cfg.seed,
-                  **({"vision_layer": cfg.vision_layer, "vision_head": cfg.vision_head} if rung == "vision" else {}),
+                  **({"vision_layer": cfg.vision_layer} if rung == "vision" else {}),
                   "n_noise_samples": cfg.n_noise_samples, "action_space": cfg.action_space,
                   "ddim_init_noise": cfg.ddim_init_noise,
                   "dataset_fingerprint": dataset_fingerprint(dataset)}
@@ -250,16 +243,14 @@ def _train(cfg: LadderConfig, rung: str, dataset: str | Path, out: Path, loop, r
     from intentionvla.train.loop import make_accelerator, run_training
 
     data = load_rung_data(rung, dataset, expert.chunk_size, expert.action_space,
-                          image_cache=out.parent / image_cache_name(cfg.vision_layer,
-                                                                    refines(cfg.vision_head, cfg.vision_layer)),
-                          progress=cfg.progress,
-                          vision_layer=cfg.vision_layer, vision_head=cfg.vision_head)
+                          image_cache=out.parent / image_cache_name(cfg.vision_layer, refines(cfg.vision_layer)),
+                          progress=cfg.progress, vision_layer=cfg.vision_layer)
     normalizer = rung_normalizer(data, dataset, expert)
     images = data.images
     config = RungConfig(rung=rung, condition_names=data.names, tasks=data.tasks, expert=expert,
                         image_tokens=0 if images is None else int(images.shape[1]),
                         image_dim=0 if images is None else int(images.shape[2]), image_size=data.image_size,
-                        vision_layer=cfg.vision_layer, vision_head=cfg.vision_head)
+                        vision_layer=cfg.vision_layer)
     resuming = is_rung_checkpoint(out)
     model = load_rung(out)[0] if resuming else RungModel(config)
     localizer = {k: torch.from_numpy(v) for k, v in (data.localizer or {}).items()}

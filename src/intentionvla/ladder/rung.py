@@ -2,10 +2,8 @@
 action expert (connector + DiT + diffusion), its checkpoint, and its eval-harness policy.
 
     privileged: condition (B, F) --normalize--> --encoder MLP--> tokens (B, N, D)
-    vision:     image tokens (B, T, C) + condition (B, F) --ImageQueryEncoder (cross-attention)
-                or KeypointEncoder (trained conv + spatial softmax)--> tokens (B, N, D)
-                or (head "localizer") image tokens + state + task --ObjectLocalizer--> estimated
-                poses --> rung 0's condition (B, F) --encoder MLP--> tokens (B, N, D)
+    vision:     image tokens (B, T, C) + state + task --ObjectLocalizer--> estimated poses
+                --> rung 0's condition (B, F) --encoder MLP--> tokens (B, N, D)
     tokens --ActionExpert (connector, DiT, DDIM)--> normalized chunk (B, H, A) --unnormalize--> (B, H, A)
 
 The action expert is built from the same `PolicyConfig` fields as IntentionVLA's, so a
@@ -34,11 +32,10 @@ from intentionvla.model.configuration_intentionvla import PolicyConfig
 from intentionvla.model.object_poses.localizer import FINE_MAP_CHANNELS, ObjectLocalizer
 from intentionvla.model.normalization import Normalizer
 
-from .conditions import RUNGS, privileged_condition, task_onehot, vision_condition
+from .conditions import RUNGS, privileged_condition, task_onehot
 from .vision import FINAL_LAYER, image_tokens, refines
 
-RUNG_FORMAT = 2  # 2: the localizer reads cell centres and, on block 6, the refined maps
-VISION_HEADS = ("attention", "keypoints", "localizer")
+RUNG_FORMAT = 3  # 3: the vision rung is read only through its localizer
 CONFIG_FILE, WEIGHTS_FILE, NORMALIZATION_FILE = "rung.json", "model.safetensors", "normalization.json"
 
 
@@ -53,21 +50,18 @@ class RungConfig:
     image_dim: int = 0  # their width (MobileNetV2: 1280)
     camera: str = CAMERA
     image_size: int = IMAGE_SIZE
-    encoder_layers: int = 2  # vision rung: cross-attention blocks of the queries over the image
     vision_layer: int = FINAL_LAYER  # the frozen trunk's block whose map is read (ladder.vision)
-    vision_head: str = "attention"  # "attention" (queries over tokens), "keypoints" (trained conv + spatial
-    # softmax) or "localizer" (poses estimated by a head trained on the true poses, read as rung 0 reads them)
-    keypoints: int = 32
 
     @property
     def localizes(self) -> bool:
-        """A vision rung whose image is read only through its object localizer."""
-        return bool(self.image_tokens) and self.vision_head == "localizer"
+        """A vision rung: its image is read only through its object localizer (poses estimated
+        by a head trained on the true poses, read as rung 0 reads them)."""
+        return bool(self.image_tokens)
 
     @property
     def refined(self) -> bool:
         """Its localizer refines the keypoints in the stride-4 block (ladder.vision.refines)."""
-        return self.localizes and refines(self.vision_head, self.vision_layer)
+        return self.localizes and refines(self.vision_layer)
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "expert": self.expert.to_dict(), "format": RUNG_FORMAT}
@@ -76,64 +70,11 @@ class RungConfig:
     def from_dict(cls, data: dict[str, Any]) -> RungConfig:
         if data.get("format") != RUNG_FORMAT:
             raise ValueError(f"rung checkpoint format {data.get('format')!r} is not {RUNG_FORMAT} (a rung trained "
-                             f"before the localizer changed: train it again, e.g. in a new --out)")
-        if data.get("vision_head", "attention") not in VISION_HEADS:
-            raise ValueError(f"unknown vision head {data.get('vision_head')!r}; known: {', '.join(VISION_HEADS)}")
+                             f"before the vision rung changed: train it again, e.g. in a new --out)")
         if data.get("rung") not in RUNGS:
             raise ValueError(f"unknown rung {data.get('rung')!r}; known: {', '.join(RUNGS)}")
         data = {k: v for k, v in data.items() if k != "format"}
         return cls(**{**data, "expert": PolicyConfig.from_dict(data["expert"])})
-
-
-class ImageQueryEncoder(nn.Module):
-    """N learned queries, told the task and robot state, read frozen image tokens by
-    cross-attention: what the real policy's queries do through the VLM, without language."""
-
-    def __init__(self, condition_dim: int, image_tokens: int, image_dim: int, num_queries: int, width: int,
-                 layers: int, heads: int):
-        super().__init__()
-        self.image_in = nn.Sequential(nn.LayerNorm(image_dim), nn.Linear(image_dim, width))
-        self.image_pos = nn.Parameter(torch.randn(image_tokens, width) * 0.02)
-        self.queries = nn.Parameter(torch.randn(num_queries, width) * 0.02)
-        self.condition_in = nn.Sequential(nn.Linear(condition_dim, width), nn.GELU(), nn.Linear(width, width))
-        block = nn.TransformerDecoderLayer(width, heads, 4 * width, dropout=0.0, batch_first=True, norm_first=True)
-        self.blocks = nn.TransformerDecoder(block, layers)
-
-    def forward(self, condition: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
-        """condition (B, F), image tokens (B, T, C) -> (B, N, D)."""
-        memory = self.image_in(image.float()) + self.image_pos  # (B, T, D)
-        queries = self.queries + self.condition_in(condition)[:, None]  # (B, N, D)
-        return self.blocks(queries, memory)
-
-
-class KeypointEncoder(nn.Module):
-    """A trained conv head on a frozen feature map -> spatial-softmax keypoints (the
-    expected x, y of each of K heat maps, the classic visuomotor bottleneck: positions
-    as numbers) + the condition -> N tokens."""
-
-    def __init__(self, condition_dim: int, image_tokens: int, image_dim: int, num_queries: int, width: int,
-                 keypoints: int, hidden: int):
-        super().__init__()
-        self.grid = int(round(image_tokens ** 0.5))
-        if self.grid * self.grid != image_tokens:
-            raise ValueError(f"keypoints need a square map of tokens, got {image_tokens}")
-        self.num_queries, self.width = num_queries, width
-        self.conv = nn.Sequential(nn.Conv2d(image_dim, 64, 3, padding=1), nn.GELU(),
-                                  nn.Conv2d(64, 64, 3, padding=1), nn.GELU(), nn.Conv2d(64, keypoints, 1))
-        self.log_temperature = nn.Parameter(torch.zeros(()))
-        self.register_buffer("coords", torch.linspace(-1.0, 1.0, self.grid), persistent=False)
-        self.out = nn.Sequential(nn.Linear(2 * keypoints + condition_dim, hidden), nn.GELU(),
-                                 nn.Linear(hidden, num_queries * width))
-
-    def forward(self, condition: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
-        """condition (B, F), image tokens (B, g*g, C) -> (B, N, D)."""
-        b, _, c = image.shape
-        fmap = image.float().transpose(1, 2).reshape(b, c, self.grid, self.grid)  # (B, C, g, g)
-        heat = self.conv(fmap) / self.log_temperature.exp()  # (B, K, g, g)
-        heat = heat.flatten(2).softmax(-1).view_as(heat)
-        x = (heat.sum(2) * self.coords).sum(-1)  # (B, K): expected column
-        y = (heat.sum(3) * self.coords).sum(-1)  # (B, K): expected row
-        return self.out(torch.cat([x, y, condition], dim=-1)).view(b, self.num_queries, self.width)
 
 
 class RungModel(nn.Module):
@@ -146,29 +87,18 @@ class RungModel(nn.Module):
         self.localizer = (ObjectLocalizer(config.image_tokens, config.image_dim, len(config.tasks),
                                           fine_channels=FINE_MAP_CHANNELS if config.refined else 0)
                           if config.localizes else None)
-        if config.image_tokens and config.vision_head == "keypoints":
-            self.encoder = KeypointEncoder(len(config.condition_names), config.image_tokens, config.image_dim,
-                                           n, d, config.keypoints, config.encoder_hidden)
-        elif config.image_tokens and not config.localizes:
-            self.encoder = ImageQueryEncoder(len(config.condition_names), config.image_tokens, config.image_dim,
-                                             n, d, config.encoder_layers, e.num_heads)
-        else:
-            self.encoder = nn.Sequential(nn.Linear(len(config.condition_names), config.encoder_hidden), nn.GELU(),
-                                         nn.Linear(config.encoder_hidden, n * d))
+        self.encoder = nn.Sequential(nn.Linear(len(config.condition_names), config.encoder_hidden), nn.GELU(),
+                                     nn.Linear(config.encoder_hidden, n * d))
         self.action_expert = ActionExpert.from_config(e, vlm_dim=d)
 
-    def tokens(self, condition: torch.Tensor, image: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, F) normalized condition [+ (B, T, C) image tokens] -> (B, N, D) condition tokens."""
-        if self.config.image_tokens and not self.config.localizes:
-            if image is None:
-                raise ValueError(f"the {self.config.rung} rung reads image tokens: pass them")
-            return self.encoder(condition, image)
+    def tokens(self, condition: torch.Tensor) -> torch.Tensor:
+        """(B, F) normalized condition -> (B, N, D) condition tokens."""
         return self.encoder(condition).view(-1, self.num_tokens, self.token_dim)
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Diffusion MSE of batch {"condition" (B, F), ["image" (B, T, C),] "actions" (B, H, A)}
-        [+ the localizer's loss on "image", "state" (B, 7), "task" (B,), "env_state" (B, 10), "pixels" (B, 2, 2)]."""
-        loss = self.action_expert.loss(self.tokens(batch["condition"], batch.get("image")), batch["actions"],
+        """Diffusion MSE of batch {"condition" (B, F), "actions" (B, H, A)} [+ the localizer's
+        loss on "image" (B, T, C), "state" (B, 7), "task" (B,), "env_state" (B, 10), "pixels" (B, 2, 2)]."""
+        loss = self.action_expert.loss(self.tokens(batch["condition"]), batch["actions"],
                                        int(batch.get("n_noise_samples", 1)))
         if self.localizer is not None:
             onehot = nn.functional.one_hot(batch["task"], len(self.config.tasks)).float()  # the selector
@@ -180,10 +110,9 @@ class RungModel(nn.Module):
     def loss_weight(batch: dict[str, Any]) -> int:
         return int(batch["actions"].shape[0])
 
-    def sample(self, condition: torch.Tensor, image: torch.Tensor | None = None,
-               generator: torch.Generator | None = None) -> torch.Tensor:
-        """(B, F) normalized condition [+ (B, T, C) image tokens] -> (B, H, A) normalized actions."""
-        return self.action_expert.sample(self.tokens(condition, image), generator=generator)
+    def sample(self, condition: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """(B, F) normalized condition -> (B, H, A) normalized actions."""
+        return self.action_expert.sample(self.tokens(condition), generator=generator)
 
 
 def rung_env_kwargs(config: RungConfig) -> dict[str, Any]:
@@ -267,8 +196,6 @@ class RungPolicy(SeededPolicy):
             state = np.asarray(obs["state"], dtype=np.float32)
             env_state = self.model.localizer.predict(image, torch.from_numpy(state)[None], onehot)[0].numpy()
             return privileged_condition(state, env_state, info["task"], config.tasks)
-        if config.rung == "vision":
-            return vision_condition(obs["state"], info["task"], config.tasks)
         if "environment_state" not in info:
             raise ValueError("the privileged rung needs info['environment_state'] (IntentionSimEnv provides it)")
         env_state = self.perturbed(np.asarray(info["environment_state"], dtype=np.float64))
@@ -302,7 +229,7 @@ class RungPolicy(SeededPolicy):
             image = image_tokens(self.image_encoder, np.asarray(observation["image"])[None],
                                  self.model.config.vision_layer, self.model.config.refined)  # (1, T, C)
         cond = self.normalizer.normalize("condition", self.condition(obs, info, image))
-        normalized = self.model.sample(torch.from_numpy(np.asarray(cond, dtype=np.float32))[None], image, generator)
+        normalized = self.model.sample(torch.from_numpy(np.asarray(cond, dtype=np.float32))[None], generator)
         actions = np.asarray(self.normalizer.unnormalize("action", normalized[0].numpy()), dtype=np.float32)
         if self.model.config.expert.binary_gripper:
             actions = snap_gripper(actions)

@@ -31,12 +31,12 @@ BATCH = 64
 FINAL_LAYER = 18  # MobileNetV2Features.features[18]: the 1280-channel map
 
 
-def refines(vision_head: str, layer: int) -> bool:
-    """Does a rung-1 head read the refined localizer's maps (model.object_poses.localizer.pose_maps, the
-    policy's object_poses head)? The localizer on block 6, the block those maps build on."""
+def refines(layer: int) -> bool:
+    """Does rung 1's localizer read the refined maps (model.object_poses.localizer.pose_maps, the
+    policy's object_poses head)? On block 6, the block those maps build on."""
     from intentionvla.model.object_poses.localizer import POSE_MAP_LAYER
 
-    return vision_head == "localizer" and layer == POSE_MAP_LAYER
+    return layer == POSE_MAP_LAYER
 
 
 def image_tokens(encoder: torch.nn.Module, images: np.ndarray, layer: int = FINAL_LAYER,

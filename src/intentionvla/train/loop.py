@@ -354,7 +354,7 @@ def _reseed_other_ranks(seed: int, rank: int, step: int) -> None:
 # Settings that must not change when resuming (others, like --steps, may).
 _RESUME_KEYS = ("stage", "batch_size", "grad_accum", "seed", "policy_type", "preset", "lora",
                 "train_vlm", "train_queries", "drop", "format_weights", "action_space",
-                "ddim_init_noise", "vision_layer", "vision_head", "estimated_poses", "frame_stride")
+                "ddim_init_noise", "vision_layer", "frame_stride")
 
 
 def _check_same_run(saved: dict, now: dict, allow_dataset_change: bool = False) -> None:

@@ -26,7 +26,6 @@ from torch import nn
 from intentionvla.model import load_policy, save_policy
 from intentionvla.core.execution import execution_extra
 from intentionvla.model.inputs import check_free_text
-from intentionvla.model.object_poses import pose_condition
 
 from .checkpointing import has_train_state
 from .data import SampleOrder, Stage2Dataset, dataset_fingerprint
@@ -54,9 +53,6 @@ class Stage2Config(LoopConfig):
     n_noise_samples: int = 1  # noise draws per VLM feature per step (CogACT style)
     cache_batch_size: int = 16  # batch size of the feature-caching pass
     camera: str | None = None  # None: the stage-1 checkpoint's (PolicyConfig.camera); another one is an error
-    # object_poses: the share of samples whose DiT pose tokens come from the localizer's own
-    # (detached) estimate instead of the true poses, so the DiT learns the estimates' errors
-    estimated_poses: float = 0.0
     frame_stride: int = 1  # train on every k-th frame of each episode (1: all; the caches cost k times less)
     # object_poses: "text" names the objects from the instruction by a sentence encoder
     # (model.object_poses.namer), fitted here before the first step on the dataset's instructions (each
@@ -80,8 +76,7 @@ class Stage2Config(LoopConfig):
         return not (self.train_vlm or self.train_queries)
 
     def run_config(self) -> dict[str, Any]:
-        keep = ("train_vlm", "train_queries", "n_noise_samples", "seed", "batch_size", "grad_accum",
-                "estimated_poses", "frame_stride")
+        keep = ("train_vlm", "train_queries", "n_noise_samples", "seed", "batch_size", "grad_accum", "frame_stride")
         # set only when given, so runs from before them resume
         optional = {k: getattr(self, k) for k in ("namer", "text_encoder") if getattr(self, k)}
         if self.pose_labels != "environment_state":  # runs from before the option read the true poses
@@ -96,10 +91,10 @@ class DiffusionObjective(nn.Module):
     with object_poses also "pose_maps", "raw_state", "env_state", "pixels",
     "pose_condition" and "objects" (object_pose_labels), and the head's loss is added."""
 
-    def __init__(self, policy, n_noise_samples: int = 1, backbone_frozen: bool = True, estimated_poses: float = 0.0):
+    def __init__(self, policy, n_noise_samples: int = 1, backbone_frozen: bool = True):
         super().__init__()
         self.policy, self.n_noise_samples = policy, n_noise_samples
-        self.backbone_frozen, self.estimated_poses = backbone_frozen, estimated_poses
+        self.backbone_frozen = backbone_frozen
 
     def train(self, mode: bool = True) -> "DiffusionObjective":
         super().train(mode)
@@ -118,16 +113,8 @@ class DiffusionObjective(nn.Module):
         head = self.policy.object_poses
         if head is None:
             return self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"))
-        # the DiT reads the true poses' tokens (teacher forcing), or for a share of the samples
-        # the localizer's estimate (told the true objects); the localizer learns to estimate them
-        condition = batch["pose_condition"]  # (B, 25)
-        if self.estimated_poses > 0:
-            estimate = head.localizer.predict(batch["pose_maps"].float(), batch["raw_state"],
-                                              head.selector(batch["objects"]))  # (B, 10), no gradient
-            estimated = torch.from_numpy(pose_condition(batch["raw_state"].cpu().numpy(), estimate.cpu().numpy()))
-            use = torch.rand(condition.shape[0], 1, device=condition.device) < self.estimated_poses
-            condition = torch.where(use, estimated.to(condition.device), condition)
-        tokens = head.tokens(condition)
+        # the DiT reads the labelled poses' tokens (teacher forcing); the localizer learns to estimate them
+        tokens = head.tokens(batch["pose_condition"])  # (B, 25) -> (B, N, D_diff)
         loss = self.policy.action_loss(feats, batch["actions"], self.n_noise_samples, batch.get("state"),
                                        pose_tokens=tokens)
         return loss + head.loss(batch["pose_maps"].float(), self.policy.selector_states(prompt),
@@ -164,8 +151,6 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
         raise ValueError("--init (a stage-1 checkpoint) is required")
     if cfg.n_noise_samples < 1 or cfg.cache_batch_size < 1:
         raise ValueError("--n-noise-samples and --cache-batch-size must be >= 1")
-    if not 0.0 <= cfg.estimated_poses <= 1.0:
-        raise ValueError(f"--estimated-poses is a share of the samples, in [0, 1]; got {cfg.estimated_poses}")
     if cfg.steps_per_chunk < 1:
         raise ValueError(f"--steps-per-chunk must be >= 1, got {cfg.steps_per_chunk}")
     if cfg.namer not in ("", "text", "reasoning"):
@@ -181,9 +166,8 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
     loaded = load_policy(out if resuming else cfg.init, device=accelerator.device)
     policy = loaded.policy
     pcfg = policy.config
-    for flag, given in (("--estimated-poses", cfg.estimated_poses), ("--namer", cfg.namer)):
-        if given and pcfg.pose is None:
-            raise ValueError(f"{flag} needs the pose head; {cfg.init} was built without a pose head (PolicyConfig.pose)")
+    if cfg.namer and pcfg.pose is None:
+        raise ValueError(f"--namer needs the pose head; {cfg.init} was built without a pose head (PolicyConfig.pose)")
     if cfg.train_queries and policy.uses_prefix:
         raise ValueError(f"--train-queries: {cfg.init} is a {pcfg.policy_type} policy, whose expert has no queries "
                          f"(--train-vlm trains its VLM)")
@@ -268,8 +252,7 @@ def run_stage2(cfg: Stage2Config, dataset: Stage2Dataset | None = None, normaliz
 
     policy.action_expert.train()
     return run_training(
-        config=cfg, objective=DiffusionObjective(policy, cfg.n_noise_samples, not cfg.train_vlm,
-                                                          cfg.estimated_poses), named_params=named,
+        config=cfg, objective=DiffusionObjective(policy, cfg.n_noise_samples, not cfg.train_vlm), named_params=named,
         order=SampleOrder(len(dataset), cfg.seed), make_batch=make_batch,
         save_checkpoint=save_checkpoint, run_config={**run_config, "cache": fingerprint["samples"]},
         accelerator=accelerator, carry=(CACHE_DIR,),
