@@ -75,7 +75,6 @@ class Recipe:
     stage2_warmup_steps: int = 200
     stage2_noise_samples: int = 1
     stage2_frame_stride: int = 2  # stage 2 trains on every k-th frame of each episode
-    estimated_poses: float = 0.0  # share of stage-2 samples whose DiT reads the localizer's estimate, not the labels
     # the pose head's labels: "annotation" (the sidecar's poses read from the robot state in
     # hindsight: any LeRobot dataset) or "environment_state" (the simulator's true poses)
     pose_labels: str = "annotation"
@@ -136,6 +135,10 @@ def _paper_stage1() -> dict[str, Any]:
 _PAPER = dict(object_poses=False, pose_namer="vlm", use_state=False, stage1_steps=600, stage2_steps=5600,
               stage2_frame_stride=1, **_paper_stage1())
 
+# The demo's stage 1 learns the pair its reasoning names at 4x the default learning rate
+# (at 1e-4 it named the right pair on 14 / 19 / 14 of 24 dev first frames, at 4e-4 on 24 / 24 / 17).
+_DEMO_STAGE1 = dict(stage1_lr=4e-4)
+
 # The named recipes (docs/training.md says what each needs and how it scores):
 #   tiny: every stage at toy scale on the random tiny backbone, minutes (the slow tests);
 #   demo: `make demo`'s, the default: the small pretrained backbone's first 2 LM layers, a
@@ -154,8 +157,8 @@ RECIPES: dict[str, Recipe] = {
     "tiny": Recipe(preset="tiny", object_poses=False, pose_namer="vlm", use_state=False, stage1_steps=2,
                    stage2_steps=2, stage2_batch_size=4, stage2_warmup_steps=0, stage2_frame_stride=1,
                    **_paper_stage1()),
-    "demo": Recipe(),
-    "text-namer": Recipe(pose_namer="text", stage1_counterfactual_pairs=0.0),
+    "demo": Recipe(**_DEMO_STAGE1),
+    "text-namer": Recipe(pose_namer="text", stage1_counterfactual_pairs=0.0, **_DEMO_STAGE1),
     "demo-8-layers": Recipe(lm_layers=8, stage1_steps=100, stage2_steps=2000, pose_namer="vlm", **_paper_stage1()),
     "reads-scene": Recipe(pose_namer="vlm", stage2_steps=2000, stage1_counterfactual_pairs=0.0),
     "sim-best": Recipe(lm_layers=8, pose_namer="vlm", stage1_steps=300, stage2_steps=4000, stage2_frame_stride=1,
@@ -211,7 +214,7 @@ def stage2_config(recipe: Recipe, dataset: Path, init: Path, out: Path, train_vl
         out=str(out), dataset=str(dataset), init=str(init), steps=recipe.stage2_steps, train_vlm=train_vlm,
         batch_size=recipe.stage2_batch_size, n_noise_samples=recipe.stage2_noise_samples, lr=recipe.stage2_lr,
         warmup_steps=recipe.stage2_warmup_steps, frame_stride=recipe.stage2_frame_stride, seed=recipe.seed,
-        mixed_precision=recipe.mixed_precision, estimated_poses=recipe.estimated_poses,
+        mixed_precision=recipe.mixed_precision,
         namer="" if recipe.pose_namer == "vlm" else recipe.pose_namer, text_encoder=recipe.text_encoder,
         pose_labels=recipe.pose_labels, steps_per_chunk=recipe.steps_per_chunk, resume=True, progress=progress,
         save_every=SAVE_EVERY)
