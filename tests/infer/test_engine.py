@@ -190,7 +190,7 @@ def test_one_chunk_from_the_engine_through_the_policy_to_the_executor(engine, im
     reply = CheckpointPolicy(engine).infer({"image": image, "instruction": INSTRUCTION, "state": state, "seed": 0})
     chunk = reply["chunk"]
     assert chunk.targets is None and chunk.actions.shape == chunk.normalized.shape == (16, 7)
-    assert reply["actions"] is chunk.actions  # the plain reply's arrays are the chunk's own
+    assert "actions" not in reply and "targets" not in reply  # the chunk is the reply's one form
     raw = engine.normalizer.unnormalize("action", chunk.normalized)  # the gripper is snapped after this
     np.testing.assert_allclose(raw[:, :6], chunk.actions[:, :6], atol=1e-6)
     scheduler = ActionScheduler()

@@ -47,7 +47,6 @@ def run(args: InferConfig) -> int:
     from intentionvla.data.lerobot_v3 import LeRobotV3Dataset
 
     from .engine import InferenceEngine
-    from .policy import chunk_reply
 
     dataset = LeRobotV3Dataset(args.dataset)
     try:
@@ -66,7 +65,7 @@ def run(args: InferConfig) -> int:
     engine = InferenceEngine.from_checkpoint(args.policy, device=args.device, dtype=args.dtype, **grammar)
     engine.warmup(args.warmup)
     result = engine.infer(item[image_key], instruction, state, reasoning=args.reasoning, seed=args.seed)
-    recorded = _recorded_chunk(dataset, args.episode, args.frame, len(result.actions))
+    recorded = _recorded_chunk(dataset, args.episode, args.frame, len(result.chunk))
     report = {
         "policy": str(args.policy),
         "policy_type": engine.config.policy_type,
@@ -78,7 +77,7 @@ def run(args: InferConfig) -> int:
         "constrained": engine.constrained,
         "decode_steps": result.decode_steps,
         # in the recorded convention (a relative policy's targets as the deltas that reach them)
-        "actions": chunk_reply(result, state)["actions"].tolist(),
+        "actions": result.chunk.actions.tolist(),
         "recorded_actions": recorded.tolist(),
         "timing": result.timing,
     }

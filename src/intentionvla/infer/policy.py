@@ -12,12 +12,10 @@ from ..core.policy import SeededPolicy
 from .engine import InferenceEngine, InferenceResult
 
 
-def chunk_reply(result: InferenceResult, state: Any = None) -> dict[str, Any]:
+def chunk_reply(result: InferenceResult) -> dict[str, Any]:
     """An engine result -> the reply of core.policy: the engine's `ActionChunk` as is under
-    "chunk", its arrays ("actions": per-step actions, a relative policy's open-loop deltas;
-    "targets": its world-frame targets) for readers of the plain reply (`intentionvla infer`),
-    the reasoning and the timing. `state` is not read (the chunk holds its targets)."""
-    return {"chunk": result.chunk, **result.chunk.wire(), "reasoning": str(result.reasoning),
+    "chunk", the reasoning and the timing."""
+    return {"chunk": result.chunk, "reasoning": str(result.reasoning),
             "timing": {k: float(v) for k, v in result.timing.items()},
             "stop_reason": result.stop_reason, "decode_steps": int(result.decode_steps)}
 
