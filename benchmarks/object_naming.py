@@ -233,15 +233,15 @@ def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, st
         raise SystemExit(f"{policy_path} was built without a pose head: it estimates no poses")
     env = _RecordingEnv(make_env({"cameras": (policy.camera,)}))
     calls: list[tuple[np.ndarray, np.ndarray]] = []  # (estimate (10,), truth (10,)) per policy call
-    estimate = head.estimate
+    localizer = head.localizer  # every namer's poses come from its predict
 
     def recorded(*args, **kwargs):
-        poses = estimate(*args, **kwargs)  # (1, 10) as the env state's layout
+        poses = type(localizer).predict(localizer, *args, **kwargs)  # (1, 10) as the env state's layout
         truth = np.asarray(env.infos[-1]["environment_state"], dtype=np.float64)  # (10,)
         calls.append((poses[0].cpu().numpy(), truth))
         return torch.from_numpy(truth[None]).to(poses) if oracle_poses else poses
 
-    head.estimate = recorded
+    localizer.predict = recorded
     steps_per_chunk, steps_from = steps_per_chunk_for(policy_path, steps_per_chunk)
     stages: dict[str, Counter] = defaultdict(Counter)
     rows = []
@@ -262,7 +262,7 @@ def along_policy(policy_path: str, suites: list[str], trials: int, seed: int, st
                          # the gripper site's height above the table when it first closed on the target
                          "grasp_height_mm": None if first is None else round(1000 * float(env.states[first][2]), 1)})
     finally:
-        head.estimate = estimate
+        del localizer.predict
         env.close()
     return {"stages": {suite: dict(c) for suite, c in stages.items()}, "trials": rows,
             "steps_per_chunk": steps_per_chunk, "steps_per_chunk_from": steps_from}
