@@ -17,7 +17,7 @@ from intentionvla.annotate.formats import (
     reasoning_for, render_stage1_samples)
 from intentionvla.annotate.intention import OpenAIReasoner, ResponseCache
 from intentionvla.core.atomic import TMP_MARK
-from intentionvla.core.grammar import is_compact
+from intentionvla.core.grammar import is_compact, named_pair
 from intentionvla.core.policy_types import STAGE1_FORMATS
 from intentionvla.core.prompts import prompt_for
 from intentionvla.annotate.pipeline import AnnotationPipeline, open_dataset
@@ -175,6 +175,8 @@ def test_stage1_samples_and_ablation_switches(synthetic):
     assert len(compact) == 165 and compact[(0, 0)] == "phone to hand: move forward left down to phone"  # the pair leads
     ecot = reasoning_for(synthetic, "ecot")
     assert ecot[(1, 3)].startswith('1. The user says: "I want to call my friend (1)"') and "actions" in ecot[(1, 3)]
+    assert ecot[(1, 3)].endswith("\n" + compact[(1, 3)])  # the chain ends with the paired move
+    assert named_pair(ecot[(1, 3)]) == ("phone", "hand")  # whose pair ECoT's pose head locates
     sample = full[0]
     assert sample.prompt == prompt_for(sample.kind, "I want to call my friend (0)")
 

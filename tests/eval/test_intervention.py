@@ -23,6 +23,9 @@ def test_the_edit_swaps_only_the_object_the_arm_goes_to():
     chain = "The user wants to glue paper. The glue stick is at [10, 20]. move left to glue stick"
     assert edit_reasoning(chain, "glue_stick", "rag", "hand") == \
         "The user wants to glue paper. The rag is at [10, 20]. move left to rag"
+    ecot = "1. The glue stick fixes the paper.\nglue stick [1, 2, 3, 4].\nglue stick to hand: move left to glue stick"
+    assert edit_reasoning(ecot, "glue_stick", "rag", "hand") == \
+        "1. The rag fixes the paper.\nrag [1, 2, 3, 4].\nrag to hand: move left to rag"  # every line, the pair too
 
 
 def test_the_substitute_is_a_graspable_distractor_of_the_scene_drawn_from_the_seed():

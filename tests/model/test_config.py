@@ -75,7 +75,7 @@ def test_the_pose_head_round_trips_nested():
                             "readout": "per-object"}
     assert PolicyConfig.from_dict(data) == cfg
     assert PolicyConfig.from_dict(PolicyConfig().to_dict()).pose is None  # no head
-    with pytest.raises(ValueError, match="reads the pair the compact reasoning names"):
+    with pytest.raises(ValueError, match="reads the pair the policy's reasoning names; a action-only policy decodes none"):
         PolicyConfig(policy_type="action-only", pose=PoseHeadConfig(objects=["phone", "hand"],
                                                                     namer="reasoning")).validate()
     with pytest.raises(ValueError, match="pose head needs state_dim 7"):

@@ -230,6 +230,8 @@ def test_the_pair_the_reasoning_names_drives_the_pose_condition(image):
 
     phone = tokens("phone to hand: move left to phone")
     assert torch.equal(phone, tokens("phone to hand: move up to hand", instruction="I need to write"))
+    chain = "1. The user needs to call.\n2. The phone serves it.\nphone [1, 2, 3, 4].\nphone to hand: move left to phone"
+    assert torch.equal(phone, tokens(chain))  # a chain (ECoT's) names the pair of its last line
     marker = tokens("marker to hand: move left to marker")
     assert not torch.allclose(phone, marker, atol=1e-4)  # the reasoning's target moves the condition
     head = posed.object_poses
@@ -241,5 +243,5 @@ def test_the_pair_the_reasoning_names_drives_the_pose_condition(image):
     assert torch.equal(unnamed, told_nothing) and not torch.allclose(unnamed, phone, atol=1e-4)
     with pytest.raises(ValueError, match="pass one reasoning text per image"):
         posed.pose_tokens(pixels, state, prompt[:1], ["give me the phone"])
-    with pytest.raises(ValueError, match="reads the pair the compact reasoning names"):
+    with pytest.raises(ValueError, match="reads the pair the policy's reasoning names; a action-only policy decodes none"):
         build_tiny_policy("action-only", TEXTS, pose={"objects": ["phone", "hand"], "namer": "reasoning"})

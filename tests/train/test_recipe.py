@@ -43,9 +43,11 @@ def test_the_default_learns_the_pair_from_the_words_and_baselines_name_from_thei
     assert stage1_config(RECIPES["demo"], tmp_path / "ds", tmp_path / "s1").counterfactual_pairs == 1.0
     assert stage1_config(RECIPES["text-namer"], tmp_path / "ds", tmp_path / "s1").counterfactual_pairs == 0.0
     assert for_policy_type(RECIPES["demo"], "intentionvla") == RECIPES["demo"]
-    for baseline in ("action-only", "pi0", "ecot"):  # no paired compact reasoning: the classifier over its states
+    for baseline in ("action-only", "pi0"):  # no reasoning: the classifier over its states
         own = for_policy_type(RECIPES["demo"], baseline)
         assert (own.pose_namer, own.stage1_counterfactual_pairs) == ("vlm", 0.0)
+    ecot = for_policy_type(RECIPES["demo"], "ecot")  # its chain ends with the pair: it names them itself
+    assert (ecot.pose_namer, ecot.stage1_counterfactual_pairs) == ("reasoning", 0.0)
     assert for_policy_type(RECIPES["text-namer"], "action-only").pose_namer == "text"  # a named option stays
 
 

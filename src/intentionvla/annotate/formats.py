@@ -59,8 +59,10 @@ def spatial_text(row: dict) -> str:
 
 
 def ecot_text(row: dict) -> str:
-    """The ECoT baseline's full chain (intention + spatial), generated before actions."""
-    return f"{intention_text(row)}\n{spatial_text(row)}"
+    """The ECoT baseline's full chain, generated before actions: the intention, the spatial
+    line, then the paired compact move (what moves, where it goes: the pair its pose head
+    locates, core.grammar.named_pair)."""
+    return f"{intention_text(row)}\n{spatial_text(row)}\n{compact_text_of(row)}"
 
 
 def compact_text_of(row: dict) -> str:

@@ -11,6 +11,8 @@ A policy whose pose head finds the objects its reasoning names (PolicyConfig.pos
     <target> to <destination>: move <direction> to <object>      (`paired_text`, `named_pair`,
                                                                    `paired_phrases`)
 
+ECoT's chain ends with that line, so its pose head reads the pair from the chain it generates.
+
 Directions are in the robot base frame (REP-103: +x forward, +y left, +z up). Objects are
 named in words, lower case (`humanize`: "pencil_box" -> "pencil box").
 """
@@ -77,8 +79,9 @@ def paired_text(target: str, destination: str, phrase: str) -> str:
 
 
 def named_pair(text: str) -> tuple[str, str] | None:
-    """(target, destination) a paired reasoning names, or None for any other text."""
-    match = _PAIR.match(text)
+    """(target, destination) a paired reasoning names, or None for any other text. A chain of
+    several lines (ECoT's, annotate.formats.ecot_text) names the pair its last line names."""
+    match = _PAIR.match(text.rstrip("\n").rpartition("\n")[2])
     if match is None or not is_compact(match["phrase"]):
         return None
     return match["target"], match["destination"]

@@ -39,6 +39,12 @@ class PolicyType:
         return self.reasoning is not None
 
     @property
+    def names_pair(self) -> bool:
+        """Does its reasoning name what moves and where it goes (core.grammar.named_pair): the
+        compact reasoning and ECoT's chain, which ends with it."""
+        return self.reasoning in ("compact", "ecot")
+
+    @property
     def prompt_template(self) -> str:
         """The user turn of the action path: the reasoning format's prompt, or the bare instruction."""
         return PROMPTS[self.reasoning] if self.reasoning else INSTRUCTION_ONLY
@@ -47,7 +53,7 @@ class PolicyType:
 POLICY_TYPES: dict[str, PolicyType] = {t.name: t for t in (
     # reasoning -> queries -> DiT (the paper's method): the compact reasoning, under its grammar
     PolicyType("intentionvla", "compact", STAGE1_FORMATS, 32, grammar=True),
-    # the embodied chain of thought (intention + spatial) before the actions
+    # the embodied chain of thought (intention + spatial + the paired move) before the actions
     PolicyType("ecot", "ecot", ("ecot",), 256, grammar=False),
     # CogACT-style: the queries follow the instruction, no reasoning
     PolicyType("action-only", None, STAGE1_FORMATS, 0, grammar=False),

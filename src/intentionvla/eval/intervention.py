@@ -44,6 +44,9 @@ def edit_reasoning(text: str, target: str, substitute: str, placement: str) -> s
     """`text` with the object it sends the arm to (see the module doc) named `substitute`;
     a paired reasoning ("phone to hand: move ... to phone") also gets it as its target."""
     target, substitute, placement = humanize(target), humanize(substitute), humanize(placement)
+    chain, newline, last = text.rpartition("\n")
+    if newline:  # a chain (ECoT's): its lines one by one, the last one the paired move
+        return f"{edit_reasoning(chain, target, substitute, placement)}\n{edit_reasoning(last, target, substitute, placement)}"
     pair = named_pair(text)
     if pair is not None:
         moved = pair[0] if pair[0] == placement else substitute

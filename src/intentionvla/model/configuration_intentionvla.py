@@ -165,8 +165,8 @@ class PolicyConfig:
         _check_choice("action_space", self.action_space, ACTION_SPACES)
         if self.pose is not None:
             self.pose.validate()
-            if self.pose.namer == "reasoning" and self.kind.reasoning != "compact":
-                raise ValueError(f"pose.namer 'reasoning' reads the pair the compact reasoning names; a "
+            if self.pose.namer == "reasoning" and not self.kind.names_pair:
+                raise ValueError(f"pose.namer 'reasoning' reads the pair the policy's reasoning names; a "
                                  f"{self.policy_type} policy decodes none")
             if self.state_dim != STATE_DIM or self.image_shape[0] != self.image_shape[1] or self.image_shape[0] % 8:
                 raise ValueError(f"the pose head needs state_dim {STATE_DIM} (the end-effector pose) and a square "

@@ -221,13 +221,17 @@ def stage2_config(recipe: Recipe, dataset: Path, init: Path, out: Path, train_vl
 
 
 def for_policy_type(recipe: Recipe, policy_type: str) -> Recipe:
-    """The recipe as a policy type trains it: one whose reasoning is not the paired compact
-    one (action-only, pi0, ECoT) names the pose head's objects from its own VLM states (the
-    classifier, pose namer "vlm") where the recipe has the reasoning name them."""
+    """The recipe as a policy type trains it: one that writes no reasoning (action-only, pi0)
+    names the pose head's objects from its own VLM states (the classifier, pose namer "vlm")
+    where the recipe has the reasoning name them; ECoT names them from the chain it generates.
+    The counterfactual pairs are compact samples: only the compact reasoning trains on them."""
     from intentionvla.core.policy_types import get_policy_type
 
-    if recipe.pose_namer == "reasoning" and get_policy_type(policy_type).reasoning != "compact":
-        return dataclasses.replace(recipe, pose_namer="vlm", stage1_counterfactual_pairs=0.0)
+    kind = get_policy_type(policy_type)
+    if recipe.pose_namer == "reasoning" and not kind.names_pair:
+        recipe = dataclasses.replace(recipe, pose_namer="vlm")
+    if kind.reasoning != "compact" and recipe.stage1_counterfactual_pairs:
+        recipe = dataclasses.replace(recipe, stage1_counterfactual_pairs=0.0)
     return recipe
 
 
