@@ -26,6 +26,10 @@ runs them): at every policy call the poses its head fed the action expert agains
 ones, and whether the target was held at each control step; each failed trial is put at
 the first stage it fails (FAILURE_STAGES), with the gripper's height when it first closed
 on the target (the scripted expert closes at 16.5 mm on the phone: docs/results.md section 23).
+A head trained on the annotation's poses (`--pose-labels annotation`, the demo's) learns
+where the gripper grasped and released in hindsight, a fixed offset from the simulator's
+body poses (about 1.7 cm for the target, +5.3 cm in height above a hand): its errors here
+include that offset, and its "not found" stages mean no more than the offset says.
 `--oracle-poses` (with --along-policy): the head's estimate is replaced by the simulator's
 true poses of the task's two objects at every call, so the action expert acts on perfect
 object names and poses: the ladder's oracle for tasks rung 0 cannot run (rung 0 reads a
