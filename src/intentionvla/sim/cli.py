@@ -79,13 +79,13 @@ class VideoConfig(CatalogFiles):
 class RecordConfig(ExpertSettings):
     """Record scripted-expert demonstrations as a LeRobot v3.0 dataset."""
 
-    episodes_per_task: int
-    out: str
-    suite: str = "train"
-    seed: int = 0
-    workers: int = 1
+    episodes_per_task: int  # expert episodes recorded per task of the suite
+    out: str  # the new dataset's folder (LeRobot v3.0)
+    suite: str = "train"  # the suite whose tasks are recorded (`intentionvla sim tasks`)
+    seed: int = 0  # the base seed every episode's scene seed derives from (with its task, instruction and slot)
+    workers: int = 1  # recording processes
     only_tasks: comma_separated(str) | None = None  # comma-separated subset of the suite's tasks
-    image_size: int = IMAGE_SIZE
+    image_size: int = IMAGE_SIZE  # camera frames are this many pixels square
     cameras: comma_separated(str, "CAMERA,...") = field(default_factory=lambda: [CAMERA])  # comma-separated: front[,wrist]
     action_noise: float = 0.0  # std (m) of noise injected into the executed position deltas, labels stay the expert's (DART: demonstrations that show how to recover; 0 = none)
     appearances: Literal[APPEARANCES] = "fixed"  # 'varied': the hand takes one of its appearances in objects.yaml per episode (other people's hands: skin tone, left / right, finger pose, a sleeved forearm); 'fixed': always the first
