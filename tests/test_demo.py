@@ -66,7 +66,7 @@ def test_a_named_config_sets_the_defaults_and_flags_override_it():
     assert paper == DEMO_CONFIGS["paper-tiny"] and paper.preset == "tiny" and not paper.object_poses
     tuned = _parse(["--config=paper-tiny", "--stage2-steps", "100", "--object-poses"])
     assert (tuned.preset, tuned.episodes_per_task, tuned.stage2_steps, tuned.object_poses) == ("tiny", 4, 100, True)
-    assert _parse([]) == DEMO_CONFIGS["demo"] and _parse(["--preset", "tiny"]).episodes_per_task == 20  # backbone only
+    assert _parse([]) == DEMO_CONFIGS["demo"] and _parse(["--preset", "tiny"]).episodes_per_task == 40  # backbone only
     assert (_parse([]).stage2_steps, _parse(["--config", "demo-8-layers"]).stage2_steps) == (1600, 2000)
     assert _parse([]).appearances == "varied" and _parse([]).stage2_frame_stride == 2
     assert _parse(["--stage1-format-weights.spatial", "3"]).stage1_format_weights["spatial"] == 3.0

@@ -38,7 +38,7 @@ class DemoConfig(Recipe):
     printed as the command a user would type. `--config NAME` starts from a named recipe
     (train.recipe.RECIPES: tiny, demo, text-namer, demo-8-layers, reads-scene, sim-best,
     paper, paper-tiny, qwen2.5-vl) and its recording and evaluation settings; any flag then
-    overrides it. The defaults are `make demo`'s: the `demo` recipe on 20 demonstrations per
+    overrides it. The defaults are `make demo`'s: the `demo` recipe on 40 demonstrations per
     task with five hand looks, evaluated on the dev and the test suites."""
 
     out: str = "outputs/demo"  # output root
@@ -63,8 +63,10 @@ def _demo(recipe: str, **settings: Any) -> DemoConfig:
 DEMO_CONFIGS = {
     "tiny": _demo("tiny", appearances="fixed", episodes_per_task=1, image_size=112, trials=1, workers=1,
                   test_suites=""),
-    "demo": _demo("demo"),
-    "text-namer": _demo("text-namer"),
+    # 40 a task: on the same stage 1, stage 2 on 40 instead of 20 took dev id-direct / unseen
+    # wording from 10 / 8 to 15 / 13 of 24 (6 rollouts won, 1 lost on each)
+    "demo": _demo("demo", episodes_per_task=40),
+    "text-namer": _demo("text-namer", episodes_per_task=40),
     "demo-8-layers": _demo("demo-8-layers"),
     "reads-scene": _demo("reads-scene"),
     "sim-best": _demo("sim-best", episodes_per_task=30),
