@@ -44,7 +44,7 @@ IMAGE_MIN_PIXELS = 56 * 56
 
 
 # The small preset's LM depth on this 2-core CPU (the demo's and the ladder's default): SmolLM2's
-# first 8 of 30 layers, a stage-1 step 2.9 s instead of 8.3 s (docs/results.md, section 9).
+# first 8 of 30 layers, a stage-1 step 2.9 s instead of 8.3 s.
 CPU_LM_LAYERS = 8
 
 
@@ -129,7 +129,8 @@ class PolicyConfig:
     num_inference_steps: int = 10  # DDIM steps at inference
     # Scale of the Gaussian noise DDIM (pi0: its Euler steps) starts from: 1 samples the
     # learned distribution; 0 starts from its centre, a deterministic chunk near the
-    # demonstrations' mean (more precise where they are unimodal, docs/results.md section 5).
+    # demonstrations' mean (more precise where they are unimodal: on the scripted expert's
+    # demonstrations it cut the first step's position error from 2.8 to 2.0 mm).
     ddim_init_noise: float = 1.0
     prompt_template: str = INSTRUCTION_ONLY  # the action path's user turn (stage 1 sets the policy type's)
     max_reasoning_tokens: int | None = None  # greedy reasoning budget; None: the policy type's (core.policy_types)

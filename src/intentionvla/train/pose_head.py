@@ -5,8 +5,8 @@ head's fits, and the localizer refined on the policy's own rollouts (DAgger for 
 Stage 2 trains the localizer on the demonstrations' frames, where the gripper is always on
 its way to, over, or holding the target. In closed loop the policy's arm is elsewhere (a
 grasp a centimetre off, an empty closing, a re-grasp), and the estimates drift there: on
-the static hand, section 15's policy is 9 of 20 with its own estimates and 16 of 20 with
-the true poses in their place (docs/results.md, section 28). The simulator knows the true
+the static hand, a policy trained on five people's hands is 9 of 20 with its own estimates
+and 16 of 20 with the true poses in their place. The simulator knows the true
 poses of every frame, so the policy's own rollouts are labelled for free:
 
     eval.pose_frames.collect_pose_frames(...)

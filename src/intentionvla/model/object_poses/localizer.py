@@ -3,7 +3,7 @@ feature map, supervised with the recorded true poses; and `GroundedPoses`, the p
 `object_poses` head built on it.
 
 Trained through the action loss alone, heads on frozen generic features do not localize
-(docs/results.md, rung 1). Given the poses as labels (as the paper's annotation gives the
+(the ladder's rung 1 so acts on 0%). Given the poses as labels (as the paper's annotation gives the
 VLM object boxes to learn from), a small head does; at test time it sees only the image,
 the end-effector state and the task, and its estimate takes the place of the true poses
 in rung 0's condition, so the action expert reads exactly what rung 0 reads.
@@ -29,11 +29,11 @@ x, y come from the camera's geometry, not from the MLP: measured on the 180-demo
 set, an MLP that maps keypoints to positions memorizes the 150 training scenes (4.7 cm
 held-out error across the table for keypoints 2.8 px off), while the ray gives 1.1-2 cm.
 The stride-8 map alone leaves the keypoints about 3 px off at 224 px; refined in a window of
-the stride-4 map they are under 1 px off (docs/results.md, section 12).
+the stride-4 map they are under 1 px off (0.9 px instead of 2.7 held out).
 The joint readout lets the placement's features move the target's pose: beside the HRI
 person's hand, whose look is not in training, the phone's x and height were 2.3 and 0.8 mm
 further off than beside a training hand, and as close with the person's hand's features
-held at their training mean (docs/results.md, section 29); a per-object readout cannot be
+held at their training mean; a per-object readout cannot be
 moved so.
 Losses: the heat maps' cross-entropy at the grid cell the object projects to, the
 keypoints' squared pixel error, and the environment state's squared error (normalized).
@@ -355,10 +355,11 @@ class GroundedPoses(nn.Module):
 
     The VLM says what (the instruction and its reasoning name the objects), the localizer
     where: a frozen VLM's image tokens do not carry positions precisely enough to act
-    (docs/results.md, the ladder). The choice is a one-hot, as rung 1's task one-hot: fed
-    the pooled states themselves, the localizer also read the scene from them and, when the
-    VLM's own reasoning differed from the annotation's, put its heat map on the wrong object
-    (docs/results.md, section 8). The selector state is the mean of the
+    (frozen pretrained image features read through the action loss alone: the ladder's rung 1
+    acts on 0%). The choice is a one-hot, as rung 1's task one-hot: fed the pooled states
+    themselves, the localizer also read the scene from them and, when the VLM's own reasoning
+    differed from the annotation's, put its heat map on the wrong object (4 of 15 rollouts
+    succeeded; told a classifier's one-hot instead, 17 of 37). The selector state is the mean of the
     prompt's text tokens' final states (K = 1; it precedes the reasoning, so training and
     inference see the same). Trained with the
     recorded poses and the annotation's two objects as labels; the localizer and the DiT

@@ -18,7 +18,7 @@ not show gives way ("the pencil box on the hand" alone names the big pencil box;
 dish" alone the hand, which the plate's scene does not hold), while a kind the instruction
 names outright survives a doubtful presence (the transparent storage box: a look the
 presence head never saw). A hard mask at p = 0.5 lost that box to the charger on 13 of 20
-first frames (docs/results.md, section 31).
+first frames.
 
     KindPresence: frozen pose maps (B, T, C) --conv, max over the map, linear--> (B, V)
         logits that the scene holds an object of each kind (trained on the frames' scenes)
