@@ -86,7 +86,7 @@ def percentiles(samples: list[float]) -> dict[str, float]:
 
 def serialization_s(obs: dict, result) -> float:
     """Pack + unpack of one request and one reply (what the wire adds on top of inference)."""
-    reply = {"actions": np.asarray(result.actions, np.float32), "reasoning": result.reasoning,
+    reply = {**result.chunk.wire(), "reasoning": result.reasoning,  # as the server sends it
              "timing": dict(result.timing)}
     start = time.perf_counter()
     for _ in range(10):

@@ -75,10 +75,9 @@ class ActionScheduler:
         covering = self._covering(t)
         if not covering:
             raise RuntimeError(f"no action chunk covers step {t}; query the policy first")
-        if position is None and any(chunk.targets is not None for _, chunk in covering):
-            raise ValueError("this chunk holds world-frame position targets: pass the measured gripper position")
-        self.chunks = covering
+        # a chunk with targets needs the measured position: ActionChunk.step raises without it
         preds = np.stack([chunk.step(t - start, position) for start, chunk in covering])  # (N, 7), oldest first
+        self.chunks = covering
         if not self.ensemble:
             return preds[-1]
         weights = np.exp(-self.decay * np.arange(len(preds)))  # (N,)
